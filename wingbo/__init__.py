@@ -1,0 +1,12 @@
+"""wingbo: design hovering flapping wings with a torch UBET model, surrogates and Bayesian optimisation."""
+
+from .constants import DEFAULT_CONSTANTS, PhysicalConstants
+from .physics import Resolution, UBETEvaluator, UBETResult, evaluate
+from .space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE, DesignError, ParameterSpace
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "COLUMNS", "DEFAULT_CONSTANTS", "DesignError", "PAPER_OPTIMUM", "ParameterSpace", "PhysicalConstants",
+    "Resolution", "TABLE1_SPACE", "UBETEvaluator", "UBETResult", "evaluate", "__version__",
+]

@@ -1,0 +1,293 @@
+"""The batched, differentiable UBET evaluator (spec §2-§8).
+
+``UBETEvaluator(resolution, constants).evaluate(X)`` takes designs ``... x 8`` in display
+units (mm, mm, mm, Hz, deg, deg, deg, -) and returns a frozen ``UBETResult`` of named
+per-design tensors (shape ``...``), SI units, one wing. No Python loop runs over designs,
+span elements or time steps; the same code runs on CPU and CUDA, in float64 (default) or
+float32, and is differentiable end to end (the inflow solve by the implicit-function
+theorem).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Literal
+
+import torch
+from torch import Tensor
+
+from ..constants import DEFAULT_CONSTANTS, PhysicalConstants
+from ..space import TABLE1_SPACE, ParameterSpace
+from .components import Components
+from .fast import fast_cycle_means
+from .fields import WingDesign, WingHistories, wing_histories
+from .geometry import span_grid
+from .kinematics import flapping, pitch_amplitude, pitch_shape
+from .quadrature import GaussQuarterTime, MidpointTime, UniformTime
+
+__all__ = ["Resolution", "UBETEvaluator", "UBETResult", "UBETHistoryResult", "evaluate"]
+
+Scheme = Literal["gauss", "midpoint"]
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """Quadrature resolution.
+
+    scheme "gauss" (default, fast): ``n_span`` Gauss nodes in beta (r = r0 + L sin beta) and
+    ``n_time`` Gauss nodes on the first quarter period (two panels), mirrored; positive parts
+    on an ``n_fine``-segment grid per panel. Defaults 6 x 20 (x 32): <= 0.1 % error over the
+    whole Table 1 box (``wingbo bench`` measures it).
+
+    scheme "midpoint" (reference): ``n_span`` equal elements x ``n_time`` samples over the
+    full period (spec §8); ~100 x 600 for 0.1 %.
+    """
+
+    n_span: int = 6
+    n_time: int = 20
+    scheme: Scheme = "gauss"
+    n_fine: int = 8
+    newton_min_iter: int = 3
+    newton_max_iter: int = 40
+
+    def __post_init__(self) -> None:
+        if self.scheme not in ("gauss", "midpoint"):
+            raise ValueError(f"scheme must be 'gauss' or 'midpoint', got {self.scheme!r}")
+        if not (isinstance(self.n_span, int) and self.n_span >= 1):
+            raise ValueError(f"n_span must be an integer >= 1, got {self.n_span!r}")
+        if not (isinstance(self.n_time, int) and self.n_time >= 2 and self.n_time % 2 == 0):
+            raise ValueError(f"n_time must be an even integer >= 2, got {self.n_time!r}")
+        if not (isinstance(self.n_fine, int) and self.n_fine >= 1):
+            raise ValueError(f"n_fine must be an integer >= 1, got {self.n_fine!r}")
+        if not (1 <= self.newton_min_iter <= self.newton_max_iter):
+            raise ValueError("need 1 <= newton_min_iter <= newton_max_iter")
+
+    @classmethod
+    def reference(cls) -> "Resolution":
+        """The plain midpoint baseline of spec §8 (100 x 600)."""
+        return cls(n_span=100, n_time=600, scheme="midpoint")
+
+    @classmethod
+    def converged(cls) -> "Resolution":
+        """A Gauss resolution converged far below 0.1 % (used as truth by ``wingbo bench``)."""
+        return cls(n_span=32, n_time=400, n_fine=256)
+
+
+@dataclass(frozen=True)
+class UBETResult:
+    """Cycle-mean results per design, one wing, SI. Every field has the batch shape ``...``.
+
+    Forces [N]: ``lift`` (mean vertical force F_zeta, P41-P42) and its four components.
+    Powers [W]: ``power`` = ``power_aero`` + ``power_inertial`` (P46, P47, P49) and the eight
+    positive-part component means (1/T) int max(P_x,j, 0) dt, x in {flap, pitch}, j in
+    {trans, rot, added, inertial}. ``power_inertial_net`` is the plain mean of P_f,I + P_r,I.
+    Geometry: ``reynolds`` (P10), ``aspect_ratio``, ``area`` [m^2], ``r2`` [m], ``mean_chord``
+    [m], ``wing_mass`` [kg]. Solver: ``nonconverged`` (int64 count of inflow points that
+    missed the tolerance), ``newton_iterations`` (int, for the batch).
+    """
+
+    lift: Tensor
+    lift_translational: Tensor
+    lift_rotational: Tensor
+    lift_added_mass: Tensor
+    lift_inertial: Tensor
+    power: Tensor
+    power_aero: Tensor
+    power_inertial: Tensor
+    power_flap_trans: Tensor
+    power_flap_rot: Tensor
+    power_flap_added: Tensor
+    power_flap_inertial: Tensor
+    power_pitch_trans: Tensor
+    power_pitch_rot: Tensor
+    power_pitch_added: Tensor
+    power_pitch_inertial: Tensor
+    power_inertial_net: Tensor
+    reynolds: Tensor
+    aspect_ratio: Tensor
+    area: Tensor
+    r2: Tensor
+    mean_chord: Tensor
+    wing_mass: Tensor
+    nonconverged: Tensor
+    newton_iterations: int
+    gravity: float = DEFAULT_CONSTANTS.gravity
+
+    @property
+    def lift_g(self) -> Tensor:
+        """Mean vertical force in gram-force, 1e3 F / g."""
+        return self.lift * (1e3 / self.gravity)
+
+    @property
+    def converged(self) -> Tensor:
+        return self.nonconverged == 0
+
+    def tensors(self) -> dict[str, Tensor]:
+        """All tensor fields by name (for tables and records)."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), Tensor)}
+
+
+@dataclass(frozen=True)
+class UBETHistoryResult:
+    """Time histories over one period at t_k = k T / M, k = 0..M (endpoints included).
+
+    ``time`` [s], ``phi`` [rad] and ``theta_r_root``/``theta_r_tip`` [rad]: ``... x (M+1)``.
+    ``vertical``, ``horizontal`` [N], ``flap_power``, ``pitch_power`` [W]: ``Components`` of
+    ``... x (M+1)`` tensors, one wing. ``power_aero``/``power_inertial``/``power_total`` are
+    the instantaneous positive-part sums of (P46, P47, P49) before the time mean.
+    """
+
+    time: Tensor
+    phi: Tensor
+    theta_r_root: Tensor
+    theta_r_tip: Tensor
+    vertical: Components
+    horizontal: Components
+    flap_power: Components
+    pitch_power: Components
+
+    @property
+    def power_aero(self) -> Tensor:
+        pos = lambda x: torch.clamp(x, min=0.0)  # noqa: E731 - P48
+        return sum(pos(a) + pos(b) for a, b in zip(self.flap_power.aerodynamic, self.pitch_power.aerodynamic))
+
+    @property
+    def power_inertial(self) -> Tensor:
+        return torch.clamp(self.flap_power.inertial, min=0.0) + torch.clamp(self.pitch_power.inertial, min=0.0)
+
+    @property
+    def power_total(self) -> Tensor:
+        return self.power_aero + self.power_inertial
+
+
+class UBETEvaluator:
+    """Batched UBET model of one flapping wing.
+
+    Args:
+        resolution: quadrature (default: the fast Gauss scheme, 6 x 20).
+        constants: air density, viscosity, wing areal density, g (spec §1 defaults).
+        space: the parameter space (units and physical validation).
+        validate: check every design is physically meaningful (finite, lengths > 0, angles
+            in [0, 90] deg, ...) and raise ``DesignError`` naming the row, column and value.
+    """
+
+    def __init__(self, resolution: Resolution | None = None, constants: PhysicalConstants | None = None,
+                 space: ParameterSpace | None = None, validate: bool = True) -> None:
+        self.resolution = resolution or Resolution()
+        self.constants = constants or DEFAULT_CONSTANTS
+        self.space = space or TABLE1_SPACE
+        self.validate = validate
+
+    # ------------------------------------------------------------------ public
+    def evaluate(self, designs: Tensor) -> UBETResult:
+        """Cycle means for designs ``... x 8`` in display units -> ``UBETResult`` of shape ``...``."""
+        flat, batch_shape = self._prepare(designs)
+        result = self._evaluate_si(self.space.to_si(flat))
+        if batch_shape == flat.shape[:1]:
+            return result
+        return UBETResult(**{k: (v.reshape(batch_shape) if isinstance(v, Tensor) else v)
+                             for k, v in ((f.name, getattr(result, f.name)) for f in fields(result))})
+
+    def histories(self, designs: Tensor, n_time: int = 200, n_span: int | None = None) -> UBETHistoryResult:
+        """Time histories of every force and power component (Figures 8 and 9 of the paper).
+
+        ``designs``: ``... x 8`` display units; ``n_time`` intervals per period; span nodes
+        from the evaluator's resolution unless ``n_span`` is given (Gauss-in-beta rule).
+        """
+        flat, batch_shape = self._prepare(designs)
+        design = WingDesign.from_si(self.space.to_si(flat))
+        res = self.resolution
+        span = span_grid(design.planform, n_span or max(res.n_span, 12), "gauss")
+        grid = UniformTime.build(n_time, flat)
+        h = wing_histories(design, span, grid.sin_tau, grid.cos_tau, self.constants, False,
+                           res.newton_min_iter, res.newton_max_iter)
+        shape = pitch_shape(design.c_theta, design.omega, grid.sin_tau, grid.cos_tau)
+        flap = flapping(design.phi_m, design.omega, grid.sin_tau, grid.cos_tau)
+        half_pi = 0.5 * math.pi
+        out_shape = (*batch_shape, n_time + 1)
+        rs = lambda x: x.reshape(out_shape)  # noqa: E731
+        period = 1.0 / torch.clamp(design.frequency, min=1e-300)
+        time = torch.where(design.frequency > 0, grid.tau / (2.0 * math.pi) * period, grid.tau / (2.0 * math.pi))
+        return UBETHistoryResult(
+            time=rs(time.expand(flat.shape[0], 1, -1)),
+            phi=rs(flap.phi),
+            theta_r_root=rs(half_pi + design.theta_root * shape.value),
+            theta_r_tip=rs(half_pi + design.theta_tip * shape.value),
+            vertical=h.vertical.map(rs), horizontal=h.horizontal.map(rs),
+            flap_power=h.flap_power.map(rs), pitch_power=h.pitch_power.map(rs),
+        )
+
+    def angle_of_attack(self, designs: Tensor, u: Tensor, tau: Tensor) -> Tensor:
+        """Geometric AoA theta = pi/2 - theta_rm(u) |G(tau)| [rad] (spec §3).
+
+        ``designs``: ``B x 8`` display units; ``u = (r - r0)/L``: ``K``; ``tau = 2 pi f t``:
+        ``M``. Returns ``B x K x M``.
+        """
+        flat, _ = self._prepare(designs)
+        d = WingDesign.from_si(self.space.to_si(flat))
+        shape = pitch_shape(d.c_theta, d.omega, torch.sin(tau).reshape(1, 1, -1), torch.cos(tau).reshape(1, 1, -1))
+        theta_rm = pitch_amplitude(d.theta_root, d.theta_tip, u.reshape(1, -1, 1).to(flat))
+        return 0.5 * math.pi - theta_rm * shape.value.abs()
+
+    # ------------------------------------------------------------------ private
+    def _prepare(self, designs: Tensor) -> tuple[Tensor, torch.Size]:
+        self.space.check_shape(designs)
+        if self.validate:
+            self.space.validate_physical(designs)
+        batch_shape = designs.shape[:-1]
+        return designs.reshape(-1, designs.shape[-1]), batch_shape
+
+    def _evaluate_si(self, x_si: Tensor) -> UBETResult:
+        res = self.resolution
+        design = WingDesign.from_si(x_si)
+        span = span_grid(design.planform, res.n_span, res.scheme)
+        if res.scheme == "gauss":
+            grid = GaussQuarterTime.build(design.c_theta, res.n_time, res.n_fine)
+            m = fast_cycle_means(design, span, grid, self.constants, res.newton_min_iter, res.newton_max_iter)
+            lift, flap, pitch, p_net, reynolds, inflow = m.lift, m.flap, m.pitch, m.inertial_net, m.reynolds, m.inflow
+        else:
+            grid = MidpointTime.build(res.n_time, x_si)
+            lift, flap, pitch, p_net, reynolds, inflow = reference_cycle_means(
+                design, span, grid, self.constants, res.newton_min_iter, res.newton_max_iter)
+        p_aero = sum(a + b for a, b in zip(flap.aerodynamic, pitch.aerodynamic))
+        p_inertial = flap.inertial + pitch.inertial
+        plan = design.planform
+        sq = lambda x: x.reshape(-1)  # noqa: E731
+        return UBETResult(
+            lift=lift.total(), lift_translational=lift.translational, lift_rotational=lift.rotational,
+            lift_added_mass=lift.added_mass, lift_inertial=lift.inertial,
+            power=p_aero + p_inertial, power_aero=p_aero, power_inertial=p_inertial,
+            power_flap_trans=flap.translational, power_flap_rot=flap.rotational,
+            power_flap_added=flap.added_mass, power_flap_inertial=flap.inertial,
+            power_pitch_trans=pitch.translational, power_pitch_rot=pitch.rotational,
+            power_pitch_added=pitch.added_mass, power_pitch_inertial=pitch.inertial,
+            power_inertial_net=p_net,
+            reynolds=sq(reynolds), aspect_ratio=sq(plan.aspect_ratio), area=sq(plan.area), r2=sq(plan.r2),
+            mean_chord=sq(plan.mean_chord), wing_mass=sq(self.constants.wing_areal_density * plan.area),
+            nonconverged=inflow.nonconverged, newton_iterations=inflow.iterations,
+            gravity=self.constants.gravity,
+        )
+
+
+def reference_cycle_means(design: WingDesign, span, grid, constants: PhysicalConstants,
+                          newton_min_iter: int = 3, newton_max_iter: int = 40):
+    """Cycle means by the reference path: every force on every element at every node of
+    ``grid`` (``MidpointTime`` or ``GaussQuarterTime``), then the grid's mean rules.
+
+    Returns (lift, flap, pitch) ``Components`` of ``B`` tensors, the plain inertial-power
+    mean, Re and the inflow solution.
+    """
+    h: WingHistories = wing_histories(design, span, grid.sin_tau, grid.cos_tau, constants,
+                                      grid.mirrored, newton_min_iter, newton_max_iter)
+    lift = h.vertical.map(grid.mean)
+    flap = h.flap_power.map(grid.positive_mean)
+    pitch = h.pitch_power.map(grid.positive_mean)
+    p_net = grid.mean(h.flap_power.inertial + h.pitch_power.inertial)
+    return lift, flap, pitch, p_net, h.reynolds, h.inflow
+
+
+def evaluate(designs: Tensor, resolution: Resolution | None = None,
+             constants: PhysicalConstants | None = None) -> UBETResult:
+    """Shortcut: ``UBETEvaluator(resolution, constants).evaluate(designs)``."""
+    return UBETEvaluator(resolution, constants).evaluate(designs)

@@ -1,0 +1,225 @@
+"""The hover design problem (spec §7, P34-P39, P43, P50-P52).
+
+    minimise    P* = P_m / m          [W/g]: one wing's mean mechanical power over body mass in g
+    subject to  2 F_zeta >= m g       (P43)  -> slack_lift = 2 F / (m g) - 1 >= 0
+                Re <= Re_max = 13000   (P39)  -> slack_re   = 1 - Re / Re_max >= 0
+                chi in the box (Table 1 by default)
+
+and the paper's exterior-penalty objective (P51), with r = s = 1000:
+
+    F(chi) = P* + r min(2F/(mg) - 1, 0)^2 + s min(Re_max/Re - 1, 0)^2.
+
+(The Re term's "-1" is the spec's reconstruction, A12; its normalisation differs from the
+slack's, 1 - Re/Re_max, but the sign and the feasible set are the same.)
+
+``HoverProblem`` is one instance of the generic ``Problem`` protocol; optimisers see only
+unit-cube points, objective values and slacks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .constants import DEFAULT_CONSTANTS, PhysicalConstants
+from .physics import Resolution, UBETEvaluator, UBETResult
+from .physics.aero import reynolds_number
+from .physics.geometry import Planform
+from .problem_base import KnownConstraint, Outcome, Problem
+from .space import TABLE1_SPACE, DesignError, ParameterSpace
+
+__all__ = ["HoverProblem", "HoverResult", "OUTPUT_COLUMNS"]
+
+
+@dataclass(frozen=True)
+class HoverResult:
+    """Problem quantities per design (shape ``...``) plus the full ``UBETResult``.
+
+    p_star: objective P* [W/g]; slack_lift, slack_re: dimensionless margins (>= 0
+    feasible); feasible: bool; penalized: the paper's F (P51) [W/g].
+    """
+
+    p_star: Tensor
+    slack_lift: Tensor
+    slack_re: Tensor
+    feasible: Tensor
+    penalized: Tensor
+    ubet: UBETResult
+
+
+OUTPUT_COLUMNS: dict[str, str] = {
+    # column: description (units in the name); the one vocabulary of CLI tables and records
+    "lift_g": "mean vertical force of one wing [gram-force]",
+    "lift_total_g": "mean vertical force of both wings [gram-force]",
+    "weight_g": "vehicle weight [gram-force] (= body mass in g)",
+    "lift_translational_g": "translational part of lift_g",
+    "lift_rotational_g": "rotational part of lift_g (zero mean by symmetry)",
+    "lift_added_mass_g": "added-mass part of lift_g",
+    "lift_inertial_g": "wing-inertia part of lift_g (zero mean)",
+    "power_w": "mean mechanical power of one wing, P_m = aero + inertial [W] (P49)",
+    "power_aero_w": "aerodynamic positive-part power of one wing [W] (P46)",
+    "power_inertial_w": "inertial positive-part power of one wing [W] (P47)",
+    "power_flap_trans_w": "(1/T) int max(P_f,T, 0) dt [W]",
+    "power_flap_rot_w": "(1/T) int max(P_f,R, 0) dt [W]",
+    "power_flap_added_w": "(1/T) int max(P_f,A, 0) dt [W]",
+    "power_flap_inertial_w": "(1/T) int max(P_f,I, 0) dt [W]",
+    "power_pitch_trans_w": "(1/T) int max(P_r,T, 0) dt [W]",
+    "power_pitch_rot_w": "(1/T) int max(P_r,R, 0) dt [W]",
+    "power_pitch_added_w": "(1/T) int max(P_r,A, 0) dt [W]",
+    "power_pitch_inertial_w": "(1/T) int max(P_r,I, 0) dt [W]",
+    "reynolds": "Reynolds number rho U_ref c_bar / mu (P10)",
+    "aspect_ratio": "AR = L / c_bar",
+    "area_mm2": "wing area S [mm^2]",
+    "r2_mm": "radius of the second moment of area R2 [mm]",
+    "mean_chord_mm": "mean chord c_bar [mm]",
+    "wing_mass_g": "mass of one wing [g]",
+    "p_star_w_per_g": "objective P* = power_w / body mass [W/g]",
+    "slack_lift": "2 F / (m g) - 1 (>= 0: the two wings lift the body)",
+    "slack_re": "1 - Re / Re_max (>= 0: Re within the limit)",
+    "penalized_objective": "the paper's exterior-penalty objective F (P51) [W/g]",
+    "feasible": "both slacks >= 0",
+    "converged": "every inflow solve met its tolerance",
+    "nonconverged_points": "number of inflow points that missed the tolerance",
+}
+
+
+class HoverProblem(Problem):
+    """The paper's hover problem on a parameter space (Table 1 by default).
+
+    Args:
+        space: the optimisation box (``TABLE1_SPACE`` or ``ParameterSpace.from_body_mass``).
+        mass_g: vehicle mass m [g] (weight m g; objective normalisation).
+        re_max: Reynolds-number limit.
+        penalty_lift, penalty_re: r and s of (P51).
+        resolution, constants: evaluator settings (defaults: fast scheme, spec §1 constants).
+        device, dtype: where and in what precision the evaluator runs (results come back
+            as float64 on the CPU).
+    """
+
+    name = "hover"
+    constraint_names = ("lift", "reynolds")
+
+    def __init__(self, space: ParameterSpace | None = None, mass_g: float = 30.0, re_max: float = 13000.0,
+                 penalty_lift: float = 1000.0, penalty_re: float = 1000.0,
+                 resolution: Resolution | None = None, constants: PhysicalConstants | None = None,
+                 device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64) -> None:
+        for label, value in (("mass_g", mass_g), ("re_max", re_max)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{label} must be finite and > 0, got {value!r}")
+        for label, value in (("penalty_lift", penalty_lift), ("penalty_re", penalty_re)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{label} must be finite and >= 0, got {value!r}")
+        self.space = space or TABLE1_SPACE
+        self.dim = self.space.dim
+        self.variable_names = self.space.columns
+        self.mass_g, self.re_max = float(mass_g), float(re_max)
+        self.penalty_lift, self.penalty_re = float(penalty_lift), float(penalty_re)
+        self.constants = constants or DEFAULT_CONSTANTS
+        self.evaluator = UBETEvaluator(resolution, self.constants, self.space)
+        self.device = torch.device(device)
+        self.dtype = dtype
+
+    # ------------------------------------------------------------------ physics -> problem
+    @property
+    def weight(self) -> float:
+        """m g [N]."""
+        return self.mass_g * 1e-3 * self.constants.gravity
+
+    def from_result(self, ubet: UBETResult) -> HoverResult:
+        """Objective, slacks, feasibility and penalty from an evaluator result."""
+        p_star = ubet.power / self.mass_g
+        slack_lift = 2.0 * ubet.lift / self.weight - 1.0
+        slack_re = 1.0 - ubet.reynolds / self.re_max
+        # P51; the Re term is nonzero only when Re > Re_max (clamped so the unused branch stays finite)
+        re_term = torch.where(ubet.reynolds > self.re_max,
+                              self.re_max / torch.clamp(ubet.reynolds, min=self.re_max) - 1.0,
+                              torch.zeros_like(ubet.reynolds))
+        penalized = (p_star + self.penalty_lift * torch.clamp(slack_lift, max=0.0) ** 2
+                     + self.penalty_re * re_term ** 2)
+        feasible = (slack_lift >= 0) & (slack_re >= 0)
+        return HoverResult(p_star, slack_lift, slack_re, feasible, penalized, ubet)
+
+    def evaluate_designs(self, designs: Tensor) -> HoverResult:
+        """Designs ``... x 8`` in display units (any physically meaningful design)."""
+        x = designs.to(device=self.device, dtype=self.dtype)
+        return self.from_result(self.evaluator.evaluate(x))
+
+    def reynolds_slack_unit(self, u: Tensor) -> Tensor:
+        """Closed-form slack 1 - Re/Re_max of unit-cube points ``... x 8`` (spec §4.1):
+        Re = rho 4 phi_m f R2 c_bar / mu depends on r0, L, C_R, f, phi_m only."""
+        si = self.space.to_si(self.space.from_unit(u))
+        plan = Planform(si[..., 0], si[..., 1], si[..., 2])
+        re = reynolds_number(si[..., 4], si[..., 3], plan.r2, plan.mean_chord,
+                             self.constants.air_density, self.constants.viscosity)
+        return 1.0 - re / self.re_max
+
+    @property
+    def known_constraints(self) -> tuple[KnownConstraint, ...]:
+        return (KnownConstraint(index=1, fn=self.reynolds_slack_unit),)
+
+    # ------------------------------------------------------------------ Problem protocol
+    def _evaluate(self, u: Tensor, with_gradients: bool) -> Outcome:
+        n = u.shape[0]
+        x_unit = u.to(device=self.device, dtype=self.dtype)
+        if with_gradients:
+            x_unit = x_unit.detach().requires_grad_(True)
+        try:
+            with torch.set_grad_enabled(with_gradients):
+                res = self.evaluate_designs(self.space.from_unit(x_unit))
+        except (DesignError, RuntimeError, ValueError) as exc:
+            return Outcome.failure(n, 2, f"{type(exc).__name__}: {exc}")
+        obj_grad = slack_grad = None
+        if with_gradients:
+            outs = [res.p_star, res.slack_lift, res.slack_re]
+            grads = [torch.autograd.grad(o.sum(), x_unit, retain_graph=i < 2)[0] for i, o in enumerate(outs)]
+            grads = [g.detach().double().cpu() for g in grads]
+            obj_grad, slack_grad = grads[0], torch.stack(grads[1:], dim=1)
+        cpu = lambda t: t.detach().double().cpu()  # noqa: E731
+        objective, slacks = cpu(res.p_star), torch.stack([cpu(res.slack_lift), cpu(res.slack_re)], -1)
+        bad = ~torch.isfinite(objective) | ~torch.isfinite(slacks).all(-1)
+        nonconv = res.ubet.nonconverged.cpu()
+        msgs = tuple("non-finite result" if b else (f"{int(k)} inflow points did not converge" if k else "")
+                     for b, k in zip(bad.tolist(), nonconv.tolist()))
+        return Outcome(objective, slacks, bad, msgs, penalized=cpu(res.penalized),
+                       extras={k: torch.as_tensor(v) for k, v in self.output_columns(res).items()},
+                       objective_grad=obj_grad, slack_grad=slack_grad)
+
+    def design_columns(self, u: Tensor) -> dict[str, np.ndarray]:
+        return self.space.columns_to_dict(self.space.from_unit(u.detach().double().cpu()))
+
+    # ------------------------------------------------------------------ tables
+    def output_columns(self, res: HoverResult) -> dict[str, np.ndarray]:
+        """The named output columns (``OUTPUT_COLUMNS``) as numpy arrays, display units."""
+        u = res.ubet
+        g = lambda t: t.detach().double().cpu().reshape(-1).numpy()  # noqa: E731
+        to_g = 1e3 / self.constants.gravity
+        cols = {
+            "lift_g": g(u.lift) * to_g, "lift_total_g": 2.0 * g(u.lift) * to_g,
+            "weight_g": np.full(g(u.lift).shape, self.mass_g),
+            "lift_translational_g": g(u.lift_translational) * to_g, "lift_rotational_g": g(u.lift_rotational) * to_g,
+            "lift_added_mass_g": g(u.lift_added_mass) * to_g, "lift_inertial_g": g(u.lift_inertial) * to_g,
+            "power_w": g(u.power), "power_aero_w": g(u.power_aero), "power_inertial_w": g(u.power_inertial),
+        }
+        for f in fields(u):
+            if f.name.startswith(("power_flap_", "power_pitch_")):
+                cols[f.name + "_w"] = g(getattr(u, f.name))
+        cols.update({
+            "reynolds": g(u.reynolds), "aspect_ratio": g(u.aspect_ratio), "area_mm2": g(u.area) * 1e6,
+            "r2_mm": g(u.r2) * 1e3, "mean_chord_mm": g(u.mean_chord) * 1e3, "wing_mass_g": g(u.wing_mass) * 1e3,
+            "p_star_w_per_g": g(res.p_star), "slack_lift": g(res.slack_lift), "slack_re": g(res.slack_re),
+            "penalized_objective": g(res.penalized), "feasible": g(res.feasible).astype(bool),
+            "converged": g(u.converged).astype(bool), "nonconverged_points": g(u.nonconverged).astype(np.int64),
+        })
+        return cols
+
+    def describe(self) -> dict:
+        return {"name": self.name, "dim": self.dim, "constraints": list(self.constraint_names),
+                "space": self.space.label, "bounds": {p.column: [p.lower, p.upper] for p in self.space.parameters},
+                "mass_g": self.mass_g, "re_max": self.re_max, "penalty_lift": self.penalty_lift,
+                "penalty_re": self.penalty_re, "resolution": vars(self.evaluator.resolution).copy()
+                if hasattr(self.evaluator.resolution, "__dict__") else str(self.evaluator.resolution),
+                "constants": vars(self.constants).copy() if hasattr(self.constants, "__dict__") else {}}

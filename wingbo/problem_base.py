@@ -1,0 +1,214 @@
+"""The generic problem protocol: a box-bounded problem, one objective to minimise and
+inequality constraints given as slacks (slack >= 0 is feasible).
+
+Optimisers see only this protocol and the unit cube; they know nothing about wings.
+A user optimises their own function with ``FunctionProblem`` (see the README):
+
+    >>> import torch
+    >>> from wingbo.problem_base import FunctionProblem
+    >>> def branin_like(x):                      # x: n x 2 in the box, float64
+    ...     f = (x[:, 1] - x[:, 0] ** 2) ** 2 + 0.1 * x[:, 0] ** 2
+    ...     slack = 1.0 - x.pow(2).sum(-1)       # feasible inside the unit disc
+    ...     return f, slack.unsqueeze(-1)
+    >>> problem = FunctionProblem(branin_like, lower=[-2, -2], upper=[2, 2], constraint_names=["disc"])
+    >>> problem.evaluate(torch.full((1, 2), 0.5)).feasible
+    tensor([True])
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+import torch
+from torch import Tensor
+
+__all__ = ["Outcome", "Problem", "FunctionProblem", "KnownConstraint"]
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """Outcomes of ``n`` evaluated points (all tensors float64, CPU).
+
+    objective: ``n`` (NaN where failed); slacks: ``n x m`` (>= 0 feasible; NaN where failed);
+    failed: ``n`` bool; messages: ``n`` strings ('' when fine);
+    penalized: optional ``n`` exterior-penalty objective (problems that define one);
+    extras: named per-point outputs to record (``{name: n tensor}``), e.g. ``lift_g``;
+    objective_grad / slack_grad: optional ``n x d`` / ``n x m x d`` gradients w.r.t. the unit
+    cube (only when asked for with ``with_gradients=True``).
+    """
+
+    objective: Tensor
+    slacks: Tensor
+    failed: Tensor
+    messages: tuple[str, ...] = ()
+    penalized: Tensor | None = None
+    extras: Mapping[str, Tensor] = field(default_factory=dict)
+    objective_grad: Tensor | None = None
+    slack_grad: Tensor | None = None
+
+    def __post_init__(self) -> None:
+        n = self.objective.shape[0]
+        if self.objective.ndim != 1:
+            raise ValueError(f"objective must have shape (n,), got {tuple(self.objective.shape)}")
+        if self.slacks.ndim != 2 or self.slacks.shape[0] != n:
+            raise ValueError(f"slacks must have shape ({n}, m), got {tuple(self.slacks.shape)}")
+        if self.failed.shape != (n,):
+            raise ValueError(f"failed must have shape ({n},), got {tuple(self.failed.shape)}")
+        if self.messages and len(self.messages) != n:
+            raise ValueError(f"messages must have {n} entries, got {len(self.messages)}")
+
+    @property
+    def n(self) -> int:
+        return self.objective.shape[0]
+
+    @property
+    def feasible(self) -> Tensor:
+        """``n`` bool: not failed, finite, and every slack >= 0."""
+        ok = ~self.failed & torch.isfinite(self.objective)
+        if self.slacks.shape[-1]:
+            ok = ok & (self.slacks >= 0).all(-1)
+        return ok
+
+    def message(self, i: int) -> str:
+        return self.messages[i] if self.messages else ""
+
+    def select(self, index: Tensor | Sequence[int] | slice) -> "Outcome":
+        """The outcomes of a subset of the points."""
+        if not isinstance(index, slice):
+            index = torch.as_tensor(index, dtype=torch.long)
+            msgs = tuple(self.message(int(i)) for i in index) if self.messages else ()
+        else:
+            msgs = self.messages[index] if self.messages else ()
+        sel = lambda x: None if x is None else x[index]  # noqa: E731
+        return Outcome(self.objective[index], self.slacks[index], self.failed[index], msgs,
+                       sel(self.penalized), {k: v[index] for k, v in self.extras.items()},
+                       sel(self.objective_grad), sel(self.slack_grad))
+
+    @staticmethod
+    def concat(parts: Sequence["Outcome"]) -> "Outcome":
+        """Concatenate outcomes of several batches (same problem)."""
+        if not parts:
+            raise ValueError("nothing to concatenate")
+        cat = lambda xs: None if any(x is None for x in xs) else torch.cat(xs)  # noqa: E731
+        msgs: tuple[str, ...] = ()
+        if any(p.messages for p in parts):
+            msgs = tuple(p.message(i) for p in parts for i in range(p.n))
+        keys = parts[0].extras.keys()
+        return Outcome(torch.cat([p.objective for p in parts]), torch.cat([p.slacks for p in parts]),
+                       torch.cat([p.failed for p in parts]), msgs, cat([p.penalized for p in parts]),
+                       {k: torch.cat([p.extras[k] for p in parts]) for k in keys},
+                       cat([p.objective_grad for p in parts]), cat([p.slack_grad for p in parts]))
+
+    @staticmethod
+    def failure(n: int, m: int, message: str) -> "Outcome":
+        """``n`` failed points (NaN outcomes) with one message."""
+        nan = torch.full((n,), float("nan"), dtype=torch.float64)
+        return Outcome(nan, torch.full((n, m), float("nan"), dtype=torch.float64),
+                       torch.ones(n, dtype=torch.bool), (message,) * n)
+
+
+@dataclass(frozen=True)
+class KnownConstraint:
+    """A constraint whose slack is a cheap, closed-form, differentiable function of the
+    unit-cube point; optimisers may use it directly instead of modelling it.
+
+    index: which of the problem's constraints it is; fn: ``... x d`` -> ``...`` slack.
+    """
+
+    index: int
+    fn: Callable[[Tensor], Tensor]
+
+
+class Problem(ABC):
+    """A box-bounded problem. Subclasses define ``dim``, ``constraint_names``,
+    ``variable_names`` and ``_evaluate`` on unit-cube points."""
+
+    name: str = "problem"
+    dim: int
+    constraint_names: tuple[str, ...] = ()
+    variable_names: tuple[str, ...] = ()
+
+    @property
+    def n_constraints(self) -> int:
+        return len(self.constraint_names)
+
+    @property
+    def known_constraints(self) -> tuple[KnownConstraint, ...]:
+        """Constraints with a closed-form slack (default: none)."""
+        return ()
+
+    def evaluate(self, u: Tensor, with_gradients: bool = False) -> Outcome:
+        """Evaluate ``n x d`` unit-cube points. Never raises for a bad point: failures come
+        back as rows with ``failed`` set and a message."""
+        u = torch.as_tensor(u, dtype=torch.float64)
+        if u.ndim != 2 or u.shape[-1] != self.dim:
+            raise ValueError(f"{self.name}: points must have shape (n, {self.dim}), got {tuple(u.shape)}")
+        if not torch.isfinite(u).all():
+            raise ValueError(f"{self.name}: points must be finite")
+        return self._evaluate(u, with_gradients)
+
+    @abstractmethod
+    def _evaluate(self, u: Tensor, with_gradients: bool) -> Outcome:
+        """Evaluate validated ``n x d`` float64 unit-cube points."""
+
+    def design_columns(self, u: Tensor) -> dict[str, np.ndarray]:
+        """Columns that describe the points for records (default: ``x0..`` in the box)."""
+        arr = u.detach().cpu().double().numpy()
+        names = self.variable_names or tuple(f"x{j}" for j in range(self.dim))
+        return {n: arr[:, j] for j, n in enumerate(names)}
+
+    def describe(self) -> dict:
+        """JSON-serialisable description for run metadata."""
+        return {"name": self.name, "dim": self.dim, "constraints": list(self.constraint_names)}
+
+
+class FunctionProblem(Problem):
+    """Wrap a plain function ``f(x) -> (objective n, slacks n x m)`` on box coordinates.
+
+    Args:
+        fn: maps ``n x d`` float64 points in the box to ``(objective, slacks)``; may raise,
+            which marks the whole batch failed with the error's message.
+        lower, upper: box bounds (``d`` each).
+        constraint_names: one name per slack column (none for an unconstrained problem).
+        variable_names: optional names of the ``d`` variables (record columns).
+    """
+
+    def __init__(self, fn: Callable[[Tensor], tuple[Tensor, Tensor]], lower: Sequence[float],
+                 upper: Sequence[float], constraint_names: Sequence[str] = (),
+                 variable_names: Sequence[str] = (), name: str = "function") -> None:
+        self.fn = fn
+        self.lower = torch.as_tensor(lower, dtype=torch.float64)
+        self.upper = torch.as_tensor(upper, dtype=torch.float64)
+        if self.lower.shape != self.upper.shape or self.lower.ndim != 1:
+            raise ValueError("lower and upper must be 1-D sequences of the same length")
+        if not (self.upper > self.lower).all():
+            raise ValueError("need lower < upper in every dimension")
+        self.dim = self.lower.shape[0]
+        self.constraint_names = tuple(constraint_names)
+        self.variable_names = tuple(variable_names) or tuple(f"x{j}" for j in range(self.dim))
+        if len(self.variable_names) != self.dim:
+            raise ValueError(f"need {self.dim} variable names, got {len(self.variable_names)}")
+        self.name = name
+
+    def to_box(self, u: Tensor) -> Tensor:
+        return self.lower + (self.upper - self.lower) * u
+
+    def design_columns(self, u: Tensor) -> dict[str, np.ndarray]:
+        arr = self.to_box(u.detach().double()).numpy()
+        return {n: arr[:, j] for j, n in enumerate(self.variable_names)}
+
+    def _evaluate(self, u: Tensor, with_gradients: bool) -> Outcome:
+        n, m = u.shape[0], self.n_constraints
+        x = self.to_box(u)
+        try:
+            obj, slacks = self.fn(x)
+        except Exception as exc:  # the function's own failure: record it, keep the run alive
+            return Outcome.failure(n, m, f"{type(exc).__name__}: {exc}")
+        obj = torch.as_tensor(obj, dtype=torch.float64).reshape(n)
+        slacks = torch.as_tensor(slacks, dtype=torch.float64).reshape(n, m)
+        failed = ~torch.isfinite(obj) | ~torch.isfinite(slacks).all(-1)
+        msgs = tuple("non-finite output" if f else "" for f in failed.tolist())
+        return Outcome(obj, slacks, failed, msgs)
