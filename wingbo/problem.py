@@ -161,6 +161,11 @@ class HoverProblem(Problem):
     def known_constraints(self) -> tuple[KnownConstraint, ...]:
         return (KnownConstraint(index=1, fn=self.reynolds_slack_unit),)
 
+    @property
+    def raw_bounds(self) -> Tensor:
+        """The box in display units (mm, Hz, deg, -), ``2 x 8``."""
+        return self.space.bounds()
+
     # ------------------------------------------------------------------ Problem protocol
     def _evaluate(self, u: Tensor, with_gradients: bool) -> Outcome:
         n = u.shape[0]

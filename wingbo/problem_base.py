@@ -140,6 +140,12 @@ class Problem(ABC):
         """Constraints with a closed-form slack (default: none)."""
         return ()
 
+    @property
+    def raw_bounds(self) -> Tensor:
+        """``2 x d`` box in the problem's own (display) units; the unit cube maps affinely onto
+        it. Optimisers that work in raw units (the paper's CAND) use it; default the unit cube."""
+        return torch.stack([torch.zeros(self.dim, dtype=torch.float64), torch.ones(self.dim, dtype=torch.float64)])
+
     def evaluate(self, u: Tensor, with_gradients: bool = False) -> Outcome:
         """Evaluate ``n x d`` unit-cube points. Never raises for a bad point: failures come
         back as rows with ``failed`` set and a message."""
@@ -192,6 +198,10 @@ class FunctionProblem(Problem):
         if len(self.variable_names) != self.dim:
             raise ValueError(f"need {self.dim} variable names, got {len(self.variable_names)}")
         self.name = name
+
+    @property
+    def raw_bounds(self) -> Tensor:
+        return torch.stack([self.lower, self.upper])
 
     def to_box(self, u: Tensor) -> Tensor:
         return self.lower + (self.upper - self.lower) * u

@@ -1,0 +1,62 @@
+"""The ``wingbo`` command: ``wingbo evaluate``, ``wingbo bench``, ``wingbo optimize``, ``wingbo runs``, ...
+
+Each subcommand lives in its own module exposing ``register(subparsers)``; this file only
+dispatches.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+__all__ = ["main", "build_parser"]
+
+# subcommand modules, in --help order; a module that is missing is skipped
+_COMMAND_MODULES = (
+    "wingbo.cli_evaluate",
+    "wingbo.cli_optimize",
+    "wingbo.cli_experiments",
+    "wingbo.cli_bench",
+)
+
+
+class CommandError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wingbo",
+        description="Design hovering flapping wings: evaluate the UBET model, optimise, reproduce the paper.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "command", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except CommandError as exc:
+        print(f"wingbo {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"wingbo {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
