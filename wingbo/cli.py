@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from .errors import CommandError
+
 __all__ = ["main", "build_parser"]
 
 # subcommand modules, in --help order; a module that is missing is skipped
@@ -19,10 +21,6 @@ _COMMAND_MODULES = (
     "wingbo.cli_experiments",
     "wingbo.cli_bench",
 )
-
-
-class CommandError(Exception):
-    """A user-facing error: printed as one line, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
