@@ -98,16 +98,23 @@ def fast_cycle_means(design: WingDesign, span: SpanGrid, grid: GaussQuarterTime,
     aoa = (0.5 * math.pi) - gamma
     kappa = ch / (8.0 * torch.clamp(design.phi_m, min=PHI_M_GUARD) * r)
     inflow = solve_inflow(aoa, c_, s, kappa, coeffs, newton_min_iter, newton_max_iter)
-    s_psi, c_psi = inflow.sin, inflow.cos
-    s2th, c2th = 2.0 * sc, 1.0 - 2.0 * cc  # sin 2 theta, cos 2 theta
-    s2p, c2p = 2.0 * s_psi * c_psi, 1.0 - 2.0 * s_psi * s_psi
-    s2a = torch.addcmul(s2th * c2p, c2th, s2p, value=-1.0)
-    c2a = torch.addcmul(c2th * c2p, s2th, s2p)
-    cl = coeffs.lift_slope * s2a
-    cd = torch.addcmul(coeffs.drag_base + coeffs.drag_slope, coeffs.drag_slope, c2a, value=-1.0)
-    inv_c2 = 1.0 / (c_psi * c_psi)
-    z_t = (cl * c_psi - cd * s_psi) * inv_c2  # dF_T,zeta / (q_0 c), q_0 = rho/2 V_T^2
-    e_t = (cl * s_psi + cd * c_psi) * inv_c2  # -sign(phi') dF_T,eta / (q_0 c)
+    # With lambda = tan psi = 2t/(1-t^2) and sec psi = (1+t^2)/(1-t^2), the root of (P13) gives
+    # kappa (C_L cos psi - C_D sin psi) = sin^2 psi exactly, hence
+    #   (C_L cos psi - C_D sin psi) sec^2 psi = lambda^2 / kappa                (vertical, P15)
+    #   (C_L sin psi + C_D cos psi) sec^2 psi = lambda^3 / kappa + C_D sec^3 psi (horizontal, P14)
+    # (the momentum balance itself); exact for values and, on the solution manifold, for gradients.
+    t = inflow.half_tan
+    t2 = t * t
+    inv_den = 1.0 / (1.0 - t2)
+    sec = (1.0 + t2) * inv_den
+    lam = 2.0 * t * inv_den
+    inv_kappa = 1.0 / kappa
+    z_t = lam * lam * inv_kappa  # dF_T,zeta / (q_0 c), q_0 = rho/2 V_T^2
+    cos2p = 2.0 / (sec * sec) - 1.0
+    sin2p = 2.0 * lam / (sec * sec)
+    cos2a = torch.addcmul((1.0 - 2.0 * cc) * cos2p, 2.0 * sc, sin2p)  # cos 2(theta - psi)
+    cd = torch.addcmul(coeffs.drag_base + coeffs.drag_slope, coeffs.drag_slope, cos2a, value=-1.0)  # P12
+    e_t = torch.addcmul(z_t * lam, cd, sec * sec * sec)  # -sign(phi') dF_T,eta / (q_0 c)
     arm = (0.82 / math.pi) * aoa + 0.05  # x_T / c (P32)
     m_t = arm * (z_t * s + e_t * c_)
     half_rho = 0.5 * rho

@@ -1,0 +1,131 @@
+"""Reading and writing design tables (CSV, Parquet, JSON) with validation that names the
+problem: one clear message with the row, column and value, never a traceback.
+
+Rows are numbered from 1 (the first data row) in messages.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import CommandError
+from .space import ParameterSpace
+
+__all__ = ["read_designs", "write_table", "TABLE_FORMATS"]
+
+TABLE_FORMATS = (".csv", ".parquet", ".json")
+
+
+def _format_of(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in TABLE_FORMATS:
+        raise CommandError(f"{path}: unsupported file type {suffix or '(none)'!r}; use one of {', '.join(TABLE_FORMATS)}")
+    return suffix
+
+
+def _read_raw(path: Path) -> pd.DataFrame:
+    fmt = _format_of(path)
+    if not path.exists():
+        raise CommandError(f"{path}: no such file")
+    if path.is_dir():
+        raise CommandError(f"{path}: is a directory, expected a {fmt} file")
+    if path.stat().st_size == 0:
+        raise CommandError(f"{path}: the file is empty")
+    try:
+        if fmt == ".csv":
+            # read everything as text first, so that bad cells can be reported exactly
+            return pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+        if fmt == ".parquet":
+            return pd.read_parquet(path)
+        return pd.read_json(path, orient="records", dtype=False)
+    except pd.errors.EmptyDataError:
+        raise CommandError(f"{path}: the file is empty (no header and no rows)") from None
+    except (ValueError, OSError, pd.errors.ParserError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CommandError(f"{path}: cannot read as {fmt[1:]}: {first}") from None
+
+
+def read_designs(path: str | os.PathLike, space: ParameterSpace) -> pd.DataFrame:
+    """Read a design table with exactly the space's columns (any order) -> float DataFrame
+    in the space's column order. Raises ``CommandError`` naming the file, row, column and
+    value for: missing or extra columns, empty table, empty cells, text in a number column,
+    NaN or inf, and physically meaningless values (``space.validate_physical``)."""
+    path = Path(path)
+    raw = _read_raw(path)
+    raw.columns = [str(c).strip() for c in raw.columns]
+    expected = list(space.columns)
+    missing = [c for c in expected if c not in raw.columns]
+    extra = [c for c in raw.columns if c not in expected]
+    if missing or extra:
+        parts = []
+        if missing:
+            parts.append(f"missing column(s) {', '.join(missing)}")
+        if extra:
+            shown = ", ".join(extra[:5]) + (f", ... ({len(extra)} in all)" if len(extra) > 5 else "")
+            parts.append(f"unexpected column(s) {shown}")
+        raise CommandError(f"{path}: {'; '.join(parts)} (expected exactly: {', '.join(expected)})")
+    if len(raw) == 0:
+        raise CommandError(f"{path}: the table has a header but no rows")
+    values = np.empty((len(raw), len(expected)), dtype=float)
+    for j, col in enumerate(expected):
+        series = raw[col]
+        for i, cell in enumerate(series.tolist()):
+            row = i + 1
+            if cell is None or (isinstance(cell, str) and cell.strip() == ""):
+                raise CommandError(f"{path}: row {row}, column {col}: empty cell (a number is required)")
+            if isinstance(cell, (bool, np.bool_)):
+                raise CommandError(f"{path}: row {row}, column {col}: {cell!r} is not a number")
+            try:
+                value = float(cell)
+            except (TypeError, ValueError):
+                raise CommandError(f"{path}: row {row}, column {col}: {str(cell)!r} is not a number") from None
+            if not math.isfinite(value):
+                raise CommandError(f"{path}: row {row}, column {col}: {value!r} is not a finite number")
+            values[i, j] = value
+    import torch
+
+    from .space import DesignError
+
+    try:
+        space.validate_physical(torch.as_tensor(values, dtype=torch.float64))
+    except DesignError as exc:
+        msg = str(exc)
+        if msg.startswith("row "):  # 0-based from the space -> 1-based data rows here
+            head, _, rest = msg.partition(":")
+            msg = f"row {int(head.split()[1]) + 1},{rest}"
+        raise CommandError(f"{path}: {msg}") from None
+    return pd.DataFrame(values, columns=expected)
+
+
+def write_table(df: pd.DataFrame, path: str | os.PathLike) -> None:
+    """Write ``df`` to CSV/Parquet/JSON by extension, atomically: a temporary file in the
+    same folder is renamed into place, so a failure never leaves a partial output."""
+    path = Path(path)
+    fmt = _format_of(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise CommandError(f"{path}: the folder {parent} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+    os.close(fd)
+    try:
+        if fmt == ".csv":
+            df.to_csv(tmp, index=False)
+        elif fmt == ".parquet":
+            df.to_parquet(tmp, index=False)
+        else:  # Python's float repr: shortest text that round-trips
+            records = [{k: (v.item() if isinstance(v, np.generic) else v) for k, v in r.items()}
+                       for r in df.to_dict(orient="records")]
+            with open(tmp, "w") as fh:
+                json.dump(records, fh, indent=1, allow_nan=True)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
