@@ -161,6 +161,9 @@ class UBETHistoryResult:
         return self.power_aero + self.power_inertial
 
 
+_SCALAR_FIELDS = ("newton_iterations", "gravity")
+
+
 class UBETEvaluator:
     """Batched UBET model of one flapping wing.
 
@@ -170,20 +173,35 @@ class UBETEvaluator:
         space: the parameter space (units and physical validation).
         validate: check every design is physically meaningful (finite, lengths > 0, angles
             in [0, 90] deg, ...) and raise ``DesignError`` naming the row, column and value.
+        chunk_size: designs evaluated per internal chunk; bounds the working memory (about
+            30 kB per design in float64 at the default resolution, more with autograd)
+            whatever the batch size. Results do not depend on it.
     """
 
     def __init__(self, resolution: Resolution | None = None, constants: PhysicalConstants | None = None,
-                 space: ParameterSpace | None = None, validate: bool = True) -> None:
+                 space: ParameterSpace | None = None, validate: bool = True, chunk_size: int = 4096) -> None:
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
         self.resolution = resolution or Resolution()
         self.constants = constants or DEFAULT_CONSTANTS
         self.space = space or TABLE1_SPACE
         self.validate = validate
+        self.chunk_size = int(chunk_size)
 
     # ------------------------------------------------------------------ public
     def evaluate(self, designs: Tensor) -> UBETResult:
         """Cycle means for designs ``... x 8`` in display units -> ``UBETResult`` of shape ``...``."""
         flat, batch_shape = self._prepare(designs)
-        result = self._evaluate_si(self.space.to_si(flat))
+        x_si = self.space.to_si(flat)
+        if x_si.shape[0] <= self.chunk_size:
+            result = self._evaluate_si(x_si)
+        else:
+            parts = [self._evaluate_si(chunk) for chunk in x_si.split(self.chunk_size)]
+            result = UBETResult(**{
+                f.name: (torch.cat([getattr(p, f.name) for p in parts]) if f.name not in _SCALAR_FIELDS
+                         else (max(getattr(p, f.name) for p in parts) if f.name == "newton_iterations"
+                               else getattr(parts[0], f.name)))
+                for f in fields(UBETResult)})
         if batch_shape == flat.shape[:1]:
             return result
         return UBETResult(**{k: (v.reshape(batch_shape) if isinstance(v, Tensor) else v)
