@@ -261,6 +261,9 @@ class UBETEvaluator:
         design = WingDesign.from_si(x_si)
         span = span_grid(design.planform, res.n_span, res.scheme)
         if res.scheme == "gauss":
+            if bool((design.theta_root < 0).any() | (design.theta_tip < 0).any()):
+                # the factored scheme relies on theta_rm(r) >= 0 (sign-definite T and R powers per quarter)
+                raise ValueError("the fast 'gauss' scheme needs pitch amplitudes >= 0; use scheme='midpoint'")
             grid = GaussQuarterTime.build(design.c_theta, res.n_time, res.n_fine)
             m = fast_cycle_means(design, span, grid, self.constants, res.newton_min_iter, res.newton_max_iter)
             lift, flap, pitch, p_net, reynolds, inflow = m.lift, m.flap, m.pitch, m.inertial_net, m.reynolds, m.inflow
