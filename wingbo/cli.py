@@ -18,7 +18,9 @@ __all__ = ["main", "build_parser"]
 _COMMAND_MODULES = (
     "wingbo.cli_evaluate",
     "wingbo.cli_optimize",
-    "wingbo.cli_experiments",
+    "wingbo.cli_reproduce",
+    "wingbo.cli_compare",
+    "wingbo.cli_dataset",
     "wingbo.cli_bench",
 )
 
