@@ -13,13 +13,12 @@ Two rules share one interface (``sin_tau``/``cos_tau`` nodes ``B x 1 x M``, ``me
   and negates cos, and the inflow is solved on quarter 1 only (theta is even about T/4).
 
 Positive parts (P48) are where a smooth rule alone fails: a component that changes sign
-inside a panel has a kink. ``GaussQuarterTime.positive_mean`` interpolates each panel's
-Gauss values to a fine uniform grid with the (fixed) Lagrange matrix, integrates the
-positive part of that piecewise-linear interpolant exactly (crossings located per segment),
-and then corrects the interpolant's own quadrature error in proportion to the positive
-share: exact (to Gauss accuracy) for components that keep one sign, such as the
-translational and rotational ones (spec §8), continuous in the design, and second order
-in the fine spacing only near the zero crossings of the added-mass and inertial powers.
+inside a panel has a kink. ``GaussQuarterTime.positive_mean_quarters`` treats each panel's
+Gauss values as its interpolating polynomial, integrates it exactly over the node segments
+where it keeps one sign, and refines only the few node segments where it changes sign
+(local cubics with the crossing located by Newton steps). The translational and rotational
+components keep one sign per quarter (spec §8), so the fast scheme takes their positive
+parts exactly from the Gauss values; only the added-mass and inertial powers cross zero.
 Hand-written because no library integrates positive parts of batched interpolants.
 """
 
