@@ -168,6 +168,14 @@ class HoverProblem(Problem):
 
     # ------------------------------------------------------------------ Problem protocol
     def _evaluate(self, u: Tensor, with_gradients: bool) -> Outcome:
+        problems = [f"DesignError: {m}" if m else "" for m in self.space.physical_problems(self.space.from_unit(u))]
+        if any(problems):  # evaluate the meaningful rows; the others fail with their reason
+            good = torch.tensor([not m for m in problems])
+            parts = self._evaluate_valid(u[good], with_gradients) if bool(good.any()) else None
+            return _merge_rows(good, parts, problems, with_gradients)
+        return self._evaluate_valid(u, with_gradients)
+
+    def _evaluate_valid(self, u: Tensor, with_gradients: bool) -> Outcome:
         n = u.shape[0]
         x_unit = u.to(device=self.device, dtype=self.dtype)
         if with_gradients:
@@ -228,3 +236,38 @@ class HoverProblem(Problem):
                 "penalty_re": self.penalty_re, "resolution": vars(self.evaluator.resolution).copy()
                 if hasattr(self.evaluator.resolution, "__dict__") else str(self.evaluator.resolution),
                 "constants": vars(self.constants).copy() if hasattr(self.constants, "__dict__") else {}}
+
+
+def _merge_rows(good: Tensor, part: Outcome | None, problems: list[str], with_gradients: bool) -> Outcome:
+    """Outcomes of a batch where only the ``good`` rows were evaluated (``part``); the other
+    rows are failures carrying their physical-validity message."""
+    n = good.shape[0]
+    nan = float("nan")
+
+    def spread(values: Tensor | None, shape_tail: tuple[int, ...], fill) -> Tensor | None:
+        if values is None:
+            return None
+        out = torch.full((n, *shape_tail), fill, dtype=values.dtype)
+        out[good] = values
+        return out
+
+    if part is None:
+        return Outcome(torch.full((n,), nan, dtype=torch.float64), torch.full((n, 2), nan, dtype=torch.float64),
+                       torch.ones(n, dtype=torch.bool), tuple(problems))
+    messages, k = [], 0
+    for i in range(n):
+        if good[i]:
+            messages.append(part.message(k))
+            k += 1
+        else:
+            messages.append(problems[i])
+    extras = {}
+    for name, v in part.extras.items():
+        fill = False if v.dtype == torch.bool else (0 if not v.is_floating_point() else nan)
+        extras[name] = spread(v, tuple(v.shape[1:]), fill)
+    failed = torch.ones(n, dtype=torch.bool)
+    failed[good] = part.failed
+    return Outcome(spread(part.objective, (), nan), spread(part.slacks, (2,), nan), failed, tuple(messages),
+                   spread(part.penalized, (), nan), extras,
+                   spread(part.objective_grad, (part.objective_grad.shape[-1],), nan) if with_gradients and part.objective_grad is not None else None,
+                   spread(part.slack_grad, tuple(part.slack_grad.shape[1:]), nan) if with_gradients and part.slack_grad is not None else None)

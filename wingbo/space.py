@@ -212,9 +212,9 @@ class ParameterSpace:
         if not x.is_floating_point():
             raise TypeError(f"designs must be a floating-point tensor, got {x.dtype}")
 
-    def validate_physical(self, x_display: Tensor) -> None:
-        """Raise ``DesignError`` naming the first row, column and value that is NaN, inf
-        or outside the physically meaningful range. ``x_display``: ``... x d``."""
+    def physical_problems(self, x_display: Tensor) -> list[str]:
+        """One message per design (``... x d`` flattened to rows): '' when the design is
+        physically meaningful, else what is wrong with its first offending variable."""
         self.check_shape(x_display)
         flat = x_display.detach().reshape(-1, self.dim).cpu().double()
         bad_nonfinite = ~torch.isfinite(flat)
@@ -224,17 +224,28 @@ class ParameterSpace:
         below = torch.where(strict, flat <= lo, flat < lo)
         above = flat > hi
         bad = bad_nonfinite | below | above
-        if bool(bad.any()):
-            row, col = (int(v) for v in torch.nonzero(bad)[0])
+        out = [""] * flat.shape[0]
+        for row in torch.nonzero(bad.any(-1)).reshape(-1).tolist():
+            col = int(torch.nonzero(bad[row])[0])
             p = self.parameters[col]
             value = float(flat[row, col])
+            unit = (" " + p.unit) if p.unit else ""
             if bad_nonfinite[row, col]:
                 why = "is not a finite number"
             elif below[row, col]:
-                why = f"must be {'>' if strict[col] else '>='} {p.phys_min:g}{(' ' + p.unit) if p.unit else ''}"
+                why = f"must be {'>' if strict[col] else '>='} {p.phys_min:g}{unit}"
             else:
-                why = f"must be <= {p.phys_max:g}{(' ' + p.unit) if p.unit else ''}"
-            raise DesignError(f"row {row}: {p.column} = {value!r} {why} ({p.description})")
+                why = f"must be <= {p.phys_max:g}{unit}"
+            out[row] = f"{p.column} = {value!r} {why} ({p.description})"
+        return out
+
+    def validate_physical(self, x_display: Tensor) -> None:
+        """Raise ``DesignError`` naming the first row (0-based, rows of the flattened batch),
+        column and value that is NaN, inf or outside the physically meaningful range.
+        ``x_display``: ``... x d``."""
+        for row, problem in enumerate(self.physical_problems(x_display)):
+            if problem:
+                raise DesignError(f"row {row}: {problem}")
 
     # ---------------------------------------------------------------- tables
     def as_table(self) -> str:

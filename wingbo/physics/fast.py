@@ -15,8 +15,8 @@ fraction of the tensor passes, using two exact facts:
 
 Notation below (first half-stroke, phi' <= 0): s = sin gamma, c_ = cos gamma, so
 sin theta_r = c_, cos theta_r = -s, AoA theta = pi/2 - gamma (theta_rm >= 0 for physically
-meaningful designs). Equation tags refer to the spec; ``tests/test_fast_scheme.py`` checks
-this module against the reference path on the same quadrature to 1e-12.
+meaningful designs). Equation tags refer to the spec; ``tests/test_symmetry.py`` checks
+this module against the reference path on the same quadrature.
 
 Shapes: per design ``B x 1 x 1``; span ``B x N x 1``; quarter-1 time ``B x 1 x P``;
 fields ``B x N x P``; histories ``B x P``.

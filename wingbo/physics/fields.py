@@ -90,19 +90,21 @@ def wing_histories(design: WingDesign, span: SpanGrid, sin_tau: Tensor, cos_tau:
 
     flap = flapping(design.phi_m, omega, sin_tau, cos_tau)
     shape = pitch_shape(design.c_theta, omega, sin_tau, cos_tau)
-    theta_rm = pitch_amplitude(design.theta_root, design.theta_tip, span.u)  # B x N x 1
-    gamma = theta_rm * shape.value  # theta_r - pi/2, B x N x M
-    sin_g, cos_g = torch.sin(gamma), torch.cos(gamma)
-    # theta_r = pi/2 + gamma (P4, A1); AoA theta = pi/2 - |gamma| in both half-strokes (spec §3)
+    theta_rm = pitch_amplitude(design.theta_root, design.theta_tip, span.u)  # B x N x 1, >= 0
+    # theta_r = pi/2 + gamma, gamma = theta_rm G (P4, A1); AoA theta = pi/2 - theta_rm |G| in both
+    # half-strokes (spec §3). |G| (not |gamma|) keeps d theta / d theta_rm = -|G| also at theta_rm = 0.
+    gamma_abs = theta_rm * shape.value.abs()
+    sin_abs, cos_g = torch.sin(gamma_abs), torch.cos(gamma_abs)
+    sin_g = torch.sign(shape.value) * sin_abs
     state = ElementState(
         radius=span.radius, chord=span.chord, rate=flap.rate, accel=flap.accel,
         sin_r=cos_g, cos_r=-sin_g,
         pitch_rate=theta_rm * shape.rate, pitch_accel=theta_rm * shape.accel,
-        aoa=(0.5 * math.pi) - gamma.abs(), sin_aoa=cos_g, cos_aoa=sin_g.abs(),
+        aoa=(0.5 * math.pi) - gamma_abs, sin_aoa=cos_g, cos_aoa=sin_abs,
     )
     kappa = span.chord / (8.0 * torch.clamp(design.phi_m, min=PHI_M_GUARD) * span.radius)  # P13
     if mirrored:
-        half = gamma.shape[-1] // 2
+        half = gamma_abs.shape[-1] // 2
         inflow = solve_inflow(state.aoa[..., :half], state.sin_aoa[..., :half], state.cos_aoa[..., :half],
                               kappa, coeffs, newton_min_iter, newton_max_iter)
         inflow = InflowSolution(torch.cat([inflow.half_tan, inflow.half_tan], -1), inflow.iterations,

@@ -34,15 +34,27 @@ from torch import Tensor
 
 from .geometry import _gauss_legendre_np
 
-__all__ = ["MidpointTime", "GaussQuarterTime", "UniformTime", "positive_area_linear", "crossing_area_cubic"]
+__all__ = ["MidpointTime", "GaussQuarterTime", "UniformTime", "crossing_area_cubic"]
 
 HALF_PI = 0.5 * math.pi
+
+
+@lru_cache(maxsize=32)
+def _barycentric_weights_np(n_nodes: int) -> np.ndarray:
+    """Barycentric weights 1 / prod_{k != j} (x_j - x_k) of the Gauss nodes, scaled by a
+    constant (irrelevant in the barycentric formula) to avoid overflow for large n."""
+    x, _ = _gauss_legendre_np(n_nodes)
+    diff = x[:, None] - x[None, :]
+    np.fill_diagonal(diff, 1.0)
+    log_abs = np.log(np.abs(diff)).sum(axis=1)
+    sign = np.prod(np.sign(diff), axis=1)
+    return sign * np.exp(-(log_abs - log_abs.mean()))
 
 
 def _barycentric_np(n_nodes: int, points: np.ndarray) -> np.ndarray:
     """``len(points) x n_nodes``: values at ``points`` of the Lagrange basis on the Gauss nodes."""
     x, _ = _gauss_legendre_np(n_nodes)
-    bw = np.array([1.0 / np.prod([x[j] - x[k] for k in range(n_nodes) if k != j]) for j in range(n_nodes)])
+    bw = _barycentric_weights_np(n_nodes)
     diff = points[:, None] - x[None, :]
     exact = np.isclose(diff, 0.0, atol=1e-15)
     diff[exact] = 1.0
@@ -80,18 +92,6 @@ def _panel_rules_np(n_nodes: int, n_sub: int) -> tuple[np.ndarray, ...]:
         sub[k] = _barycentric_np(n_nodes, a + h * np.arange(-1, n_sub + 2))
         sub_h[k] = h
     return ends, seg_int, sub, sub_h
-
-
-def positive_area_linear(y0: Tensor, y1: Tensor) -> Tensor:
-    """Integral over a unit segment of max(linear interpolant, 0), ends y0, y1 (exact).
-
-    Same sign: the trapezoid of the positive parts. Opposite signs: the triangle up to the
-    crossing, (y0+^2 + y1+^2) / (2 |y1 - y0|). Finite gradients everywhere.
-    """
-    p0, p1 = torch.clamp(y0, min=0.0), torch.clamp(y1, min=0.0)
-    cross = (y0 * y1) < 0.0
-    denom = torch.where(cross, (y1 - y0).abs(), torch.ones_like(y0))
-    return torch.where(cross, (p0 * p0 + p1 * p1) / (2.0 * denom), 0.5 * (p0 + p1))
 
 
 def crossing_area_cubic(ym: Tensor, y0: Tensor, y1: Tensor, y2: Tensor, newton_steps: int = 2) -> Tensor:
@@ -232,11 +232,15 @@ class GaussQuarterTime:
         n, m = self.n_per_panel, self.n_fine
         batch, n_comp = x.shape[0], x.shape[1]
         panels = x.reshape(-1, n)  # (B C 2 2) x n: component, quarter, panel
-        ends_np, seg_np, sub_np, h_np = _panel_rules_np(n, m)
+        _, seg_np, sub_np, h_np = _panel_rules_np(n, m)
         to = dict(dtype=x.dtype, device=x.device)
-        ends = panels @ torch.as_tensor(ends_np, **to).T  # .. x 2
         seg = panels @ torch.as_tensor(seg_np, **to).T  # .. x (n+1)
-        v = torch.cat([ends[:, :1], panels, ends[:, 1:]], dim=-1)  # values at the segment edges
+        # Signs are read at the Gauss nodes only: each end segment takes the sign of its
+        # node. Histories that vanish at a panel end (every power does at reversal or at
+        # mid-stroke) would otherwise show spurious end crossings from the interpolant's
+        # rounding-level excursion; a real crossing inside an end segment (length ~ 1/n^2)
+        # is below the rule's error.
+        v = torch.cat([panels[:, :1], panels, panels[:, -1:]], dim=-1)
         v0, v1 = v[:, :-1], v[:, 1:]
         cross = (v0 * v1) < 0.0
         pos = (seg * (~cross & ((v0 + v1) > 0.0))).sum(-1)
