@@ -1,0 +1,104 @@
+"""``wingbo reproduce``: the paper's Table 2 values and Figures 8-11, as a report and figures."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .errors import CommandError
+
+__all__ = ["register", "DEFAULT_OUT"]
+
+DEFAULT_OUT = "results/reproduction"
+
+_EPILOG = """
+writes into --out (created):
+  report.md             paper values next to ours, the best design, the sensitivity table, figures
+  figure8..figure11     .png and .svg (--formats): Figures 8 (b)-(f), 9, 10, 11 of the paper
+  values.json           every number of the report; values.csv the main table;
+  sensitivity.csv, sensitivity_sweeps.csv
+
+examples:
+  wingbo reproduce                           # full resolution into results/reproduction/
+  wingbo reproduce --quick --out /tmp/repro  # coarse smoke run (seconds)
+  wingbo reproduce --best-design data/reference_optimum.json
+
+The best design is read from data/reference_optimum.json when it exists, else a short
+built-in multi-start SLSQP search runs (about a minute).
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("reproduce", help="reproduce the paper's Table 2 and Figures 8-11 (report + figures)",
+                       description="Reproduce the paper's reported values and Figures 8-11 with the wingbo "
+                                   "UBET model: a Markdown report, PNG/SVG figures and machine-readable values.",
+                       epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", "-o", metavar="DIR", default=DEFAULT_OUT,
+                   help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--quick", action="store_true",
+                   help="coarse settings (fast scheme, 5 sweep points, 7 x 7 maps, short search): a smoke run")
+    p.add_argument("--n-span", type=int, default=None, metavar="N",
+                   help="span nodes of the Gauss scheme (default 12; quick 6)")
+    p.add_argument("--n-time", type=int, default=None, metavar="M",
+                   help="time nodes per quarter period of the Gauss scheme, even (default 40; quick 20)")
+    p.add_argument("--sensitivity-points", type=int, default=None, metavar="K",
+                   help="points per variable over 0.8x..1.2x (default 41; quick 5)")
+    p.add_argument("--contour-points", type=int, default=None, metavar="K",
+                   help="points per axis of the pitch-amplitude maps over [0, 90] deg (default 46; quick 7)")
+    p.add_argument("--best-design", metavar="FILE", default=None,
+                   help="JSON file with the best design (display units); default data/reference_optimum.json "
+                        "if present, else a built-in search")
+    p.add_argument("--formats", default="png,svg", metavar="LIST",
+                   help="figure formats, comma-separated: png, svg, pdf (default png,svg)")
+    p.set_defaults(func=_run)
+
+
+def _resolution(args: argparse.Namespace):
+    from .physics import Resolution
+    from .reproduce import QUICK_RESOLUTION, REPORT_RESOLUTION
+
+    if args.n_span is None and args.n_time is None:
+        return None
+    base = QUICK_RESOLUTION if args.quick else REPORT_RESOLUTION
+    try:
+        return Resolution(n_span=args.n_span or base.n_span, n_time=args.n_time or base.n_time, n_fine=base.n_fine)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    formats = tuple(f.strip().lower() for f in args.formats.split(",") if f.strip())
+    bad = [f for f in formats if f not in ("png", "svg", "pdf")]
+    if bad or not formats:
+        raise CommandError(f"--formats: unknown format(s) {bad or args.formats!r}; use png, svg and/or pdf")
+    for name in ("sensitivity_points", "contour_points"):
+        v = getattr(args, name)
+        if v is not None and v < 2:
+            raise CommandError(f"--{name.replace('_', '-')} must be >= 2, got {v}")
+    if args.best_design is not None and not Path(args.best_design).is_file():
+        raise CommandError(f"--best-design: no such file: {args.best_design}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {out} exists and is not a folder")
+    resolution = _resolution(args)
+    say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    t0 = time.perf_counter()
+    try:
+        result = reproduce(out, resolution=resolution, sensitivity_points=args.sensitivity_points,
+                           contour_points=args.contour_points, best_design=args.best_design, quick=args.quick,
+                           formats=formats, progress=say)
+    except FileNotFoundError as exc:
+        raise CommandError(str(exc)) from None
+    except PermissionError as exc:
+        raise CommandError(f"cannot write to {out}: {exc.strerror}") from None
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    seconds = time.perf_counter() - t0
+    print(f"wrote {len(result.files)} files to {out}/ in {seconds:.1f} s:")
+    for name in sorted(result.files):
+        print(f"  {result.files[name]}")
+    return 0
