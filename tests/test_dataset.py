@@ -143,6 +143,14 @@ def test_determinism_by_seed(tmp_path, sampler):
     assert (a[list(COLUMNS)].to_numpy() != c[list(COLUMNS)].to_numpy()).all(axis=1).mean() > 0.9
 
 
+def test_values_do_not_depend_on_torch_threads(tmp_path):
+    config = DatasetConfig(n=96, chunk_size=64, batch_size=32, seed=9)
+    make_dataset(config, tmp_path / "t1", progress=False, threads=1)
+    make_dataset(config, tmp_path / "t2", progress=False, threads=2)
+    assert read_dataset(tmp_path / "t1", as_arrow=True).equals(read_dataset(tmp_path / "t2", as_arrow=True))
+    assert [r["threads"] for r in read_card(tmp_path / "t2")["runs"]] == [2]
+
+
 def test_sub_box(tmp_path):
     config = DatasetConfig(n=64, chunk_size=64, bounds=(("f_hz", 5, 10), ("theta_tip", 20, 40)))
     make_dataset(config, tmp_path / "d", progress=False)
