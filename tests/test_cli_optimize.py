@@ -117,3 +117,15 @@ def test_default_run_dir_under_runs_root(tmp_path, capsys):
     made = list((tmp_path / "runs").iterdir())
     assert len(made) == 1 and made[0].name.startswith("random-s0-")
     assert len(read_run(made[0])) == 2
+
+
+@pytest.mark.parametrize("method, key", [("bo", "n_init"), ("cand", "n_initial")])
+def test_n_init_maps_to_the_methods_keyword(method, key):
+    from wingbo.cli_optimize import _n_init_name
+    from wingbo.optim.registry import MethodUnavailableError, optimizer_class
+
+    try:
+        optimizer_class(method)
+    except MethodUnavailableError as exc:
+        pytest.skip(str(exc))
+    assert _n_init_name(method) == key

@@ -254,6 +254,23 @@ def test_lock_refuses_a_second_writer(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------- gradients, evaluators
+class GradProblem(FunctionProblem):
+    """A FunctionProblem that also returns exact gradients w.r.t. the unit cube when asked."""
+
+    def _evaluate(self, u, with_gradients):
+        out = super()._evaluate(u, with_gradients)
+        if not with_gradients:
+            return out
+        x, span = self.to_box(u), self.upper - self.lower
+        return Outcome(out.objective, out.slacks, out.failed, out.messages,
+                       objective_grad=2 * (x - 0.3) * span, slack_grad=(-span).expand(u.shape[0], 1, -1).clone())
+
+
+def grad_problem():
+    return GradProblem(lambda x: ((x - 0.3).pow(2).sum(-1), (1 - x.sum(-1)).unsqueeze(-1)), lower=[-1, -1],
+                       upper=[1, 1], constraint_names=["c"], name="quad2")
+
+
 class GradientRandom(RandomSearch):
     name = "gradrandom"
     wants_gradients = True
@@ -263,25 +280,12 @@ class GradientRandom(RandomSearch):
 
 
 def test_gradients_are_requested_recorded_and_told(tmp_path):
-    def fn(x):
-        return x.pow(2).sum(-1), (1 - x.sum(-1)).unsqueeze(-1)
-
-    class GradProblem(FunctionProblem):
-        def _evaluate(self, u, with_gradients):
-            out = super()._evaluate(u, with_gradients)
-            if not with_gradients:
-                return out
-            x = self.to_box(u)
-            return Outcome(out.objective, out.slacks, out.failed, out.messages,
-                           objective_grad=2 * x * (self.upper - self.lower),
-                           slack_grad=(-(self.upper - self.lower)).expand(u.shape[0], 1, -1).clone())
-
-    problem = GradProblem(fn, lower=[-1, -1], upper=[1, 1], constraint_names=["c"])
+    problem = grad_problem()
     opt = GradientRandom.from_problem(problem, seed=0)
     run(problem, opt, 4, tmp_path / "g", batch_size=2, progress=False, fsync=False)
     df = read_run(tmp_path / "g")
     x = df[["x0", "x1"]].to_numpy()
-    np.testing.assert_allclose(df[["grad_objective_u0", "grad_objective_u1"]].to_numpy(), 4 * x)
+    np.testing.assert_allclose(df[["grad_objective_u0", "grad_objective_u1"]].to_numpy(), 4 * (x - 0.3))
     np.testing.assert_allclose(df[["grad_slack_c_u0", "grad_slack_c_u1"]].to_numpy(), -2.0)
     assert opt.last_told.objective_grad is not None and opt.last_told.slack_grad.shape == (2, 1, 2)
 
@@ -309,9 +313,11 @@ def test_registry_errors():
 
 
 # cheap settings for the test problem where a method accepts them, and budgets that reach
-# the model-based phase (BO: 4 initial points, then one batch of 2, interrupted half-way)
+# the model-based phase (BO: 4 initial points, then one batch of 2 -- bo-grad: a gradient
+# polish batch -- interrupted half-way)
 _CHEAP = {"bo": {"num_restarts": 2, "raw_samples": 32, "mc_samples": 32, "acq_maxiter": 20, "n_init": 4}}
-_BUDGET = {"bo": 6}
+_CHEAP["bo-grad"] = {**_CHEAP["bo"], "polish_after": 4, "polish_max_evals": 4}
+_BUDGET = {"bo": 6, "bo-grad": 6}
 
 
 def _method_or_skip(method):
@@ -331,10 +337,9 @@ def _make(method, problem, seed):
 @pytest.mark.parametrize("method", list(METHODS))
 def test_every_method_is_deterministic_and_resumes_exactly(tmp_path, method):
     _method_or_skip(method)
-    problem = FunctionProblem(lambda x: toy_fn(torch.cat([x, x[:, :1] * 0], -1)), lower=[-1, -1], upper=[1, 1],
-                              constraint_names=["disc"], name="toy2")
+    problem = grad_problem()  # gradients for the methods that want them
     budget, q = _BUDGET.get(method, 8), 2
-    cols = ["eval_index", "iteration", "batch_position", "u0", "u1", "objective", "slack_disc", "failed"]
+    cols = ["eval_index", "iteration", "batch_position", "u0", "u1", "objective", "slack_c", "failed"]
 
     def go(name, evaluator=None):
         return run(problem, _make(method, problem, 0), budget, tmp_path / name, batch_size=q, progress=False,

@@ -2,11 +2,12 @@
 
 from .constants import DEFAULT_CONSTANTS, PhysicalConstants
 from .physics import Resolution, UBETEvaluator, UBETResult, evaluate
+from .records import read_run
 from .space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE, DesignError, ParameterSpace
 
 __version__ = "0.1.0"
 
 __all__ = [
     "COLUMNS", "DEFAULT_CONSTANTS", "DesignError", "PAPER_OPTIMUM", "ParameterSpace", "PhysicalConstants",
-    "Resolution", "TABLE1_SPACE", "UBETEvaluator", "UBETResult", "evaluate", "__version__",
+    "Resolution", "TABLE1_SPACE", "read_run", "UBETEvaluator", "UBETResult", "evaluate", "__version__",
 ]

@@ -52,7 +52,7 @@ class ObservedData:
         pen = outcome.penalized if outcome.penalized is not None else torch.full((outcome.n,), float("nan"))
         self.u = torch.cat([self.u, u])
         self.objective = torch.cat([self.objective, outcome.objective.double()])
-        self.slacks = torch.cat([self.slacks, outcome.slacks.double().reshape(-1, self.m)])
+        self.slacks = torch.cat([self.slacks, outcome.slacks.double().reshape(u.shape[0], self.m)])
         self.failed = torch.cat([self.failed, outcome.failed.bool()])
         self.penalized = torch.cat([self.penalized, pen.double()])
 

@@ -1,0 +1,366 @@
+"""``wingbo optimize`` (run or resume an optimisation) and ``wingbo runs`` (summarise runs)."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+
+from .cli_common import add_model_options, problem_from_args
+from .errors import CommandError
+from .records import RecordsError, is_run_dir, read_metadata, read_run, summarize_run
+from .space import PAPER_OPTIMUM
+
+__all__ = ["register", "parse_option", "DEFAULT_METHOD", "DEFAULT_BUDGET", "DEFAULT_RUNS_ROOT"]
+
+DEFAULT_METHOD = "bo"
+DEFAULT_BUDGET = 100
+DEFAULT_SEED = 0
+DEFAULT_BATCH_SIZE = 1
+DEFAULT_RUNS_ROOT = "runs"
+
+# model options of cli_common that identify the problem (the device does not: a run may be
+# resumed on another device)
+_PROBLEM_ARGS = ("mass_g", "re_max", "space", "sigma", "scheme", "n_span", "n_time", "dtype")
+_UNSET = object()
+
+_OPTIMIZE_EPILOG = f"""
+examples:
+  wingbo optimize                                   # default BO on the paper's problem, new run under runs/
+  wingbo optimize --method sobol --budget 200 --seed 3
+  wingbo optimize --method bo --batch-size 4 --budget 60 --option num_restarts=20
+  wingbo optimize --run-dir runs/bo-s0-20250101-120000   # resume (or --budget N to extend) a run
+  wingbo runs runs/*                                # summary table of runs
+
+Re-running on an existing --run-dir continues where it stopped (no duplicated or lost
+samples; the finished run equals an uninterrupted one). Options left out are taken from
+the stored run; options that differ from it are refused, except a larger --budget, which
+extends the run. Ctrl-C stops cleanly; re-run the same command to resume.
+Default budget {DEFAULT_BUDGET}; records: <run-dir>/parts/*.parquet, read with wingbo.read_run(run_dir).
+"""
+
+
+def _one_line_errors(parser: argparse.ArgumentParser, command: str) -> None:
+    """Make argparse report bad arguments as one line (plus the exit status 2)."""
+
+    def error(message: str) -> None:  # argparse's error() must not return
+        sys.stderr.write(f"wingbo {command}: error: {message} (see wingbo {command} --help)\n")
+        sys.exit(2)
+
+    parser.error = error  # type: ignore[method-assign]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from .optim.registry import METHODS
+
+    p = sub.add_parser("optimize", help="run (or resume) an optimisation; default BO on the paper's problem",
+                       description="Optimise the hover problem with one method, recording every sample to "
+                                   "parquet in a run directory; resumable.",
+                       epilog=_OPTIMIZE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g = p.add_argument_group("run")
+    g.add_argument("--method", "-m", default=None, metavar="{" + ",".join(METHODS) + "}",
+                   help=f"optimiser (default {DEFAULT_METHOD})")
+    g.add_argument("--budget", "-n", type=int, default=None, metavar="N",
+                   help=f"total evaluations, initial design included (default {DEFAULT_BUDGET})")
+    g.add_argument("--seed", "-s", type=int, default=None, metavar="S", help=f"optimiser seed (default {DEFAULT_SEED})")
+    g.add_argument("--batch-size", "-q", type=int, default=None, metavar="Q",
+                   help=f"points per iteration (default {DEFAULT_BATCH_SIZE}); the last batch is truncated to the budget")
+    g.add_argument("--run-dir", "-d", default=None, metavar="DIR",
+                   help=f"run directory; an existing run there is resumed (default: a new folder under "
+                        f"--runs-root named <method>-s<seed>-<time>)")
+    g.add_argument("--runs-root", default=DEFAULT_RUNS_ROOT, metavar="DIR",
+                   help=f"where new run directories go (default {DEFAULT_RUNS_ROOT}/)")
+    o = p.add_argument_group("method options")
+    o.add_argument("--option", "-o", action="append", default=None, metavar="KEY=VALUE",
+                   help="an option of the method's from_problem (repeatable); VALUE is read as JSON "
+                        "(numbers, true/false, null, lists) or else as a string")
+    o.add_argument("--n-init", type=int, default=None, metavar="N",
+                   help="initial-design size, for methods that have one (--option n_init=N for bo, "
+                        "n_initial=N for cand)")
+    e = p.add_argument_group("evaluation and output")
+    e.add_argument("--chunk-size", type=int, default=1, metavar="K",
+                   help="points per evaluation call (default 1: every point is recorded as soon as it is "
+                        "evaluated); 0 = the whole batch in one vectorised call")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    e.add_argument("--quiet", action="store_true", help="print only the run directory and the best objective")
+    add_model_options(p)
+    # model options not given on the command line come from a stored run (or their defaults)
+    p.set_defaults(func=_optimize, _model_defaults={k: p.get_default(k) for k in _PROBLEM_ARGS},
+                   **{k: _UNSET for k in _PROBLEM_ARGS})
+    _one_line_errors(p, "optimize")
+
+    r = sub.add_parser("runs", help="summarise run directories (method, seed, evaluations, best design, ...)",
+                       description="Print one line per run: method, seed, evaluations, feasible fraction, best "
+                                   "feasible objective (P* for the hover problem) and its design, time per iteration.")
+    r.add_argument("dirs", nargs="+", metavar="DIR", help="run directories, or folders that contain run directories")
+    r.add_argument("--format", choices=("table", "csv", "json"), default="table", help="output format (default table)")
+    r.set_defaults(func=_runs)
+    _one_line_errors(r, "runs")
+
+
+# ---------------------------------------------------------------------------------------- options
+_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def parse_option(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> (key, value): VALUE as JSON if it parses (also True/False/None), else a string."""
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise CommandError(f"--option {text!r}: expected KEY=VALUE")
+    if not _KEY.match(key):
+        raise CommandError(f"--option {text!r}: {key!r} is not a valid option name")
+    raw = raw.strip()
+    literal = {"True": True, "False": False, "None": None}
+    if raw in literal:
+        return key, literal[raw]
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    if isinstance(value, float) and not math.isfinite(value):
+        raise CommandError(f"--option {text!r}: value must be finite")
+    return key, value
+
+
+def _n_init_name(method: str) -> str:
+    """The keyword for the initial-design size: ``n_initial`` (CAND) or ``n_init`` (BO, ...)."""
+    import inspect
+
+    from .optim.registry import MethodUnavailableError, optimizer_class
+
+    try:
+        cls = optimizer_class(method)
+    except MethodUnavailableError as exc:
+        raise CommandError(str(exc)) from None
+    params = inspect.signature(cls.__init__).parameters
+    return "n_initial" if "n_initial" in params and "n_init" not in params else "n_init"
+
+
+def _options_from_args(args: argparse.Namespace, method: str) -> dict[str, Any] | None:
+    if args.option is None and args.n_init is None:
+        return None
+    opts: dict[str, Any] = {}
+    for text in args.option or ():
+        k, v = parse_option(text)
+        if k in opts:
+            raise CommandError(f"--option {k} given twice")
+        opts[k] = v
+    if args.n_init is not None:
+        key = _n_init_name(method)
+        if key in opts and opts[key] != args.n_init:
+            raise CommandError(f"--n-init and --option {key} disagree")
+        if args.n_init < 1:
+            raise CommandError(f"--n-init must be >= 1, got {args.n_init}")
+        opts[key] = args.n_init
+    return opts
+
+
+# ---------------------------------------------------------------------------------------- optimize
+def _resolve(name: str, given: Any, stored: dict[str, Any] | None, key: str, default: Any, run_dir: Path) -> Any:
+    if stored is None or key not in stored:
+        return default if given is None else given
+    if given is None:
+        return stored[key]
+    if given != stored[key]:
+        raise CommandError(f"{run_dir} was run with {name} {stored[key]!r}, not {given!r}; "
+                           f"leave {name} out to resume it, or use another --run-dir")
+    return given
+
+
+def _new_run_dir(root: Path, method: str, seed: int) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = root / f"{method}-s{seed}-{stamp}"
+    path, k = base, 2
+    while path.exists():
+        path, k = Path(f"{base}-{k}"), k + 1
+    return path
+
+
+def _optimize(args: argparse.Namespace) -> int:
+    from .optim.registry import METHODS, MethodUnavailableError, OptionError, UnknownMethodError, make_optimizer
+    from .runner import LocalEvaluator, RunConfigError, run
+
+    for flag, value in (("--budget", args.budget), ("--batch-size", args.batch_size)):
+        if value is not None and value < 1:
+            raise CommandError(f"{flag} must be >= 1, got {value}")
+    if args.seed is not None and args.seed < 0:
+        raise CommandError(f"--seed must be >= 0, got {args.seed}")
+    if args.chunk_size < 0:
+        raise CommandError(f"--chunk-size must be >= 0, got {args.chunk_size}")
+    if args.method is not None and args.method not in METHODS:
+        raise CommandError(f"unknown --method {args.method!r}; choose one of {', '.join(METHODS)}")
+
+    stored: dict[str, Any] | None = None
+    run_dir = Path(args.run_dir) if args.run_dir else None
+    if run_dir is not None and run_dir.exists():
+        if not run_dir.is_dir():
+            raise CommandError(f"--run-dir {run_dir}: exists and is not a directory")
+        if is_run_dir(run_dir):
+            try:
+                stored = read_metadata(run_dir)
+            except RecordsError as exc:
+                raise CommandError(str(exc)) from None
+        elif any(run_dir.iterdir()):
+            raise CommandError(f"--run-dir {run_dir}: exists, is not empty and is not a wingbo run directory")
+    where = run_dir or Path(".")
+    cfg = (stored or {}).get("config") or {}
+    method = _resolve("--method", args.method, stored, "method", DEFAULT_METHOD, where)
+    options = _options_from_args(args, method)
+    seed = _resolve("--seed", args.seed, stored, "seed", DEFAULT_SEED, where)
+    batch_size = _resolve("--batch-size", args.batch_size, stored, "batch_size", DEFAULT_BATCH_SIZE, where)
+    options = _resolve("--option", options, cfg if stored else None, "options", {}, where)
+    budget = args.budget if args.budget is not None else (stored or {}).get("budget", DEFAULT_BUDGET)
+    if stored is not None and budget < int(stored.get("budget", 0)):
+        raise CommandError(f"{where} has budget {stored['budget']}; --budget may keep or extend it, not shrink it")
+    stored_problem = cfg.get("problem_args", {}) if stored else {}
+    for k in _PROBLEM_ARGS:
+        given = getattr(args, k)
+        flag = "--" + k.replace("_", "-")
+        if given is _UNSET:
+            setattr(args, k, stored_problem.get(k, args._model_defaults[k]))
+        elif k in stored_problem and stored_problem[k] != given:
+            raise CommandError(f"{where} was run with {flag} {stored_problem[k]!r}, not {given!r}; leave "
+                               f"{flag} out to resume it, or use another --run-dir")
+    problem_args = {k: getattr(args, k) for k in _PROBLEM_ARGS}
+
+    problem = problem_from_args(args)
+    try:
+        optimizer = make_optimizer(method, problem, seed=seed, **options)
+    except (UnknownMethodError, MethodUnavailableError, OptionError) as exc:
+        raise CommandError(str(exc)) from None
+    except (TypeError, ValueError, RuntimeError) as exc:  # invalid option values
+        raise CommandError(f"method {method!r}: {exc}") from None
+
+    if run_dir is None:
+        run_dir = _new_run_dir(Path(args.runs_root), method, seed)
+    if not args.quiet:
+        verb = "resuming" if stored else "starting"
+        print(f"wingbo optimize: {verb} {method} (seed {seed}, budget {budget}, batch size {batch_size}) "
+              f"in {run_dir}", file=sys.stderr)
+    evaluator = LocalEvaluator(chunk_size=args.chunk_size or None)
+    try:
+        summary = run(problem, optimizer, budget, run_dir, batch_size=batch_size,
+                      progress=not (args.no_progress or args.quiet), evaluator=evaluator, method=method,
+                      config={"options": options, "problem_args": problem_args},
+                      resume_hint=f"wingbo optimize --run-dir {run_dir}")
+    except RunConfigError as exc:
+        raise CommandError(str(exc)) from None
+    except RecordsError as exc:
+        raise CommandError(str(exc)) from None
+
+    if args.quiet:
+        print(f"{run_dir}\t{summary.best_objective:.6g}")
+    else:
+        print(format_result(problem, run_dir, summary))
+    if summary.status == "interrupted":
+        return 130
+    return 0
+
+
+def format_result(problem, run_dir: Path, summary) -> str:
+    """The best design found next to the paper's Table 2 design (both under ``problem``)."""
+    df = read_run(run_dir)
+    lines = [f"run {summary.run_id}: {summary.n_evaluations} of {summary.budget} evaluations "
+             f"({summary.status}), {summary.n_feasible} feasible, {summary.n_failed} failed; "
+             f"records in {run_dir}", ""]
+    if summary.best_eval_index is None:
+        lines.append("no feasible design found")
+        fin = df[np.isfinite(df["penalized_objective"].to_numpy(dtype=float))] if len(df) else df
+        if not len(fin):
+            return "\n".join(lines)
+        best = fin.loc[fin["penalized_objective"].idxmin()]
+        label = f"lowest F (eval {int(best['eval_index'])})"
+    else:
+        best = df[df["eval_index"] == summary.best_eval_index].iloc[0]
+        label = f"best found (eval {summary.best_eval_index})"
+    paper = torch.tensor([PAPER_OPTIMUM], dtype=torch.float64)
+    ref = problem.evaluate(problem.space.to_unit(paper))
+    ref_cols = {**problem.design_columns(problem.space.to_unit(paper)),
+                **{k: v.numpy() for k, v in ref.extras.items()}}
+    ref_cols["feasible"] = ref.feasible.numpy()
+    rows = list(problem.space.columns) + ["p_star_w_per_g", "penalized_objective", "lift_total_g", "power_w",
+                                          "reynolds", "slack_lift", "slack_re", "feasible"]
+    width = max(len(label), 13)
+    lines.append(f"{'':<22}{label:>{width}}  {'paper Table 2':>{width}}")
+    for k in rows:
+        a = best[k] if k in best.index else float("nan")
+        b = ref_cols[k][0] if k in ref_cols else float("nan")
+        lines.append(f"{k:<22}{_fmt(a):>{width}}  {_fmt(b):>{width}}")
+    return "\n".join(lines)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if v is None or v is pd.NA:
+        return "-"
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    return "-" if math.isnan(x) else f"{x:.6g}"
+
+
+# ---------------------------------------------------------------------------------------- runs
+def _find_runs(dirs: list[str]) -> list[Path]:
+    found: list[Path] = []
+    for d in dirs:
+        p = Path(d)
+        if not p.exists():
+            raise CommandError(f"{p}: no such directory")
+        if is_run_dir(p):
+            found.append(p)
+            continue
+        children = sorted(c for c in p.iterdir() if c.is_dir() and is_run_dir(c)) if p.is_dir() else []
+        if not children:
+            raise CommandError(f"{p}: not a wingbo run directory and holds none")
+        found += children
+    return found
+
+
+def runs_table(dirs: list[str | Path]) -> pd.DataFrame:
+    """One row per run (see ``records.summarize_run``), design columns flattened."""
+    rows = []
+    for p in _find_runs([str(d) for d in dirs]):
+        try:
+            s = summarize_run(p)
+        except RecordsError as exc:
+            raise CommandError(str(exc)) from None
+        row = {"run": p.name, "method": s["method"], "seed": s["seed"], "evaluations": s["evaluations"],
+               "budget": s["budget"], "feasible_fraction": s["feasible_fraction"], "best": s["best_objective"],
+               "best_eval_index": s["best_eval_index"], **s["design"],
+               "seconds_per_iteration": s["seconds_per_iteration"], "status": s["status"], "run_dir": str(p),
+               "problem": s["problem"]}
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _runs(args: argparse.Namespace) -> int:
+    table = runs_table(args.dirs)
+    if args.format == "csv":
+        print(table.to_csv(index=False), end="")
+        return 0
+    if args.format == "json":
+        print(table.to_json(orient="records", indent=2))
+        return 0
+    hover = set(table["problem"].dropna()) == {"hover"}
+    show = table.drop(columns=["run_dir", "problem", "best_eval_index"]).copy()
+    show["evaluations"] = [f"{n}/{b}" for n, b in zip(table["evaluations"], table["budget"])]
+    show = show.drop(columns=["budget"])
+    show["feasible_fraction"] = [f"{100 * v:.0f}%" if math.isfinite(v) else "-" for v in table["feasible_fraction"]]
+    show = show.rename(columns={"evaluations": "evals", "feasible_fraction": "feasible",
+                                "best": "best P* [W/g]" if hover else "best objective",
+                                "seconds_per_iteration": "s/iter"})
+    with pd.option_context("display.max_columns", None, "display.width", 250):
+        print(show.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.5g}"))
+    return 0

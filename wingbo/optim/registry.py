@@ -1,0 +1,85 @@
+"""Optimisers by name: ``make_optimizer("bo", problem, seed=0, **options)``.
+
+Entries are ``"module:Class"`` strings imported lazily, so a method whose module is not
+installed (or not written yet) only fails when it is asked for, with a clear message.
+Every class provides ``from_problem(problem, seed=..., **options)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from ..problem_base import Problem
+from .base import Optimizer
+
+__all__ = ["METHODS", "make_optimizer", "optimizer_class", "available_methods", "UnknownMethodError",
+           "MethodUnavailableError", "OptionError"]
+
+METHODS: dict[str, str] = {
+    "bo": "wingbo.optim.bo:BayesianOptimizer",
+    "bo-grad": "wingbo.optim.bo:GradientBayesianOptimizer",
+    "cand": "wingbo.optim.cand:CANDOptimizer",
+    "sobol": "wingbo.optim.baselines:SobolSearch",
+    "random": "wingbo.optim.baselines:RandomSearch",
+    "reference": "wingbo.optim.reference:ReferenceOptimizer",
+}
+
+
+class UnknownMethodError(ValueError):
+    """A method name that is not registered."""
+
+
+class MethodUnavailableError(ImportError):
+    """A registered method whose module or class cannot be found."""
+
+
+class OptionError(ValueError):
+    """Options a method does not accept."""
+
+
+def optimizer_class(method: str) -> type[Optimizer]:
+    """The class registered under ``method`` (imported now)."""
+    if method not in METHODS:
+        raise UnknownMethodError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    module_name, _, cls_name = METHODS[method].partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and module_name.startswith(exc.name) and exc.name.startswith("wingbo"):
+            raise MethodUnavailableError(
+                f"method {method!r} is not available: module {module_name} does not exist in this installation"
+            ) from None
+        raise
+    try:
+        return getattr(module, cls_name)
+    except AttributeError:
+        raise MethodUnavailableError(f"method {method!r} is not available: {module_name} has no {cls_name}") from None
+
+
+def available_methods() -> dict[str, str | None]:
+    """``{method: None if importable else the reason}``."""
+    out: dict[str, str | None] = {}
+    for m in METHODS:
+        try:
+            optimizer_class(m)
+            out[m] = None
+        except MethodUnavailableError as exc:
+            out[m] = str(exc)
+    return out
+
+
+def make_optimizer(method: str, problem: Problem, seed: int = 0, **options: Any) -> Optimizer:
+    """``Class.from_problem(problem, seed=seed, **options)`` for the class registered as ``method``.
+
+    Raises UnknownMethodError, MethodUnavailableError, or OptionError (options the method
+    does not accept, or invalid option values reported by the method).
+    """
+    cls = optimizer_class(method)
+    try:
+        return cls.from_problem(problem, seed=seed, **options)
+    except TypeError as exc:
+        text = str(exc)
+        if "unexpected" in text and ("keyword" in text or "option" in text):
+            raise OptionError(f"method {method!r}: {text}") from None
+        raise

@@ -1,0 +1,645 @@
+"""The runner: the only optimisation loop (ask -> evaluate -> tell -> record), resumable.
+
+    >>> from wingbo.problem import HoverProblem
+    >>> from wingbo.optim.registry import make_optimizer
+    >>> from wingbo.runner import run
+    >>> problem = HoverProblem()
+    >>> opt = make_optimizer("sobol", problem, seed=0)
+    >>> summary = run(problem, opt, budget=16, run_dir="runs/demo", progress=False)  # doctest: +SKIP
+
+Each iteration
+
+1. asks the optimiser for ``q = min(batch_size, budget - evaluated)`` points and writes a
+   checkpoint (optimiser state after the ask + the pending points) atomically;
+2. evaluates the points through an ``Evaluator`` (default ``LocalEvaluator``: one point at a
+   time in this process) and records every point as soon as it completes (one parquet part);
+3. tells the whole batch (rebuilt from its records, see ``records.outcome_from_frame``) and
+   writes a checkpoint (optimiser state after the tell, nothing pending).
+
+Resume. Running again on an existing run directory loads the checkpoint, re-uses the
+recorded rows of a pending batch, evaluates only the missing points and continues. The
+state after the ask is on disk before any of its points is evaluated, and the state after
+the tell is on disk before the next ask, so whatever the moment a process dies, the resumed
+run makes exactly the asks and tells of an uninterrupted run: the same samples, bit for bit
+(given a deterministic problem and an optimiser whose ``state_dict`` round trip is exact).
+Without a checkpoint (deleted, or unreadable by this version of the optimiser) the runner
+replays the records into a fresh optimiser: for every recorded iteration it asks again
+(checking that the same points come back) and tells the recorded outcomes; with
+``replay_asks=False`` it only tells them (faster, but the generator state then differs from
+the uninterrupted run's).
+
+Ctrl-C (KeyboardInterrupt) stops between samples: files are written with the interrupt
+deferred, the metadata says ``interrupted`` and ``run`` returns a summary with
+``status="interrupted"``; re-running resumes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import io
+import math
+import os
+import signal
+import sys
+import threading
+import time
+import uuid
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import torch
+from torch import Tensor
+
+from .optim.base import Optimizer
+from .problem_base import Outcome, Problem
+from .records import (
+    CHECKPOINT_FILE,
+    RUN_FILE,
+    RecordSchema,
+    RecordsError,
+    RunRecorder,
+    atomic_write_bytes,
+    is_run_dir,
+    outcome_from_frame,
+    package_versions,
+    read_metadata,
+    read_run,
+    to_jsonable,
+    write_json_atomic,
+)
+
+__all__ = [
+    "run",
+    "RunSummary",
+    "RunConfigError",
+    "Evaluator",
+    "LocalEvaluator",
+    "FunctionEvaluator",
+    "Completion",
+    "new_run_id",
+    "CHECKPOINT_VERSION",
+]
+
+CHECKPOINT_VERSION = 1
+
+
+class RunConfigError(ValueError):
+    """The run directory holds a different run (method, seed, budget, problem, ...) or is not a run."""
+
+
+# ---------------------------------------------------------------------------------------- evaluators
+@dataclass(frozen=True)
+class Completion:
+    """Points of a submitted batch that finished evaluating.
+
+    index: positions (into the submitted ``n x d`` points) of the ``k`` finished points;
+    outcome: their ``k`` outcomes; seconds: wall time of the call that produced them [s].
+    """
+
+    index: tuple[int, ...]
+    outcome: Outcome
+    seconds: float
+
+
+class Evaluator:
+    """How the runner evaluates a batch: a small replaceable strategy object.
+
+    ``__call__(problem, u, with_gradients)`` returns the ``Outcome`` of ``n x d`` unit-cube
+    points; ``completions(...)`` yields ``Completion`` objects as points finish (in any
+    order), so the runner records each point as it completes. Subclasses override one or
+    both (a distributed evaluator, e.g. on Ray workers, yields completions as they arrive).
+    """
+
+    name = "evaluator"
+
+    def __call__(self, problem: Problem, u: Tensor, with_gradients: bool = False) -> Outcome:
+        return problem.evaluate(u, with_gradients=with_gradients)
+
+    def completions(self, problem: Problem, u: Tensor, with_gradients: bool = False) -> Iterator[Completion]:
+        t0 = time.perf_counter()
+        out = self(problem, u, with_gradients)
+        yield Completion(tuple(range(u.shape[0])), out, time.perf_counter() - t0)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name}
+
+
+class LocalEvaluator(Evaluator):
+    """Evaluate in this process, ``chunk_size`` points per ``problem.evaluate`` call.
+
+    chunk_size: points per call; 1 (default) records every point as soon as it is
+    evaluated, so a killed process loses at most one evaluation; ``None`` evaluates the
+    whole batch in one vectorised call (faster for batched GPU evaluation).
+    """
+
+    name = "local"
+
+    def __init__(self, chunk_size: int | None = 1) -> None:
+        if chunk_size is not None and chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1 or None, got {chunk_size}")
+        self.chunk_size = chunk_size
+
+    def completions(self, problem: Problem, u: Tensor, with_gradients: bool = False) -> Iterator[Completion]:
+        n = u.shape[0]
+        step = n if self.chunk_size is None else self.chunk_size
+        for start in range(0, n, step):
+            idx = tuple(range(start, min(start + step, n)))
+            t0 = time.perf_counter()
+            out = problem.evaluate(u[start:start + len(idx)], with_gradients=with_gradients)
+            yield Completion(idx, out, time.perf_counter() - t0)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "chunk_size": self.chunk_size}
+
+
+class FunctionEvaluator(Evaluator):
+    """Wrap a plain callable ``fn(problem, u, with_gradients) -> Outcome`` (one completion per batch)."""
+
+    name = "function"
+
+    def __init__(self, fn: Callable[[Problem, Tensor, bool], Outcome]) -> None:
+        self.fn = fn
+
+    def __call__(self, problem: Problem, u: Tensor, with_gradients: bool = False) -> Outcome:
+        return self.fn(problem, u, with_gradients)
+
+    def describe(self) -> dict[str, Any]:
+        return {"name": self.name, "fn": getattr(self.fn, "__qualname__", repr(self.fn))}
+
+
+def _as_evaluator(evaluator: Evaluator | Callable | None) -> Evaluator:
+    if evaluator is None:
+        return LocalEvaluator()
+    if isinstance(evaluator, Evaluator):
+        return evaluator
+    if callable(evaluator):
+        return FunctionEvaluator(evaluator)
+    raise TypeError(f"evaluator must be an Evaluator or a callable, got {type(evaluator).__name__}")
+
+
+# ---------------------------------------------------------------------------------------- summary
+@dataclass(frozen=True)
+class RunSummary:
+    """What a call of ``run`` did.
+
+    status: ``completed`` or ``interrupted``; n_evaluations: rows in the run now; n_new:
+    points evaluated by this call; best_*: the best feasible row (None/NaN if none):
+    best_u is the ``d`` unit-cube point, best_design its display-unit columns.
+    """
+
+    run_dir: Path
+    run_id: str
+    method: str
+    seed: int
+    budget: int
+    status: str
+    n_evaluations: int
+    n_new: int
+    n_feasible: int
+    n_failed: int
+    resumed: bool
+    elapsed_seconds: float
+    best_eval_index: int | None = None
+    best_objective: float = math.nan
+    best_u: tuple[float, ...] | None = None
+    best_design: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+
+def _summary_from_rows(df: pd.DataFrame, schema: RecordSchema, **kw: Any) -> RunSummary:
+    n = len(df)
+    best: dict[str, Any] = {}
+    if n:
+        ok = df[df["feasible"].to_numpy(dtype=bool) & np.isfinite(df["objective"].to_numpy(dtype=float))]
+        if len(ok):
+            row = ok.loc[ok["objective"].idxmin()]
+            best = {"best_eval_index": int(row["eval_index"]), "best_objective": float(row["objective"]),
+                    "best_u": tuple(float(row[f"u{j}"]) for j in range(schema.dim)),
+                    "best_design": {c: float(row[c]) for c in schema.design_names}}
+    return RunSummary(n_evaluations=n, n_feasible=int(df["feasible"].sum()) if n else 0,
+                      n_failed=int(df["failed"].sum()) if n else 0, **kw, **best)
+
+
+# ---------------------------------------------------------------------------------------- helpers
+def new_run_id(method: str, seed: int) -> str:
+    """``<method>-s<seed>-<UTC time>-<6 hex>`` (an identifier, not a sample: uses os entropy)."""
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
+    return f"{method}-s{seed}-{stamp}-{uuid.uuid4().hex[:6]}"
+
+
+def _now_iso() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+@contextlib.contextmanager
+def _deferred_interrupt() -> Iterator[None]:
+    """Defer SIGINT (Ctrl-C) until the block has finished (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[Any] = []
+    try:
+        previous = signal.signal(signal.SIGINT, lambda s, f: got.append((s, f)))
+    except (ValueError, OSError):  # pragma: no cover - not in the main interpreter thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if got and callable(previous):
+            previous(*got[0])
+        elif got and previous != signal.SIG_IGN:
+            raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _lock(run_dir: Path) -> Iterator[None]:
+    """An exclusive advisory lock on the run directory (released when the process dies)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - non-POSIX
+        yield
+        return
+    fh = open(run_dir / ".lock", "a+")
+    try:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise RunConfigError(f"{run_dir} is in use by another process") from None
+        yield
+    finally:
+        fh.close()
+
+
+def _save_checkpoint(path: Path, optimizer: Optimizer, n_told: int, iteration: int,
+                     pending: dict[str, Any] | None, fsync: bool) -> None:
+    buf = io.BytesIO()
+    torch.save({"version": CHECKPOINT_VERSION, "optimizer_name": optimizer.name, "n_told": int(n_told),
+                "iteration": int(iteration), "pending": pending, "optimizer": optimizer.state_dict()}, buf)
+    with _deferred_interrupt():
+        atomic_write_bytes(path, buf.getvalue(), fsync=fsync)
+
+
+def _load_checkpoint(path: Path) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    # our own file (a pickle, like any torch checkpoint): only resume run directories you trust
+    return torch.load(path, map_location="cpu", weights_only=False)
+
+
+def _check_resume(meta: Mapping[str, Any], expected: Mapping[str, Any], budget: int, run_dir: Path) -> None:
+    diffs = []
+    for key, value in expected.items():
+        stored = to_jsonable(meta.get(key))
+        if stored != to_jsonable(value):
+            diffs.append(f"{key}: stored {_short(stored)}, now {_short(to_jsonable(value))}")
+    if diffs:
+        raise RunConfigError(f"{run_dir} holds a different run ({'; '.join(diffs)}); use another run directory")
+    if budget < int(meta.get("budget", 0)):
+        raise RunConfigError(f"{run_dir} has budget {meta['budget']}; a resumed run may keep or extend the "
+                             f"budget, not shrink it (asked for {budget})")
+
+
+def _short(v: Any, limit: int = 120) -> str:
+    s = repr(v)
+    return s if len(s) <= limit else s[:limit] + "..."
+
+
+def _rows_for(df: pd.DataFrame, start: int, q: int) -> pd.DataFrame:
+    return df[(df["eval_index"] >= start) & (df["eval_index"] < start + q)]
+
+
+# ---------------------------------------------------------------------------------------- run
+def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.PathLike, batch_size: int = 1,
+        progress: bool = True, evaluator: Evaluator | Callable | None = None, *, method: str | None = None,
+        config: Mapping[str, Any] | None = None, run_id: str | None = None, resume: bool = True,
+        replay_asks: bool = True, compact: bool = True, fsync: bool = True,
+        callback: Callable[[pd.DataFrame], None] | None = None,
+        resume_hint: str | None = None) -> RunSummary:
+    """Optimise ``problem`` with ``optimizer`` for ``budget`` evaluations, recording every sample.
+
+    Args:
+        problem: the problem (only the runner evaluates it).
+        optimizer: a fresh optimiser (on resume its state is loaded from the checkpoint).
+        budget: total number of evaluations of the run (initial design included).
+        run_dir: the run directory; an existing run there is resumed (or extended to a
+            larger budget), an empty or missing one starts a new run.
+        batch_size: points per ask (q); the last batch is truncated to the budget.
+        progress: show a tqdm bar (evaluations and best feasible objective) on stderr.
+        evaluator: an ``Evaluator`` or a callable ``(problem, u, with_gradients) -> Outcome``;
+            default ``LocalEvaluator()`` (one point per call).
+        method: the ``method`` column and metadata (default ``optimizer.name``).
+        config: extra JSON-serialisable settings to store (e.g. the CLI's options); a resume
+            must pass the same.
+        run_id: identifier of a new run (default ``new_run_id``).
+        resume: allow continuing an existing run (False: refuse a non-empty ``run_dir``).
+        replay_asks: without a checkpoint, replay the asks too (exact; see the module docs).
+        compact: merge the parts into one when the run completes.
+        fsync: flush every write to disk (False only for tests).
+        callback: called with the DataFrame of each newly recorded chunk of rows.
+        resume_hint: how to resume, printed after Ctrl-C (default: re-run with the same
+            ``run_dir``).
+
+    Returns:
+        ``RunSummary`` (``status`` is ``interrupted`` after Ctrl-C).
+
+    Raises:
+        RunConfigError: ``run_dir`` holds another run (method, seed, batch size, problem,
+            optimiser settings or config differ, or the budget would shrink), or is in use.
+    """
+    if int(budget) != budget or budget < 1:
+        raise ValueError(f"budget must be a positive integer, got {budget!r}")
+    if int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+    if optimizer.dim != problem.dim:
+        raise ValueError(f"optimiser has dim {optimizer.dim}, problem {problem.name!r} has dim {problem.dim}")
+    budget, batch_size = int(budget), int(batch_size)
+    evaluator = _as_evaluator(evaluator)
+    method = method or optimizer.name
+    run_dir = Path(run_dir)
+    t_start = time.perf_counter()
+    with_gradients = bool(getattr(optimizer, "wants_gradients", False))
+
+    existing = run_dir.is_dir() and any(p.name != ".lock" for p in run_dir.iterdir())
+    if existing and not is_run_dir(run_dir):
+        raise RunConfigError(f"{run_dir} exists and is not a wingbo run directory (no {RUN_FILE})")
+    if existing and not resume:
+        raise RunConfigError(f"{run_dir} already holds a run (resume=False)")
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    expected = {"method": method, "seed": optimizer.seed, "batch_size": batch_size,
+                "problem": problem.describe(), "optimizer": optimizer.config(),
+                "problem_box": {"variables": list(problem.variable_names), "raw_bounds": problem.raw_bounds.tolist()},
+                "config": dict(config or {}), "with_gradients": with_gradients}
+    with _lock(run_dir):
+        if existing:
+            meta = read_metadata(run_dir)
+            _check_resume(meta, expected, budget, run_dir)
+            run_id = meta["run_id"]
+        else:
+            run_id = run_id or new_run_id(method, optimizer.seed)
+            meta = {"format": "wingbo-run", "format_version": 1, "run_id": run_id, **expected, "budget": budget,
+                    "evaluator": evaluator.describe(), "versions": package_versions(), "created": _now_iso(),
+                    "updated": _now_iso(), "status": "running", "n_evaluations": 0,
+                    "command": sys.argv if sys.argv and sys.argv[0] else None}
+            # run.json first: from now on the folder is a run (a kill before the first part is harmless)
+            write_json_atomic(run_dir / RUN_FILE, meta, fsync=fsync)
+        schema = RecordSchema.for_problem(problem, gradients=with_gradients)
+        recorder = RunRecorder(run_dir, schema, run_id=run_id, method=method, seed=optimizer.seed, fsync=fsync)
+        if existing:
+            meta = recorder.update_metadata(budget=max(budget, int(meta.get("budget", 0))), status="running",
+                                            error=None)
+        return _Loop(problem, optimizer, budget, batch_size, evaluator, recorder, run_dir, method, progress,
+                     replay_asks, compact, fsync, callback, with_gradients, existing, t_start,
+                     resume_hint).go()
+
+
+class _Loop:
+    """The state of one ``run`` call (kept out of ``run`` for readability)."""
+
+    def __init__(self, problem: Problem, optimizer: Optimizer, budget: int, batch_size: int, evaluator: Evaluator,
+                 recorder: RunRecorder, run_dir: Path, method: str, progress: bool, replay_asks: bool,
+                 compact: bool, fsync: bool, callback: Callable | None, with_gradients: bool, resumed: bool,
+                 t_start: float, resume_hint: str | None = None) -> None:
+        self.problem, self.opt, self.budget, self.q = problem, optimizer, budget, batch_size
+        self.evaluator, self.rec, self.run_dir, self.method = evaluator, recorder, run_dir, method
+        self.progress, self.replay_asks, self.compact, self.fsync = progress, replay_asks, compact, fsync
+        self.callback, self.with_gradients, self.resumed, self.t_start = callback, with_gradients, resumed, t_start
+        self.ckpt_path = run_dir / CHECKPOINT_FILE
+        self.resume_hint = resume_hint or f"call run() again with run_dir={str(run_dir)!r}"
+        self.n_told = 0
+        self.iteration = 0
+        self.pending: dict[str, Any] | None = None
+        # the pending batch's recorded rows: positions, arrow tables written now, frames read on resume
+        self.pending_done: set[int] = set()
+        self.pending_tables: list[pa.Table] = []
+        self.pending_frames: list[pd.DataFrame] = []
+        self.n_new = 0
+        self.best = math.inf
+        self.bar = None
+
+    # ------------------------------------------------------------------ restore
+    def restore(self) -> pd.DataFrame:
+        """Bring the optimiser to the recorded state; returns the recorded rows."""
+        df = read_run(self.run_dir)
+        if not self.resumed:
+            return df
+        ckpt = None
+        fresh = self.opt.state_dict()
+        try:
+            ckpt = _load_checkpoint(self.ckpt_path)
+            if ckpt is not None:
+                if ckpt.get("optimizer_name") != self.opt.name:
+                    raise ValueError(f"checkpoint is for optimiser {ckpt.get('optimizer_name')!r}")
+                self.opt.load_state_dict(ckpt["optimizer"])
+        except Exception as exc:  # an old or foreign checkpoint: rebuild from the records
+            warnings.warn(f"{self.ckpt_path}: cannot restore the optimiser ({type(exc).__name__}: {exc}); "
+                          "replaying the records instead", RuntimeWarning, stacklevel=3)
+            ckpt = None
+            self.opt.load_state_dict(fresh)  # undo a partial load
+        if ckpt is None:
+            self._replay(df)
+        else:
+            self.n_told, self.iteration, self.pending = int(ckpt["n_told"]), int(ckpt["iteration"]), ckpt["pending"]
+            told = df[df["eval_index"] < self.n_told]
+            if len(told) != self.n_told:
+                raise RecordsError(f"{self.run_dir}: the checkpoint has {self.n_told} told evaluations but the "
+                                   f"records hold {len(told)} of them; the run directory is inconsistent")
+            hi = self.n_told + (self.pending["u"].shape[0] if self.pending else 0)
+            if (df["eval_index"] >= hi).any():
+                raise RecordsError(f"{self.run_dir}: records beyond the checkpoint's pending batch "
+                                   f"(eval_index >= {hi}); the run directory is inconsistent")
+        if self.pending is not None:
+            start, q = int(self.pending["start"]), self.pending["u"].shape[0]
+            logged = _rows_for(df, start, q)
+            if len(logged):
+                pos = torch.tensor([int(i) - start for i in logged["eval_index"]])
+                logged_u = torch.from_numpy(np.array(logged[[f"u{j}" for j in range(self.problem.dim)]]
+                                                     .to_numpy(np.float64), copy=True))
+                if not torch.equal(self.pending["u"][pos], logged_u):
+                    raise RecordsError(f"{self.run_dir}: the recorded points of iteration "
+                                       f"{self.pending['iteration']} differ from the checkpoint's pending points; "
+                                       "the run directory is inconsistent")
+                self.pending_frames.append(logged)
+                self.pending_done.update(int(i) - start for i in logged["eval_index"])
+        return df
+
+    def _replay(self, df: pd.DataFrame) -> None:
+        """Rebuild the optimiser from the records (no checkpoint)."""
+        if self.opt.n_asked or self.opt.n_told:
+            raise ValueError("run needs a fresh optimiser to replay a run without a checkpoint")
+        if not len(df):
+            return
+        iters = sorted(df["iteration"].unique().tolist())
+        if iters != list(range(len(iters))):
+            raise RecordsError(f"{self.run_dir}: recorded iterations {iters} are not contiguous")
+        start, mismatch = 0, False
+        for it in iters:
+            rows = df[df["iteration"] == it].sort_values("batch_position")
+            q = int(rows["batch_size"].iloc[0])
+            if not (rows["eval_index"] - rows["batch_position"] == start).all():
+                raise RecordsError(f"{self.run_dir}: iteration {it} has inconsistent eval_index values")
+            logged_u = torch.from_numpy(np.array(rows[[f"u{j}" for j in range(self.problem.dim)]]
+                                                 .to_numpy(np.float64), copy=True))
+            pos = [int(i) for i in rows["batch_position"].tolist()]
+            if self.replay_asks:
+                u = self.opt.ask(q)
+                if not mismatch and not torch.equal(u[torch.as_tensor(pos)], logged_u):
+                    mismatch = True
+                    warnings.warn(f"replaying {self.run_dir}: iteration {it} asked different points than "
+                                  "recorded; continuing with the recorded ones (the run is no longer "
+                                  "identical to an uninterrupted one)", RuntimeWarning, stacklevel=4)
+            else:
+                u = torch.full((q, self.problem.dim), float("nan"), dtype=torch.float64)
+            u = u.clone()
+            u[torch.as_tensor(pos)] = logged_u
+            info = _loads(rows["ask_info"].iloc[0])
+            pending = {"iteration": it, "start": start, "u": u, "ask_seconds": float(rows["ask_seconds"].iloc[0]),
+                       "ask_info": info}
+            if len(rows) == q:
+                self.opt.tell(u, outcome_from_frame(rows, self.rec.schema))
+                start += q
+            else:  # the last, unfinished batch
+                if not self.replay_asks:
+                    raise RecordsError(f"{self.run_dir}: cannot finish the partly recorded batch {it} without "
+                                       "a checkpoint unless replay_asks=True")
+                self.pending = pending
+            self.iteration = it + 1 if len(rows) == q else it
+        self.n_told = start
+
+    # ------------------------------------------------------------------ the loop
+    def go(self) -> RunSummary:
+        status = "interrupted"
+        try:
+            df = self.restore()
+            feas = df[df["feasible"].to_numpy(dtype=bool)] if len(df) else df
+            if len(feas):
+                self.best = float(np.nanmin(feas["objective"].to_numpy(dtype=float)))
+            self._open_bar(len(df))
+            while self.n_told < self.budget or self.pending is not None:
+                if self.pending is None:
+                    self._ask()
+                self._evaluate_pending()
+                self._tell_pending()
+            status = "completed"
+        except KeyboardInterrupt:
+            status = "interrupted"
+        except BaseException as exc:
+            with contextlib.suppress(Exception):
+                self.rec.update_metadata(status="failed", error=f"{type(exc).__name__}: {exc}")
+            raise
+        finally:
+            if self.bar is not None:
+                self.bar.close()
+        with _deferred_interrupt():
+            if status == "completed" and self.compact:
+                self.rec.compact()
+            df = read_run(self.run_dir)
+            self.rec.update_metadata(status=status, n_evaluations=len(df))
+        if status == "interrupted":
+            print(f"wingbo: interrupted; stopped cleanly after {len(df)} of {self.budget} evaluations "
+                  f"(records in {self.run_dir}); to resume: {self.resume_hint}", file=sys.stderr)
+        return _summary_from_rows(df, self.rec.schema, run_dir=self.run_dir, run_id=self.rec.run_id,
+                                  method=self.method, seed=self.opt.seed, budget=self.budget, status=status,
+                                  n_new=self.n_new, resumed=self.resumed,
+                                  elapsed_seconds=time.perf_counter() - self.t_start)
+
+    def _open_bar(self, initial: int) -> None:
+        if not self.progress:
+            return
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=self.budget, initial=min(initial, self.budget), unit="eval", desc=self.method,
+                        file=sys.stderr, dynamic_ncols=True, leave=True)
+        self._set_postfix()
+
+    def _set_postfix(self) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"best feasible {self.best:.5g}" if math.isfinite(self.best)
+                                     else "no feasible point yet")
+
+    def _ask(self) -> None:
+        q = min(self.q, self.budget - self.n_told)
+        t0 = time.perf_counter()
+        u = self.opt.ask(q)
+        ask_seconds = time.perf_counter() - t0
+        u = torch.as_tensor(u, dtype=torch.float64).reshape(q, self.problem.dim).clone()
+        self.pending = {"iteration": self.iteration, "start": self.n_told, "u": u, "ask_seconds": ask_seconds,
+                        "ask_info": to_jsonable(dict(self.opt.last_ask_info or {}))}
+        _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, self.pending, self.fsync)
+
+    def _evaluate_pending(self) -> None:
+        p = self.pending
+        assert p is not None
+        u, start, q = p["u"], int(p["start"]), p["u"].shape[0]
+        missing = [i for i in range(q) if i not in self.pending_done]
+        if not missing:
+            return
+        sub = u[torch.as_tensor(missing)]
+        for comp in self.evaluator.completions(self.problem, sub, self.with_gradients):
+            pos = [missing[i] for i in comp.index]
+            k = len(pos)
+            if k == 0:
+                continue
+            if any(i in self.pending_done for i in pos):
+                raise RecordsError(f"the evaluator returned point(s) {pos} of iteration {p['iteration']} twice")
+            with _deferred_interrupt():
+                table = self.rec.record(u[torch.as_tensor(pos)], comp.outcome, self.problem,
+                                        eval_index=[start + i for i in pos], iteration=int(p["iteration"]),
+                                        batch_position=pos, batch_size=q, ask_seconds=float(p["ask_seconds"]),
+                                        eval_seconds=comp.seconds / k, ask_info=p["ask_info"])
+            self.pending_done.update(pos)
+            self.pending_tables.append(table)
+            self.n_new += k
+            for ok, obj in zip(table.column("feasible").to_pylist(), table.column("objective").to_pylist()):
+                if ok and obj is not None and math.isfinite(obj):
+                    self.best = min(self.best, obj)
+            if self.bar is not None:
+                self.bar.update(k)
+                self._set_postfix()
+            if self.callback is not None:
+                self.callback(self.rec.schema.to_pandas(table))
+        if len(self.pending_done) != q:
+            raise RecordsError(f"the evaluator returned {len(self.pending_done)} of {q} points of iteration "
+                               f"{p['iteration']}")
+
+    def _tell_pending(self) -> None:
+        p = self.pending
+        assert p is not None
+        start, q = int(p["start"]), p["u"].shape[0]
+        schema = self.rec.schema
+        cols = schema.outcome_columns
+        frames = [f[[c for c in cols if c in f.columns]] for f in self.pending_frames]
+        if self.pending_tables:
+            table = pa.concat_tables(self.pending_tables, promote_options="default")
+            frames.append(table.select([c for c in cols if c in table.column_names]).to_pandas())
+        rows = frames[0] if len(frames) == 1 else pd.concat(frames, ignore_index=True)
+        rows = schema.conform(rows, cols).sort_values("batch_position", kind="stable")
+        if rows["batch_position"].tolist() != list(range(q)):
+            raise RecordsError(f"iteration {p['iteration']}: recorded positions {rows['batch_position'].tolist()}")
+        self.opt.tell(p["u"], outcome_from_frame(rows, schema))
+        self.n_told = start + q
+        self.iteration = int(p["iteration"]) + 1
+        self.pending = None
+        self.pending_done, self.pending_tables, self.pending_frames = set(), [], []
+        _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, None, self.fsync)
+
+
+def _loads(s: str) -> dict[str, Any]:
+    import json
+
+    try:
+        v = json.loads(s) if s else {}
+    except json.JSONDecodeError:
+        return {}
+    return v if isinstance(v, dict) else {}
