@@ -187,6 +187,35 @@ def test_unit_space_option_and_validation():
     with pytest.raises(ValueError):
         CANDOptimizer(2, n_initial=4)
     with pytest.raises(ValueError):
+        CANDOptimizer(8, n_initial=12)  # SLHD needs 2 d points
+    with pytest.raises(ValueError):
         CANDOptimizer(2, raw_bounds=torch.tensor([[0.0, 1.0], [1.0, 1.0]]), **FAST)
     with pytest.raises(ValueError):
         CANDOptimizer(2, mixture="MIX_RcM", **FAST)
+
+
+class _BowlStub:
+    """Surrogate stand-in whose prediction is lowest exactly at ``centre``."""
+
+    def __init__(self, centre):
+        self.centre = centre
+
+    def predict(self, X):
+        return (X - self.centre).pow(2).sum(-1)
+
+
+def test_candidates_at_evaluated_points_are_excluded():
+    d = 8
+    opt = CANDOptimizer(d, seed=0, n_initial=2 * d)
+    u = torch.rand(d + 3, d, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    obj = torch.arange(d + 3, dtype=torch.float64)  # point 0 is the best
+    opt.tell(u, Outcome(obj, torch.zeros(d + 3, 0, dtype=torch.float64), torch.zeros(d + 3, dtype=torch.bool)))
+    best = opt.to_space(u)[0]
+    state = opt.generator.get_state()
+    copies = int((opt.candidates(best) == best).all(-1).sum())  # unperturbed: 0.375^8 per candidate
+    assert copies > 0
+    opt.generator.set_state(state)
+    # w = 1: pure surrogate criterion, minimal at the best point itself -> must be excluded
+    x = opt._cand_step(_BowlStub(best), 1.0, torch.empty(0, d, dtype=torch.float64))
+    dist = torch.cdist(x[None], opt.to_space(opt.data.u), compute_mode="donot_use_mm_for_euclid_dist")
+    assert float(dist.min()) >= 1e-6

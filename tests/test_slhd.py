@@ -58,10 +58,13 @@ def test_full_rank_and_redraw():
 
 
 def test_impossible_rank_raises():
+    # mirrored pairs span at most floor(m/2) directions: full rank needs m >= 2d
     with pytest.raises(ValueError):
-        slhd(5, 8, _gen(0))
-    with pytest.raises(RuntimeError):  # m = 3, d = 2: every SLHD is collinear (through the centre)
-        slhd(3, 2, _gen(0), max_tries=20)
+        slhd(15, 8, _gen(0))
+    with pytest.raises(ValueError):  # m = 3, d = 2: every SLHD is collinear (through the centre)
+        slhd(3, 2, _gen(0))
+    lv = slhd_levels(15, 8, _gen(0)).double()
+    assert int(torch.linalg.matrix_rank(torch.cat([lv, torch.ones(15, 1)], 1))) <= 1 + 15 // 2
 
 
 def test_determinism_by_seed_only():
