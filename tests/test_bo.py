@@ -1,0 +1,203 @@
+"""Constrained Bayesian optimisation (BoTorch/GPyTorch) in ask/tell form."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+import torch
+
+from wingbo.optim.bo import BayesianOptimizer, BOConfig, GradientBayesianOptimizer, _botorch_constraints, bilog
+from wingbo.problem_base import FunctionProblem, KnownConstraint, Outcome, Problem
+from wingbo.sampling import sobol
+
+# cheap acquisition settings: the tests check behaviour, not performance
+FAST = dict(num_restarts=2, raw_samples=64, mc_samples=32, acq_maxiter=30, fit_maxiter=40, warm_fit_maxiter=10,
+            known_eta=None)
+
+
+class Toy(Problem):
+    """min (x0-1)^2 + (x1-1)^2 + (x2-0.5)^2  s.t.  x0 + x1 <= 1 (modelled), x2 >= 0.2 (known).
+
+    Optimum x* = (0.5, 0.5, 0.5), f* = 0.5. Autograd gradients on request.
+    """
+
+    name = "toy"
+    dim = 3
+    constraint_names = ("sum", "x2")
+
+    @staticmethod
+    def known(u: torch.Tensor) -> torch.Tensor:
+        return u[..., 2] - 0.2
+
+    @property
+    def known_constraints(self):
+        return (KnownConstraint(1, self.known),)
+
+    def _evaluate(self, u: torch.Tensor, with_gradients: bool) -> Outcome:
+        x = u.detach().clone().requires_grad_(with_gradients)
+        with torch.set_grad_enabled(with_gradients):
+            f = (x[:, 0] - 1) ** 2 + (x[:, 1] - 1) ** 2 + (x[:, 2] - 0.5) ** 2
+            s = torch.stack([1.0 - x[:, 0] - x[:, 1], self.known(x)], -1)
+        og = sg = None
+        if with_gradients:
+            og = torch.autograd.grad(f.sum(), x, retain_graph=True)[0]
+            sg = torch.stack([torch.autograd.grad(s[:, j].sum(), x, retain_graph=True)[0] for j in range(2)], 1)
+        return Outcome(f.detach(), s.detach(), torch.zeros(u.shape[0], dtype=torch.bool),
+                       objective_grad=og, slack_grad=sg)
+
+
+F_STAR = 0.5
+
+
+def _run(opt, problem, budget, q=1):
+    while opt.n_told < budget:
+        u = opt.ask(min(q, budget - opt.n_told))
+        opt.tell(u, problem.evaluate(u, with_gradients=opt.wants_gradients))
+    return opt
+
+
+def _best(obj, feasible):
+    return float(obj[feasible].min()) if feasible.any() else float("inf")
+
+
+def test_bo_beats_sobol_at_equal_budget_across_seeds():
+    p, budget = Toy(), 15
+    bo_regret, sobol_regret = [], []
+    for seed in range(3):
+        opt = _run(BayesianOptimizer.from_problem(p, seed=seed, n_init=8, refit_every=2, **FAST), p, budget)
+        bo_regret.append(opt.data.best_feasible()[1] - F_STAR)
+        out = p.evaluate(sobol(budget, p.dim, seed=seed))
+        sobol_regret.append(_best(out.objective, out.feasible) - F_STAR)
+    wins = sum(b < s for b, s in zip(bo_regret, sobol_regret))
+    assert wins == 3, (bo_regret, sobol_regret)
+    assert sorted(bo_regret)[1] < 0.5 * sorted(sobol_regret)[1]
+
+
+@pytest.mark.parametrize("trust_region", [True, False])
+def test_same_seed_same_samples(trust_region):
+    p = Toy()
+    a = _run(BayesianOptimizer.from_problem(p, seed=5, n_init=6, trust_region=trust_region, **FAST), p, 8)
+    b = _run(BayesianOptimizer.from_problem(p, seed=5, n_init=6, trust_region=trust_region, **FAST), p, 8)
+    assert torch.equal(a.data.u, b.data.u)
+    c = BayesianOptimizer.from_problem(p, seed=6, n_init=6, trust_region=trust_region, **FAST)
+    assert not torch.equal(a.data.u[:6], c.ask(6))
+
+
+def test_state_dict_round_trip_gives_identical_next_asks():
+    p = Toy()
+    a = _run(BayesianOptimizer.from_problem(p, seed=2, n_init=6, acquisition="qlognei", **FAST), p, 7)
+    assert a.state_dict()["extra"]["hypers"] is not None  # a fitted GP is part of the state
+    buf = io.BytesIO()
+    torch.save(a.state_dict(), buf)
+    buf.seek(0)
+    b = BayesianOptimizer.from_problem(p, seed=2, n_init=6, acquisition="qlognei", **FAST)
+    b.load_state_dict(torch.load(buf, weights_only=False))
+    ua, ub = a.ask(1), b.ask(1)
+    assert torch.equal(ua, ub)
+    out = p.evaluate(ua)
+    a.tell(ua, out)
+    b.tell(ub, out)
+    assert a.state_dict()["extra"]["tr"] == b.state_dict()["extra"]["tr"]
+
+
+def test_all_infeasible_start_uses_the_feasibility_phase():
+    # feasible only in the box [0.86, 0.94]^2 (0.64 % of the square)
+    def fn(x):
+        return x.sum(-1), torch.stack([0.04 - (x[:, 0] - 0.9).abs(), 0.04 - (x[:, 1] - 0.9).abs()], -1)
+
+    p = FunctionProblem(fn, [0, 0], [1, 1], constraint_names=["a", "b"])
+    opt = BayesianOptimizer.from_problem(p, seed=0, n_init=5, **FAST)
+    _run(opt, p, 5)
+    assert not opt.data.feasible.any()
+    u = opt.ask(1)
+    assert opt.last_ask_info["phase"] == "feasibility"
+    assert opt.last_ask_info["acq_value"] < 0.0  # log probability of feasibility
+
+
+def test_failed_gp_fit_falls_back_to_sobol_and_records_it(monkeypatch):
+    from linear_operator.utils.errors import NotPSDError
+
+    p = Toy()
+    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST), p, 6)
+    calls = []
+
+    def broken(self, X, Y, warm=None, optimise=True):
+        calls.append(warm is not None)
+        raise NotPSDError("forced failure")
+
+    monkeypatch.setattr(BayesianOptimizer, "_fit_model", broken)
+    u = opt.ask(1)
+    info = opt.last_ask_info
+    assert info["fallback"] == "sobol" and "NotPSDError" in info["reason"]
+    assert info["fit_attempts"] == 1 + len(opt.cfg.fit_jitters) == len(calls)
+    assert u.shape == (1, 3) and bool(((u >= 0) & (u <= 1)).all())
+    opt.tell(u, p.evaluate(u))  # the run goes on
+    monkeypatch.undo()
+    opt.ask(1)
+    assert "fallback" not in opt.last_ask_info
+
+
+def test_q_points_are_distinct():
+    p = Toy()
+    opt = _run(BayesianOptimizer.from_problem(p, seed=1, n_init=6, **FAST), p, 6)
+    u = opt.ask(3)
+    assert u.shape == (3, 3)
+    assert torch.cdist(u, u).add(torch.eye(3)).min() > 1e-6
+    assert torch.cdist(u, opt.data.u).min() > 1e-8
+    assert [i["phase"] for i in opt.last_ask_info["points"]] == ["tr"] * 3
+
+
+def test_init_design_then_mixed_ask():
+    p = Toy()
+    opt = BayesianOptimizer.from_problem(p, seed=0, n_init=5, init_design="slhd", **FAST)
+    assert torch.equal(opt.initial_design(), opt.initial_design())
+    u = opt.ask(4)
+    assert opt.last_ask_info["phase"] == "init"
+    opt.tell(u, p.evaluate(u))
+    u = opt.ask(2)  # one init point left + one BO point
+    assert [i["phase"] for i in opt.last_ask_info["points"]][0] == "init"
+
+
+def test_gradient_variant_polishes_to_the_optimum_and_resumes():
+    p = Toy()
+    opt = GradientBayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST)
+    assert opt.wants_gradients and opt.name == "bo-grad"
+    _run(opt, p, 14)
+    phases = []
+    best = opt.data.best_feasible()
+    assert best is not None and best[1] - F_STAR < 1e-6
+    # state round trip in the middle of a polish chain
+    opt2 = GradientBayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST)
+    _run(opt2, p, 8)
+    buf = io.BytesIO()
+    torch.save(opt2.state_dict(), buf)
+    buf.seek(0)
+    opt3 = GradientBayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST)
+    opt3.load_state_dict(torch.load(buf, weights_only=False))
+    for _ in range(2):
+        ua, ub = opt2.ask(1), opt3.ask(1)
+        phases.append(opt2.last_ask_info["phase"])
+        assert torch.equal(ua, ub)
+        out = p.evaluate(ua, with_gradients=True)
+        opt2.tell(ua, out)
+        opt3.tell(ub, out)
+    assert "polish" in phases
+
+
+def test_sign_convention_and_bilog():
+    cons = _botorch_constraints([1], [2.0])
+    Y = torch.tensor([[0.0, 4.0], [0.0, -4.0]])
+    assert cons[0](Y).tolist() == [-2.0, 2.0]  # slack 4 >= 0 feasible -> c <= 0
+    y = torch.tensor([-3.0, 0.0, 3.0])
+    assert torch.equal(torch.sign(bilog(y)), torch.sign(y))
+
+
+def test_config_validation_and_options():
+    with pytest.raises(ValueError):
+        BOConfig(acquisition="ei")
+    with pytest.raises(TypeError, match="unexpected"):
+        BayesianOptimizer.from_problem(Toy(), seed=0, nonsense=1)
+    opt = BayesianOptimizer.from_problem(Toy(), seed=0, use_known_constraints=False)
+    assert opt._modelled == (0, 1)
+    assert BayesianOptimizer.from_problem(Toy(), seed=0)._modelled == (0,)
