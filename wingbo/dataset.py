@@ -50,7 +50,6 @@ import platform
 import socket
 import sys
 import time
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Literal, Mapping, Sequence
@@ -60,6 +59,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
+from .atomic_files import atomic_write, atomic_write_text
 from .errors import CommandError
 from .physics import Resolution
 from .problem import OUTPUT_COLUMNS, HoverProblem
@@ -502,40 +502,6 @@ def _part_name(k: int) -> str:
     return f"part-{k:06d}.parquet"
 
 
-def _fsync_dir(path: Path) -> None:
-    if os.name != "posix":  # pragma: no cover
-        return
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """``write(tmp)`` to a hidden temporary file beside ``path``, fsync, then rename into place."""
-    tmp = path.parent / f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        write(tmp)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _fsync_dir(path.parent)
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    _atomic_write(path, lambda tmp: tmp.write_text(text))
-
-
 def write_part(config: DatasetConfig, out_dir: str | os.PathLike, k: int, table: pa.Table,
                seconds: float | None = None, device: str | None = None) -> Path:
     """Write chunk ``k``'s table atomically as ``out_dir/part-<k>.parquet``; the part's
@@ -548,7 +514,7 @@ def write_part(config: DatasetConfig, out_dir: str | os.PathLike, k: int, table:
             "seconds": seconds, "wingbo": _version("wingbo"), "written": _now()}
     table = table.replace_schema_metadata({_META_KEY: json.dumps(meta).encode()})
     path = Path(out_dir) / _part_name(k)
-    _atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="snappy"))
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="snappy"))
     return path
 
 
@@ -663,8 +629,8 @@ def _readme(card: dict[str, Any]) -> str:
 
 
 def _write_card(out_dir: Path, card: dict[str, Any]) -> None:
-    _write_text_atomic(out_dir / CARD_NAME, json.dumps(card, indent=2) + "\n")
-    _write_text_atomic(out_dir / README_NAME, _readme(card))
+    atomic_write_text(out_dir / CARD_NAME, json.dumps(card, indent=2) + "\n")
+    atomic_write_text(out_dir / README_NAME, _readme(card))
 
 
 def _diff_settings(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
@@ -849,29 +815,11 @@ def _ray_chunk_task(config: DatasetConfig, k: int, out_dir: str) -> tuple[int, i
     return k, table.num_rows, socket.gethostname(), time.perf_counter() - t, time.process_time() - c
 
 
-def _import_ray():
-    try:
-        import ray
-    except ImportError:
-        raise CommandError("the Ray backend needs Ray, which is not installed; install the extra with "
-                           "pip install 'wingbo[ray]' (or use --backend local)") from None
-    return ray
-
-
 def _run_ray(config: DatasetConfig, out: Path, todo: Sequence[int], address: str | None,
              workers: int | None, finished: Callable[[int, int, float], None]) -> int:
-    ray = _import_ray()
-    started_here = False
-    if not ray.is_initialized():
-        try:
-            if address:
-                ray.init(address=address, log_to_driver=True)
-            else:
-                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=True)
-        except (ConnectionError, RuntimeError, ValueError) as exc:
-            where = f"the Ray cluster at {address}" if address else "a local Ray cluster"
-            raise CommandError(f"cannot connect to {where}: {str(exc).splitlines()[0] if str(exc) else exc}") from None
-        started_here = True
+    from .ray_backend import init_ray
+
+    ray, started_here = init_ray(address, workers)
     try:
         cpus = int(ray.cluster_resources().get("CPU", 1))
         in_flight_max = workers or max(1, cpus)

@@ -6,15 +6,17 @@ Rows are numbered from 1 (the first data row) in messages.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
-import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .atomic_files import atomic_write
 from .errors import CommandError
 from .space import ParameterSpace
 
@@ -40,16 +42,39 @@ def _read_raw(path: Path) -> pd.DataFrame:
         raise CommandError(f"{path}: the file is empty")
     try:
         if fmt == ".csv":
-            # read everything as text first, so that bad cells can be reported exactly
-            return pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+            # read everything as text first, so that bad cells can be reported exactly;
+            # index_col=False: a row with more cells than the header is an error, not an index
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", pd.errors.ParserWarning)
+                return pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True, index_col=False)
         if fmt == ".parquet":
             return pd.read_parquet(path)
         return pd.read_json(path, orient="records", dtype=False)
     except pd.errors.EmptyDataError:
         raise CommandError(f"{path}: the file is empty (no header and no rows)") from None
-    except (ValueError, OSError, pd.errors.ParserError) as exc:
+    except (pd.errors.ParserWarning, pd.errors.ParserError) as exc:
+        too_long = _too_long_row(path) if fmt == ".csv" else None
+        if too_long:
+            raise CommandError(f"{path}: {too_long}") from None
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CommandError(f"{path}: cannot read as {fmt[1:]}: {first}") from None
+    except (ValueError, OSError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CommandError(f"{path}: cannot read as {fmt[1:]}: {first}") from None
+
+
+def _too_long_row(path: Path) -> str | None:
+    """'row N: ...' for the first data row (1-based) of a CSV file with more cells than its
+    header, or None."""
+    try:
+        with open(path, newline="") as fh:
+            rows = [r for r in csv.reader(fh) if r]
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return None
+    for i, r in enumerate(rows[1:], start=1):
+        if len(r) > len(rows[0]):
+            return f"row {i}: {len(r)} cells, but the header has {len(rows[0])} columns"
+    return None
 
 
 def read_designs(path: str | os.PathLike, space: ParameterSpace) -> pd.DataFrame:
@@ -112,9 +137,10 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise CommandError(f"{path}: the folder {parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
-    os.close(fd)
-    try:
+    if path.is_dir():
+        raise CommandError(f"{path}: is a directory, expected a {fmt} file name")
+
+    def write(tmp: Path) -> None:
         if fmt == ".csv":
             df.to_csv(tmp, index=False)
         elif fmt == ".parquet":
@@ -124,8 +150,8 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike) -> None:
                        for r in df.to_dict(orient="records")]
             with open(tmp, "w") as fh:
                 json.dump(records, fh, indent=1, allow_nan=True)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+
+    try:
+        atomic_write(path, write)
+    except OSError as exc:
+        raise CommandError(f"{path}: cannot write: {exc.strerror or exc}") from None

@@ -43,7 +43,6 @@ import json
 import math
 import os
 import sys
-import uuid
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -55,6 +54,7 @@ import pyarrow.parquet as pq
 import torch
 from torch import Tensor
 
+from .atomic_files import atomic_write_bytes, fsync_dir
 from .problem_base import Outcome, Problem
 
 __all__ = [
@@ -463,36 +463,7 @@ class RecordSchema:
             other.dim, other.constraint_names, other.design_names, other.gradients)
 
 
-# ---------------------------------------------------------------------------------------- atomic files
-def _fsync_dir(path: Path) -> None:
-    if os.name != "posix":  # pragma: no cover
-        return
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes, fsync: bool = True) -> None:
-    """Write ``data`` to ``path`` atomically: a hidden temporary file in the same folder
-    (``.<name>.<pid>-<random>.tmp``, permissions from the umask), flushed, then ``os.replace``."""
-    path = Path(path)
-    tmp = path.parent / f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp"
-    try:
-        with open(tmp, "xb") as fh:
-            fh.write(data)
-            fh.flush()
-            if fsync:
-                os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        _silent_unlink(tmp)
-        raise
-    if fsync:
-        _fsync_dir(path.parent)
-
-
+# ---------------------------------------------------------------------------------------- files
 def _silent_unlink(path: str | os.PathLike) -> None:
     try:
         os.unlink(path)
@@ -819,7 +790,7 @@ class RunRecorder:
             if p != path:
                 _silent_unlink(p)
         if self.fsync:
-            _fsync_dir(self.parts_dir)
+            fsync_dir(self.parts_dir)
         return path
 
 
