@@ -58,10 +58,9 @@ def resolve_dtype(name: str) -> torch.dtype:
 
 
 def resolution_from_args(args: argparse.Namespace) -> Resolution:
-    if args.scheme == "midpoint":
-        n_span, n_time = args.n_span or 100, args.n_time or 600
-    else:
-        n_span, n_time = args.n_span or Resolution().n_span, args.n_time or Resolution().n_time
+    default = Resolution.reference() if args.scheme == "midpoint" else Resolution()
+    n_span = default.n_span if args.n_span is None else args.n_span
+    n_time = default.n_time if args.n_time is None else args.n_time
     try:
         return Resolution(n_span=n_span, n_time=n_time, scheme=args.scheme)
     except ValueError as exc:

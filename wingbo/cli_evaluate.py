@@ -110,7 +110,10 @@ def _run(args: argparse.Namespace) -> int:
             warnings.simplefilter("ignore")
             table = evaluate_table(problem, designs)
     except DesignError as exc:
-        raise CommandError(str(exc)) from None
+        msg = str(exc)
+        if args.design and msg.startswith("row "):  # one design: no (0-based) row number
+            msg = "--design: " + msg.partition(": ")[2]
+        raise CommandError(msg) from None
     _warn_out_of_bounds(problem, table)
     nonconv = int((~table["converged"]).sum())
     if nonconv:
