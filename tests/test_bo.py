@@ -111,6 +111,7 @@ def test_all_infeasible_start_uses_the_feasibility_phase():
     _run(opt, p, 5)
     assert not opt.data.feasible.any()
     u = opt.ask(1)
+    assert u.shape == (1, 2) and bool(((u >= 0) & (u <= 1)).all())
     assert opt.last_ask_info["phase"] == "feasibility"
     assert opt.last_ask_info["acq_value"] < 0.0  # log probability of feasibility
 

@@ -75,8 +75,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--batch-size", "-q", type=int, default=None, metavar="Q",
                    help=f"points per iteration (default {DEFAULT_BATCH_SIZE}); the last batch is truncated to the budget")
     g.add_argument("--run-dir", "-d", default=None, metavar="DIR",
-                   help=f"run directory; an existing run there is resumed (default: a new folder under "
-                        f"--runs-root named <method>-s<seed>-<time>)")
+                   help="run directory; an existing run there is resumed (default: a new folder under "
+                        "--runs-root named <method>-s<seed>-<time>)")
     g.add_argument("--runs-root", default=DEFAULT_RUNS_ROOT, metavar="DIR",
                    help=f"where new run directories go (default {DEFAULT_RUNS_ROOT}/)")
     o = p.add_argument_group("method options")

@@ -65,6 +65,7 @@ evaluations) only from a best feasible point that no chain has visited.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 import warnings
@@ -457,7 +458,7 @@ class BayesianOptimizer(Optimizer):
         for attempt, jitter in enumerate((None,) + self.cfg.fit_jitters):
             try:
                 ctx = (gpytorch.settings.cholesky_jitter(float_value=jitter, double_value=jitter)
-                       if jitter is not None else _nullcontext())
+                       if jitter is not None else contextlib.nullcontext())
                 with ctx, manual_seed(seed), warnings.catch_warnings(record=True):
                     warnings.simplefilter("ignore")
                     pts, infos = self._propose(k, pending, seed, warm=attempt == 0)
@@ -794,11 +795,3 @@ class GradientBayesianOptimizer(BayesianOptimizer):
 
 #: defaults of the gradient-aware variant (on top of BOConfig's)
 _GRAD_DEFAULTS: dict[str, Any] = {"polish": True}
-
-
-class _nullcontext:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False

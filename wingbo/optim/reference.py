@@ -29,12 +29,11 @@ objective). The objective is divided by ``|f(x0)|`` so that ``ftol`` is relative
 
 from __future__ import annotations
 
-import datetime as _dt
 import math
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 import numpy as np
 import torch

@@ -92,7 +92,6 @@ def _coefficients(kappa_lift: Tensor, kappa_drag0: Tensor, kappa_drag1: Tensor, 
 def _poly(t: Tensor, p: tuple[Tensor, ...]) -> tuple[Tensor, Tensor]:
     """P(t) and P'(t) by Horner's scheme (coefficients p0..p6 = X, p1, p2, p3, p4, p1, -X)."""
     x, p1, p2, p3, p4 = p
-    coeffs = (p1, p4, p3, p2, p1, x)  # p5 .. p0
     val = torch.addcmul(p1, x, t, value=-1.0)  # p6 t + p5
     der = -x
     for a in (p4, p3, p2, p1, x):  # p4 .. p0

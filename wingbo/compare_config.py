@@ -1,0 +1,259 @@
+"""Configuration of an optimiser comparison: methods, seeds, budget, problem (TOML).
+
+See ``wingbo.compare`` for running one and ``docs/compare.md`` for the file format.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import CommandError
+
+__all__ = ["MethodSpec", "ProblemSpec", "CompareConfig", "config_from_dict", "load_config",
+           "check_methods", "run_dir_for"]
+
+_LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+_PROBLEM_ARGS = ("mass_g", "re_max", "space", "sigma", "scheme", "n_span", "n_time", "dtype")
+
+
+# ============================================================================ config
+@dataclass(frozen=True)
+class MethodSpec:
+    """One compared method.
+
+    label: the name in tables, figures and run directories (``<label>-seed<k>``; letters,
+    digits, ``_.+-``); method: the registered optimiser (``wingbo.optim.registry.METHODS``;
+    default: the label); options: keywords of its ``from_problem`` (JSON values).
+    """
+
+    label: str
+    method: str = ""
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.label, str) or not _LABEL.match(self.label):
+            raise ValueError(f"method label {self.label!r}: use letters, digits and _.+- (it names run directories)")
+        if not self.method:
+            object.__setattr__(self, "method", self.label)
+        if not isinstance(self.options, Mapping):
+            raise ValueError(f"method {self.label!r}: options must be a table, got {type(self.options).__name__}")
+        try:
+            opts = json.loads(json.dumps(dict(self.options)))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"method {self.label!r}: options must be JSON values ({exc})") from None
+        object.__setattr__(self, "options", opts)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"label": self.label, "method": self.method, "options": dict(self.options)}
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """The hover problem of every run (the options of ``wingbo optimize``).
+
+    mass_g: body mass [g]; re_max: Reynolds-number limit; space: ``table1`` or
+    ``scaling-law`` (with half-width ``sigma``); scheme, n_span, n_time: the model
+    resolution (None: the scheme's defaults); dtype: ``float64`` or ``float32``.
+    """
+
+    mass_g: float = 30.0
+    re_max: float = 13000.0
+    space: str = "table1"
+    sigma: float = 0.2
+    scheme: str = "gauss"
+    n_span: int | None = None
+    n_time: int | None = None
+    dtype: str = "float64"
+
+    def __post_init__(self) -> None:
+        for name in ("mass_g", "re_max", "sigma"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"problem.{name} must be a finite number > 0, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if self.space not in ("table1", "scaling-law"):
+            raise ValueError(f"problem.space must be 'table1' or 'scaling-law', got {self.space!r}")
+        if self.scheme not in ("gauss", "midpoint"):
+            raise ValueError(f"problem.scheme must be 'gauss' or 'midpoint', got {self.scheme!r}")
+        for name in ("n_span", "n_time"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+                raise ValueError(f"problem.{name} must be a positive integer (or left out), got {v!r}")
+        if self.dtype not in ("float64", "float32"):
+            raise ValueError(f"problem.dtype must be 'float64' or 'float32', got {self.dtype!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def build(self):
+        """The ``HoverProblem`` (on the CPU), built exactly as ``wingbo optimize`` builds it."""
+        import argparse
+
+        from .cli_common import problem_from_args
+
+        return problem_from_args(argparse.Namespace(**self.to_dict(), device="cpu"))
+
+    @property
+    def is_default(self) -> bool:
+        """The paper's problem at the default resolution (the one ``data/reference_optimum.json`` is for)."""
+        d = ProblemSpec()
+        keys = [k for k in _PROBLEM_ARGS if not (k == "sigma" and self.space == "table1")]
+        return all(getattr(self, k) == getattr(d, k) for k in keys)
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """A comparison: every method of ``methods`` with every seed of ``seeds``, ``budget``
+    evaluations each (initial design included), ``batch_size`` points per ask.
+
+    reference: the best known objective for regret: ``"auto"`` (``data/reference_optimum.json``
+    when the problem is the default one), a number [W/g], a path to such a JSON file, or
+    ``"none"``. name: a label for the report.
+    """
+
+    methods: tuple[MethodSpec, ...] = (
+        MethodSpec("bo"), MethodSpec("bo-grad"), MethodSpec("cand"), MethodSpec("sobol"), MethodSpec("random"))
+    seeds: tuple[int, ...] = (0, 1, 2)
+    budget: int = 50
+    batch_size: int = 1
+    problem: ProblemSpec = field(default_factory=ProblemSpec)
+    reference: Any = "auto"
+    name: str = "default"
+
+    def __post_init__(self) -> None:
+        methods = tuple(m if isinstance(m, MethodSpec) else MethodSpec(**m) for m in self.methods)
+        if not methods:
+            raise ValueError("a comparison needs at least one method")
+        labels = [m.label for m in methods]
+        dup = sorted({x for x in labels if labels.count(x) > 1})
+        if dup:
+            raise ValueError(f"method labels must be unique; repeated: {dup} (give each variant its own label)")
+        object.__setattr__(self, "methods", methods)
+        seeds = tuple(self.seeds)
+        if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+            raise ValueError(f"seeds must be a non-empty list of integers >= 0, got {list(seeds)}")
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"seeds must be distinct, got {list(seeds)}")
+        object.__setattr__(self, "seeds", seeds)
+        for name in ("budget", "batch_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if isinstance(self.problem, Mapping):
+            object.__setattr__(self, "problem", ProblemSpec(**self.problem))
+        ref = self.reference
+        if not (ref is None or isinstance(ref, str) or (isinstance(ref, (int, float)) and not isinstance(ref, bool)
+                                                         and math.isfinite(ref))):
+            raise ValueError(f"reference must be 'auto', 'none', a number or a path, got {ref!r}")
+        if not isinstance(self.name, str) or not _LABEL.match(self.name):
+            raise ValueError(f"name {self.name!r}: use letters, digits and _.+-")
+
+    @property
+    def runs(self) -> list[tuple[MethodSpec, int]]:
+        """Every (method, seed) pair, in config order (methods outer, seeds inner)."""
+        return [(m, s) for m in self.methods for s in self.seeds]
+
+    def method(self, label: str) -> MethodSpec:
+        for m in self.methods:
+            if m.label == label:
+                return m
+        raise KeyError(f"no method labelled {label!r} in the comparison")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "budget": self.budget, "batch_size": self.batch_size, "seeds": list(self.seeds),
+                "reference": self.reference, "problem": self.problem.to_dict(),
+                "methods": [m.to_dict() for m in self.methods]}
+
+
+_TOP_KEYS = {"name", "budget", "batch_size", "seeds", "n_seeds", "reference", "problem", "methods"}
+
+
+def config_from_dict(doc: Mapping[str, Any], source: str = "config") -> CompareConfig:
+    """A ``CompareConfig`` from the TOML/JSON structure (see ``docs/compare.md``).
+
+    ``methods`` is a list of tables ``{name|label, method?, options?}`` or of strings;
+    ``seeds`` a list, or ``n_seeds = N`` for ``0 .. N-1``. Unknown keys are refused.
+    """
+    unknown = sorted(set(doc) - _TOP_KEYS)
+    if unknown:
+        raise CommandError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(_TOP_KEYS)}")
+    kw: dict[str, Any] = {k: doc[k] for k in ("name", "budget", "batch_size", "reference") if k in doc}
+    if "seeds" in doc and "n_seeds" in doc:
+        raise CommandError(f"{source}: give seeds or n_seeds, not both")
+    if "n_seeds" in doc:
+        n = doc["n_seeds"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise CommandError(f"{source}: n_seeds must be a positive integer, got {n!r}")
+        kw["seeds"] = tuple(range(n))
+    elif "seeds" in doc:
+        if not isinstance(doc["seeds"], list):
+            raise CommandError(f"{source}: seeds must be a list of integers, got {doc['seeds']!r}")
+        kw["seeds"] = tuple(doc["seeds"])
+    try:
+        if "problem" in doc:
+            p = doc["problem"]
+            if not isinstance(p, Mapping):
+                raise CommandError(f"{source}: [problem] must be a table")
+            bad = sorted(set(p) - set(_PROBLEM_ARGS))
+            if bad:
+                raise CommandError(f"{source}: unknown problem key(s) {bad}; allowed: {list(_PROBLEM_ARGS)}")
+            kw["problem"] = ProblemSpec(**p)
+        if "methods" in doc:
+            methods = []
+            for i, m in enumerate(doc["methods"]):
+                if isinstance(m, str):
+                    methods.append(MethodSpec(m))
+                    continue
+                if not isinstance(m, Mapping):
+                    raise CommandError(f"{source}: methods[{i}] must be a table or a name, got {m!r}")
+                bad = sorted(set(m) - {"name", "label", "method", "options"})
+                if bad:
+                    raise CommandError(f"{source}: methods[{i}]: unknown key(s) {bad}; allowed: name (or label), "
+                                       "method, options")
+                label = m.get("label", m.get("name"))
+                if label is None:
+                    raise CommandError(f"{source}: methods[{i}] needs a name")
+                methods.append(MethodSpec(label, m.get("method", ""), m.get("options", {})))
+            kw["methods"] = tuple(methods)
+        return CompareConfig(**kw)
+    except (ValueError, TypeError) as exc:
+        raise CommandError(f"{source}: {exc}") from None
+
+
+def load_config(path: str | os.PathLike) -> CompareConfig:
+    """Read a comparison config from a TOML file (``tomllib``)."""
+    p = Path(path)
+    try:
+        doc = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise CommandError(f"{p}: no such config file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CommandError(f"{p}: not valid TOML ({exc})") from None
+    return config_from_dict(doc, source=str(p))
+
+
+def check_methods(config: CompareConfig) -> None:
+    """Build every method once (seed 0) so that an unknown method or option fails before any run."""
+    from .optim.registry import MethodUnavailableError, OptionError, UnknownMethodError, make_optimizer
+
+    problem = config.problem.build()
+    for m in config.methods:
+        try:
+            make_optimizer(m.method, problem, seed=config.seeds[0], **m.options)
+        except (UnknownMethodError, MethodUnavailableError, OptionError) as exc:
+            raise CommandError(f"method {m.label!r}: {exc}") from None
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise CommandError(f"method {m.label!r} ({m.method}): {exc}") from None
+
+
+def run_dir_for(out_dir: str | os.PathLike, label: str, seed: int) -> Path:
+    """``OUT/runs/<label>-seed<seed>``."""
+    return Path(out_dir) / "runs" / f"{label}-seed{seed}"
+
