@@ -100,11 +100,12 @@ def _poly(t: Tensor, p: tuple[Tensor, ...]) -> tuple[Tensor, Tensor]:
     return val, der
 
 
-def _newton_step(t: Tensor, t_max: Tensor, p: tuple[Tensor, ...]) -> Tensor:
-    """One safeguarded Newton step on P, limited to [t/2, (t + tan(theta/2))/2] (spec §4.2)."""
+def _newton_step(t: Tensor, half_t_max: Tensor, p: tuple[Tensor, ...]) -> Tensor:
+    """One safeguarded Newton step on P, limited to [t/2, (t + tan(theta/2))/2] (spec §4.2);
+    ``half_t_max`` = tan(theta/2) / 2. (Fused ops: this runs on every point, several times.)"""
     val, der = _poly(t, p)
     der = torch.clamp(der, max=-1e-300)  # P decreases through the root: keeps the step's direction
-    return torch.clamp(t - val / der, min=0.5 * t, max=0.5 * (t + t_max))
+    return torch.clamp(torch.addcdiv(t, val, der, value=-1.0), min=0.5 * t, max=torch.add(half_t_max, t, alpha=0.5))
 
 
 def solve_inflow(theta: Tensor, sin_theta: Tensor, cos_theta: Tensor, kappa: Tensor,
@@ -147,19 +148,19 @@ def solve_inflow(theta: Tensor, sin_theta: Tensor, cos_theta: Tensor, kappa: Ten
     with torch.no_grad():
         p = _coefficients(k_lift.detach(), k_drag0.detach(), k_drag1.detach(), s2th.detach(), c2th.detach())
         x = p[0]
-        t_max = (sin_theta / (1.0 + cos_theta)).detach()  # tan(theta/2)
+        half_t_max = (0.5 * sin_theta / (1.0 + cos_theta)).detach()  # tan(theta/2) / 2
         b = 0.5 * p[1]  # kappa (-C_L'(theta) - C_D(theta)) = W - 2V - K0 = p1 / 2; a0 = X = kappa C_L(theta)
         psi_hat = 0.5 * (b + torch.sqrt(torch.add(b * b, torch.clamp(x, min=0.0), alpha=4.0)))
         t = torch.tan(0.5 * torch.minimum(psi_hat, theta.detach()))
         for _ in range(min_iter - 1):
-            t = _newton_step(t, t_max, p)
-        t_new = _newton_step(t, t_max, p)
+            t = _newton_step(t, half_t_max, p)
+        t_new = _newton_step(t, half_t_max, p)
         step = (t_new - t).abs()
         t = t_new
         iterations = min_iter
         slow = (step > loose * (1.0 + t)) & ~zero
         if max_iter > min_iter and bool(slow.any()):
-            t, step, iterations = _refine(t, step, slow, t_max, p, tol, min_iter, max_iter)
+            t, step, iterations = _refine(t, step, slow, half_t_max, p, tol, min_iter, max_iter)
         else:
             step = torch.where(slow, step, torch.zeros_like(step))
         bad = (step > tol * (1.0 + t)) & ~zero
@@ -171,13 +172,13 @@ def solve_inflow(theta: Tensor, sin_theta: Tensor, cos_theta: Tensor, kappa: Ten
     return InflowSolution(half_tan=t, iterations=iterations, nonconverged=nonconverged)
 
 
-def _refine(t: Tensor, step: Tensor, slow: Tensor, t_max: Tensor, p: tuple[Tensor, ...], tol: float,
+def _refine(t: Tensor, step: Tensor, slow: Tensor, half_t_max: Tensor, p: tuple[Tensor, ...], tol: float,
             done: int, max_iter: int) -> tuple[Tensor, Tensor, int]:
     """Continue Newton on the slow points only (gathered), until ``tol`` or ``max_iter``."""
     shape = t.shape
     idx = torch.nonzero(slow.reshape(-1)).squeeze(-1)
     sub = lambda x: x.expand(shape).reshape(-1)[idx]  # noqa: E731
-    ts, tm = t.reshape(-1)[idx], sub(t_max)
+    ts, tm = t.reshape(-1)[idx], sub(half_t_max)
     ps = tuple(sub(x) for x in p)
     steps = step.reshape(-1)[idx]
     iterations = done

@@ -36,9 +36,11 @@ class Resolution:
     """Quadrature resolution.
 
     scheme "gauss" (default, fast): ``n_span`` Gauss nodes in beta (r = r0 + L sin beta) and
-    ``n_time`` Gauss nodes on the first quarter period (two panels), mirrored; positive parts
-    on an ``n_fine``-segment grid per panel. Defaults 6 x 20 (x 32): <= 0.1 % error over the
-    whole Table 1 box (``wingbo bench`` measures it).
+    ``n_time`` Gauss nodes on the first quarter period (two panels), mirrored; where a power
+    component changes sign between two Gauss nodes, its positive part is integrated on
+    ``n_fine`` sub-segments of that node segment. Defaults 6 x 20, n_fine = 4: <= 0.1 % error
+    over the whole Table 1 box (``wingbo bench`` measures it; 0.077 % worst of 2048 Sobol
+    designs; n_fine = 2, 4, 8 and 16 give the same worst case, 1 does not).
 
     scheme "midpoint" (reference): ``n_span`` equal elements x ``n_time`` samples over the
     full period (spec §8); ~100 x 600 for 0.1 %.
@@ -47,7 +49,7 @@ class Resolution:
     n_span: int = 6
     n_time: int = 20
     scheme: Scheme = "gauss"
-    n_fine: int = 8
+    n_fine: int = 4
     newton_min_iter: int = 3
     newton_max_iter: int = 40
 

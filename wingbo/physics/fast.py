@@ -56,10 +56,11 @@ class FastMeans:
 
 
 def _integrals(field: Tensor, coefficients: list[Tensor]) -> list[Tensor]:
-    """Span integrals int k_i(r) field(r, t) dr for span coefficients k_i (weights included):
-    one batched matmul ``(B x K x N) @ (B x N x P)`` -> K histories ``B x P``."""
-    k = torch.cat(coefficients, dim=-1).transpose(-1, -2)  # B x K x N
-    return list((k @ field).unbind(-2))
+    """Span integrals int k_i(r) field(r, t) dr for span coefficients k_i (weights included),
+    ``B x N x 1`` each: ``(k_i * field).sum over N`` -> histories ``B x P``. (A batched matmul
+    ``(B x K x N) @ (B x N x P)`` gives the same numbers but is 1.5-2x slower for these tiny
+    N = 6, P = 20 matrices on the CPU: measured.)"""
+    return [(field * k).sum(-2) for k in coefficients]
 
 
 def fast_cycle_means(design: WingDesign, span: SpanGrid, grid: GaussQuarterTime,

@@ -246,16 +246,19 @@ class GaussQuarterTime:
         pos = (seg * (~cross & ((v0 + v1) > 0.0))).sum(-1)
         rows, k = torch.nonzero(cross, as_tuple=True)
         if rows.numel():
+            # the interpolant at the sub-grid of each crossing node segment: one batched product
+            # with that segment's fixed map (R x (m+3) x n) @ (R x n x 1)
             sub_mats = torch.as_tensor(sub_np, **to)
-            y = torch.empty(rows.shape[0], m + 3, **to)
-            for seg_index in torch.unique(k).tolist():  # at most n + 1 groups, not a loop over data
-                sel = torch.nonzero(k == seg_index).squeeze(-1)
-                y[sel] = panels[rows[sel]] @ sub_mats[seg_index].T
+            y = torch.bmm(sub_mats[k], panels[rows].unsqueeze(-1)).squeeze(-1)  # R x (m+3)
             ym, y0, y1, y2 = y[:, :-3], y[:, 1:-2], y[:, 2:-1], y[:, 3:]
+            # four-point rule on every sub-segment, with the positive part where it keeps one sign
             four_point = (-ym + 13.0 * y0 + 13.0 * y1 - y2) / 24.0
             sub_cross = (y0 * y1) < 0.0
-            area = torch.where(sub_cross, crossing_area_cubic(ym, y0, y1, y2),
-                               torch.where((y0 + y1) > 0.0, four_point, torch.zeros_like(y0)))
+            area = torch.where(sub_cross | (y0 + y1 <= 0.0), torch.zeros_like(y0), four_point)
+            # exact positive side of the local cubic, only on the sub-segments that cross
+            ci, cj = torch.nonzero(sub_cross, as_tuple=True)
+            if ci.numel():
+                area = area.index_put((ci, cj), crossing_area_cubic(ym[ci, cj], y0[ci, cj], y1[ci, cj], y2[ci, cj]))
             area = area.sum(-1) * torch.as_tensor(h_np, **to)[k]
             pos = pos.index_add(0, rows, area)
         pos = pos.reshape(batch, n_comp, 2, 2)  # reference coordinates
