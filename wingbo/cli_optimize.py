@@ -22,7 +22,9 @@ from .space import PAPER_OPTIMUM
 
 __all__ = ["register", "parse_option", "DEFAULT_METHOD", "DEFAULT_BUDGET", "DEFAULT_RUNS_ROOT"]
 
-DEFAULT_METHOD = "bo"
+#: bo-grad (BO + SLSQP polish on the model's autograd gradients) reached the model's optimum within
+#: 1e-9 after 37-42 evaluations on every benchmark seed; plain bo needs 110-190 for 0.1 % (README, Results)
+DEFAULT_METHOD = "bo-grad"
 DEFAULT_BUDGET = 100
 DEFAULT_SEED = 0
 DEFAULT_BATCH_SIZE = 1
@@ -35,7 +37,7 @@ _UNSET = object()
 
 _OPTIMIZE_EPILOG = f"""
 examples:
-  wingbo optimize                                   # default BO on the paper's problem, new run under runs/
+  wingbo optimize                                   # default bo-grad on the paper's problem, new run under runs/
   wingbo optimize --method sobol --budget 200 --seed 3
   wingbo optimize --method bo --batch-size 4 --budget 60 --option num_restarts=20
   wingbo optimize --run-dir runs/bo-s0-20250101-120000   # resume (or --budget N to extend) a run
@@ -62,7 +64,7 @@ def _one_line_errors(parser: argparse.ArgumentParser, command: str) -> None:
 def register(sub: argparse._SubParsersAction) -> None:
     from .optim.registry import METHODS
 
-    p = sub.add_parser("optimize", help="run (or resume) an optimisation; default BO on the paper's problem",
+    p = sub.add_parser("optimize", help="run (or resume) an optimisation; default BO with a gradient polish (bo-grad) on the paper's problem",
                        description="Optimise the hover problem with one method, recording every sample to "
                                    "parquet in a run directory; resumable.",
                        epilog=_OPTIMIZE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -83,11 +83,14 @@ def _best_so_far(df: pd.DataFrame) -> np.ndarray:
 
 
 def _run_frames(config: CompareConfig, out: Path) -> dict[tuple[str, int], pd.DataFrame]:
+    """The records of every run, cut at the comparison's budget (a run extended beyond it, e.g.
+    by hand with ``wingbo optimize --budget``, is compared on its first ``budget`` samples)."""
     frames = {}
     for spec, seed in config.runs:
         d = run_dir_for(out, spec.label, seed)
         if is_run_dir(d):
             df = read_run(d)
+            df = df[df["eval_index"] < config.budget].reset_index(drop=True)
             if len(df):
                 frames[(spec.label, seed)] = df
     return frames
@@ -107,6 +110,7 @@ def summarize_runs(config: CompareConfig, out_dir: str | os.PathLike, reference:
             continue
         meta = read_metadata(d)
         df = read_run(d)
+        df = df[df["eval_index"] < config.budget].reset_index(drop=True)  # compared on the budget
         n = len(df)
         row.update(status=meta.get("status"), evaluations=n,
                    feasible_fraction=float(df["feasible"].mean()) if n else math.nan,
