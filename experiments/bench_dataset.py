@@ -30,6 +30,7 @@ from pathlib import Path
 import torch
 
 from wingbo.dataset import DatasetConfig, make_dataset
+from wingbo.malloc_tuning import tune_malloc
 
 
 def _load() -> str:
@@ -56,6 +57,7 @@ def _ray(config: DatasetConfig, out: Path, workers: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
+    tune_malloc()  # as the wingbo command (and every Ray chunk task) does
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=131072, help="designs per comparison run (default 131072)")
     ap.add_argument("--chunk-size", type=int, default=16384, help="rows per chunk / task (default 16384)")

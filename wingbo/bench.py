@@ -64,6 +64,9 @@ def _time(fn, repeats: int, device: str, min_time: float = 0.2) -> list[float]:
 
 def _throughput_worker(args) -> dict:
     scheme_res, batch, dtype_name, device, repeats, threads = args
+    from .malloc_tuning import tune_malloc
+
+    tune_malloc()  # as the wingbo command does (a spawned worker does not inherit mallopt)
     if threads:
         torch.set_num_threads(threads)
     res = Resolution(**scheme_res)

@@ -50,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .malloc_tuning import tune_malloc
+
+    tune_malloc()  # keep freed tensor memory for reuse (glibc): up to 2x faster large batches
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):

@@ -802,6 +802,9 @@ _WORKER_PROBLEMS: dict[tuple[str, str], HoverProblem] = {}
 def _ray_chunk_task(config: DatasetConfig, k: int, out_dir: str) -> tuple[int, int, str, float, float]:
     """One Ray task: evaluate chunk ``k`` with one thread and write its part (atomically).
     Returns (chunk, rows, host, seconds, cpu seconds)."""
+    from .malloc_tuning import tune_malloc
+
+    tune_malloc()  # as the wingbo command does
     torch.set_num_threads(1)
     t, c = time.perf_counter(), time.process_time()
     device = "cuda" if config.device.startswith("cuda") else "cpu"  # Ray sets CUDA_VISIBLE_DEVICES
