@@ -122,10 +122,7 @@ def test_default_run_dir_under_runs_root(tmp_path, capsys):
 @pytest.mark.parametrize("method, key", [("bo", "n_init"), ("cand", "n_initial")])
 def test_n_init_maps_to_the_methods_keyword(method, key):
     from wingbo.cli_optimize import _n_init_name
-    from wingbo.optim.registry import MethodUnavailableError, optimizer_class
+    from wingbo.optim.registry import optimizer_class
 
-    try:
-        optimizer_class(method)
-    except MethodUnavailableError as exc:
-        pytest.skip(str(exc))
+    optimizer_class(method)  # importable
     assert _n_init_name(method) == key

@@ -17,7 +17,7 @@ import torch
 
 from wingbo.optim.base import Optimizer
 from wingbo.optim.baselines import RandomSearch, SobolSearch
-from wingbo.optim.registry import METHODS, MethodUnavailableError, OptionError, make_optimizer, optimizer_class
+from wingbo.optim.registry import METHODS, OptionError, make_optimizer, optimizer_class
 from wingbo.problem_base import FunctionProblem, Outcome
 from wingbo.records import CHECKPOINT_FILE, PARTS_DIR, read_metadata, read_run
 from wingbo.runner import LocalEvaluator, RunConfigError, run
@@ -321,10 +321,7 @@ _BUDGET = {"bo": 6, "bo-grad": 6}
 
 
 def _method_or_skip(method):
-    try:
-        optimizer_class(method)
-    except MethodUnavailableError as exc:
-        pytest.skip(f"{exc} (another engineer's module, not written yet)")
+    optimizer_class(method)  # every registered method must be importable: a missing one fails
 
 
 def _make(method, problem, seed):
