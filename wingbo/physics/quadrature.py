@@ -246,10 +246,12 @@ class GaussQuarterTime:
         pos = (seg * (~cross & ((v0 + v1) > 0.0))).sum(-1)
         rows, k = torch.nonzero(cross, as_tuple=True)
         if rows.numel():
-            # the interpolant at the sub-grid of each crossing node segment: one batched product
-            # with that segment's fixed map (R x (m+3) x n) @ (R x n x 1)
-            sub_mats = torch.as_tensor(sub_np, **to)
-            y = torch.bmm(sub_mats[k], panels[rows].unsqueeze(-1)).squeeze(-1)  # R x (m+3)
+            # the interpolant at the sub-grid of each crossing node segment (fixed linear maps)
+            # (all node segments' maps in one GEMM, then the crossing segment's block per row:
+            # cheaper than gathering an (m+3) x n matrix per row)
+            sub_all = torch.as_tensor(sub_np.reshape(-1, n), **to)  # ((n+1)(m+3)) x n
+            y_all = (panels[rows] @ sub_all.T).reshape(rows.shape[0], n + 1, m + 3)
+            y = y_all[torch.arange(rows.shape[0], device=x.device), k]  # R x (m+3)
             ym, y0, y1, y2 = y[:, :-3], y[:, 1:-2], y[:, 2:-1], y[:, 3:]
             # four-point rule on every sub-segment, with the positive part where it keeps one sign
             four_point = (-ym + 13.0 * y0 + 13.0 * y1 - y2) / 24.0
