@@ -33,6 +33,7 @@ class ThroughputRow:
     designs_per_s_median: float
     designs_per_s_best: float
     peak_memory_mb: float
+    warmup_s: float = 0.0  # the first call (with compile=True: the compilation)
 
 
 def _designs(n: int, seed: int, dtype: torch.dtype, device: str) -> torch.Tensor:
@@ -63,7 +64,7 @@ def _time(fn, repeats: int, device: str, min_time: float = 0.2) -> list[float]:
 
 
 def _throughput_worker(args) -> dict:
-    scheme_res, batch, dtype_name, device, repeats, threads = args
+    scheme_res, batch, dtype_name, device, repeats, threads, compiled = args
     from .malloc_tuning import tune_malloc
 
     tune_malloc()  # as the wingbo command does (a spawned worker does not inherit mallopt)
@@ -71,9 +72,11 @@ def _throughput_worker(args) -> dict:
         torch.set_num_threads(threads)
     res = Resolution(**scheme_res)
     dtype = getattr(torch, dtype_name)
-    ev = UBETEvaluator(res, validate=False)
+    ev = UBETEvaluator(res, validate=False, compile=compiled)
     x = _designs(batch, 7, dtype, device)
-    ev.evaluate(x)  # warm up (constant tables, allocator)
+    t0 = time.perf_counter()
+    ev.evaluate(x)  # warm up (constant tables, allocator; the compilation with compile=True)
+    warmup = time.perf_counter() - t0
     before = _reset_peak_rss()
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats()
@@ -82,7 +85,7 @@ def _throughput_worker(args) -> dict:
         peak = torch.cuda.max_memory_allocated() / 2**20
     else:
         peak = max(_peak_rss() - before, 0.0)
-    return {"times": times, "peak": peak}
+    return {"times": times, "peak": peak, "warmup": warmup}
 
 
 def _status_mb(field: str) -> float:
@@ -112,7 +115,8 @@ def _peak_rss() -> float:
 
 
 def throughput(batch_sizes=(1, 64, 1024, 16384), resolution: Resolution | None = None, dtype: str = "float64",
-               device: str = "cpu", repeats: int = 5, threads: int | None = None) -> list[ThroughputRow]:
+               device: str = "cpu", repeats: int = 5, threads: int | None = None,
+               compiled: bool = False) -> list[ThroughputRow]:
     """Designs per second per batch size; each size runs in a fresh process (spawn), so the
     peak-memory figure (max RSS growth, or CUDA max allocated) belongs to that batch alone."""
     res = resolution or Resolution()
@@ -120,10 +124,10 @@ def throughput(batch_sizes=(1, 64, 1024, 16384), resolution: Resolution | None =
     ctx = mp.get_context("spawn")
     for b in batch_sizes:
         with ctx.Pool(1) as pool:
-            r = pool.apply(_throughput_worker, ((asdict(res), b, dtype, device, repeats, threads),))
+            r = pool.apply(_throughput_worker, ((asdict(res), b, dtype, device, repeats, threads, compiled),))
         per = sorted(b / t for t in r["times"])
-        rows.append(ThroughputRow(res.scheme, f"{res.n_span}x{res.n_time}", b, dtype, device,
-                                  statistics.median(per), per[-1], r["peak"]))
+        rows.append(ThroughputRow(res.scheme + ("+compile" if compiled else ""), f"{res.n_span}x{res.n_time}", b,
+                                  dtype, device, statistics.median(per), per[-1], r["peak"], r["warmup"]))
     return rows
 
 
@@ -174,27 +178,36 @@ def run_benchmark(device: str = "cpu", quick: bool = False, out=print) -> dict:
     out(f"wingbo bench  ({time.strftime('%Y-%m-%d %H:%M')}, torch {torch.__version__}, device {device}, "
         f"{torch.get_num_threads()} threads)")
     out("\nThroughput at the default resolution (median of repeats; best in brackets; fresh process per batch)")
-    out(f"  {'scheme':<9}{'resolution':<12}{'dtype':<9}{'batch':>7}{'designs/s':>14}{'(best)':>12}{'peak MB':>10}"
+    out(f"  {'scheme':<15}{'resolution':<12}{'dtype':<9}{'batch':>7}{'designs/s':>14}{'(best)':>12}{'peak MB':>10}"
         "   (peak MB: resident memory added while evaluating)")
     rows = []
     for dtype in ("float64", "float32"):
         for r in throughput(sizes, Resolution(), dtype, device, repeats):
             rows.append(r)
-            out(f"  {r.scheme:<9}{r.resolution:<12}{r.dtype:<9}{r.batch:>7}{r.designs_per_s_median:>14,.0f}"
+            out(f"  {r.scheme:<15}{r.resolution:<12}{r.dtype:<9}{r.batch:>7}{r.designs_per_s_median:>14,.0f}"
                 f"{r.designs_per_s_best:>12,.0f}{r.peak_memory_mb:>10.1f}")
+    if not quick:  # the opt-in torch.compile path (UBETEvaluator(compile=True)), float64
+        try:
+            for r in throughput((1024,), Resolution(), "float64", device, repeats, compiled=True):
+                rows.append(r)
+                out(f"  {r.scheme:<15}{r.resolution:<12}{r.dtype:<9}{r.batch:>7}{r.designs_per_s_median:>14,.0f}"
+                    f"{r.designs_per_s_best:>12,.0f}{r.peak_memory_mb:>10.1f}   (compile=True; first call "
+                    f"{r.warmup_s:.0f} s)")
+        except Exception as exc:  # noqa: BLE001 -- report, do not stop the benchmark
+            out(f"  (compile=True not available here: {type(exc).__name__}: {str(exc).splitlines()[0][:120]})")
     base = throughput((64,), Resolution.reference(), "float64", device, repeats)[0]
     rows.append(base)
-    out(f"  {base.scheme:<9}{base.resolution:<12}{base.dtype:<9}{base.batch:>7}{base.designs_per_s_median:>14,.1f}"
+    out(f"  {base.scheme:<15}{base.resolution:<12}{base.dtype:<9}{base.batch:>7}{base.designs_per_s_median:>14,.1f}"
         f"{base.designs_per_s_best:>12,.1f}{base.peak_memory_mb:>10.1f}   <- baseline (plain midpoint rules, spec §8)")
-    fast1024 = next(r for r in rows if r.batch == 1024 and r.dtype == "float64" and r.scheme == "gauss")
+    fast1024 = next(r for r in rows if r.batch == 1024 and r.dtype == "float64" and r.scheme == "gauss")  # eager
     out(f"  speed-up of the fast scheme (float64, batch 1024) over the baseline: "
         f"{fast1024.designs_per_s_median / base.designs_per_s_median:,.0f}x")
     report["throughput"] = [asdict(r) for r in rows]
     g = gradient_cost(device=device, repeats=repeats)
     report["gradient"] = g
     out(f"\nGradients (autograd, lift and power w.r.t. all 8 inputs, batch {g['batch']}, float64): "
-        f"forward+backward = {g['ratio']:.2f} x forward ({g['forward_s'] * 1e3:.1f} ms vs {g['forward_s'] * 1e3:.1f} ms)"
-        .replace(f"({g['forward_s'] * 1e3:.1f} ms vs", f"({g['forward_backward_s'] * 1e3:.1f} ms vs"))
+        f"forward+backward = {g['ratio']:.2f} x forward "
+        f"({g['forward_backward_s'] * 1e3:.1f} ms vs {g['forward_s'] * 1e3:.1f} ms)")
     out("\nAccuracy on 256 fixed Sobol designs over the whole Table 1 box, against Resolution.converged()")
     acc = accuracy(device=device)
     acc_ref = accuracy(Resolution.reference(), device=device, n=64 if quick else 256)

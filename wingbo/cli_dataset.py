@@ -64,6 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--threads", type=int, default=1, metavar="T",
                    help="local: torch intra-op threads (default 1: robust on shared cores; for many cores "
                         "prefer --backend ray --workers W)")
+    r.add_argument("--compile", action="store_true",
+                   help="run the evaluator through torch.compile: about 1.7x the designs/s after a one-off "
+                        "compilation of 10-90 s (needs a C++ compiler); worth it for large N")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_model_options(p)
     p.set_defaults(func=_run)
@@ -97,7 +100,8 @@ def config_from_args(args: argparse.Namespace):
             n=args.n, sampler=args.sampler, seed=args.seed, space=args.space, sigma=args.sigma,
             bounds=parse_bounds(args.bounds), chunk_size=chunk, batch_size=args.batch_size,
             resolution=resolution_from_args(args), histories=args.histories, gradients=args.gradients,
-            mass_g=args.mass_g, re_max=args.re_max, dtype=args.dtype, device=str(device))
+            mass_g=args.mass_g, re_max=args.re_max, dtype=args.dtype, device=str(device),
+            compile=args.compile)
     except (ValueError, TypeError, KeyError) as exc:
         raise CommandError(str(exc)) from None
 

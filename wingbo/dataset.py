@@ -121,6 +121,8 @@ class DatasetConfig:
         dtype: ``"float64"`` or ``"float32"`` (the evaluator's precision; columns are float64).
         device: ``"cpu"``, ``"cuda"`` or ``"cuda:N"``; *not* part of the settings (a dataset
             may be resumed on another device; each part records where it was computed).
+        compile: evaluate through ``torch.compile`` (``UBETEvaluator(compile=True)``); part of
+            the settings, because compiled kernels round differently in the last bits.
     """
 
     n: int = 100_000
@@ -138,6 +140,7 @@ class DatasetConfig:
     re_max: float = 13000.0
     dtype: Literal["float64", "float32"] = "float64"
     device: str = "cpu"
+    compile: bool = False
 
     def __post_init__(self) -> None:
         def _int(name: str, value: Any, lo: int) -> None:
@@ -210,7 +213,8 @@ class DatasetConfig:
     def build_problem(self, device: str | torch.device | None = None) -> HoverProblem:
         return HoverProblem(space=self.build_space(), mass_g=self.mass_g, re_max=self.re_max,
                             resolution=self.resolution, device=device or self.device,
-                            dtype=torch.float64 if self.dtype == "float64" else torch.float32)
+                            dtype=torch.float64 if self.dtype == "float64" else torch.float32,
+                            compile=self.compile)
 
     def identity(self) -> dict[str, Any]:
         """The settings that determine the rows (JSON types): a rerun must match them."""
@@ -225,6 +229,9 @@ class DatasetConfig:
             "histories": None if self.histories is None else int(self.histories),
             "gradients": bool(self.gradients),
             "mass_g": float(self.mass_g), "re_max": float(self.re_max), "dtype": self.dtype,
+            # compiled kernels round differently in the last bits: part of the identity, but only
+            # when on, so that the hash of every dataset made without it is unchanged
+            **({"compile": True} if self.compile else {}),
         }
 
     def settings_hash(self) -> str:

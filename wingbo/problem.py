@@ -98,6 +98,7 @@ class HoverProblem(Problem):
         resolution, constants: evaluator settings (defaults: fast scheme, spec §1 constants).
         device, dtype: where and in what precision the evaluator runs (results come back
             as float64 on the CPU).
+        compile: run the evaluator through ``torch.compile`` (see ``UBETEvaluator``).
     """
 
     name = "hover"
@@ -106,7 +107,8 @@ class HoverProblem(Problem):
     def __init__(self, space: ParameterSpace | None = None, mass_g: float = 30.0, re_max: float = 13000.0,
                  penalty_lift: float = 1000.0, penalty_re: float = 1000.0,
                  resolution: Resolution | None = None, constants: PhysicalConstants | None = None,
-                 device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64) -> None:
+                 device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64,
+                 compile: bool = False) -> None:
         for label, value in (("mass_g", mass_g), ("re_max", re_max)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{label} must be finite and > 0, got {value!r}")
@@ -119,7 +121,7 @@ class HoverProblem(Problem):
         self.mass_g, self.re_max = float(mass_g), float(re_max)
         self.penalty_lift, self.penalty_re = float(penalty_lift), float(penalty_re)
         self.constants = constants or DEFAULT_CONSTANTS
-        self.evaluator = UBETEvaluator(resolution, self.constants, self.space)
+        self.evaluator = UBETEvaluator(resolution, self.constants, self.space, compile=compile)
         self.device = torch.device(device)
         self.dtype = dtype
 

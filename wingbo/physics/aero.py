@@ -172,6 +172,7 @@ def solve_inflow(theta: Tensor, sin_theta: Tensor, cos_theta: Tensor, kappa: Ten
     return InflowSolution(half_tan=t, iterations=iterations, nonconverged=nonconverged)
 
 
+@torch.compiler.disable  # data-dependent sizes: would recompile for every batch under torch.compile
 def _refine(t: Tensor, step: Tensor, slow: Tensor, half_t_max: Tensor, p: tuple[Tensor, ...], tol: float,
             done: int, max_iter: int) -> tuple[Tensor, Tensor, int]:
     """Continue Newton on the slow points only (gathered), until ``tol`` or ``max_iter``."""

@@ -217,6 +217,7 @@ class GaussQuarterTime:
         """Cycle mean of max(x, 0) for a T/2-periodic history ``B x 2P`` -> ``B``."""
         return self.positive_mean_quarters(x.unsqueeze(1)).squeeze(1)
 
+    @torch.compiler.disable  # data-dependent gathers: would recompile for every batch under torch.compile
     def positive_mean_quarters(self, x: Tensor) -> Tensor:
         """Cycle means of max(x, 0) for C T/2-periodic histories ``B x C x 2P`` -> ``B x C``.
 
