@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
+from .errors import first_line
 from .physics import Resolution, UBETEvaluator
 from .sampling import sobol
 from .space import TABLE1_SPACE
@@ -194,7 +195,7 @@ def run_benchmark(device: str = "cpu", quick: bool = False, out=print) -> dict:
                     f"{r.designs_per_s_best:>12,.0f}{r.peak_memory_mb:>10.1f}   (compile=True; first call "
                     f"{r.warmup_s:.0f} s)")
         except Exception as exc:  # noqa: BLE001 -- report, do not stop the benchmark
-            out(f"  (compile=True not available here: {type(exc).__name__}: {str(exc).splitlines()[0][:120]})")
+            out(f"  (compile=True not available here: {type(exc).__name__}: {first_line(exc, '')[:120]})")
     base = throughput((64,), Resolution.reference(), "float64", device, repeats)[0]
     rows.append(base)
     out(f"  {base.scheme:<15}{base.resolution:<12}{base.dtype:<9}{base.batch:>7}{base.designs_per_s_median:>14,.1f}"

@@ -54,7 +54,7 @@ from .compare_config import (CompareConfig, MethodSpec, ProblemSpec, check_metho
                              load_config, run_dir_for)
 from .compare_report import (DEFAULT_REFERENCE_PATH, REACH_TOLERANCES, _jsonable, _now,  # noqa: F401
                              convergence_frames, load_reference, summarize, summarize_runs, write_outputs)
-from .errors import CommandError
+from .errors import CommandError, first_line
 from .records import RecordsError, is_run_dir, read_metadata, write_json_atomic
 
 __all__ = [
@@ -295,7 +295,7 @@ def _run_local(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]]
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # one failed run does not stop the others
-            r = _failed(out, label, seed, f"{type(exc).__name__}: {_first_line(exc)}")
+            r = _failed(out, label, seed, f"{type(exc).__name__}: {first_line(exc)}")
         done.append(r)
         log(_line(r, len(done), total))
         if r.get("status") == "interrupted":
@@ -348,7 +348,7 @@ def _worker_main() -> int:
                             progress=task["progress"], fsync=task["fsync"], callback=orphaned, threads=1)
             except Exception as exc:  # reported by the driver; the worker goes on
                 r = _failed(Path(task["out"]), task["label"], task["seed"],
-                            f"{type(exc).__name__}: {_first_line(exc)}")
+                            f"{type(exc).__name__}: {first_line(exc)}")
             results.write(json.dumps(_jsonable(r)) + "\n")
     except KeyboardInterrupt:
         return 130
@@ -492,7 +492,7 @@ def _run_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], 
                         cause = getattr(exc, "cause", None) or exc
                         r = {"label": label, "seed": seed, "run_dir": str(run_dir_for(out, label, seed)),
                              "action": "failed", "status": "failed",
-                             "error": f"{type(cause).__name__}: {_first_line(cause)}"}
+                             "error": f"{type(cause).__name__}: {first_line(cause)}"}
                     done.append(r)
                     log(_line(r, len(done), total))
         finally:
@@ -504,8 +504,5 @@ def _run_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], 
             ray.shutdown()
 
 
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__
 
 

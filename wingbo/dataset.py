@@ -60,7 +60,7 @@ import pyarrow.parquet as pq
 import torch
 
 from .atomic_files import atomic_write, atomic_write_text
-from .errors import CommandError
+from .errors import CommandError, first_line
 from .physics import Resolution
 from .problem import OUTPUT_COLUMNS, HoverProblem
 from .space import TABLE1_SPACE, DesignError, ParameterSpace
@@ -852,9 +852,8 @@ def _run_ray(config: DatasetConfig, out: Path, todo: Sequence[int], address: str
                         _, rows, host, _secs, cpu = ray.get(ref)
                     except ray.exceptions.RayError as exc:
                         cause = getattr(exc, "cause", None) or exc
-                        first = str(cause).strip().splitlines()
                         raise CommandError(f"chunk {k} failed on the Ray cluster: {type(cause).__name__}: "
-                                           f"{first[0] if first else ''}") from None
+                                           f"{first_line(cause, '')}") from None
                     part = out / _part_name(k)
                     if not part.exists():
                         raise CommandError(

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from .atomic_files import atomic_write
-from .errors import CommandError
+from .errors import CommandError, first_line
 from .space import ParameterSpace
 
 __all__ = ["read_designs", "write_table", "TABLE_FORMATS"]
@@ -56,11 +56,9 @@ def _read_raw(path: Path) -> pd.DataFrame:
         too_long = _too_long_row(path) if fmt == ".csv" else None
         if too_long:
             raise CommandError(f"{path}: {too_long}") from None
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CommandError(f"{path}: cannot read as {fmt[1:]}: {first}") from None
+        raise CommandError(f"{path}: cannot read as {fmt[1:]}: {first_line(exc)}") from None
     except (ValueError, OSError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CommandError(f"{path}: cannot read as {fmt[1:]}: {first}") from None
+        raise CommandError(f"{path}: cannot read as {fmt[1:]}: {first_line(exc)}") from None
 
 
 def _too_long_row(path: Path) -> str | None:

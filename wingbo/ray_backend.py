@@ -29,7 +29,7 @@ from typing import Any, Iterator
 import torch
 from torch import Tensor
 
-from .errors import CommandError
+from .errors import CommandError, first_line
 from .problem_base import Outcome, Problem
 from .runner import Completion, Evaluator
 
@@ -63,8 +63,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None):
             ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False, log_to_driver=True)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = f"the Ray cluster at {address}" if address else "a local Ray cluster"
-        first = str(exc).strip().splitlines()
-        raise CommandError(f"cannot connect to {where}: {first[0] if first else type(exc).__name__}") from None
+        raise CommandError(f"cannot connect to {where}: {first_line(exc)}") from None
     return ray, True
 
 
@@ -152,10 +151,9 @@ class RayEvaluator(Evaluator):
                         out, seconds = ray.get(ref)
                     except ray.exceptions.RayError as exc:
                         cause = getattr(exc, "cause", None) or exc
-                        first = str(cause).strip().splitlines()
                         raise RayEvaluationError(
                             f"evaluating point(s) {list(idx)} of the batch failed on the Ray cluster: "
-                            f"{type(cause).__name__}: {first[0] if first else ''}") from None
+                            f"{type(cause).__name__}: {first_line(cause, '')}") from None
                     yield Completion(idx, out, float(seconds))
         finally:  # interrupted (Ctrl-C) or failed: stop the rest; the runner resumes the missing points
             for ref in pending:

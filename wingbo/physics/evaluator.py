@@ -20,6 +20,7 @@ import torch
 from torch import Tensor
 
 from ..constants import DEFAULT_CONSTANTS, PhysicalConstants
+from ..errors import first_line
 from ..space import TABLE1_SPACE, ParameterSpace
 from .components import Components
 from .fast import fast_cycle_means
@@ -299,8 +300,7 @@ class UBETEvaluator:
                     except Exception as exc:  # inductor: no C++ compiler, unsupported platform, ...
                         if type(exc).__module__.startswith("torch._"):
                             raise RuntimeError(f"compile=True failed in torch.compile ({type(exc).__name__}: "
-                                               f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''}); "
-                                               "use compile=False") from exc
+                                               f"{first_line(exc, '')}); use compile=False") from exc
                         raise
                     finally:
                         dynamo_log.setLevel(level)
