@@ -48,7 +48,6 @@ from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import pandas as pd
-import torch
 
 from .compare_config import (CompareConfig, MethodSpec, ProblemSpec, check_methods, config_from_dict,  # noqa: F401
                              load_config, run_dir_for)
@@ -56,6 +55,7 @@ from .compare_report import (DEFAULT_REFERENCE_PATH, REACH_TOLERANCES, _jsonable
                              convergence_frames, load_reference, summarize, summarize_runs, write_outputs)
 from .errors import CommandError, first_line
 from .records import RecordsError, is_run_dir, read_metadata, write_json_atomic
+from .threads import torch_threads
 
 __all__ = [
     "MethodSpec",
@@ -134,9 +134,7 @@ def run_one(config: CompareConfig, label: str, seed: int, out_dir: str | os.Path
                 "n_new": 0, "best_objective": math.nan, "seconds": 0.0}
     with contextlib.ExitStack() as stack:
         if threads is not None:
-            old = torch.get_num_threads()
-            torch.set_num_threads(threads)
-            stack.callback(torch.set_num_threads, old)
+            stack.enter_context(torch_threads(threads))
             # numpy/scipy's BLAS and OpenMP pools too (Ray workers get OMP_NUM_THREADS=1): the rounding of a
             # multi-threaded BLAS call depends on the thread count, and the optimisers' scipy steps see it
             from threadpoolctl import threadpool_limits  # a dependency of botorch

@@ -64,6 +64,7 @@ from .errors import CommandError, first_line
 from .physics import Resolution
 from .problem import OUTPUT_COLUMNS, HoverProblem
 from .space import TABLE1_SPACE, DesignError, ParameterSpace
+from .threads import torch_threads
 
 __all__ = [
     "DatasetConfig",
@@ -786,10 +787,7 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
 
 def _run_local(config: DatasetConfig, out: Path, todo: Sequence[int], device: torch.device,
                threads: int | None, finished: Callable[[int, int, float], None]) -> None:
-    old_threads = torch.get_num_threads()
-    if threads is not None:
-        torch.set_num_threads(threads)
-    try:
+    with torch_threads(threads):
         problem = config.build_problem(device)
         for k in todo:
             t, c = time.perf_counter(), time.process_time()
@@ -797,9 +795,6 @@ def _run_local(config: DatasetConfig, out: Path, todo: Sequence[int], device: to
             write_part(config, out, k, table, time.perf_counter() - t, str(device))
             finished(k, table.num_rows, time.process_time() - c)
             del table
-    finally:
-        if threads is not None:
-            torch.set_num_threads(old_threads)
 
 
 # ------------------------------------------------------------------ Ray

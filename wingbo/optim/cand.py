@@ -61,7 +61,8 @@ from torch import Tensor
 from ..problem_base import KnownConstraint, Outcome, Problem
 from .base import Optimizer
 from .design import slhd
-from .surrogates.mixture import EVIDENCE_MODES, MIXTURES, MixtureSurrogate, torch_threads
+from ..threads import torch_threads
+from .surrogates.mixture import EVIDENCE_MODES, MIXTURES, MixtureSurrogate
 
 __all__ = ["CANDOptimizer", "WEIGHT_CYCLE", "perturbation_probability"]
 
@@ -108,7 +109,7 @@ class CANDOptimizer(Optimizer):
         threads: torch intra-op threads during a CAND step (surrogate fits, predictions,
             distances); default 1 (faster for these small batched problems, and avoids a
             torch/MKL deadlock of batched LU with 2 threads, see
-            ``surrogates.mixture.torch_threads``); ``None`` leaves the global setting.
+            ``wingbo.threads.torch_threads``); ``None`` leaves the global setting.
     """
 
     name = "cand"

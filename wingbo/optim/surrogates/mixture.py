@@ -52,7 +52,6 @@ by fold (its greedy passes do not batch across folds).
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass, field
 from typing import Any, Sequence
@@ -60,6 +59,7 @@ from typing import Any, Sequence
 import torch
 from torch import Tensor
 
+from ...threads import torch_threads  # noqa: F401 (re-exported: the surrogates use it)
 from .kriging import KrigingModel, fit_kriging, predict_kriging
 from .mars import AdditiveMARS
 from .rbf import fit_cubic_rbf, predict_cubic_rbf
@@ -72,28 +72,6 @@ MIXTURES: dict[str, tuple[str, ...]] = {
     "MIX_RcKgM": ("rbf", "kriging", "mars"),
 }
 EVIDENCE_MODES = ("all", "toolbox")
-
-
-@contextlib.contextmanager
-def torch_threads(n: int | None):
-    """Run the block with ``n`` torch intra-op threads (``None``: leave the setting alone).
-
-    The surrogate work is thousands of small batched linear-algebra calls, for which extra
-    threads cost more than they give (badly so on a shared 2-core machine). It is also a
-    workaround: with torch 2.13's CPU build (MKL), batched LU (``torch.linalg.solve``,
-    ``lu_factor``) of batch >= 2 and size >= 160 deadlocks with 2 threads ("Intel oneMKL
-    ERROR: Parameter 6 was incorrect on entry to DLASWP"), which the RBF refits hit at
-    m ~ 200; single-threaded it is fine.
-    """
-    old = torch.get_num_threads()
-    if n is None or n == old:
-        yield
-        return
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
 
 
 # ---------------------------------------------------------------------- cross-validation
@@ -336,7 +314,7 @@ class MixtureSurrogate:
         evidence: ``'all'`` or ``'toolbox'`` (see module docstring).
         kriging_max_iter: L-BFGS-B iteration limit per batched Kriging fit.
         threads: torch threads while fitting and predicting (``None``: leave the global
-            setting; default 1, see ``torch_threads``).
+            setting; default 1, see ``wingbo.threads.torch_threads``).
     """
 
     mixture: str = "MIX_RcKgM"
