@@ -51,10 +51,10 @@ import pandas as pd
 
 from .compare_config import (CompareConfig, MethodSpec, ProblemSpec, check_methods, config_from_dict,  # noqa: F401
                              load_config, run_dir_for)
-from .compare_report import (DEFAULT_REFERENCE_PATH, REACH_TOLERANCES, _jsonable, _now,  # noqa: F401
+from .compare_report import (DEFAULT_REFERENCE_PATH, REACH_TOLERANCES, _jsonable,  # noqa: F401
                              convergence_frames, load_reference, summarize, summarize_runs, write_outputs)
 from .errors import CommandError, first_line
-from .records import RecordsError, is_run_dir, read_metadata, write_json_atomic
+from .records import RecordsError, is_run_dir, read_metadata, utc_now_iso, write_json_atomic
 from .threads import torch_threads
 
 __all__ = [
@@ -237,7 +237,7 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
     (out / "runs").mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "config.json", config.to_dict(), fsync=fsync)
     t0 = time.perf_counter()
-    started = _now()
+    started = utc_now_iso()
     todo = []
     done: list[dict[str, Any]] = []
     for spec, seed in config.runs:
@@ -268,7 +268,7 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
     per_run = summarize_runs(config, out, reference)
     summary = summarize(config, per_run, reference)
     files = write_outputs(config, out, per_run, summary, reference, note, fsync=fsync,
-                          invocation={"started": started, "finished": _now(), "backend": backend,
+                          invocation={"started": started, "finished": utc_now_iso(), "backend": backend,
                                       "address": address, "workers": workers, "seconds": round(seconds, 3),
                                       "status": status, "host": socket.gethostname(), "runs": done})
     log(f"wingbo compare: {status} in {seconds:.1f} s; report in {out / 'summary.md'}")

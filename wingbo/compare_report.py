@@ -8,7 +8,6 @@ redraws a report without running anything.
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
 import math
 import os
@@ -21,7 +20,7 @@ import pandas as pd
 from .atomic_files import atomic_write_text
 from .compare_config import CompareConfig, run_dir_for
 from .errors import CommandError
-from .records import is_run_dir, package_versions, read_metadata, read_run, read_schema
+from .records import is_run_dir, package_versions, read_metadata, read_run, read_schema, utc_now_iso
 
 __all__ = ["summarize", "summarize_runs", "convergence_frames", "load_reference", "write_outputs",
            "summary_markdown", "REACH_TOLERANCES", "DEFAULT_REFERENCE_PATH", "END_ITERATIONS"]
@@ -32,9 +31,6 @@ DEFAULT_REFERENCE_PATH = Path(__file__).resolve().parents[1] / "data" / "referen
 #: asks at the end of a run whose median is "time per iteration at the end of the budget"
 END_ITERATIONS = 10
 
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 # ============================================================================ reference
@@ -341,7 +337,7 @@ def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, per_run: pd
     text("runs.csv", per_run.to_csv(index=False))
     doc = {"format": "wingbo-comparison", "format_version": 1, "config": config.to_dict(),
            "reference": {"p_star_ref": reference, "note": note}, "methods": _records(summary),
-           "runs": _records(per_run), "invocation": _jsonable(dict(invocation or {})), "updated": _now(),
+           "runs": _records(per_run), "invocation": _jsonable(dict(invocation or {})), "updated": utc_now_iso(),
            "versions": package_versions()}
     old = out / "comparison.json"
     if old.is_file():

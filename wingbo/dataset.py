@@ -41,7 +41,6 @@ at most ``workers`` in flight; see ``docs/datasets.md``).
 from __future__ import annotations
 
 import dataclasses
-import datetime as _dt
 import hashlib
 import json
 import math
@@ -63,6 +62,7 @@ from .atomic_files import atomic_write, atomic_write_text
 from .errors import CommandError, first_line
 from .physics import Resolution
 from .problem import OUTPUT_COLUMNS, HoverProblem
+from .records import package_version, package_versions, utc_now_iso
 from .space import TABLE1_SPACE, DesignError, ParameterSpace
 from .threads import torch_threads
 
@@ -519,7 +519,7 @@ def write_part(config: DatasetConfig, out_dir: str | os.PathLike, k: int, table:
         raise ValueError(f"chunk {k}: expected {stop - start} rows, got {table.num_rows}")
     meta = {"chunk": k, "start": start, "stop": stop, "settings_hash": config.settings_hash(),
             "device": device or config.device, "host": socket.gethostname(),
-            "seconds": seconds, "wingbo": _version("wingbo"), "written": _now()}
+            "seconds": seconds, "wingbo": package_version("wingbo"), "written": utc_now_iso()}
     table = table.replace_schema_metadata({_META_KEY: json.dumps(meta).encode()})
     path = Path(out_dir) / _part_name(k)
     atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="snappy"))
@@ -538,22 +538,8 @@ def _part_is_valid(config: DatasetConfig, path: Path, k: int) -> bool:
 
 
 # ============================================================================ card
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def _version(name: str) -> str | None:
-    from importlib import metadata
-
-    try:
-        return metadata.version(name)
-    except metadata.PackageNotFoundError:
-        return None
-
-
 def _package_versions() -> dict[str, str | None]:
-    out = {name: _version(name) for name in ("wingbo", "torch", "numpy", "scipy", "pandas", "pyarrow", "tqdm", "ray")}
-    out["python"] = sys.version.split()[0]
+    out = package_versions(("wingbo", "torch", "numpy", "scipy", "pandas", "pyarrow", "tqdm", "ray"))
     out["platform"] = platform.platform()
     return out
 
@@ -589,7 +575,7 @@ def _card(config: DatasetConfig, status: str, rows: int, runs: list[dict], creat
         },
         "package_versions": _package_versions(),
         "created": created,
-        "updated": _now(),
+        "updated": utc_now_iso(),
         "runs": runs,
     }
 
@@ -715,7 +701,7 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
     out.mkdir(parents=True, exist_ok=True)
 
     runs: list[dict] = []
-    created = _now()
+    created = utc_now_iso()
     card_path = out / CARD_NAME
     if card_path.exists():
         old = read_card(out)
@@ -742,7 +728,7 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
     done_rows = config.n - sum(config.chunk_range(k)[1] - config.chunk_range(k)[0] for k in todo)
     _write_card(out, _card(config, "running", done_rows, runs, created))
 
-    started, t0 = _now(), time.perf_counter()
+    started, t0 = utc_now_iso(), time.perf_counter()
     bar = None
     if progress:
         from tqdm.auto import tqdm

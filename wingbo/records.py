@@ -69,7 +69,10 @@ __all__ = [
     "is_run_dir",
     "summarize_run",
     "outcome_from_frame",
+    "package_version",
     "package_versions",
+    "utc_now_iso",
+    "RUN_PACKAGES",
     "write_json_atomic",
     "atomic_write_bytes",
     "SCHEMA_VERSION",
@@ -495,18 +498,30 @@ def write_json_atomic(path: str | os.PathLike, obj: Any, fsync: bool = True) -> 
     atomic_write_bytes(path, text.encode(), fsync=fsync)
 
 
-def package_versions() -> dict[str, str | None]:
-    """Versions of the packages a run depends on (None where not installed)."""
+#: the packages whose versions a run's metadata records
+RUN_PACKAGES = ("wingbo", "torch", "botorch", "gpytorch", "numpy", "pandas", "pyarrow", "scipy", "tqdm")
+
+
+def package_version(name: str) -> str | None:
+    """The installed version of ``name`` (None where not installed)."""
     from importlib import metadata
 
-    out: dict[str, str | None] = {}
-    for name in ("wingbo", "torch", "botorch", "gpytorch", "numpy", "pandas", "pyarrow", "scipy", "tqdm"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = None
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def package_versions(names: Sequence[str] = RUN_PACKAGES) -> dict[str, str | None]:
+    """Versions of ``names`` (None where not installed) and of Python."""
+    out: dict[str, str | None] = {name: package_version(name) for name in names}
     out["python"] = sys.version.split()[0]
     return out
+
+
+def utc_now_iso() -> str:
+    """The current UTC time, ISO 8601 to the second (the timestamps of metadata and cards)."""
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 # ---------------------------------------------------------------------------------------- reading
@@ -680,7 +695,7 @@ class RunRecorder:
     def update_metadata(self, **changes: Any) -> dict[str, Any]:
         meta = read_metadata(self.run_dir)
         meta.update(changes)
-        meta["updated"] = _now_iso()
+        meta["updated"] = utc_now_iso()
         self.write_metadata(meta)
         return meta
 
@@ -793,9 +808,6 @@ class RunRecorder:
             fsync_dir(self.parts_dir)
         return path
 
-
-def _now_iso() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 # ---------------------------------------------------------------------------------------- summaries

@@ -26,7 +26,6 @@ wing; angles in deg; time as t/T.
 from __future__ import annotations
 
 import csv
-import datetime as _dt
 import json
 import math
 import platform
@@ -43,6 +42,7 @@ import torch
 from . import __version__
 from .physics import Resolution
 from .problem import HoverProblem
+from .records import utc_now_iso
 from .space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE
 
 __all__ = [
@@ -646,7 +646,7 @@ def reproduce(out_dir: str | Path, resolution: Resolution | None = None, sensiti
     values = _jsonable({
         "meta": {
             "wingbo_version": __version__, "torch_version": torch.__version__, "python": platform.python_version(),
-            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "created": utc_now_iso(),
             "quick": bool(quick), "resolution": vars(resolution).copy(), "settings": settings,
             "constants": vars(problem.constants).copy(), "mass_g": problem.mass_g, "re_max": problem.re_max,
             "units": {"force": "gf (gram-force, 1e-3 kg x g), one wing", "power": "W, one wing",

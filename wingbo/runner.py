@@ -71,6 +71,7 @@ from .records import (
     read_metadata,
     read_run,
     to_jsonable,
+    utc_now_iso,
     write_json_atomic,
 )
 
@@ -236,9 +237,6 @@ def new_run_id(method: str, seed: int) -> str:
     return f"{method}-s{seed}-{stamp}-{uuid.uuid4().hex[:6]}"
 
 
-def _now_iso() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
 
 @contextlib.contextmanager
 def _deferred_interrupt() -> Iterator[None]:
@@ -389,8 +387,8 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
         else:
             run_id = run_id or new_run_id(method, optimizer.seed)
             meta = {"format": "wingbo-run", "format_version": 1, "run_id": run_id, **expected, "budget": budget,
-                    "evaluator": evaluator.describe(), "versions": package_versions(), "created": _now_iso(),
-                    "updated": _now_iso(), "status": "running", "n_evaluations": 0,
+                    "evaluator": evaluator.describe(), "versions": package_versions(), "created": utc_now_iso(),
+                    "updated": utc_now_iso(), "status": "running", "n_evaluations": 0,
                     "command": sys.argv if sys.argv and sys.argv[0] else None}
             # run.json first: from now on the folder is a run (a kill before the first part is harmless)
             write_json_atomic(run_dir / RUN_FILE, meta, fsync=fsync)
