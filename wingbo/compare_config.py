@@ -248,7 +248,8 @@ def check_methods(config: CompareConfig) -> None:
         try:
             make_optimizer(m.method, problem, seed=config.seeds[0], **m.options)
         except (UnknownMethodError, MethodUnavailableError, OptionError) as exc:
-            raise CommandError(f"method {m.label!r}: {exc}") from None
+            # the registry's OptionError already starts with "method '<name>': "; say it once, by label
+            raise CommandError(f"method {m.label!r}: {str(exc).removeprefix(f'method {m.method!r}: ')}") from None
         except (TypeError, ValueError, RuntimeError) as exc:
             raise CommandError(f"method {m.label!r} ({m.method}): {exc}") from None
 
