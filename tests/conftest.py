@@ -28,3 +28,41 @@ def converged_evaluator() -> UBETEvaluator:
 def converged_at_optimum(converged_evaluator, chi_star):
     """``UBETResult`` at chi* with ``Resolution.converged()`` (computed once per session)."""
     return converged_evaluator.evaluate(chi_star)
+
+
+class PauseHook:
+    """The runner's and dataset job's documented test hook (``wingbo._util.pause``): a job in a
+    subprocess pauses after a fixed amount of work, so a test signals it at a point it controls
+    instead of racing the machine's speed."""
+
+    def __init__(self, folder) -> None:
+        self.folder = folder
+
+    def env(self, after: int) -> dict[str, str]:
+        """Environment variables that make a job pause after ``after`` units of work."""
+        from wingbo._util.pause import PAUSE_AFTER_ENV, PAUSE_DIR_ENV
+
+        return {PAUSE_AFTER_ENV: str(after), PAUSE_DIR_ENV: str(self.folder)}
+
+    def wait(self, proc, n: int = 1, hang_timeout: float = 300.0) -> list[str]:
+        """Wait until ``n`` jobs have paused (their marker files exist); fails if ``proc`` ends
+        first. ``hang_timeout`` only bounds a hang: the jobs pause after fixed work, whatever
+        the machine's speed. Returns the paused jobs' labels."""
+        import time
+
+        deadline = time.monotonic() + hang_timeout
+        while True:
+            labels = sorted(p.name[: -len(".paused")] for p in self.folder.glob("*.paused"))
+            if len(labels) >= n:
+                return labels
+            if proc.poll() is not None:
+                out = proc.communicate()
+                pytest.fail(f"the process ended (exit status {proc.returncode}) before {n} job(s) paused: {out}")
+            if time.monotonic() > deadline:
+                pytest.fail(f"no {n} paused job(s) after {hang_timeout} s (hung?)")
+            time.sleep(0.02)
+
+
+@pytest.fixture
+def pause_hook(tmp_path) -> PauseHook:
+    return PauseHook(tmp_path / "pause")

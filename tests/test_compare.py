@@ -242,14 +242,13 @@ def test_in_process_runs_give_the_same_samples(done, tmp_path):
 
 
 @pytest.mark.slow
-def test_script_ctrl_c_and_rerun(tmp_path):
+def test_script_ctrl_c_and_rerun(tmp_path, pause_hook):
     """The documented script in a subprocess (driver + worker process): Ctrl-C stops it cleanly
     (exit status 130, run marked interrupted), the same command completes it, and the samples
     are those of an uninterrupted comparison."""
     import os
     import signal
     import subprocess
-    import time
 
     cfg_file = tmp_path / "c.toml"
     cfg_file.write_text('name = "c"\nbudget = 150\nbatch_size = 2\nseeds = [0]\nreference = "none"\n'
@@ -257,18 +256,16 @@ def test_script_ctrl_c_and_rerun(tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, str(ROOT / "experiments" / "compare_optimizers.py"), "--config", str(cfg_file),
            "--out", str(out), "--no-progress"]
+    # the worker's runner pauses after 6 recorded evaluations (a hook the test controls: no race with
+    # the machine's speed), then Ctrl-C reaches the whole process group (driver and worker)
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    parts = out / "runs" / "random-seed0" / "parts"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None and len(list(parts.glob("*.parquet"))) < 6:
-        time.sleep(0.05)
-    assert proc.poll() is None, proc.stderr.read()
-    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the whole process group (driver and worker)
+                            start_new_session=True, env={**os.environ, **pause_hook.env(6)})
+    assert pause_hook.wait(proc) == ["random-seed0"]
+    os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     meta = read_metadata(out / "runs" / "random-seed0")
-    assert meta["status"] == "interrupted" and 6 <= meta["n_evaluations"] < 150
+    assert meta["status"] == "interrupted" and meta["n_evaluations"] == 6
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert "| random |" in p.stdout and "resumed" in p.stderr

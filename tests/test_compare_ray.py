@@ -83,8 +83,28 @@ def _raw_eval_indices(run_dir: Path) -> list[int]:
         "eval_index").to_pylist()
 
 
+def _wait_unlocked(run_dir: Path, hang_timeout: float = 120.0) -> None:
+    """Wait until no process holds the run directory's lock (the runner's flock)."""
+    import fcntl
+
+    lock = run_dir / ".lock"
+    if not lock.exists():
+        return
+    deadline = time.monotonic() + hang_timeout
+    with open(lock, "a+") as fh:
+        while True:
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+                return
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    pytest.fail(f"{run_dir} is still locked after {hang_timeout} s")
+                time.sleep(0.05)
+
+
 @pytest.mark.slow
-def test_killing_the_driver_loses_nothing(cluster, tmp_path):
+def test_killing_the_driver_loses_nothing(cluster, tmp_path, pause_hook):
     doc = {**DOC, "name": "kill", "budget": 40, "batch_size": 2}
     cfg_file = tmp_path / "kill.toml"
     cfg_file.write_text('name = "kill"\nbudget = 40\nbatch_size = 2\nseeds = [0, 1]\nreference = "none"\n'
@@ -94,31 +114,28 @@ def test_killing_the_driver_loses_nothing(cluster, tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "wingbo.cli", "compare", "--config", str(cfg_file), "--out", str(out),
            "--backend", "ray", "--no-progress"]
-    # the first driver connects to the test's cluster; SIGKILL it once some samples are on disk
+    # the first driver connects to the test's cluster; its runs (Ray tasks, 2 at a time) pause after 8
+    # recorded evaluations each (a hook the test controls: no race with the machine's speed), and the
+    # driver is killed with SIGKILL there
     proc = subprocess.Popen(cmd + ["--address", cluster], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            start_new_session=True, env={**os.environ, **pause_hook.env(8)})
     try:
-        deadline = time.monotonic() + 240
-        while time.monotonic() < deadline and proc.poll() is None:
-            n = sum(len(_raw_eval_indices(run_dir_for(out, s.label, k))) for s, k in cfg.runs
-                    if (run_dir_for(out, s.label, k) / "parts").is_dir())
-            if n >= 16:
-                break
-            time.sleep(0.1)
-        assert proc.poll() is None, f"the driver ended before it could be killed: {proc.stderr.read()!r}"
+        assert len(pause_hook.wait(proc, n=2)) == 2
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=60)
-    time.sleep(1.0)  # the cluster stops the dead driver's workers
+    # the cluster stops the dead driver's tasks: wait until they have let go of their run directories
+    for spec, seed in cfg.runs:
+        _wait_unlocked(run_dir_for(out, spec.label, seed))
     total = 0
     for spec, seed in cfg.runs:
         idx = _raw_eval_indices(run_dir_for(out, spec.label, seed))
         assert len(idx) == len(set(idx)), "duplicated rows on disk"
         assert idx == list(range(len(idx))), "a gap in the records"
         total += len(idx)
-    assert 16 <= total < 4 * cfg.budget, total
+    assert total == 16, total
     statuses = [read_metadata(run_dir_for(out, s.label, k))["status"] for s, k in cfg.runs
                 if run_dir_for(out, s.label, k).is_dir()]
     # killed mid-run: "running" (the process died) or "failed" (Ray stopped the worker with an exception)

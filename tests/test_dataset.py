@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -203,24 +202,21 @@ def test_resume_after_interruption(tmp_path, small_dataset):
     assert again.chunks_computed == 0 and again.chunks_skipped == 3
 
 
-def test_resume_after_sigkill(tmp_path, monkeypatch):
+def test_resume_after_sigkill(tmp_path, monkeypatch, pause_hook):
     """A CLI run killed with SIGKILL mid-way, resumed through the API with the same settings
     (and with Ray made unimportable: the local backend never needs it)."""
     out = tmp_path / "k"
     args = ["dataset", "--n", "1280", "--chunk-size", "32", "--batch-size", "32", "--seed", "4",
             "--out", str(out), "--no-progress", "--threads", "1"]
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    # the job pauses after writing 2 chunks (a hook the test controls): SIGKILL it there
+    env = {**os.environ, "PYTHONPATH": str(REPO), **pause_hook.env(2)}
     proc = subprocess.Popen([sys.executable, "-m", "wingbo.cli", *args], env=env, cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while len(list(out.glob("part-*.parquet"))) < 2 and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.01)
-    if proc.poll() is not None:
-        pytest.fail(f"the run ended before it could be killed: {proc.stderr.read().decode()[-2000:]}")
+    assert pause_hook.wait(proc) == ["k"]
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     n_before = len(list(out.glob("part-*.parquet")))
-    assert 2 <= n_before < 40 and read_card(out)["status"] == "running"
+    assert n_before == 2 and read_card(out)["status"] == "running"
     monkeypatch.setitem(sys.modules, "ray", None)
     config = DatasetConfig(n=1280, chunk_size=32, batch_size=32, seed=4)
     summary = make_dataset(config, out, progress=False, threads=1)

@@ -212,28 +212,23 @@ def _child(run_dir: str, budget: int, batch_size: int, delay: float) -> None:  #
     run(problem, LocalSearch.from_problem(problem, seed=0), budget, run_dir, batch_size=batch_size, progress=False)
 
 
-def test_resume_after_sigkill_matches_uninterrupted(tmp_path):
+def test_resume_after_sigkill_matches_uninterrupted(tmp_path, pause_hook):
     budget, q = 30, 3
     run_dir = tmp_path / "killed"
     code = (f"import sys; sys.path.insert(0, {str(HERE)!r}); import test_runner as t; "
-            f"t._child({str(run_dir)!r}, {budget}, {q}, 0.03)")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), os.environ.get("PYTHONPATH", "")])}
+            f"t._child({str(run_dir)!r}, {budget}, {q}, 0.0)")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE.parent), os.environ.get("PYTHONPATH", "")]),
+           **pause_hook.env(11)}  # the child pauses after 11 recorded evaluations: SIGKILL it there
     child = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            parts = list((run_dir / PARTS_DIR).glob("*.parquet")) if (run_dir / PARTS_DIR).exists() else []
-            if len(parts) >= 11 or child.poll() is not None:
-                break
-            time.sleep(0.01)
-        assert child.poll() is None, f"child ended early: {child.communicate()}"
+        assert pause_hook.wait(child) == ["killed"]
         os.kill(child.pid, signal.SIGKILL)
         child.wait(10)
     finally:
         if child.poll() is None:
             child.kill()
     n_before = len(read_run(run_dir))
-    assert 11 <= n_before < budget
+    assert n_before == 11
     assert read_metadata(run_dir)["status"] == "running"  # it never got to say otherwise
     s = _run(tmp_path, "killed", budget=budget, batch_size=q)
     _run(tmp_path, "ref", budget=budget, batch_size=q)

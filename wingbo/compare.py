@@ -49,6 +49,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import pandas as pd
 
+from ._util.pause import PAUSE_ENV_VARS
 from .compare_config import (CompareConfig, MethodSpec, ProblemSpec, check_methods, config_from_dict,  # noqa: F401
                              load_config, run_dir_for)
 from .compare_report import (DEFAULT_REFERENCE_PATH, REACH_TOLERANCES, _jsonable,  # noqa: F401
@@ -457,6 +458,14 @@ def _ray_run_task(config_doc: dict[str, Any], label: str, seed: int, out_dir: st
     return run_one(config, label, seed, out_dir, progress=False, fsync=fsync, threads=1)
 
 
+def _task_env() -> dict[str, str]:
+    """The environment of a run's Ray task: one thread, and the test hook's variables if set
+    (a Ray worker does not inherit the driver's environment)."""
+    env = dict(SINGLE_THREAD_ENV)
+    env.update({k: os.environ[k] for k in PAUSE_ENV_VARS if k in os.environ})
+    return env
+
+
 def _run_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], address: str | None,
              workers: int | None, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
              total: int) -> str:
@@ -468,7 +477,7 @@ def _run_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], 
         in_flight_max = workers or max(1, cpus)
         # a worker killed by the OS is retried once (the retry resumes its run); an exception is not retried
         task = ray.remote(_ray_run_task).options(num_cpus=1, max_retries=1, retry_exceptions=False,
-                                                 runtime_env={"env_vars": dict(SINGLE_THREAD_ENV)})
+                                                 runtime_env={"env_vars": _task_env()})
         doc, out_abs = config.to_dict(), str(out.resolve())
         queue, pending = list(todo), {}
         try:

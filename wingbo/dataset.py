@@ -58,6 +58,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
+from ._util.pause import PausePoint
 from .atomic_files import atomic_write, atomic_write_text
 from .errors import CommandError, first_line
 from .physics import Resolution
@@ -737,6 +738,7 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
                    desc=f"dataset {out.name}", dynamic_ncols=True, file=sys.stderr)
     rows_now = 0
     cpu_seconds = 0.0
+    pause = PausePoint(out.name)  # the documented test hook (wingbo._util.pause): counts written chunks
 
     def finished(k: int, rows: int, cpu: float) -> None:
         nonlocal rows_now, cpu_seconds
@@ -746,6 +748,7 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
             bar.update(rows)
         if on_chunk is not None:
             on_chunk(k, rows)
+        pause.step(1)
 
     status = "incomplete"
     try:

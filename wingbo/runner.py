@@ -56,6 +56,7 @@ import pyarrow as pa
 import torch
 from torch import Tensor
 
+from ._util.pause import PausePoint
 from .optim.base import Optimizer
 from .problem_base import Outcome, Problem
 from .records import (
@@ -425,6 +426,7 @@ class _Loop:
         self.n_new = 0
         self.best = math.inf
         self.bar = None
+        self.pause = PausePoint(run_dir.name)  # the documented test hook (wingbo._util.pause)
 
     # ------------------------------------------------------------------ restore
     def restore(self) -> pd.DataFrame:
@@ -607,6 +609,7 @@ class _Loop:
                 self._set_postfix()
             if self.callback is not None:
                 self.callback(self.rec.schema.to_pandas(table))
+            self.pause.step(k)
         if len(self.pending_done) != q:
             raise RecordsError(f"the evaluator returned {len(self.pending_done)} of {q} points of iteration "
                                f"{p['iteration']}")
