@@ -29,8 +29,8 @@ from pathlib import Path
 
 import torch
 
-from wingbo.dataset import DatasetConfig, make_dataset
-from wingbo.malloc_tuning import tune_malloc
+from wingbo.jobs.dataset.job import DatasetConfig, make_dataset
+from wingbo._util.malloc_tuning import tune_malloc
 
 
 def _load() -> str:

@@ -1,4 +1,4 @@
-"""Find the hover model's true constrained optimum and write ``data/reference_optimum.json``.
+"""Find the hover model's true constrained optimum and write ``wingbo/data/reference_optimum.json``.
 
     python experiments/find_reference_optimum.py            # ~5-10 min on 2 busy cores
     python experiments/find_reference_optimum.py --quick    # a smoke run (seconds), writes nothing
@@ -29,12 +29,12 @@ from pathlib import Path
 
 import torch
 
+from wingbo._util.data import DATA_DIR
 from wingbo.optim.reference import find_reference_optimum
 from wingbo.physics import Resolution
-from wingbo.problem import HoverProblem
+from wingbo.problems.hover import HoverProblem
 from wingbo.space import PAPER_OPTIMUM
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _design(problem: HoverProblem, u: list[float]) -> dict[str, float]:
@@ -55,7 +55,7 @@ def _active_bounds(problem: HoverProblem, u: list[float], tol: float = 1e-6) -> 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="tiny settings for a smoke run")
-    ap.add_argument("--out", type=Path, default=None, help="output JSON (default data/reference_optimum.json; "
+    ap.add_argument("--out", type=Path, default=None, help="output JSON (default wingbo/data/reference_optimum.json; "
                     "--quick writes nothing unless given)")
     ap.add_argument("--n-sobol", type=int, default=4096)
     ap.add_argument("--n-starts", type=int, default=20)
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.quick:
         args.n_sobol, args.n_starts, args.de_popsize, args.de_maxiter = 512, 2, 10, 30
-    out = args.out if args.out is not None else (None if args.quick else ROOT / "data" / "reference_optimum.json")
+    out = args.out if args.out is not None else (None if args.quick else DATA_DIR / "reference_optimum.json")
 
     problem = HoverProblem()
     fine_res = Resolution.converged()

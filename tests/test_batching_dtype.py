@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from wingbo.physics import Resolution, UBETEvaluator
-from wingbo.problem import HoverProblem
+from wingbo.problems.hover import HoverProblem
 from wingbo.space import PAPER_OPTIMUM, TABLE1_SPACE
 
 F64 = torch.float64

@@ -7,8 +7,8 @@ import io
 import pytest
 import torch
 
-from wingbo.optim.bo import BayesianOptimizer, BOConfig, GradientBayesianOptimizer, _botorch_constraints, bilog
-from wingbo.problem_base import FunctionProblem, KnownConstraint, Outcome, Problem
+from wingbo.optim.bo.optimizer import BayesianOptimizer, BOConfig, GradientBayesianOptimizer, _botorch_constraints, bilog
+from wingbo.problems.base import FunctionProblem, KnownConstraint, Outcome, Problem
 from wingbo.sampling import sobol
 
 # cheap acquisition settings: the tests check behaviour, not performance

@@ -9,7 +9,7 @@ import torch
 
 from wingbo.optim.cand import WEIGHT_CYCLE, CANDOptimizer, perturbation_probability
 from wingbo.optim.design import slhd
-from wingbo.problem_base import FunctionProblem, Outcome
+from wingbo.problems.base import FunctionProblem, Outcome
 
 torch.set_num_threads(1)
 

@@ -7,9 +7,9 @@ import json
 import pytest
 
 from wingbo.cli import main
-from wingbo.cli_optimize import parse_option
+from wingbo.cli.optimize import parse_option
 from wingbo.errors import CommandError
-from wingbo.records import read_metadata, read_run
+from wingbo.records.core import read_metadata, read_run
 from wingbo.space import COLUMNS
 
 
@@ -121,7 +121,7 @@ def test_default_run_dir_under_runs_root(tmp_path, capsys):
 
 @pytest.mark.parametrize("method, key", [("bo", "n_init"), ("cand", "n_initial")])
 def test_n_init_maps_to_the_methods_keyword(method, key):
-    from wingbo.cli_optimize import _n_init_name
+    from wingbo.cli.optimize import _n_init_name
     from wingbo.optim.registry import optimizer_class
 
     optimizer_class(method)  # importable

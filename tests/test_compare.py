@@ -14,10 +14,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from wingbo.compare import (CompareConfig, MethodSpec, ProblemSpec, config_from_dict, load_config, load_reference,
+from wingbo.jobs.compare.running import (CompareConfig, MethodSpec, ProblemSpec, config_from_dict, load_config, load_reference,
                             run_comparison, run_dir_for, run_one)
 from wingbo.errors import CommandError
-from wingbo.records import read_metadata, read_run
+from wingbo.records.core import read_metadata, read_run
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "experiments" / "configs" / "compare_tiny.toml"
@@ -226,7 +226,7 @@ def test_ray_backend_without_ray_says_how_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
     with pytest.raises(CommandError, match=r"pip install 'wingbo\[ray\]'"):
         run_comparison(tiny(budget=2), tmp_path / "out", backend="ray", progress=False)
-    from wingbo.ray_backend import RayEvaluator
+    from wingbo.parallel.ray import RayEvaluator
 
     with pytest.raises(CommandError, match=r"pip install 'wingbo\[ray\]'"):
         RayEvaluator().__enter__()

@@ -28,8 +28,8 @@ import pytest
 ray = pytest.importorskip("ray", reason="Ray is not installed here (pip install 'wingbo[ray]'); "
                                         "the Ray backend tests need it")
 
-from wingbo.compare import config_from_dict, load_config, run_comparison, run_dir_for, run_one  # noqa: E402
-from wingbo.records import read_metadata, read_run  # noqa: E402
+from wingbo.jobs.compare.running import config_from_dict, load_config, run_comparison, run_dir_for, run_one  # noqa: E402
+from wingbo.records.core import read_metadata, read_run  # noqa: E402
 
 pytestmark = pytest.mark.ray
 
@@ -176,8 +176,8 @@ def test_failed_run_is_reported_on_ray(cluster, tmp_path):
 def test_ray_evaluator_records_equal_local(cluster, tmp_path, chunk_size):
     from wingbo.optim.baselines import RandomSearch
     from wingbo.physics import Resolution
-    from wingbo.problem import HoverProblem
-    from wingbo.ray_backend import RayEvaluator
+    from wingbo.problems.hover import HoverProblem
+    from wingbo.parallel.ray import RayEvaluator
     from wingbo.runner import LocalEvaluator, run
 
     class GradRandom(RandomSearch):  # a gradient-wanting optimiser: the gradient columns are compared too

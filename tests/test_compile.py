@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from wingbo import TABLE1_SPACE, UBETEvaluator
-from wingbo.dataset import DatasetConfig
+from wingbo.jobs.dataset.job import DatasetConfig
 from wingbo.sampling import sobol
 
 

@@ -1,4 +1,4 @@
-"""The dataset generator (``wingbo.dataset``, ``wingbo dataset``): row count, schema and card,
+"""The dataset generator (``wingbo.jobs.dataset.job``, ``wingbo dataset``): row count, schema and card,
 determinism by seed, chunking (Sobol fast-forward = one long draw), resume after a kill,
 histories and gradients, bounded memory, clear errors. Sizes are tiny on purpose."""
 
@@ -18,11 +18,11 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from wingbo import dataset as ds
+from wingbo.jobs.dataset import job as ds
 from wingbo.cli import main
-from wingbo.dataset import DatasetConfig, make_dataset, read_card, read_dataset, sample_chunk
+from wingbo.jobs.dataset.job import DatasetConfig, make_dataset, read_card, read_dataset, sample_chunk
 from wingbo.errors import CommandError
-from wingbo.problem import OUTPUT_COLUMNS, HoverProblem
+from wingbo.problems.hover import OUTPUT_COLUMNS, HoverProblem
 from wingbo.sampling import sobol, uniform
 from wingbo.space import COLUMNS, TABLE1_SPACE
 
@@ -96,7 +96,7 @@ def test_dataset_card(small_dataset):
     assert run["rows_computed"] == 300 and run["backend"] == "local" and run["rate"] > 0
     readme = (out / "README.md").read_text()
     assert "| `power_w` | double | W |" in readme and "complete" in readme
-    meta = json.loads(pq.read_metadata(out / "part-000001.parquet").metadata[b"wingbo.dataset"])
+    meta = json.loads(pq.read_metadata(out / "part-000001.parquet").metadata[b"wingbo.jobs.dataset.job"])
     assert (meta["chunk"], meta["start"], meta["stop"]) == (1, 128, 256)
     assert meta["settings_hash"] == card["settings_hash"]
 

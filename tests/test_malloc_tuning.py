@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from wingbo.malloc_tuning import tune_malloc
+from wingbo._util.malloc_tuning import tune_malloc
 
 
 def test_tune_malloc_is_idempotent_and_reports_what_it_did():

@@ -10,7 +10,7 @@ import torch
 
 from wingbo.constants import PhysicalConstants
 from wingbo.physics import Resolution
-from wingbo.problem import OUTPUT_COLUMNS, HoverProblem
+from wingbo.problems.hover import OUTPUT_COLUMNS, HoverProblem
 from wingbo.space import PAPER_OPTIMUM, TABLE1_SPACE, DesignError, ParameterSpace
 
 F64 = torch.float64

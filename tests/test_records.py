@@ -12,8 +12,8 @@ import pytest
 import torch
 
 import wingbo
-from wingbo.problem_base import FunctionProblem, Outcome
-from wingbo.records import (
+from wingbo.problems.base import FunctionProblem, Outcome
+from wingbo.records.core import (
     PARTS_DIR,
     RecordSchema,
     RecordValidationError,

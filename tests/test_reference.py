@@ -10,7 +10,7 @@ import torch
 
 from wingbo.optim.reference import (GradientMemo, ReferenceOptimizer, SLSQPChain, find_reference_optimum,
                                     select_starts)
-from wingbo.problem_base import Outcome, Problem
+from wingbo.problems.base import Outcome, Problem
 
 # min sum (x - 0.8)^2 s.t. |x|^2 <= 0.64 in [0, 1]^3: x* = 0.8 * (1, 1, 1) / sqrt(3)
 X_STAR = 0.8 / math.sqrt(3.0)
@@ -97,7 +97,7 @@ def test_select_starts_prefers_feasible_and_distinct():
 
 
 def test_hover_cheap_setting_beats_the_paper_design():
-    from wingbo.problem import HoverProblem
+    from wingbo.problems.hover import HoverProblem
 
     res = find_reference_optimum(HoverProblem(), n_sobol=256, n_starts=1, max_evals=300, de=False)
     assert min(res.slacks) >= 0.0

@@ -16,7 +16,7 @@ import pytest
 
 from wingbo.constants import PhysicalConstants
 from wingbo.physics import Resolution, UBETEvaluator
-from wingbo.problem import HoverProblem
+from wingbo.problems.hover import HoverProblem
 
 RHO_S = 0.1081  # spec §1 / §9, kg m^-2
 G = 9.8  # spec §1

@@ -1,4 +1,4 @@
-"""The paper reproduction (``wingbo.reproduce``) on a reduced resolution, and the plot helpers.
+"""The paper reproduction (``wingbo.jobs.reproduce.job``) on a reduced resolution, and the plot helpers.
 
 One quick reproduction runs per module (about 10 s on two cores); the best design comes
 from a ``reference_optimum.json`` written by the test, so the built-in search is tested on
@@ -19,8 +19,8 @@ import torch
 from wingbo import plots
 from wingbo.cli import build_parser, main
 from wingbo.physics.kinematics import pitch_shape
-from wingbo.problem import HoverProblem
-from wingbo.reproduce import (DATA_DIR, FIGURES, QUICK_RESOLUTION, load_reference_optimum, reproduce,
+from wingbo.problems.hover import HoverProblem
+from wingbo.jobs.reproduce.job import (DATA_DIR, FIGURES, QUICK_RESOLUTION, load_reference_optimum, reproduce,
                               rotation_fraction, search_best_design)
 from wingbo.space import COLUMNS, PAPER_OPTIMUM
 

@@ -18,8 +18,8 @@ import torch
 from wingbo.optim.base import Optimizer
 from wingbo.optim.baselines import RandomSearch, SobolSearch
 from wingbo.optim.registry import METHODS, OptionError, make_optimizer, optimizer_class
-from wingbo.problem_base import FunctionProblem, Outcome
-from wingbo.records import CHECKPOINT_FILE, PARTS_DIR, read_metadata, read_run
+from wingbo.problems.base import FunctionProblem, Outcome
+from wingbo.records.core import CHECKPOINT_FILE, PARTS_DIR, read_metadata, read_run
 from wingbo.runner import LocalEvaluator, RunConfigError, run
 
 HERE = Path(__file__).resolve().parent

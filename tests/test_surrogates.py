@@ -6,12 +6,12 @@ import math
 import pytest
 import torch
 
-from wingbo.optim.surrogates import (AdditiveMARS, CubicRBF, MixtureSurrogate, cv_folds, cv_predictions,
+from wingbo.surrogates import (AdditiveMARS, CubicRBF, MixtureSurrogate, cv_folds, cv_predictions,
                                      ds_weights, error_measures, fit_cubic_rbf, fit_kriging,
                                      predict_cubic_rbf, predict_kriging)
-from wingbo.optim.surrogates.kriging import THETA_BOUNDS
-from wingbo.optim.surrogates.mars import hinge_cubic
-from wingbo.optim.surrogates.mixture import belief_table, dempster_rule
+from wingbo.surrogates.kriging import THETA_BOUNDS
+from wingbo.surrogates.mars import hinge_cubic
+from wingbo.surrogates.mixture import belief_table, dempster_rule
 
 torch.set_num_threads(1)
 

@@ -1,9 +1,9 @@
 """wingbo: design hovering flapping wings with a torch UBET model, surrogates and Bayesian optimisation."""
 
-from .constants import DEFAULT_CONSTANTS, PhysicalConstants
-from .physics import Resolution, UBETEvaluator, UBETResult, evaluate
-from .records import read_run
-from .space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE, DesignError, ParameterSpace
+from wingbo.constants import DEFAULT_CONSTANTS, PhysicalConstants
+from wingbo.physics import Resolution, UBETEvaluator, UBETResult, evaluate
+from wingbo.records.core import read_run
+from wingbo.space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE, DesignError, ParameterSpace
 
 __version__ = "0.1.0"
 

@@ -422,7 +422,7 @@ def plot_samples(df: pd.DataFrame, threshold: float | None = 10.0, ax=None,
     Args:
         df: DataFrame with columns ``eval_index`` (int), ``penalized_objective`` (the
             paper's F, W/g; > 0) and ``feasible`` (bool), one row per evaluation (e.g.
-            ``wingbo.records.read_run(run_dir)``).
+            ``wingbo.records.core.read_run(run_dir)``).
         threshold: optional horizontal line (the paper calls F > 10 infeasible); None: none.
         ax: draw into this Axes instead of a new figure (the figure returned is its figure).
 
@@ -502,7 +502,7 @@ def plot_convergence(df_by_method: Mapping[str, pd.DataFrame], reference: float 
             first feasible point); the running minimum is taken again here, so raw
             per-evaluation feasible objectives work too.
         reference: optional best known value (e.g. the model's true constrained optimum,
-            ``data/reference_optimum.json``). With it a second panel shows the regret
+            ``wingbo/data/reference_optimum.json``). With it a second panel shows the regret
             ``best - reference`` on a log scale (clipped at 1e-12 of |reference|).
         value, ylabel, title: column name and labels.
 

@@ -1,6 +1,6 @@
 """The runner: the only optimisation loop (ask -> evaluate -> tell -> record), resumable.
 
-    >>> from wingbo.problem import HoverProblem
+    >>> from wingbo.problems.hover import HoverProblem
     >>> from wingbo.optim.registry import make_optimizer
     >>> from wingbo.runner import run
     >>> problem = HoverProblem()
@@ -56,10 +56,10 @@ import pyarrow as pa
 import torch
 from torch import Tensor
 
-from ._util.pause import PausePoint
-from .optim.base import Optimizer
-from .problem_base import Outcome, Problem
-from .records import (
+from wingbo._util.pause import PausePoint
+from wingbo.optim.base import Optimizer
+from wingbo.problems.base import Outcome, Problem
+from wingbo.records.core import (
     CHECKPOINT_FILE,
     RUN_FILE,
     RecordSchema,

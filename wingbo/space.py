@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .constants import DEG
+from wingbo.constants import DEG
 
 __all__ = [
     "Parameter",

@@ -1,5 +1,5 @@
 """Optimisers behind one ask/tell interface (BoTorch and GPyTorch are imported only here)."""
 
-from .base import ObservedData, Optimizer
+from wingbo.optim.base import ObservedData, Optimizer
 
 __all__ = ["ObservedData", "Optimizer"]

@@ -22,7 +22,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..problem_base import KnownConstraint, Outcome
+from wingbo.problems.base import KnownConstraint, Outcome
 
 __all__ = ["Optimizer", "ObservedData"]
 

@@ -13,9 +13,9 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..problem_base import KnownConstraint, Problem
-from ..sampling import sobol
-from .base import Optimizer
+from wingbo.problems.base import KnownConstraint, Problem
+from wingbo.sampling import sobol
+from wingbo.optim.base import Optimizer
 
 __all__ = ["SobolSearch", "RandomSearch"]
 

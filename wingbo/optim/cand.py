@@ -14,7 +14,7 @@ One iteration (``CandidatePointSampling.m``):
    of all ``F`` is replaced by the median before fitting (MATLAB median: the mean of the
    two middle values for an even count). The best point is the lowest *unclipped* ``F``
    (first on ties).
-2. The mixture surrogate is refitted (``wingbo.optim.surrogates.mixture``).
+2. The mixture surrogate is refitted (``wingbo.surrogates.mixture``).
 3. Candidates: ``1000 d`` perturbations of the best point -- each coordinate perturbed
    with probability ``P = max(0.1, 5/d)`` if ``d > 5`` else 1, by ``sigma * N(0, 1)``, with
    ``sigma`` drawn at random for *each perturbed coordinate of each candidate* from
@@ -58,11 +58,11 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..problem_base import KnownConstraint, Outcome, Problem
-from .base import Optimizer
-from .design import slhd
-from ..threads import torch_threads
-from .surrogates.mixture import EVIDENCE_MODES, MIXTURES, MixtureSurrogate
+from wingbo.problems.base import KnownConstraint, Outcome, Problem
+from wingbo.optim.base import Optimizer
+from wingbo.optim.design import slhd
+from wingbo._util.threads import torch_threads
+from wingbo.surrogates.mixture import EVIDENCE_MODES, MIXTURES, MixtureSurrogate
 
 __all__ = ["CANDOptimizer", "WEIGHT_CYCLE", "perturbation_probability"]
 
@@ -109,7 +109,7 @@ class CANDOptimizer(Optimizer):
         threads: torch intra-op threads during a CAND step (surrogate fits, predictions,
             distances); default 1 (faster for these small batched problems, and avoids a
             torch/MKL deadlock of batched LU with 2 threads, see
-            ``wingbo.threads.torch_threads``); ``None`` leaves the global setting.
+            ``wingbo._util.threads.torch_threads``); ``None`` leaves the global setting.
     """
 
     name = "cand"

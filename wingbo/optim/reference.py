@@ -39,9 +39,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..problem_base import KnownConstraint, Outcome, Problem
-from ..sampling import sobol
-from .base import Optimizer
+from wingbo.problems.base import KnownConstraint, Outcome, Problem
+from wingbo.sampling import sobol
+from wingbo.optim.base import Optimizer
 
 __all__ = ["ReferenceOptimizer", "ReferenceConfig", "SLSQPChain", "GradientMemo", "find_reference_optimum",
            "ReferenceResult", "multistart_slsqp"]

@@ -10,15 +10,15 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from ..problem_base import Problem
-from .base import Optimizer
+from wingbo.problems.base import Problem
+from wingbo.optim.base import Optimizer
 
 __all__ = ["METHODS", "make_optimizer", "optimizer_class", "available_methods", "UnknownMethodError",
            "MethodUnavailableError", "OptionError"]
 
 METHODS: dict[str, str] = {
-    "bo": "wingbo.optim.bo:BayesianOptimizer",
-    "bo-grad": "wingbo.optim.bo:GradientBayesianOptimizer",
+    "bo": "wingbo.optim.bo.optimizer:BayesianOptimizer",
+    "bo-grad": "wingbo.optim.bo.optimizer:GradientBayesianOptimizer",
     "cand": "wingbo.optim.cand:CANDOptimizer",
     "sobol": "wingbo.optim.baselines:SobolSearch",
     "random": "wingbo.optim.baselines:RandomSearch",

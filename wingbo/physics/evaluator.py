@@ -19,15 +19,15 @@ from typing import Callable, Literal
 import torch
 from torch import Tensor
 
-from ..constants import DEFAULT_CONSTANTS, PhysicalConstants
-from ..errors import first_line
-from ..space import TABLE1_SPACE, ParameterSpace
-from .components import Components
-from .fast import fast_cycle_means
-from .fields import WingDesign, WingHistories, wing_histories
-from .geometry import span_grid
-from .kinematics import flapping, pitch_amplitude, pitch_shape
-from .quadrature import GaussQuarterTime, MidpointTime, UniformTime
+from wingbo.constants import DEFAULT_CONSTANTS, PhysicalConstants
+from wingbo.errors import first_line
+from wingbo.space import TABLE1_SPACE, ParameterSpace
+from wingbo.physics.components import Components
+from wingbo.physics.fast import fast_cycle_means
+from wingbo.physics.fields import WingDesign, WingHistories, wing_histories
+from wingbo.physics.geometry import span_grid
+from wingbo.physics.kinematics import flapping, pitch_amplitude, pitch_shape
+from wingbo.physics.quadrature import GaussQuarterTime, MidpointTime, UniformTime
 
 __all__ = ["Resolution", "UBETEvaluator", "UBETResult", "UBETHistoryResult", "evaluate"]
 

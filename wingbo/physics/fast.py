@@ -30,13 +30,13 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ..constants import C_ROT, PhysicalConstants
-from .aero import ForceCoefficients, InflowSolution, force_coefficients, reynolds_number, solve_inflow
-from .components import Components
-from .fields import PHI_M_GUARD, WingDesign
-from .geometry import SpanGrid
-from .kinematics import flapping, pitch_amplitude, pitch_shape
-from .quadrature import GaussQuarterTime
+from wingbo.constants import C_ROT, PhysicalConstants
+from wingbo.physics.aero import ForceCoefficients, InflowSolution, force_coefficients, reynolds_number, solve_inflow
+from wingbo.physics.components import Components
+from wingbo.physics.fields import PHI_M_GUARD, WingDesign
+from wingbo.physics.geometry import SpanGrid
+from wingbo.physics.kinematics import flapping, pitch_amplitude, pitch_shape
+from wingbo.physics.quadrature import GaussQuarterTime
 
 __all__ = ["FastMeans", "fast_cycle_means"]
 

@@ -14,13 +14,13 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ..constants import PhysicalConstants
-from .aero import ForceCoefficients, InflowSolution, force_coefficients, reynolds_number, solve_inflow
-from .components import Components
-from .forces import ElementState, added_mass_force, inertial_force, rotational_force, translational_force
-from .geometry import Planform, SpanGrid
-from .kinematics import flapping, pitch_amplitude, pitch_shape
-from .power import flapping_power, pitching_power
+from wingbo.constants import PhysicalConstants
+from wingbo.physics.aero import ForceCoefficients, InflowSolution, force_coefficients, reynolds_number, solve_inflow
+from wingbo.physics.components import Components
+from wingbo.physics.forces import ElementState, added_mass_force, inertial_force, rotational_force, translational_force
+from wingbo.physics.geometry import Planform, SpanGrid
+from wingbo.physics.kinematics import flapping, pitch_amplitude, pitch_shape
+from wingbo.physics.power import flapping_power, pitching_power
 
 __all__ = ["WingDesign", "WingHistories", "wing_histories", "PHI_M_GUARD"]
 

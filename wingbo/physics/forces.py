@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from ..constants import C_ROT
-from .aero import ForceCoefficients, InflowSolution
+from wingbo.constants import C_ROT
+from wingbo.physics.aero import ForceCoefficients, InflowSolution
 
 __all__ = ["ElementState", "ElementForce", "translational_force", "rotational_force",
            "added_mass_force", "inertial_force"]

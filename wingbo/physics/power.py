@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from .forces import ElementForce, ElementState
+from wingbo.physics.forces import ElementForce, ElementState
 
 __all__ = ["flapping_power", "pitching_power"]
 

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .geometry import _gauss_legendre_np
+from wingbo.physics.geometry import _gauss_legendre_np
 
 __all__ = ["MidpointTime", "GaussQuarterTime", "UniformTime", "crossing_area_cubic"]
 

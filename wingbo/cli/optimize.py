@@ -15,10 +15,10 @@ import numpy as np
 import pandas as pd
 import torch
 
-from .cli_common import add_model_options, problem_from_args
-from .errors import CommandError
-from .records import RecordsError, is_run_dir, read_metadata, read_run, summarize_run
-from .space import PAPER_OPTIMUM
+from wingbo.cli.common import add_model_options, problem_from_args
+from wingbo.errors import CommandError
+from wingbo.records.core import RecordsError, is_run_dir, read_metadata, read_run, summarize_run
+from wingbo.space import PAPER_OPTIMUM
 
 __all__ = ["register", "parse_option", "DEFAULT_METHOD", "DEFAULT_BUDGET", "DEFAULT_RUNS_ROOT"]
 
@@ -62,7 +62,7 @@ def _one_line_errors(parser: argparse.ArgumentParser, command: str) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from .optim.registry import METHODS
+    from wingbo.optim.registry import METHODS
 
     p = sub.add_parser("optimize", help="run (or resume) an optimisation; default BO with a gradient polish (bo-grad) on the paper's problem",
                        description="Optimise the hover problem with one method, recording every sample to "
@@ -138,7 +138,7 @@ def _n_init_name(method: str) -> str:
     """The keyword for the initial-design size: ``n_initial`` (CAND) or ``n_init`` (BO, ...)."""
     import inspect
 
-    from .optim.registry import MethodUnavailableError, optimizer_class
+    from wingbo.optim.registry import MethodUnavailableError, optimizer_class
 
     try:
         cls = optimizer_class(method)
@@ -189,8 +189,8 @@ def _new_run_dir(root: Path, method: str, seed: int) -> Path:
 
 
 def _optimize(args: argparse.Namespace) -> int:
-    from .optim.registry import METHODS, MethodUnavailableError, OptionError, UnknownMethodError, make_optimizer
-    from .runner import LocalEvaluator, RunConfigError, run
+    from wingbo.optim.registry import METHODS, MethodUnavailableError, OptionError, UnknownMethodError, make_optimizer
+    from wingbo.runner import LocalEvaluator, RunConfigError, run
 
     for flag, value in (("--budget", args.budget), ("--batch-size", args.batch_size)):
         if value is not None and value < 1:

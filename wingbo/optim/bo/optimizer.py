@@ -76,10 +76,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..problem_base import KnownConstraint, Outcome, Problem
-from ..sampling import sample_unit, sobol
-from .base import Optimizer
-from .reference import GradientMemo, SLSQPChain, _grad_state, _key, _load_grad_state
+from wingbo.problems.base import KnownConstraint, Outcome, Problem
+from wingbo.sampling import sample_unit, sobol
+from wingbo.optim.base import Optimizer
+from wingbo.optim.reference import GradientMemo, SLSQPChain, _grad_state, _key, _load_grad_state
 
 __all__ = ["BOConfig", "BayesianOptimizer", "GradientBayesianOptimizer", "GPFitError"]
 
@@ -339,7 +339,7 @@ class BayesianOptimizer(Optimizer):
         if self._init_design is None:
             kind, n, d = self.cfg.init_design, self.n_init, self.dim
             if kind == "slhd":
-                from .design import slhd
+                from wingbo.optim.design import slhd
 
                 # an SLHD of fewer than 2 (d + 1) points is rarely of full rank: draw that many, keep n
                 self._init_design = slhd(max(n, 2 * (d + 1)), d, torch.Generator().manual_seed(self.seed))[:n]

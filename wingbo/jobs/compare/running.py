@@ -1,6 +1,6 @@
 """Optimiser comparison: methods x seeds x budget, every sample recorded through the runner.
 
-    >>> from wingbo.compare import load_config, run_comparison
+    >>> from wingbo.jobs.compare.running import load_config, run_comparison
     >>> cfg = load_config("experiments/configs/compare_tiny.toml")
     >>> result = run_comparison(cfg, "results/compare-tiny", progress=False)  # doctest: +SKIP
     >>> result.summary  # one row per method (pandas DataFrame)          # doctest: +SKIP
@@ -29,9 +29,9 @@ set torch to one intra-op thread while a run executes, so the samples do not dep
 backend or on the machine's core count: a comparison on Ray equals the local one, sample
 for sample.
 
-Modules: the configuration is ``wingbo.compare_config`` (TOML files, ``load_config``; see
-``docs/compare.md``), the summaries, tables and figures ``wingbo.compare_report``; this module
-runs the runs. Its namespace re-exports both, so ``from wingbo.compare import ...`` keeps working.
+Modules: the configuration is ``wingbo.jobs.compare.config`` (TOML files, ``load_config``; see
+``docs/compare.md``), the summaries, tables and figures ``wingbo.jobs.compare.report``; this module
+runs the runs. Its namespace re-exports both, so ``from wingbo.jobs.compare.running import ...`` keeps working.
 """
 
 from __future__ import annotations
@@ -49,14 +49,14 @@ from typing import Any, Callable, Mapping, Sequence
 
 import pandas as pd
 
-from ._util.pause import PAUSE_ENV_VARS
-from .compare_config import (CompareConfig, MethodSpec, ProblemSpec, check_methods, config_from_dict,  # noqa: F401
+from wingbo._util.pause import PAUSE_ENV_VARS
+from wingbo.jobs.compare.config import (CompareConfig, MethodSpec, ProblemSpec, check_methods, config_from_dict,  # noqa: F401
                              load_config, run_dir_for)
-from .compare_report import (DEFAULT_REFERENCE_PATH, REACH_TOLERANCES, _jsonable,  # noqa: F401
+from wingbo.jobs.compare.report import (DEFAULT_REFERENCE_PATH, REACH_TOLERANCES, _jsonable,  # noqa: F401
                              convergence_frames, load_reference, summarize, summarize_runs, write_outputs)
-from .errors import CommandError, first_line
-from .records import RecordsError, is_run_dir, read_metadata, utc_now_iso, write_json_atomic
-from .threads import torch_threads
+from wingbo.errors import CommandError, first_line
+from wingbo.records.core import RecordsError, is_run_dir, read_metadata, utc_now_iso, write_json_atomic
+from wingbo._util.threads import torch_threads
 
 __all__ = [
     "MethodSpec",
@@ -121,8 +121,8 @@ def run_one(config: CompareConfig, label: str, seed: int, out_dir: str | os.Path
     directory that another process still holds (e.g. a worker of a killed driver that has not
     died yet) before giving up. Raises what the runner raises.
     """
-    from .optim.registry import make_optimizer
-    from .runner import RunConfigError, run
+    from wingbo.optim.registry import make_optimizer
+    from wingbo.runner import RunConfigError, run
 
     spec = config.method(label)
     run_dir = run_dir_for(out_dir, label, seed)
@@ -321,7 +321,7 @@ def _environ(values: Mapping[str, str]):
                 os.environ[k] = v
 
 
-_WORKER_CODE = "import sys; from wingbo.compare import _worker_main; sys.exit(_worker_main())"
+_WORKER_CODE = "import sys; from wingbo.jobs.compare.running import _worker_main; sys.exit(_worker_main())"
 
 
 def _worker_main() -> int:
@@ -469,7 +469,7 @@ def _task_env() -> dict[str, str]:
 def _run_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], address: str | None,
              workers: int | None, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
              total: int) -> str:
-    from .ray_backend import init_ray
+    from wingbo.parallel.ray import init_ray
 
     ray, started_here = init_ray(address, workers)
     try:

@@ -2,7 +2,7 @@
 
 ``reproduce(out_dir)`` evaluates the paper's Table 2 design with the UBET evaluator and the
 hover problem, runs the one-at-a-time sensitivity study and the pitch-amplitude maps, takes
-the best design the optimisers found (``data/reference_optimum.json`` when another run has
+the best design the optimisers found (``wingbo/data/reference_optimum.json`` when another run has
 written it, else a short built-in multi-start SLSQP), and writes into ``out_dir``::
 
     report.md                  the paper's reported values next to ours, the best design,
@@ -17,7 +17,7 @@ written it, else a short built-in multi-start SLSQP), and writes into ``out_dir`
     sensitivity_sweeps.csv     every point of the sweeps
 
 Every number in the report comes from the code; the only typed numbers are the paper's,
-read from ``data/paper_values.json``.
+read from ``wingbo/data/paper_values.json``.
 
 Units: forces in gram-force (gf, 1 gf = 1e-3 kg x 9.8 m s^-2), one wing; powers in W, one
 wing; angles in deg; time as t/T.
@@ -39,11 +39,12 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import __version__
-from .physics import Resolution
-from .problem import HoverProblem
-from .records import utc_now_iso
-from .space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE
+from wingbo import __version__
+from wingbo._util.data import DATA_DIR
+from wingbo.physics import Resolution
+from wingbo.problems.hover import HoverProblem
+from wingbo.records.core import utc_now_iso
+from wingbo.space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE
 
 __all__ = [
     "reproduce", "ReproductionResult", "BestDesign", "REPORT_RESOLUTION", "QUICK_RESOLUTION",
@@ -51,8 +52,6 @@ __all__ = [
     "parse_markdown_table", "FIGURES",
 ]
 
-DATA_DIR = Path(__file__).resolve().parents[1] / "data"
-"""The repository's ``data/`` folder (``paper_values.json``, ``reference_optimum.json``)."""
 
 REPORT_RESOLUTION = Resolution(n_span=12, n_time=40, n_fine=32)
 """Default resolution of the reproduction: ~1e-7 relative to ``Resolution.converged()`` at
@@ -92,7 +91,7 @@ def rotation_fraction(c_theta: float, level: float = 0.95) -> float:
 
 
 def load_paper_values(data_dir: str | Path | None = None) -> dict[str, Any]:
-    """``data/paper_values.json`` (the paper's reported values, typed once from the spec)."""
+    """``wingbo/data/paper_values.json`` (the paper's reported values, typed once from the spec)."""
     path = Path(data_dir or DATA_DIR) / "paper_values.json"
     if not path.is_file():
         raise FileNotFoundError(f"paper values not found at {path} (run from a source checkout of wingbo, "
@@ -287,7 +286,7 @@ def search_best_design(problem: HoverProblem, polish_problem: HoverProblem | Non
     ``polish_problem`` (the report's resolution) so that it is feasible there. ``maxiter``:
     SLSQP iterations per start.
     """
-    from .optim.reference import multistart_slsqp
+    from wingbo.optim.reference import multistart_slsqp
 
     say = progress or (lambda s: None)
     t0 = time.perf_counter()
@@ -321,7 +320,7 @@ def search_best_design(problem: HoverProblem, polish_problem: HoverProblem | Non
     details = {"winner": how, "evaluations": {"from_table2": n_paper, "multistart": n_multi, "polish": n_polish},
                "n_sobol": n_sobol, "n_starts": n_starts, "seed": seed, "search_resolution": vars(problem.evaluator.resolution).copy()}
     polished = ", polished at the report resolution" if polish_problem is not None else ""
-    desc = (f"built-in search (no data/reference_optimum.json): SLSQP with autograd gradients from the Table 2 "
+    desc = (f"built-in search (no wingbo/data/reference_optimum.json): SLSQP with autograd gradients from the Table 2 "
             f"design and {n_starts} Sobol start(s), best = {how}{polished}; "
             f"{n_paper + n_multi + n_polish} evaluations, {seconds:.1f} s. A short search: the model's true "
             "optimum may be (slightly) better.")
@@ -526,20 +525,20 @@ def reproduce(out_dir: str | Path, resolution: Resolution | None = None, sensiti
         sensitivity_points: points per variable over 0.8x .. 1.2x (default 41, quick 5).
         contour_points: points per axis of the [0, 90] deg pitch-amplitude maps (default
             46, i.e. 2 deg steps; quick 7).
-        best_design: None (read ``data/reference_optimum.json`` if it exists, else a quick
+        best_design: None (read ``wingbo/data/reference_optimum.json`` if it exists, else a quick
             built-in multi-start SLSQP), 8 display-unit values, a path to a JSON file with a
             design, or a ``BestDesign``.
         quick: coarse settings for tests and smoke runs (a few seconds of compute).
         history_points: time intervals per period of the histories (default 400, quick 64).
         data_dir: folder of ``paper_values.json`` / ``reference_optimum.json`` (default the
-            repository's ``data/``).
+            repository's ``wingbo/data/``).
         formats: figure formats besides the report (default PNG and SVG; "pdf" works too).
         dpi: PNG resolution (default 300, quick 150).
         progress: called with one-line progress messages (e.g. ``print``).
 
     Returns a ``ReproductionResult``; writes the files listed in the module docstring.
     """
-    from . import plots
+    from wingbo import plots
 
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -564,9 +563,9 @@ def reproduce(out_dir: str | Path, resolution: Resolution | None = None, sensiti
     paper = load_paper_values(data_dir)
     design = [float(v) for v in paper["table2_design"]["values"]]
     if list(paper["table2_design"]["columns"]) != list(COLUMNS):
-        raise ValueError("data/paper_values.json: table2_design columns differ from wingbo.space.COLUMNS")
+        raise ValueError("wingbo/data/paper_values.json: table2_design columns differ from wingbo.space.COLUMNS")
     if not np.allclose(design, PAPER_OPTIMUM, rtol=0, atol=1e-12):
-        warnings.warn("data/paper_values.json's Table 2 design differs from wingbo.space.PAPER_OPTIMUM; "
+        warnings.warn("wingbo/data/paper_values.json's Table 2 design differs from wingbo.space.PAPER_OPTIMUM; "
                       "using the data file's")
     problem = HoverProblem(resolution=resolution)
     x_star = torch.tensor([design], dtype=torch.float64)
@@ -606,7 +605,7 @@ def reproduce(out_dir: str | Path, resolution: Resolution | None = None, sensiti
     search_problem = HoverProblem(resolution=QUICK_RESOLUTION)
     polish = None if resolution == QUICK_RESOLUTION else problem
     if best_design is None and not (data_dir / "reference_optimum.json").is_file():
-        say("best design: no data/reference_optimum.json; running the built-in search")
+        say("best design: no wingbo/data/reference_optimum.json; running the built-in search")
     best = _resolve_best(best_design, data_dir, search_problem, polish, settings, say)
     best_out = _scalar_outputs(problem, best.design)
     timings["best_design"] = time.perf_counter() - t0
@@ -726,7 +725,7 @@ def _report(values: dict, table: pd.DataFrame, check: pd.DataFrame, sens: pd.Dat
     add(f"Generated by `wingbo reproduce` (wingbo {meta['wingbo_version']}, torch {meta['torch_version']}, "
         f"Python {meta['python']}) on {meta['created']}{' in **quick mode** (coarse settings)' if meta['quick'] else ''}. "
         f"Compute and figures took {total:.1f} s. Every number below except the *paper* column is computed by the "
-        "code; the paper's values are read from `data/paper_values.json`.")
+        "code; the paper's values are read from `wingbo/data/paper_values.json`.")
     add("")
     add(f"Model settings: UBET evaluator, `{res.scheme}` quadrature, {res.n_span} span x {res.n_time} time nodes "
         f"(fine grid {res.n_fine}); rho = {meta['constants']['air_density']:g} kg/m^3, "
@@ -770,7 +769,7 @@ def _report(values: dict, table: pd.DataFrame, check: pd.DataFrame, sens: pd.Dat
         add("### Check against the model's own reference values")
         add("")
         add("The specification's converged reference values at the Table 2 design (two independent "
-            "implementations, midpoint rules 3200 x 1600; read from `data/paper_values.json`, "
+            "implementations, midpoint rules 3200 x 1600; read from `wingbo/data/paper_values.json`, "
             "`model_reference_at_table2_design`). They are not the paper's numbers; they show that the "
             "differences above are the model's, not this implementation's.")
         add("")

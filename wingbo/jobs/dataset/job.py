@@ -58,14 +58,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from ._util.pause import PausePoint
-from .atomic_files import atomic_write, atomic_write_text
-from .errors import CommandError, first_line
-from .physics import Resolution
-from .problem import OUTPUT_COLUMNS, HoverProblem
-from .records import package_version, package_versions, utc_now_iso
-from .space import TABLE1_SPACE, DesignError, ParameterSpace
-from .threads import torch_threads
+from wingbo._util.pause import PausePoint
+from wingbo._util.atomic_files import atomic_write, atomic_write_text
+from wingbo.errors import CommandError, first_line
+from wingbo.physics import Resolution
+from wingbo.problems.hover import OUTPUT_COLUMNS, HoverProblem
+from wingbo.records.core import package_version, package_versions, utc_now_iso
+from wingbo.space import TABLE1_SPACE, DesignError, ParameterSpace
+from wingbo._util.threads import torch_threads
 
 __all__ = [
     "DatasetConfig",
@@ -86,7 +86,7 @@ __all__ = [
 CARD_NAME = "dataset_card.json"
 README_NAME = "README.md"
 FORMAT_VERSION = 1
-_META_KEY = b"wingbo.dataset"
+_META_KEY = b"wingbo.jobs.dataset.job"
 _SAMPLERS = ("sobol", "lhs", "uniform")
 _MAX_SOBOL = 2**30  # scipy's Sobol engine holds 2^30 points
 
@@ -258,7 +258,7 @@ def default_out_dir(config: DatasetConfig) -> Path:
 
 # ============================================================================ sampling
 def _sobol_chunk(start: int, stop: int, dim: int, seed: int) -> np.ndarray:
-    from .sampling import sobol
+    from wingbo.sampling import sobol
 
     return sobol(stop - start, dim, seed=seed, skip=start).numpy()
 
@@ -569,9 +569,9 @@ def _card(config: DatasetConfig, status: str, rows: int, runs: list[dict], creat
         "settings_hash": config.settings_hash(),
         "schema": [dataclasses.asdict(c) for c in dataset_schema(config)],
         "generator": {
-            "command": "wingbo dataset / wingbo.dataset.make_dataset",
+            "command": "wingbo dataset / wingbo.jobs.dataset.job.make_dataset",
             "sampling": _sampler_note(config.sampler),
-            "model": "wingbo.physics.UBETEvaluator via wingbo.problem.HoverProblem; one wing; "
+            "model": "wingbo.physics.UBETEvaluator via wingbo.problems.hover.HoverProblem; one wing; "
                      "display units in the columns",
         },
         "package_versions": _package_versions(),
@@ -598,7 +598,7 @@ def _readme(card: dict[str, Any]) -> str:
         f"# {card['name']}", "",
         f"Status: **{card['status']}**; {card['rows']} rows of {s['n']} in {card['n_chunks']} part(s) "
         f"of up to {s['chunk_size']} rows; updated {card['updated']}.", "",
-        "Read it with:", "", "```python", "from wingbo.dataset import read_dataset",
+        "Read it with:", "", "```python", "from wingbo.jobs.dataset.job import read_dataset",
         "df = read_dataset(\"<this folder>\")   # pandas, ordered by design_index", "```", "",
         "## Generator settings", "",
         f"- sampler: `{s['sampler']}`, seed {s['seed']} -- {card['generator']['sampling']}",
@@ -656,7 +656,7 @@ ChunkCallback = Callable[[int, int], None]
 
 
 def _resolve_device(name: str) -> torch.device:
-    from .cli_common import resolve_device
+    from wingbo.cli.common import resolve_device
 
     return resolve_device(name)
 
@@ -793,7 +793,7 @@ _WORKER_PROBLEMS: dict[tuple[str, str], HoverProblem] = {}
 def _ray_chunk_task(config: DatasetConfig, k: int, out_dir: str) -> tuple[int, int, str, float, float]:
     """One Ray task: evaluate chunk ``k`` with one thread and write its part (atomically).
     Returns (chunk, rows, host, seconds, cpu seconds)."""
-    from .malloc_tuning import tune_malloc
+    from wingbo._util.malloc_tuning import tune_malloc
 
     tune_malloc()  # as the wingbo command does
     torch.set_num_threads(1)
@@ -811,7 +811,7 @@ def _ray_chunk_task(config: DatasetConfig, k: int, out_dir: str) -> tuple[int, i
 
 def _run_ray(config: DatasetConfig, out: Path, todo: Sequence[int], address: str | None,
              workers: int | None, finished: Callable[[int, int, float], None]) -> int:
-    from .ray_backend import init_ray
+    from wingbo.parallel.ray import init_ray
 
     ray, started_here = init_ray(address, workers)
     try:

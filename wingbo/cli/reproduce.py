@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from .errors import CommandError
+from wingbo.errors import CommandError
 
 __all__ = ["register", "DEFAULT_OUT"]
 
@@ -23,9 +23,9 @@ writes into --out (created):
 examples:
   wingbo reproduce                           # full resolution into results/reproduction/
   wingbo reproduce --quick --out /tmp/repro  # coarse smoke run (seconds)
-  wingbo reproduce --best-design data/reference_optimum.json
+  wingbo reproduce --best-design wingbo/data/reference_optimum.json
 
-The best design is read from data/reference_optimum.json when it exists, else a short
+The best design is read from wingbo/data/reference_optimum.json when it exists, else a short
 built-in multi-start SLSQP search runs (about a minute).
 """
 
@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--contour-points", type=int, default=None, metavar="K",
                    help="points per axis of the pitch-amplitude maps over [0, 90] deg (default 46; quick 7)")
     p.add_argument("--best-design", metavar="FILE", default=None,
-                   help="JSON file with the best design (display units); default data/reference_optimum.json "
+                   help="JSON file with the best design (display units); default wingbo/data/reference_optimum.json "
                         "if present, else a built-in search")
     p.add_argument("--formats", default="png,svg", metavar="LIST",
                    help="figure formats, comma-separated: png, svg, pdf (default png,svg)")
@@ -56,8 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _resolution(args: argparse.Namespace):
-    from .physics import Resolution
-    from .reproduce import QUICK_RESOLUTION, REPORT_RESOLUTION
+    from wingbo.physics import Resolution
+    from wingbo.jobs.reproduce.job import QUICK_RESOLUTION, REPORT_RESOLUTION
 
     if args.n_span is None and args.n_time is None:
         return None
@@ -69,7 +69,7 @@ def _resolution(args: argparse.Namespace):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
+    from wingbo.jobs.reproduce.job import reproduce
 
     formats = tuple(f.strip().lower() for f in args.formats.split(",") if f.strip())
     bad = [f for f in formats if f not in ("png", "svg", "pdf")]

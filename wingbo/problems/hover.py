@@ -25,12 +25,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .constants import DEFAULT_CONSTANTS, PhysicalConstants
-from .physics import Resolution, UBETEvaluator, UBETResult
-from .physics.aero import reynolds_number
-from .physics.geometry import Planform
-from .problem_base import KnownConstraint, Outcome, Problem
-from .space import TABLE1_SPACE, DesignError, ParameterSpace
+from wingbo.constants import DEFAULT_CONSTANTS, PhysicalConstants
+from wingbo.physics import Resolution, UBETEvaluator, UBETResult
+from wingbo.physics.aero import reynolds_number
+from wingbo.physics.geometry import Planform
+from wingbo.problems.base import KnownConstraint, Outcome, Problem
+from wingbo.space import TABLE1_SPACE, DesignError, ParameterSpace
 
 __all__ = ["HoverProblem", "HoverResult", "OUTPUT_COLUMNS"]
 

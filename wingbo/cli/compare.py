@@ -6,12 +6,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .errors import CommandError
+from wingbo.errors import CommandError
 
-__all__ = ["register", "DEFAULT_CONFIG"]
-
-#: the default comparison's config in a source checkout (``CompareConfig()`` is the same)
-DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "experiments" / "configs" / "compare_default.toml"
+__all__ = ["register"]
 
 _EPILOG = """
 layout: OUT/runs/<method>-seed<k>/ (one run directory per method and seed, read with
@@ -59,14 +56,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from .compare import CompareConfig, load_config, load_reference, summarize, summarize_runs, write_outputs
+    from wingbo.jobs.compare.running import CompareConfig, load_config, load_reference, summarize, summarize_runs, write_outputs
 
-    if args.config:
-        config = load_config(args.config)
-    elif DEFAULT_CONFIG.is_file():
-        config = load_config(DEFAULT_CONFIG)
-    else:
-        config = CompareConfig()
+    # the built-in default equals experiments/configs/compare_default.toml (tested)
+    config = load_config(args.config) if args.config else CompareConfig()
     out = Path(args.out) if args.out else Path("results") / f"compare-{config.name}"
     if args.report_only:
         if not (out / "runs").is_dir():
@@ -77,7 +70,7 @@ def _compare(args: argparse.Namespace) -> int:
         files = write_outputs(config, out, per_run, summary, reference, note)
         print(f"wrote {', '.join(sorted(files))} in {out}")
         return 0
-    from .compare import run_comparison
+    from wingbo.jobs.compare.running import run_comparison
 
     import sys
 

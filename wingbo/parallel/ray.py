@@ -1,6 +1,6 @@
 """Batch-parallel evaluation on Ray: ``RayEvaluator``, the runner's ``Evaluator`` hook.
 
-    >>> from wingbo.ray_backend import RayEvaluator
+    >>> from wingbo.parallel.ray import RayEvaluator
     >>> from wingbo.runner import run
     >>> with RayEvaluator(num_cpus=2) as ev:                                   # doctest: +SKIP
     ...     run(problem, make_optimizer("bo", problem, seed=0), 60, "runs/bo-ray", batch_size=4,
@@ -29,9 +29,9 @@ from typing import Any, Iterator
 import torch
 from torch import Tensor
 
-from .errors import CommandError, first_line
-from .problem_base import Outcome, Problem
-from .runner import Completion, Evaluator
+from wingbo.errors import CommandError, first_line
+from wingbo.problems.base import Outcome, Problem
+from wingbo.runner import Completion, Evaluator
 
 __all__ = ["RayEvaluator", "RayEvaluationError", "import_ray", "init_ray"]
 

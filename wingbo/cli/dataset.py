@@ -6,9 +6,9 @@ import argparse
 import math
 from pathlib import Path
 
-from .cli_common import add_model_options, resolution_from_args, resolve_device
-from .errors import CommandError
-from .space import TABLE1_SPACE
+from wingbo.cli.common import add_model_options, resolution_from_args, resolve_device
+from wingbo.errors import CommandError
+from wingbo.space import TABLE1_SPACE
 
 __all__ = ["register", "config_from_args", "parse_bounds"]
 
@@ -27,7 +27,7 @@ examples:
   wingbo dataset --n 1000000 --backend ray --workers 2   # a local Ray cluster with 2 CPUs
   wingbo dataset --n 10000000 --backend ray --address auto --out /shared/datasets/big
 
-read it: from wingbo.dataset import read_dataset; df = read_dataset("datasets/sobol-100000-seed0")
+read it: from wingbo.jobs.dataset.job import read_dataset; df = read_dataset("datasets/sobol-100000-seed0")
 """
 
 
@@ -91,7 +91,7 @@ def parse_bounds(items: list[str]) -> tuple[tuple[str, float, float], ...]:
 
 
 def config_from_args(args: argparse.Namespace):
-    from .dataset import DatasetConfig, default_chunk_size
+    from wingbo.jobs.dataset.job import DatasetConfig, default_chunk_size
 
     device = resolve_device(args.device)  # clear error for cuda without CUDA
     chunk = args.chunk_size or default_chunk_size(args.histories, args.gradients)
@@ -107,7 +107,7 @@ def config_from_args(args: argparse.Namespace):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .dataset import default_out_dir, make_dataset
+    from wingbo.jobs.dataset.job import default_out_dir, make_dataset
 
     if args.backend == "local" and (args.address or args.workers):
         raise CommandError("--address and --workers apply to --backend ray only")

@@ -6,10 +6,10 @@ import argparse
 
 import torch
 
-from .errors import CommandError
-from .physics import Resolution
-from .problem import HoverProblem
-from .space import TABLE1_SPACE, ParameterSpace
+from wingbo.errors import CommandError
+from wingbo.physics import Resolution
+from wingbo.problems.hover import HoverProblem
+from wingbo.space import TABLE1_SPACE, ParameterSpace
 
 __all__ = ["add_model_options", "problem_from_args", "resolve_device", "resolve_dtype"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .cli_common import resolve_device
+from wingbo.cli.common import resolve_device
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .bench import run_benchmark, save_report
+    from wingbo.jobs.bench import run_benchmark, save_report
 
     device = str(resolve_device(args.device))
     report = run_benchmark(device=device, quick=args.quick)

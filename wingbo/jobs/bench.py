@@ -16,10 +16,10 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from .errors import first_line
-from .physics import Resolution, UBETEvaluator
-from .sampling import sobol
-from .space import TABLE1_SPACE
+from wingbo.errors import first_line
+from wingbo.physics import Resolution, UBETEvaluator
+from wingbo.sampling import sobol
+from wingbo.space import TABLE1_SPACE
 
 __all__ = ["ThroughputRow", "throughput", "accuracy", "gradient_cost", "run_benchmark"]
 
@@ -66,7 +66,7 @@ def _time(fn, repeats: int, device: str, min_time: float = 0.2) -> list[float]:
 
 def _throughput_worker(args) -> dict:
     scheme_res, batch, dtype_name, device, repeats, threads, compiled = args
-    from .malloc_tuning import tune_malloc
+    from wingbo._util.malloc_tuning import tune_malloc
 
     tune_malloc()  # as the wingbo command does (a spawned worker does not inherit mallopt)
     if threads:

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic_files import atomic_write
-from .errors import CommandError, first_line
-from .space import ParameterSpace
+from wingbo._util.atomic_files import atomic_write
+from wingbo.errors import CommandError, first_line
+from wingbo.space import ParameterSpace
 
 __all__ = ["read_designs", "write_table", "TABLE_FORMATS"]
 
@@ -114,7 +114,7 @@ def read_designs(path: str | os.PathLike, space: ParameterSpace) -> pd.DataFrame
             values[i, j] = value
     import torch
 
-    from .space import DesignError
+    from wingbo.space import DesignError
 
     try:
         space.validate_physical(torch.as_tensor(values, dtype=torch.float64))

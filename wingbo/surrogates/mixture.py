@@ -59,10 +59,10 @@ from typing import Any, Sequence
 import torch
 from torch import Tensor
 
-from ...threads import torch_threads  # noqa: F401 (re-exported: the surrogates use it)
-from .kriging import KrigingModel, fit_kriging, predict_kriging
-from .mars import AdditiveMARS
-from .rbf import fit_cubic_rbf, predict_cubic_rbf
+from wingbo._util.threads import torch_threads  # noqa: F401 (re-exported: the surrogates use it)
+from wingbo.surrogates.kriging import KrigingModel, fit_kriging, predict_kriging
+from wingbo.surrogates.mars import AdditiveMARS
+from wingbo.surrogates.rbf import fit_cubic_rbf, predict_cubic_rbf
 
 __all__ = ["MIXTURES", "MixtureSurrogate", "torch_threads", "cv_folds", "cv_predictions", "error_measures",
            "ds_weights", "dempster_rule", "belief_table"]
@@ -314,7 +314,7 @@ class MixtureSurrogate:
         evidence: ``'all'`` or ``'toolbox'`` (see module docstring).
         kriging_max_iter: L-BFGS-B iteration limit per batched Kriging fit.
         threads: torch threads while fitting and predicting (``None``: leave the global
-            setting; default 1, see ``wingbo.threads.torch_threads``).
+            setting; default 1, see ``wingbo._util.threads.torch_threads``).
     """
 
     mixture: str = "MIX_RcKgM"

@@ -10,18 +10,18 @@ import argparse
 import importlib
 import sys
 
-from .errors import CommandError
+from wingbo.errors import CommandError
 
 __all__ = ["main", "build_parser"]
 
 # subcommand modules, in --help order; a module that is missing is skipped
 _COMMAND_MODULES = (
-    "wingbo.cli_evaluate",
-    "wingbo.cli_optimize",
-    "wingbo.cli_reproduce",
-    "wingbo.cli_compare",
-    "wingbo.cli_dataset",
-    "wingbo.cli_bench",
+    "wingbo.cli.evaluate",
+    "wingbo.cli.optimize",
+    "wingbo.cli.reproduce",
+    "wingbo.cli.compare",
+    "wingbo.cli.dataset",
+    "wingbo.cli.bench",
 )
 
 
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .malloc_tuning import tune_malloc
+    from wingbo._util.malloc_tuning import tune_malloc
 
     tune_malloc()  # keep freed tensor memory for reuse (glibc): up to 2x faster large batches
     parser = build_parser()

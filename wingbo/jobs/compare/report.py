@@ -17,17 +17,18 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from .atomic_files import atomic_write_text
-from .compare_config import CompareConfig, run_dir_for
-from .errors import CommandError
-from .records import is_run_dir, package_versions, read_metadata, read_run, read_schema, utc_now_iso
+from wingbo._util.atomic_files import atomic_write_text
+from wingbo._util.data import DATA_DIR
+from wingbo.jobs.compare.config import CompareConfig, run_dir_for
+from wingbo.errors import CommandError
+from wingbo.records.core import is_run_dir, package_versions, read_metadata, read_run, read_schema, utc_now_iso
 
 __all__ = ["summarize", "summarize_runs", "convergence_frames", "load_reference", "write_outputs",
            "summary_markdown", "REACH_TOLERANCES", "DEFAULT_REFERENCE_PATH", "END_ITERATIONS"]
 
 REACH_TOLERANCES: tuple[float, ...] = (1e-2, 5e-3, 1e-3)
 #: where ``experiments/find_reference_optimum.py`` writes the model's true optimum
-DEFAULT_REFERENCE_PATH = Path(__file__).resolve().parents[1] / "data" / "reference_optimum.json"
+DEFAULT_REFERENCE_PATH = DATA_DIR / "reference_optimum.json"
 #: asks at the end of a run whose median is "time per iteration at the end of the budget"
 END_ITERATIONS = 10
 
@@ -43,16 +44,15 @@ def load_reference(config: CompareConfig) -> tuple[float | None, str]:
         return float(ref), f"reference optimum P*_ref = {float(ref):.8g} W/g (from the config)"
     auto = isinstance(ref, str) and ref.lower() == "auto"
     path = Path(ref)
-    if auto:  # the source checkout's data/ (editable install), else ./data/ of the working directory
-        path = next((p for p in (DEFAULT_REFERENCE_PATH, Path("data") / DEFAULT_REFERENCE_PATH.name) if p.is_file()),
-                    DEFAULT_REFERENCE_PATH)
+    if auto:
+        path = DEFAULT_REFERENCE_PATH
     if auto and not config.problem.is_default:
-        return None, ("regret omitted: data/reference_optimum.json (the model's true optimum) is for the default "
+        return None, ("regret omitted: wingbo/data/reference_optimum.json (the model's true optimum) is for the default "
                       "problem (Table 1 box, 30 g, Re_max 13000, default resolution, float64) and this comparison "
                       "uses another; set reference = <P*_ref in W/g> in the config to get regret")
     if not path.is_file():
         if auto:
-            return None, ("regret omitted: no data/reference_optimum.json (write it with "
+            return None, ("regret omitted: no wingbo/data/reference_optimum.json (write it with "
                           "experiments/find_reference_optimum.py)")
         raise CommandError(f"reference file {path} does not exist")
     try:
@@ -60,7 +60,7 @@ def load_reference(config: CompareConfig) -> tuple[float | None, str]:
         value = _reference_value(doc)
     except (ValueError, KeyError, TypeError) as exc:
         raise CommandError(f"{path}: cannot read the reference optimum ({exc})") from None
-    return value, f"reference optimum P*_ref = {value:.8g} W/g from {'data/' + path.name if auto else path}"
+    return value, f"reference optimum P*_ref = {value:.8g} W/g from {'wingbo/data/' + path.name if auto else path}"
 
 
 def _reference_value(doc: Mapping[str, Any]) -> float:
@@ -323,7 +323,7 @@ def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, per_run: pd
     """Write summary.md/.csv, runs.csv, comparison.json and the figures; returns ``{name: path}``."""
     from matplotlib.ticker import MaxNLocator
 
-    from .plots import plot_convergence, save_figure
+    from wingbo.plots import plot_convergence, save_figure
 
     out = Path(out_dir)
     files: dict[str, Path] = {}
@@ -378,7 +378,7 @@ def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, per_run: pd
 def _style():
     import matplotlib
 
-    from .plots import STYLE
+    from wingbo.plots import STYLE
 
     return matplotlib.rc_context(STYLE)
 

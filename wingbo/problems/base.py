@@ -5,7 +5,7 @@ Optimisers see only this protocol and the unit cube; they know nothing about win
 A user optimises their own function with ``FunctionProblem`` (see the README):
 
     >>> import torch
-    >>> from wingbo.problem_base import FunctionProblem
+    >>> from wingbo.problems.base import FunctionProblem
     >>> def branin_like(x):                      # x: n x 2 in the box, float64
     ...     f = (x[:, 1] - x[:, 0] ** 2) ** 2 + 0.1 * x[:, 0] ** 2
     ...     slack = 1.0 - x.pow(2).sum(-1)       # feasible inside the unit disc

@@ -54,8 +54,8 @@ import pyarrow.parquet as pq
 import torch
 from torch import Tensor
 
-from .atomic_files import atomic_write_bytes, fsync_dir
-from .problem_base import Outcome, Problem
+from wingbo._util.atomic_files import atomic_write_bytes, fsync_dir
+from wingbo.problems.base import Outcome, Problem
 
 __all__ = [
     "Column",
@@ -313,7 +313,7 @@ class RecordSchema:
             raise RecordsError("the extras of this schema are already declared")
         generic = set(self.names)
         shadowed = tuple(n for n in extras if n in generic)
-        from .problem import OUTPUT_COLUMNS  # the shared vocabulary of output names (descriptions only)
+        from wingbo.problems.hover import OUTPUT_COLUMNS  # the shared vocabulary of output names (descriptions only)
 
         new = [Column(n, str(t), nullable=True, role="extra",
                       description=OUTPUT_COLUMNS.get(n, "problem output (Outcome.extras)"))

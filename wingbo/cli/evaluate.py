@@ -10,11 +10,11 @@ import numpy as np
 import pandas as pd
 import torch
 
-from .cli_common import add_model_options, problem_from_args
-from .errors import CommandError
-from .io_tables import read_designs, write_table
-from .problem import HoverProblem, OUTPUT_COLUMNS
-from .space import COLUMNS, PAPER_OPTIMUM, DesignError
+from wingbo.cli.common import add_model_options, problem_from_args
+from wingbo.errors import CommandError
+from wingbo.cli.tables import read_designs, write_table
+from wingbo.problems.hover import HoverProblem, OUTPUT_COLUMNS
+from wingbo.space import COLUMNS, PAPER_OPTIMUM, DesignError
 
 __all__ = ["register", "evaluate_table", "format_report"]
 

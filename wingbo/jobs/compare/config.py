@@ -1,6 +1,6 @@
 """Configuration of an optimiser comparison: methods, seeds, budget, problem (TOML).
 
-See ``wingbo.compare`` for running one and ``docs/compare.md`` for the file format.
+See ``wingbo.jobs.compare.running`` for running one and ``docs/compare.md`` for the file format.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-from .errors import CommandError
+from wingbo.errors import CommandError
 
 __all__ = ["MethodSpec", "ProblemSpec", "CompareConfig", "config_from_dict", "load_config",
            "check_methods", "run_dir_for"]
@@ -96,13 +96,13 @@ class ProblemSpec:
         """The ``HoverProblem`` (on the CPU), built exactly as ``wingbo optimize`` builds it."""
         import argparse
 
-        from .cli_common import problem_from_args
+        from wingbo.cli.common import problem_from_args
 
         return problem_from_args(argparse.Namespace(**self.to_dict(), device="cpu"))
 
     @property
     def is_default(self) -> bool:
-        """The paper's problem at the default resolution (the one ``data/reference_optimum.json`` is for)."""
+        """The paper's problem at the default resolution (the one ``wingbo/data/reference_optimum.json`` is for)."""
         d = ProblemSpec()
         keys = [k for k in _PROBLEM_ARGS if not (k == "sigma" and self.space == "table1")]
         return all(getattr(self, k) == getattr(d, k) for k in keys)
@@ -113,7 +113,7 @@ class CompareConfig:
     """A comparison: every method of ``methods`` with every seed of ``seeds``, ``budget``
     evaluations each (initial design included), ``batch_size`` points per ask.
 
-    reference: the best known objective for regret: ``"auto"`` (``data/reference_optimum.json``
+    reference: the best known objective for regret: ``"auto"`` (``wingbo/data/reference_optimum.json``
     when the problem is the default one), a number [W/g], a path to such a JSON file, or
     ``"none"``. name: a label for the report.
     """
@@ -241,7 +241,7 @@ def load_config(path: str | os.PathLike) -> CompareConfig:
 
 def check_methods(config: CompareConfig) -> None:
     """Build every method once (seed 0) so that an unknown method or option fails before any run."""
-    from .optim.registry import MethodUnavailableError, OptionError, UnknownMethodError, make_optimizer
+    from wingbo.optim.registry import MethodUnavailableError, OptionError, UnknownMethodError, make_optimizer
 
     problem = config.problem.build()
     for m in config.methods:
