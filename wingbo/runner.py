@@ -57,6 +57,7 @@ import torch
 from torch import Tensor
 
 from wingbo._util.pause import PausePoint
+from wingbo.errors import RunConfigError
 from wingbo.optim.base import Optimizer
 from wingbo.problems.base import Outcome, Problem
 from wingbo.records.core import (
@@ -89,10 +90,6 @@ __all__ = [
 ]
 
 CHECKPOINT_VERSION = 1
-
-
-class RunConfigError(ValueError):
-    """The run directory holds a different run (method, seed, budget, problem, ...) or is not a run."""
 
 
 # ---------------------------------------------------------------------------------------- evaluators

@@ -32,6 +32,7 @@ import torch
 from torch import Tensor
 
 from wingbo.constants import DEG
+from wingbo.errors import DesignError
 
 __all__ = [
     "Parameter",
@@ -42,10 +43,6 @@ __all__ = [
     "scaling_law",
     "DesignError",
 ]
-
-
-class DesignError(ValueError):
-    """A design that is not physically meaningful (names the variable, row and value)."""
 
 
 @dataclass(frozen=True)

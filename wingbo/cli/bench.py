@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from wingbo.cli.common import resolve_device
+from wingbo.cli.common import device_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from wingbo.jobs.bench import run_benchmark, save_report
 
-    device = str(resolve_device(args.device))
+    device = str(device_from_args(args.device))
     report = run_benchmark(device=device, quick=args.quick)
     if args.json:
         save_report(report, args.json)

@@ -1,86 +1,77 @@
-"""Options shared by the ``wingbo`` subcommands that build the hover problem."""
+"""What the ``wingbo`` subcommands share: ``CommandError``, one-line argparse errors, the model
+options (a ``HoverSpec`` on the command line) and ``--device`` checks."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 import torch
 
-from wingbo.errors import CommandError
-from wingbo.physics import Resolution
-from wingbo.problems.hover import HoverProblem
-from wingbo.space import TABLE1_SPACE, ParameterSpace
+from wingbo._util.devices import resolve_device
+from wingbo.errors import DeviceError, WingboError
+from wingbo.problems.hover_spec import DTYPES, SCHEMES, SPACES, HoverSpec
 
-__all__ = ["add_model_options", "problem_from_args", "resolve_device", "resolve_dtype"]
+__all__ = ["CommandError", "one_line_errors", "add_model_options", "spec_from_args", "problem_from_args",
+           "device_from_args", "MODEL_ARGS"]
+
+#: the model options (``HoverSpec`` fields) that ``add_model_options`` defines, device included
+MODEL_ARGS = ("mass_g", "re_max", "space", "sigma", "scheme", "n_span", "n_time", "dtype", "device")
 
 
-def add_model_options(parser: argparse.ArgumentParser, defaults: Resolution | None = None) -> None:
-    """Model, resolution and hardware options (display units at the edge)."""
-    d = defaults or Resolution()
+class CommandError(WingboError):
+    """A command-line error that is not a library error (a bad flag combination): one line, exit 2."""
+
+
+def one_line_errors(parser: argparse.ArgumentParser, command: str) -> None:
+    """Make argparse report bad arguments as one line (plus the exit status 2)."""
+
+    def error(message: str) -> None:  # argparse's error() must not return
+        sys.stderr.write(f"wingbo {command}: error: {message} (see wingbo {command} --help)\n")
+        sys.exit(2)
+
+    parser.error = error  # type: ignore[method-assign]
+
+
+def add_model_options(parser: argparse.ArgumentParser) -> None:
+    """The hover problem's options (``HoverSpec`` fields; its defaults), display units."""
+    d = HoverSpec()
+    res = d.resolution()
     g = parser.add_argument_group("model and resolution")
-    g.add_argument("--mass-g", type=float, default=30.0, metavar="G",
-                   help="vehicle mass in grams; sets the weight to lift and P* = power / mass (default 30)")
-    g.add_argument("--re-max", type=float, default=13000.0, metavar="RE", help="Reynolds-number limit (default 13000)")
-    g.add_argument("--space", choices=("table1", "scaling-law"), default="table1",
+    g.add_argument("--mass-g", type=float, default=d.mass_g, metavar="G",
+                   help=f"vehicle mass in grams; sets the weight to lift and P* = power / mass (default {d.mass_g:g})")
+    g.add_argument("--re-max", type=float, default=d.re_max, metavar="RE",
+                   help=f"Reynolds-number limit (default {d.re_max:g})")
+    g.add_argument("--space", choices=SPACES, default=d.space,
                    help="optimisation box: the paper's Table 1 as printed (default), or L and C_R from the "
                         "body-mass scaling law +- --sigma (the printed L bounds disagree with the law)")
-    g.add_argument("--sigma", type=float, default=0.2, help="half-width of the scaling-law box (default 0.2)")
-    g.add_argument("--scheme", choices=("gauss", "midpoint"), default=d.scheme,
+    g.add_argument("--sigma", type=float, default=d.sigma, help=f"half-width of the scaling-law box (default {d.sigma:g})")
+    g.add_argument("--scheme", choices=SCHEMES, default=d.scheme,
                    help="quadrature: 'gauss' = fast scheme (default), 'midpoint' = plain reference rules")
     g.add_argument("--n-span", type=int, default=None, metavar="N",
-                   help=f"span nodes (default {d.n_span} for gauss, 100 for midpoint)")
+                   help=f"span nodes (default {res.n_span} for gauss, 100 for midpoint)")
     g.add_argument("--n-time", type=int, default=None, metavar="M",
-                   help=f"time nodes: per quarter period for gauss (default {d.n_time}), "
+                   help=f"time nodes: per quarter period for gauss (default {res.n_time}), "
                         "per period for midpoint (default 600)")
     h = parser.add_argument_group("hardware")
-    h.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda or cuda:N")
-    h.add_argument("--dtype", choices=("float64", "float32"), default="float64", help="precision (default float64)")
+    h.add_argument("--device", default=d.device, help="torch device: cpu (default), cuda or cuda:N")
+    h.add_argument("--dtype", choices=DTYPES, default=d.dtype, help=f"precision (default {d.dtype})")
 
 
-def resolve_device(name: str) -> torch.device:
+def device_from_args(name: str) -> torch.device:
+    """``resolve_device`` with the flag's name in the message."""
     try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise CommandError(f"--device {name!r} is not a torch device (use cpu, cuda or cuda:N)") from None
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            raise CommandError("--device cuda: CUDA is not available on this machine "
-                               "(torch.cuda.is_available() is False; install a CUDA build of torch, or use --device cpu)")
-        if device.index is not None and device.index >= torch.cuda.device_count():
-            raise CommandError(f"--device {name}: only {torch.cuda.device_count()} CUDA device(s) present")
-    elif device.type != "cpu":
-        raise CommandError(f"--device {name!r}: only cpu and cuda are supported")
-    return device
+        return resolve_device(name)
+    except DeviceError as exc:
+        raise DeviceError(f"--{exc}") from None
 
 
-def resolve_dtype(name: str) -> torch.dtype:
-    return {"float64": torch.float64, "float32": torch.float32}[name]
+def spec_from_args(args: argparse.Namespace, **extra) -> HoverSpec:
+    """The ``HoverSpec`` of the model options (``extra``: further spec fields, e.g. ``bounds``)."""
+    device_from_args(args.device)
+    return HoverSpec(**{k: getattr(args, k) for k in MODEL_ARGS}, **extra)
 
 
-def resolution_from_args(args: argparse.Namespace) -> Resolution:
-    default = Resolution.reference() if args.scheme == "midpoint" else Resolution()
-    n_span = default.n_span if args.n_span is None else args.n_span
-    n_time = default.n_time if args.n_time is None else args.n_time
-    try:
-        return Resolution(n_span=n_span, n_time=n_time, scheme=args.scheme)
-    except ValueError as exc:
-        raise CommandError(str(exc)) from None
-
-
-def space_from_args(args: argparse.Namespace) -> ParameterSpace:
-    if args.space == "table1":
-        return TABLE1_SPACE
-    try:
-        return ParameterSpace.from_body_mass(args.mass_g, args.sigma)
-    except ValueError as exc:
-        raise CommandError(str(exc)) from None
-
-
-def problem_from_args(args: argparse.Namespace) -> HoverProblem:
-    """The hover problem described by the shared options."""
-    try:
-        return HoverProblem(space=space_from_args(args), mass_g=args.mass_g, re_max=args.re_max,
-                            resolution=resolution_from_args(args), device=resolve_device(args.device),
-                            dtype=resolve_dtype(args.dtype))
-    except ValueError as exc:
-        raise CommandError(str(exc)) from None
+def problem_from_args(args: argparse.Namespace):
+    """The hover problem described by the model options."""
+    return spec_from_args(args).build()

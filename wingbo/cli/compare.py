@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from wingbo.errors import CommandError
+from wingbo.cli.common import CommandError
 
 __all__ = ["register"]
 
@@ -56,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from wingbo.jobs.compare.running import CompareConfig, load_config, load_reference, summarize, summarize_runs, write_outputs
+    from wingbo.jobs.compare import CompareConfig, load_config, load_reference, summarize, summarize_runs, write_outputs
 
     # the built-in default equals experiments/configs/compare_default.toml (tested)
     config = load_config(args.config) if args.config else CompareConfig()
@@ -70,7 +70,7 @@ def _compare(args: argparse.Namespace) -> int:
         files = write_outputs(config, out, per_run, summary, reference, note)
         print(f"wrote {', '.join(sorted(files))} in {out}")
         return 0
-    from wingbo.jobs.compare.running import run_comparison
+    from wingbo.jobs.compare import run_comparison
 
     import sys
 

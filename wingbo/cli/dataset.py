@@ -6,8 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from wingbo.cli.common import add_model_options, resolution_from_args, resolve_device
-from wingbo.errors import CommandError
+from wingbo.cli.common import CommandError, add_model_options, device_from_args, spec_from_args
 from wingbo.space import TABLE1_SPACE
 
 __all__ = ["register", "config_from_args", "parse_bounds"]
@@ -93,13 +92,13 @@ def parse_bounds(items: list[str]) -> tuple[tuple[str, float, float], ...]:
 def config_from_args(args: argparse.Namespace):
     from wingbo.jobs.dataset.job import DatasetConfig, default_chunk_size
 
-    device = resolve_device(args.device)  # clear error for cuda without CUDA
+    device = device_from_args(args.device)  # clear error for cuda without CUDA
     chunk = args.chunk_size or default_chunk_size(args.histories, args.gradients)
     try:
         return DatasetConfig(
             n=args.n, sampler=args.sampler, seed=args.seed, space=args.space, sigma=args.sigma,
             bounds=parse_bounds(args.bounds), chunk_size=chunk, batch_size=args.batch_size,
-            resolution=resolution_from_args(args), histories=args.histories, gradients=args.gradients,
+            resolution=spec_from_args(args).resolution(), histories=args.histories, gradients=args.gradients,
             mass_g=args.mass_g, re_max=args.re_max, dtype=args.dtype, device=str(device),
             compile=args.compile)
     except (ValueError, TypeError, KeyError) as exc:

@@ -11,7 +11,7 @@ import pandas as pd
 import torch
 
 from wingbo.cli.common import add_model_options, problem_from_args
-from wingbo.errors import CommandError
+from wingbo.cli.common import CommandError
 from wingbo.cli.tables import read_designs, write_table
 from wingbo.problems.hover import HoverProblem, OUTPUT_COLUMNS
 from wingbo.space import COLUMNS, PAPER_OPTIMUM, DesignError

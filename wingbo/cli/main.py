@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-from wingbo.errors import CommandError
+from wingbo.errors import WingboError
 
 __all__ = ["main", "build_parser"]
 
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return int(args.func(args) or 0)
-    except CommandError as exc:
+    except WingboError as exc:  # every domain error (CommandError included): one line, exit 2
         print(f"wingbo {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -8,6 +8,7 @@ import json
 import math
 import re
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -15,8 +16,8 @@ import numpy as np
 import pandas as pd
 import torch
 
-from wingbo.cli.common import add_model_options, problem_from_args
-from wingbo.errors import CommandError
+from wingbo.cli.common import MODEL_ARGS, CommandError, add_model_options, device_from_args, one_line_errors
+from wingbo.problems.hover_spec import HoverSpec
 from wingbo.records.core import RecordsError, is_run_dir, read_metadata, read_run, summarize_run
 from wingbo.space import PAPER_OPTIMUM
 
@@ -32,7 +33,7 @@ DEFAULT_RUNS_ROOT = "runs"
 
 # model options of cli_common that identify the problem (the device does not: a run may be
 # resumed on another device)
-_PROBLEM_ARGS = ("mass_g", "re_max", "space", "sigma", "scheme", "n_span", "n_time", "dtype")
+_PROBLEM_ARGS = tuple(k for k in MODEL_ARGS if k != "device")
 _UNSET = object()
 
 _OPTIMIZE_EPILOG = f"""
@@ -49,16 +50,6 @@ the stored run; options that differ from it are refused, except a larger --budge
 extends the run. Ctrl-C stops cleanly; re-run the same command to resume.
 Default budget {DEFAULT_BUDGET}; records: <run-dir>/parts/*.parquet, read with wingbo.read_run(run_dir).
 """
-
-
-def _one_line_errors(parser: argparse.ArgumentParser, command: str) -> None:
-    """Make argparse report bad arguments as one line (plus the exit status 2)."""
-
-    def error(message: str) -> None:  # argparse's error() must not return
-        sys.stderr.write(f"wingbo {command}: error: {message} (see wingbo {command} --help)\n")
-        sys.exit(2)
-
-    parser.error = error  # type: ignore[method-assign]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -96,9 +87,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--quiet", action="store_true", help="print only the run directory and the best objective")
     add_model_options(p)
     # model options not given on the command line come from a stored run (or their defaults)
-    p.set_defaults(func=_optimize, _model_defaults={k: p.get_default(k) for k in _PROBLEM_ARGS},
-                   **{k: _UNSET for k in _PROBLEM_ARGS})
-    _one_line_errors(p, "optimize")
+    p.set_defaults(func=_optimize, **{k: _UNSET for k in _PROBLEM_ARGS})
+    one_line_errors(p, "optimize")
 
     r = sub.add_parser("runs", help="summarise run directories (method, seed, evaluations, best design, ...)",
                        description="Print one line per run: method, seed, evaluations, feasible fraction, best "
@@ -106,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("dirs", nargs="+", metavar="DIR", help="run directories, or folders that contain run directories")
     r.add_argument("--format", choices=("table", "csv", "json"), default="table", help="output format (default table)")
     r.set_defaults(func=_runs)
-    _one_line_errors(r, "runs")
+    one_line_errors(r, "runs")
 
 
 # ---------------------------------------------------------------------------------------- options
@@ -224,18 +214,22 @@ def _optimize(args: argparse.Namespace) -> int:
     budget = args.budget if args.budget is not None else (stored or {}).get("budget", DEFAULT_BUDGET)
     if stored is not None and budget < int(stored.get("budget", 0)):
         raise CommandError(f"{where} has budget {stored['budget']}; --budget may keep or extend it, not shrink it")
+    # the problem: the stored run's spec (or the defaults), with the options given now; a given
+    # option that differs from the stored run's is refused
     stored_problem = cfg.get("problem_args", {}) if stored else {}
+    base = HoverSpec.from_dict(stored_problem, source=f"{where}: problem") if stored_problem else HoverSpec()
     for k in _PROBLEM_ARGS:
         given = getattr(args, k)
         flag = "--" + k.replace("_", "-")
         if given is _UNSET:
-            setattr(args, k, stored_problem.get(k, args._model_defaults[k]))
+            setattr(args, k, getattr(base, k))
         elif k in stored_problem and stored_problem[k] != given:
             raise CommandError(f"{where} was run with {flag} {stored_problem[k]!r}, not {given!r}; leave "
                                f"{flag} out to resume it, or use another --run-dir")
-    problem_args = {k: getattr(args, k) for k in _PROBLEM_ARGS}
-
-    problem = problem_from_args(args)
+    device_from_args(args.device)
+    spec = replace(base, **{k: getattr(args, k) for k in _PROBLEM_ARGS}, device=args.device)
+    problem_args = spec.identity()
+    problem = spec.build()
     try:
         optimizer = make_optimizer(method, problem, seed=seed, **options)
     except (UnknownMethodError, MethodUnavailableError, OptionError) as exc:

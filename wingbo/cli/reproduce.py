@@ -7,7 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from wingbo.errors import CommandError
+from wingbo.cli.common import CommandError
 
 __all__ = ["register", "DEFAULT_OUT"]
 

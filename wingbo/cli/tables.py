@@ -17,7 +17,8 @@ import numpy as np
 import pandas as pd
 
 from wingbo._util.atomic_files import atomic_write
-from wingbo.errors import CommandError, first_line
+from wingbo.cli.common import CommandError
+from wingbo.errors import first_line
 from wingbo.space import ParameterSpace
 
 __all__ = ["read_designs", "write_table", "TABLE_FORMATS"]

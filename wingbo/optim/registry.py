@@ -11,6 +11,7 @@ import importlib
 from typing import Any
 
 from wingbo.problems.base import Problem
+from wingbo.errors import MethodUnavailableError, OptionError, UnknownMethodError
 from wingbo.optim.base import Optimizer
 
 __all__ = ["METHODS", "make_optimizer", "optimizer_class", "available_methods", "UnknownMethodError",
@@ -24,18 +25,6 @@ METHODS: dict[str, str] = {
     "random": "wingbo.optim.baselines:RandomSearch",
     "reference": "wingbo.optim.reference:ReferenceOptimizer",
 }
-
-
-class UnknownMethodError(ValueError):
-    """A method name that is not registered."""
-
-
-class MethodUnavailableError(ImportError):
-    """A registered method whose module or class cannot be found."""
-
-
-class OptionError(ValueError):
-    """Options a method does not accept."""
 
 
 def optimizer_class(method: str) -> type[Optimizer]:

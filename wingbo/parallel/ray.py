@@ -29,23 +29,23 @@ from typing import Any, Iterator
 import torch
 from torch import Tensor
 
-from wingbo.errors import CommandError, first_line
+from wingbo.errors import ConfigError, DependencyError, EvaluationError, first_line
 from wingbo.problems.base import Outcome, Problem
 from wingbo.runner import Completion, Evaluator
 
 __all__ = ["RayEvaluator", "RayEvaluationError", "import_ray", "init_ray"]
 
 
-class RayEvaluationError(RuntimeError):
+class RayEvaluationError(EvaluationError):
     """A point's evaluation task failed on the Ray cluster (after its retries)."""
 
 
 def import_ray():
-    """``import ray``, or a ``CommandError`` saying how to install it."""
+    """``import ray``, or a ``DependencyError`` saying how to install it."""
     try:
         import ray
     except ImportError:
-        raise CommandError("the Ray backend needs Ray, which is not installed; install the extra with "
+        raise DependencyError("the Ray backend needs Ray, which is not installed; install the extra with "
                            "pip install 'wingbo[ray]' (or use the local backend)") from None
     return ray
 
@@ -63,7 +63,7 @@ def init_ray(address: str | None = None, num_cpus: int | None = None):
             ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False, log_to_driver=True)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         where = f"the Ray cluster at {address}" if address else "a local Ray cluster"
-        raise CommandError(f"cannot connect to {where}: {first_line(exc)}") from None
+        raise ConfigError(f"cannot connect to {where}: {first_line(exc)}") from None
     return ray, True
 
 

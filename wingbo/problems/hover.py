@@ -18,19 +18,21 @@ unit-cube points, objective values and slacks.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from wingbo.constants import DEFAULT_CONSTANTS, PhysicalConstants
 from wingbo.physics import Resolution, UBETEvaluator, UBETResult
 from wingbo.physics.aero import reynolds_number
 from wingbo.physics.geometry import Planform
+from wingbo._util.devices import dtype_of, resolve_device
+from wingbo.errors import ConfigError, DesignError
 from wingbo.problems.base import KnownConstraint, Outcome, Problem
-from wingbo.space import TABLE1_SPACE, DesignError, ParameterSpace
+from wingbo.problems.hover_spec import HoverSpec
+from wingbo.space import TABLE1_SPACE, ParameterSpace
 
 __all__ = ["HoverProblem", "HoverResult", "OUTPUT_COLUMNS"]
 
@@ -88,42 +90,46 @@ OUTPUT_COLUMNS: dict[str, str] = {
 
 
 class HoverProblem(Problem):
-    """The paper's hover problem on a parameter space (Table 1 by default).
+    """The paper's hover problem, built from a ``HoverSpec`` (Table 1 box, 30 g by default).
+
+        HoverProblem()                                  # the paper's problem
+        HoverProblem(HoverSpec(mass_g=20, space="scaling-law"))
+        HoverProblem(mass_g=20, space="scaling-law")    # the same: HoverSpec fields as keywords
 
     Args:
-        space: the optimisation box (``TABLE1_SPACE`` or ``ParameterSpace.from_body_mass``).
-        mass_g: vehicle mass m [g] (weight m g; objective normalisation).
-        re_max: Reynolds-number limit.
-        penalty_lift, penalty_re: r and s of (P51).
-        resolution, constants: evaluator settings (defaults: fast scheme, spec §1 constants).
-        device, dtype: where and in what precision the evaluator runs (results come back
-            as float64 on the CPU).
-        compile: run the evaluator through ``torch.compile`` (see ``UBETEvaluator``).
+        spec: the settings (``HoverSpec``; default ``HoverSpec()``).
+        **fields: ``HoverSpec`` fields that replace the spec's. For Python callers three of
+            them also take the objects they describe: ``space`` a ``ParameterSpace`` (kept as
+            the box; stored in the spec as bounds over Table 1, or as the scaling-law box it
+            equals), ``resolution`` a ``Resolution`` (its scheme and node counts), ``dtype`` a
+            ``torch.dtype``, ``device`` a ``torch.device``.
+
+    Attributes: ``spec``, ``space`` (the box), ``mass_g``, ``re_max``, ``penalty_lift``,
+    ``penalty_re``, ``constants``, ``evaluator`` (a ``UBETEvaluator``), ``device``, ``dtype``
+    (results always come back as float64 on the CPU).
     """
 
     name = "hover"
     constraint_names = ("lift", "reynolds")
+    column_descriptions = OUTPUT_COLUMNS
 
-    def __init__(self, space: ParameterSpace | None = None, mass_g: float = 30.0, re_max: float = 13000.0,
-                 penalty_lift: float = 1000.0, penalty_re: float = 1000.0,
-                 resolution: Resolution | None = None, constants: PhysicalConstants | None = None,
-                 device: str | torch.device = "cpu", dtype: torch.dtype = torch.float64,
-                 compile: bool = False) -> None:
-        for label, value in (("mass_g", mass_g), ("re_max", re_max)):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{label} must be finite and > 0, got {value!r}")
-        for label, value in (("penalty_lift", penalty_lift), ("penalty_re", penalty_re)):
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{label} must be finite and >= 0, got {value!r}")
-        self.space = space or TABLE1_SPACE
+    def __init__(self, spec: HoverSpec | None = None, **fields_: Any) -> None:
+        spec = spec if spec is not None else HoverSpec()
+        if not isinstance(spec, HoverSpec):
+            raise TypeError(f"spec must be a HoverSpec, got {type(spec).__name__}")
+        space_obj = fields_.get("space")
+        if fields_:
+            spec = replace(spec, **_spec_fields(spec, fields_))
+        self.spec = spec
+        self.space = space_obj if isinstance(space_obj, ParameterSpace) else spec.parameter_space()
         self.dim = self.space.dim
         self.variable_names = self.space.columns
-        self.mass_g, self.re_max = float(mass_g), float(re_max)
-        self.penalty_lift, self.penalty_re = float(penalty_lift), float(penalty_re)
-        self.constants = constants or DEFAULT_CONSTANTS
-        self.evaluator = UBETEvaluator(resolution, self.constants, self.space, compile=compile)
-        self.device = torch.device(device)
-        self.dtype = dtype
+        self.mass_g, self.re_max = spec.mass_g, spec.re_max
+        self.penalty_lift, self.penalty_re = spec.penalty_lift, spec.penalty_re
+        self.constants = spec.constants
+        self.evaluator = UBETEvaluator(spec.resolution(), self.constants, self.space, compile=spec.compile)
+        self.device = resolve_device(spec.device)
+        self.dtype = dtype_of(spec.dtype)
 
     # ------------------------------------------------------------------ physics -> problem
     @property
@@ -238,6 +244,42 @@ class HoverProblem(Problem):
                 "penalty_re": self.penalty_re, "resolution": vars(self.evaluator.resolution).copy()
                 if hasattr(self.evaluator.resolution, "__dict__") else str(self.evaluator.resolution),
                 "constants": vars(self.constants).copy() if hasattr(self.constants, "__dict__") else {}}
+
+
+def _spec_fields(spec: HoverSpec, given: dict[str, Any]) -> dict[str, Any]:
+    """``HoverProblem`` keywords -> ``HoverSpec`` fields (objects converted to their settings)."""
+    out = dict(given)
+    space = out.pop("space", None)
+    if isinstance(space, ParameterSpace):
+        mass, sigma = out.get("mass_g", spec.mass_g), out.get("sigma", spec.sigma)
+        if space == TABLE1_SPACE:
+            out.update(space="table1", bounds=())
+        elif space.label.startswith("scaling-law") and space == ParameterSpace.from_body_mass(mass, sigma):
+            out.update(space="scaling-law", bounds=())
+        else:
+            out.update(space="table1", bounds=tuple(
+                (p.name, p.lower, p.upper) for p, t in zip(space.parameters, TABLE1_SPACE.parameters)
+                if (p.lower, p.upper) != (t.lower, t.upper)))
+    elif space is not None:
+        out["space"] = space
+    res = out.pop("resolution", None)
+    if isinstance(res, Resolution):
+        if (res.newton_min_iter, res.newton_max_iter) != (Resolution().newton_min_iter, Resolution().newton_max_iter):
+            raise ConfigError("a HoverProblem's resolution takes scheme, n_span, n_time and n_fine; the Newton "
+                              "iteration limits are the evaluator's own (use UBETEvaluator directly to change them)")
+        out.update(scheme=res.scheme, n_span=res.n_span, n_time=res.n_time, n_fine=res.n_fine)
+    elif res is not None:
+        raise ConfigError(f"resolution must be a Resolution, got {type(res).__name__}")
+    if out.get("constants") is None:
+        out.pop("constants", None)
+    if isinstance(out.get("dtype"), torch.dtype):
+        out["dtype"] = {torch.float64: "float64", torch.float32: "float32"}.get(out["dtype"], str(out["dtype"]))
+    if isinstance(out.get("device"), torch.device):
+        out["device"] = str(out["device"])
+    unknown = sorted(set(out) - {f.name for f in fields(HoverSpec)})
+    if unknown:
+        raise TypeError(f"HoverProblem got unexpected keyword(s) {unknown}")
+    return out
 
 
 def _merge_rows(good: Tensor, part: Outcome | None, problems: list[str], with_gradients: bool) -> Outcome:

@@ -55,6 +55,7 @@ import torch
 from torch import Tensor
 
 from wingbo._util.atomic_files import atomic_write_bytes, fsync_dir
+from wingbo.errors import RecordsError, RecordValidationError
 from wingbo.problems.base import Outcome, Problem
 
 __all__ = [
@@ -87,14 +88,6 @@ RUN_FILE = "run.json"
 SCHEMA_FILE = "schema.json"
 PARTS_DIR = "parts"
 CHECKPOINT_FILE = "checkpoint.pt"
-
-
-class RecordsError(RuntimeError):
-    """A run directory that cannot be read or written as a run."""
-
-
-class RecordValidationError(ValueError):
-    """A row that does not match the declared schema (names row, column and value)."""
 
 
 # ---------------------------------------------------------------------------------------- dtypes

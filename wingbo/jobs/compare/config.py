@@ -10,17 +10,17 @@ import math
 import os
 import re
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from wingbo.errors import CommandError
+from wingbo.errors import ConfigError
+from wingbo.problems.hover_spec import HoverSpec
 
-__all__ = ["MethodSpec", "ProblemSpec", "CompareConfig", "config_from_dict", "load_config",
+__all__ = ["MethodSpec", "CompareConfig", "config_from_dict", "load_config",
            "check_methods", "run_dir_for"]
 
 _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
-_PROBLEM_ARGS = ("mass_g", "re_max", "space", "sigma", "scheme", "n_span", "n_time", "dtype")
 
 
 # ============================================================================ config
@@ -55,60 +55,6 @@ class MethodSpec:
 
 
 @dataclass(frozen=True)
-class ProblemSpec:
-    """The hover problem of every run (the options of ``wingbo optimize``).
-
-    mass_g: body mass [g]; re_max: Reynolds-number limit; space: ``table1`` or
-    ``scaling-law`` (with half-width ``sigma``); scheme, n_span, n_time: the model
-    resolution (None: the scheme's defaults); dtype: ``float64`` or ``float32``.
-    """
-
-    mass_g: float = 30.0
-    re_max: float = 13000.0
-    space: str = "table1"
-    sigma: float = 0.2
-    scheme: str = "gauss"
-    n_span: int | None = None
-    n_time: int | None = None
-    dtype: str = "float64"
-
-    def __post_init__(self) -> None:
-        for name in ("mass_g", "re_max", "sigma"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
-                raise ValueError(f"problem.{name} must be a finite number > 0, got {v!r}")
-            object.__setattr__(self, name, float(v))
-        if self.space not in ("table1", "scaling-law"):
-            raise ValueError(f"problem.space must be 'table1' or 'scaling-law', got {self.space!r}")
-        if self.scheme not in ("gauss", "midpoint"):
-            raise ValueError(f"problem.scheme must be 'gauss' or 'midpoint', got {self.scheme!r}")
-        for name in ("n_span", "n_time"):
-            v = getattr(self, name)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
-                raise ValueError(f"problem.{name} must be a positive integer (or left out), got {v!r}")
-        if self.dtype not in ("float64", "float32"):
-            raise ValueError(f"problem.dtype must be 'float64' or 'float32', got {self.dtype!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    def build(self):
-        """The ``HoverProblem`` (on the CPU), built exactly as ``wingbo optimize`` builds it."""
-        import argparse
-
-        from wingbo.cli.common import problem_from_args
-
-        return problem_from_args(argparse.Namespace(**self.to_dict(), device="cpu"))
-
-    @property
-    def is_default(self) -> bool:
-        """The paper's problem at the default resolution (the one ``wingbo/data/reference_optimum.json`` is for)."""
-        d = ProblemSpec()
-        keys = [k for k in _PROBLEM_ARGS if not (k == "sigma" and self.space == "table1")]
-        return all(getattr(self, k) == getattr(d, k) for k in keys)
-
-
-@dataclass(frozen=True)
 class CompareConfig:
     """A comparison: every method of ``methods`` with every seed of ``seeds``, ``budget``
     evaluations each (initial design included), ``batch_size`` points per ask.
@@ -123,7 +69,7 @@ class CompareConfig:
     seeds: tuple[int, ...] = (0, 1, 2)
     budget: int = 50
     batch_size: int = 1
-    problem: ProblemSpec = field(default_factory=ProblemSpec)
+    problem: HoverSpec = field(default_factory=HoverSpec)
     reference: Any = "auto"
     name: str = "default"
 
@@ -147,7 +93,7 @@ class CompareConfig:
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
         if isinstance(self.problem, Mapping):
-            object.__setattr__(self, "problem", ProblemSpec(**self.problem))
+            object.__setattr__(self, "problem", HoverSpec.from_dict(self.problem))
         ref = self.reference
         if not (ref is None or isinstance(ref, str) or (isinstance(ref, (int, float)) and not isinstance(ref, bool)
                                                          and math.isfinite(ref))):
@@ -168,7 +114,7 @@ class CompareConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "budget": self.budget, "batch_size": self.batch_size, "seeds": list(self.seeds),
-                "reference": self.reference, "problem": self.problem.to_dict(),
+                "reference": self.reference, "problem": self.problem.identity(),
                 "methods": [m.to_dict() for m in self.methods]}
 
 
@@ -183,28 +129,25 @@ def config_from_dict(doc: Mapping[str, Any], source: str = "config") -> CompareC
     """
     unknown = sorted(set(doc) - _TOP_KEYS)
     if unknown:
-        raise CommandError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(_TOP_KEYS)}")
+        raise ConfigError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(_TOP_KEYS)}")
     kw: dict[str, Any] = {k: doc[k] for k in ("name", "budget", "batch_size", "reference") if k in doc}
     if "seeds" in doc and "n_seeds" in doc:
-        raise CommandError(f"{source}: give seeds or n_seeds, not both")
+        raise ConfigError(f"{source}: give seeds or n_seeds, not both")
     if "n_seeds" in doc:
         n = doc["n_seeds"]
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise CommandError(f"{source}: n_seeds must be a positive integer, got {n!r}")
+            raise ConfigError(f"{source}: n_seeds must be a positive integer, got {n!r}")
         kw["seeds"] = tuple(range(n))
     elif "seeds" in doc:
         if not isinstance(doc["seeds"], list):
-            raise CommandError(f"{source}: seeds must be a list of integers, got {doc['seeds']!r}")
+            raise ConfigError(f"{source}: seeds must be a list of integers, got {doc['seeds']!r}")
         kw["seeds"] = tuple(doc["seeds"])
     try:
         if "problem" in doc:
             p = doc["problem"]
             if not isinstance(p, Mapping):
-                raise CommandError(f"{source}: [problem] must be a table")
-            bad = sorted(set(p) - set(_PROBLEM_ARGS))
-            if bad:
-                raise CommandError(f"{source}: unknown problem key(s) {bad}; allowed: {list(_PROBLEM_ARGS)}")
-            kw["problem"] = ProblemSpec(**p)
+                raise ConfigError(f"{source}: [problem] must be a table")
+            kw["problem"] = HoverSpec.from_dict(p)
         if "methods" in doc:
             methods = []
             for i, m in enumerate(doc["methods"]):
@@ -212,19 +155,19 @@ def config_from_dict(doc: Mapping[str, Any], source: str = "config") -> CompareC
                     methods.append(MethodSpec(m))
                     continue
                 if not isinstance(m, Mapping):
-                    raise CommandError(f"{source}: methods[{i}] must be a table or a name, got {m!r}")
+                    raise ConfigError(f"{source}: methods[{i}] must be a table or a name, got {m!r}")
                 bad = sorted(set(m) - {"name", "label", "method", "options"})
                 if bad:
-                    raise CommandError(f"{source}: methods[{i}]: unknown key(s) {bad}; allowed: name (or label), "
+                    raise ConfigError(f"{source}: methods[{i}]: unknown key(s) {bad}; allowed: name (or label), "
                                        "method, options")
                 label = m.get("label", m.get("name"))
                 if label is None:
-                    raise CommandError(f"{source}: methods[{i}] needs a name")
+                    raise ConfigError(f"{source}: methods[{i}] needs a name")
                 methods.append(MethodSpec(label, m.get("method", ""), m.get("options", {})))
             kw["methods"] = tuple(methods)
         return CompareConfig(**kw)
     except (ValueError, TypeError) as exc:
-        raise CommandError(f"{source}: {exc}") from None
+        raise ConfigError(f"{source}: {exc}") from None
 
 
 def load_config(path: str | os.PathLike) -> CompareConfig:
@@ -233,9 +176,9 @@ def load_config(path: str | os.PathLike) -> CompareConfig:
     try:
         doc = tomllib.loads(p.read_text())
     except FileNotFoundError:
-        raise CommandError(f"{p}: no such config file") from None
+        raise ConfigError(f"{p}: no such config file") from None
     except tomllib.TOMLDecodeError as exc:
-        raise CommandError(f"{p}: not valid TOML ({exc})") from None
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
     return config_from_dict(doc, source=str(p))
 
 
@@ -249,9 +192,9 @@ def check_methods(config: CompareConfig) -> None:
             make_optimizer(m.method, problem, seed=config.seeds[0], **m.options)
         except (UnknownMethodError, MethodUnavailableError, OptionError) as exc:
             # the registry's OptionError already starts with "method '<name>': "; say it once, by label
-            raise CommandError(f"method {m.label!r}: {str(exc).removeprefix(f'method {m.method!r}: ')}") from None
+            raise ConfigError(f"method {m.label!r}: {str(exc).removeprefix(f'method {m.method!r}: ')}") from None
         except (TypeError, ValueError, RuntimeError) as exc:
-            raise CommandError(f"method {m.label!r} ({m.method}): {exc}") from None
+            raise ConfigError(f"method {m.label!r} ({m.method}): {exc}") from None
 
 
 def run_dir_for(out_dir: str | os.PathLike, label: str, seed: int) -> Path:

@@ -20,7 +20,7 @@ import pandas as pd
 from wingbo._util.atomic_files import atomic_write_text
 from wingbo._util.data import DATA_DIR
 from wingbo.jobs.compare.config import CompareConfig, run_dir_for
-from wingbo.errors import CommandError
+from wingbo.errors import ConfigError
 from wingbo.records.core import is_run_dir, package_versions, read_metadata, read_run, read_schema, utc_now_iso
 
 __all__ = ["summarize", "summarize_runs", "convergence_frames", "load_reference", "write_outputs",
@@ -54,12 +54,12 @@ def load_reference(config: CompareConfig) -> tuple[float | None, str]:
         if auto:
             return None, ("regret omitted: no wingbo/data/reference_optimum.json (write it with "
                           "experiments/find_reference_optimum.py)")
-        raise CommandError(f"reference file {path} does not exist")
+        raise ConfigError(f"reference file {path} does not exist")
     try:
         doc = json.loads(path.read_text())
         value = _reference_value(doc)
     except (ValueError, KeyError, TypeError) as exc:
-        raise CommandError(f"{path}: cannot read the reference optimum ({exc})") from None
+        raise ConfigError(f"{path}: cannot read the reference optimum ({exc})") from None
     return value, f"reference optimum P*_ref = {value:.8g} W/g from {'wingbo/data/' + path.name if auto else path}"
 
 

@@ -31,7 +31,7 @@ for sample.
 
 Modules: the configuration is ``wingbo.jobs.compare.config`` (TOML files, ``load_config``; see
 ``docs/compare.md``), the summaries, tables and figures ``wingbo.jobs.compare.report``; this module
-runs the runs. Its namespace re-exports both, so ``from wingbo.jobs.compare.running import ...`` keeps working.
+runs the runs. ``wingbo.jobs.compare`` gathers the public names of all three.
 """
 
 from __future__ import annotations
@@ -50,32 +50,13 @@ from typing import Any, Callable, Mapping, Sequence
 import pandas as pd
 
 from wingbo._util.pause import PAUSE_ENV_VARS
-from wingbo.jobs.compare.config import (CompareConfig, MethodSpec, ProblemSpec, check_methods, config_from_dict,  # noqa: F401
-                             load_config, run_dir_for)
-from wingbo.jobs.compare.report import (DEFAULT_REFERENCE_PATH, REACH_TOLERANCES, _jsonable,  # noqa: F401
-                             convergence_frames, load_reference, summarize, summarize_runs, write_outputs)
-from wingbo.errors import CommandError, first_line
+from wingbo.jobs.compare.config import CompareConfig, MethodSpec, check_methods, config_from_dict, run_dir_for
+from wingbo.jobs.compare.report import _jsonable, load_reference, summarize, summarize_runs, write_outputs
+from wingbo.errors import ConfigError, first_line
 from wingbo.records.core import RecordsError, is_run_dir, read_metadata, utc_now_iso, write_json_atomic
 from wingbo._util.threads import torch_threads
 
-__all__ = [
-    "MethodSpec",
-    "ProblemSpec",
-    "CompareConfig",
-    "ComparisonResult",
-    "load_config",
-    "config_from_dict",
-    "run_comparison",
-    "run_one",
-    "run_dir_for",
-    "summarize",
-    "summarize_runs",
-    "convergence_frames",
-    "load_reference",
-    "write_outputs",
-    "REACH_TOLERANCES",
-    "DEFAULT_REFERENCE_PATH",
-]
+__all__ = ["ComparisonResult", "run_comparison", "run_one", "run_config", "run_state"]
 
 
 
@@ -84,7 +65,7 @@ __all__ = [
 def run_config(config: CompareConfig, spec: MethodSpec) -> dict[str, Any]:
     """The ``config`` stored in the run's metadata: the same shape as ``wingbo optimize``'s, so
     ``wingbo optimize --run-dir OUT/runs/<label>-seed<k>`` can resume or extend a run too."""
-    return {"options": dict(spec.options), "problem_args": config.problem.to_dict()}
+    return {"options": dict(spec.options), "problem_args": config.problem.identity()}
 
 
 def run_state(config: CompareConfig, label: str, seed: int, out_dir: str | os.PathLike) -> str:
@@ -222,16 +203,16 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
     resumes. The report (tables, figures) is written in every case from what is on disk.
     """
     if backend not in ("local", "ray"):
-        raise CommandError(f"unknown backend {backend!r}; use 'local' or 'ray'")
+        raise ConfigError(f"unknown backend {backend!r}; use 'local' or 'ray'")
     if workers is not None and workers < 1:
-        raise CommandError(f"--workers must be >= 1, got {workers}")
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
     if backend == "local" and address:
-        raise CommandError("--address is for --backend ray")
+        raise ConfigError("--address is for --backend ray")
     if backend == "local" and not isolate and (workers or 1) > 1:
-        raise CommandError("several local workers need isolate=True (worker processes)")
+        raise ConfigError("several local workers need isolate=True (worker processes)")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise CommandError(f"{out}: exists and is not a folder")
+        raise ConfigError(f"{out}: exists and is not a folder")
     if log is None:
         log = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else (lambda s: None)
     check_methods(config)
@@ -491,11 +472,11 @@ def _run_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], 
                     try:
                         r = ray.get(ref)
                         if not is_run_dir(run_dir_for(out, label, seed)):
-                            raise CommandError(
+                            raise ConfigError(
                                 f"the run was written by a worker on {r.get('host')} but "
                                 f"{run_dir_for(out, label, seed)} is not visible here: on a multi-node cluster "
                                 "the --out folder must be on storage shared by all nodes")
-                    except (ray.exceptions.RayError, CommandError) as exc:
+                    except (ray.exceptions.RayError, ConfigError) as exc:
                         cause = getattr(exc, "cause", None) or exc
                         r = {"label": label, "seed": seed, "run_dir": str(run_dir_for(out, label, seed)),
                              "action": "failed", "status": "failed",

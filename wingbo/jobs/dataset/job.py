@@ -32,7 +32,7 @@ the same too. Memory is bounded by the chunk (and the evaluator sub-batch), what
 Resume. A part is written to a hidden temporary file and renamed into place, so a part on
 disk is complete. A rerun with the same settings skips the chunks whose part exists and is
 valid (row count, chunk index and settings hash in the part's metadata) and computes the
-rest; a rerun with different settings is refused (``CommandError`` naming the settings).
+rest; a rerun with different settings is refused (``DatasetError`` naming the settings).
 
 Backends: ``"local"`` (this process; Ray is not imported) and ``"ray"`` (one task per chunk,
 at most ``workers`` in flight; see ``docs/datasets.md``).
@@ -60,7 +60,7 @@ import torch
 
 from wingbo._util.pause import PausePoint
 from wingbo._util.atomic_files import atomic_write, atomic_write_text
-from wingbo.errors import CommandError, first_line
+from wingbo.errors import ConfigError, DatasetError, EvaluationError, first_line
 from wingbo.physics import Resolution
 from wingbo.problems.hover import OUTPUT_COLUMNS, HoverProblem
 from wingbo.records.core import package_version, package_versions, utc_now_iso
@@ -549,11 +549,11 @@ def read_card(out_dir: str | os.PathLike) -> dict[str, Any]:
     """The dataset card (``dataset_card.json``) of ``out_dir``."""
     path = Path(out_dir) / CARD_NAME
     if not path.exists():
-        raise CommandError(f"{out_dir}: not a wingbo dataset (no {CARD_NAME})")
+        raise DatasetError(f"{out_dir}: not a wingbo dataset (no {CARD_NAME})")
     try:
         return json.loads(path.read_text())
     except (OSError, ValueError) as exc:
-        raise CommandError(f"{path}: cannot read the dataset card: {exc}") from None
+        raise DatasetError(f"{path}: cannot read the dataset card: {exc}") from None
 
 
 def _card(config: DatasetConfig, status: str, rows: int, runs: list[dict], created: str) -> dict[str, Any]:
@@ -656,7 +656,7 @@ ChunkCallback = Callable[[int, int], None]
 
 
 def _resolve_device(name: str) -> torch.device:
-    from wingbo.cli.common import resolve_device
+    from wingbo._util.devices import resolve_device
 
     return resolve_device(name)
 
@@ -682,23 +682,23 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
         on_chunk: called in the driver as ``on_chunk(chunk_index, rows)`` after each part is
             on disk (a hook for tests and monitors; an exception stops the run, like a kill).
 
-    Returns a ``DatasetSummary``. Raises ``CommandError`` for a folder with other settings,
+    Returns a ``DatasetSummary``. Raises ``DatasetError`` for a folder with other settings,
     a missing Ray, an unusable device.
     """
     if backend not in ("local", "ray"):
-        raise CommandError(f"unknown backend {backend!r}; use 'local' or 'ray'")
+        raise ConfigError(f"unknown backend {backend!r}; use 'local' or 'ray'")
     if workers is not None and workers < 1:
-        raise CommandError(f"--workers must be >= 1, got {workers}")
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
     if threads is not None and threads < 1:
-        raise CommandError(f"--threads must be >= 1, got {threads}")
+        raise ConfigError(f"--threads must be >= 1, got {threads}")
     device = _resolve_device(config.device)
     try:
         identity = config.identity()
     except DesignError as exc:
-        raise CommandError(f"bounds: {exc}") from None
+        raise ConfigError(f"bounds: {exc}") from None
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise CommandError(f"{out}: exists and is not a folder")
+        raise DatasetError(f"{out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
 
     runs: list[dict] = []
@@ -708,13 +708,13 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
         old = read_card(out)
         diffs = _diff_settings(old.get("settings", {}), identity)
         if diffs:
-            raise CommandError(f"{out} holds a dataset with other settings ({'; '.join(diffs)}); "
+            raise DatasetError(f"{out} holds a dataset with other settings ({'; '.join(diffs)}); "
                                "use another --out folder, or delete this one to start again")
         runs, created = list(old.get("runs", [])), old.get("created", created)
     else:
         foreign = [p.name for p in out.iterdir() if not p.name.startswith(".")]
         if foreign:
-            raise CommandError(f"{out}: the folder is not empty and holds no {CARD_NAME} "
+            raise DatasetError(f"{out}: the folder is not empty and holds no {CARD_NAME} "
                                f"(found {', '.join(sorted(foreign)[:3])}{', ...' if len(foreign) > 3 else ''}); "
                                "give an empty or new folder")
     # leftovers of a killed run: our temporary files (never valid data)
@@ -836,11 +836,11 @@ def _run_ray(config: DatasetConfig, out: Path, todo: Sequence[int], address: str
                         _, rows, host, _secs, cpu = ray.get(ref)
                     except ray.exceptions.RayError as exc:
                         cause = getattr(exc, "cause", None) or exc
-                        raise CommandError(f"chunk {k} failed on the Ray cluster: {type(cause).__name__}: "
+                        raise EvaluationError(f"chunk {k} failed on the Ray cluster: {type(cause).__name__}: "
                                            f"{first_line(cause, '')}") from None
                     part = out / _part_name(k)
                     if not part.exists():
-                        raise CommandError(
+                        raise EvaluationError(
                             f"chunk {k} was written by a worker on {host} but {part} is not visible here: on a "
                             "multi-node cluster the --out folder must be on storage shared by all nodes")
                     finished(k, rows, cpu)
@@ -858,12 +858,12 @@ def read_dataset(out_dir: str | os.PathLike, columns: Sequence[str] | None = Non
                  allow_incomplete: bool = False, as_arrow: bool = False):
     """Read a dataset -> ``pandas.DataFrame`` ordered by ``design_index`` (or an Arrow
     table with ``as_arrow``). ``columns``: a subset to read (``design_index`` is always
-    included). An incomplete dataset raises ``CommandError`` unless ``allow_incomplete``
+    included). An incomplete dataset raises ``DatasetError`` unless ``allow_incomplete``
     (then the parts on disk are read)."""
     out = Path(out_dir)
     card = read_card(out)
     if card.get("status") != "complete" and not allow_incomplete:
-        raise CommandError(f"{out}: the dataset is incomplete ({card.get('rows')} of "
+        raise DatasetError(f"{out}: the dataset is incomplete ({card.get('rows')} of "
                            f"{card['settings']['n']} rows); rerun the same command to resume it")
     parts = sorted(out.glob("part-*.parquet"))
     cols = None if columns is None else ["design_index"] + [c for c in columns if c != "design_index"]

@@ -14,12 +14,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from wingbo.jobs.compare.running import (CompareConfig, MethodSpec, ProblemSpec, config_from_dict, load_config, load_reference,
+from wingbo.jobs.compare import (CompareConfig, MethodSpec, config_from_dict, load_config, load_reference,
                             run_comparison, run_dir_for, run_one)
-from wingbo.errors import CommandError
+from wingbo.errors import ConfigError, DependencyError
+from wingbo.problems.hover_spec import HoverSpec
 from wingbo.records.core import read_metadata, read_run
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "experiments" / "configs" / "compare_tiny.toml"
 DEFAULT = ROOT / "experiments" / "configs" / "compare_default.toml"
 # columns that legitimately differ between two runs of the same samples
@@ -48,15 +49,15 @@ def test_config_files_load():
 
 
 def test_config_validation_names_the_problem():
-    with pytest.raises(CommandError, match="unknown key"):
+    with pytest.raises(ConfigError, match="unknown key"):
         config_from_dict({"budgett": 3})
-    with pytest.raises(CommandError, match="labels must be unique"):
+    with pytest.raises(ConfigError, match="labels must be unique"):
         config_from_dict({"methods": ["sobol", "sobol"]})
-    with pytest.raises(CommandError, match="budget must be a positive integer"):
+    with pytest.raises(ConfigError, match="budget must be a positive integer"):
         config_from_dict({"budget": 0})
-    with pytest.raises(CommandError, match="problem.space"):
+    with pytest.raises(ConfigError, match="problem.space"):
         config_from_dict({"problem": {"space": "box"}})
-    with pytest.raises(CommandError, match=r"methods\[0\]: unknown key"):
+    with pytest.raises(ConfigError, match=r"methods\[0\]: unknown key"):
         config_from_dict({"methods": [{"name": "sobol", "optons": {}}]})
     cfg = config_from_dict({"n_seeds": 3, "methods": [{"name": "plain", "method": "sobol",
                                                         "options": {"scramble": False}}]})
@@ -66,7 +67,7 @@ def test_config_validation_names_the_problem():
 
 def test_unknown_option_fails_before_any_run(tmp_path):
     cfg = tiny(methods=[{"name": "sobol", "options": {"no_such_option": 1}}])
-    with pytest.raises(CommandError, match="no_such_option"):
+    with pytest.raises(ConfigError, match="no_such_option"):
         run_comparison(cfg, tmp_path / "out", progress=False)
     assert not any((tmp_path / "out").glob("runs/*"))
 
@@ -81,7 +82,7 @@ def test_reference_sources(tmp_path):
     assert load_reference(tiny(reference=str(p)))[0] == 0.0312
     p.write_text(json.dumps({"p_star_ref": 0.0313}))
     assert load_reference(tiny(reference=str(p)))[0] == 0.0313
-    assert ProblemSpec().is_default and not ProblemSpec(mass_g=10.0).is_default
+    assert HoverSpec().is_default and not HoverSpec(mass_g=10.0).is_default
 
 
 # ---------------------------------------------------------------------------------------- outputs
@@ -224,11 +225,11 @@ def test_local_backend_does_not_import_ray(tmp_path, monkeypatch):
 
 def test_ray_backend_without_ray_says_how_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
-    with pytest.raises(CommandError, match=r"pip install 'wingbo\[ray\]'"):
+    with pytest.raises(DependencyError, match=r"pip install 'wingbo\[ray\]'"):
         run_comparison(tiny(budget=2), tmp_path / "out", backend="ray", progress=False)
     from wingbo.parallel.ray import RayEvaluator
 
-    with pytest.raises(CommandError, match=r"pip install 'wingbo\[ray\]'"):
+    with pytest.raises(DependencyError, match=r"pip install 'wingbo\[ray\]'"):
         RayEvaluator().__enter__()
 
 

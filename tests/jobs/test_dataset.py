@@ -21,12 +21,12 @@ import torch
 from wingbo.jobs.dataset import job as ds
 from wingbo.cli import main
 from wingbo.jobs.dataset.job import DatasetConfig, make_dataset, read_card, read_dataset, sample_chunk
-from wingbo.errors import CommandError
+from wingbo.errors import DatasetError, DependencyError, DeviceError
 from wingbo.problems.hover import OUTPUT_COLUMNS, HoverProblem
 from wingbo.sampling import sobol, uniform
 from wingbo.space import COLUMNS, TABLE1_SPACE
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 # 3 chunks (128, 128, 44 rows), evaluator batches of 64
 SMALL = dict(n=300, chunk_size=128, batch_size=64)
@@ -184,7 +184,7 @@ def test_resume_after_interruption(tmp_path, small_dataset):
         make_dataset(config, out, progress=False, on_chunk=_kill_after(1))
     card = read_card(out)
     assert card["status"] == "incomplete" and card["rows"] == 128
-    with pytest.raises(CommandError, match="incomplete"):
+    with pytest.raises(DatasetError, match="incomplete"):
         read_dataset(out)
     assert len(read_dataset(out, allow_incomplete=True)) == 128
     # debris of a kill: a temporary file, and a damaged part (never produced by us, but recomputed)
@@ -232,14 +232,14 @@ def test_resume_after_sigkill(tmp_path, monkeypatch, pause_hook):
 
 def test_refuses_other_settings_and_foreign_folders(tmp_path, small_dataset):
     ref_dir, _ = small_dataset
-    with pytest.raises(CommandError, match=r"other settings \(seed: stored 7, asked 8\)"):
+    with pytest.raises(DatasetError, match=r"other settings \(seed: stored 7, asked 8\)"):
         make_dataset(DatasetConfig(**SMALL, seed=8), ref_dir, progress=False)
-    with pytest.raises(CommandError, match="chunk_size"):
+    with pytest.raises(DatasetError, match="chunk_size"):
         make_dataset(DatasetConfig(n=300, chunk_size=100, batch_size=64, seed=7), ref_dir, progress=False)
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
-    with pytest.raises(CommandError, match="not empty"):
+    with pytest.raises(DatasetError, match="not empty"):
         make_dataset(DatasetConfig(n=8, chunk_size=8), foreign, progress=False)
     assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
 
@@ -318,13 +318,13 @@ def test_memory_bounded_by_chunk_and_batch(tmp_path, monkeypatch):
 # ----------------------------------------------------------------------------- errors and CLI
 def test_ray_backend_without_ray_says_how_to_install(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
-    with pytest.raises(CommandError, match=r"pip install 'wingbo\[ray\]'"):
+    with pytest.raises(DependencyError, match=r"pip install 'wingbo\[ray\]'"):
         make_dataset(DatasetConfig(n=8, chunk_size=8), tmp_path / "noray", backend="ray", progress=False)
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on a machine without CUDA")
 def test_cuda_without_cuda_is_a_clear_error(tmp_path, capsys):
-    with pytest.raises(CommandError, match="CUDA is not available"):
+    with pytest.raises(DeviceError, match="CUDA is not available"):
         make_dataset(DatasetConfig(n=8, chunk_size=8, device="cuda"), tmp_path / "cuda", progress=False)
     assert main(["dataset", "--n", "8", "--out", str(tmp_path / "cuda2"), "--device", "cuda"]) == 2
     assert "CUDA is not available" in capsys.readouterr().err

@@ -28,7 +28,7 @@ import pytest
 ray = pytest.importorskip("ray", reason="Ray is not installed here (pip install 'wingbo[ray]'); "
                                         "the Ray backend tests need it")
 
-from wingbo.jobs.compare.running import config_from_dict, load_config, run_comparison, run_dir_for, run_one  # noqa: E402
+from wingbo.jobs.compare import config_from_dict, load_config, run_comparison, run_dir_for, run_one  # noqa: E402
 from wingbo.records.core import read_metadata, read_run  # noqa: E402
 
 pytestmark = pytest.mark.ray

@@ -13,9 +13,9 @@ nbformat = pytest.importorskip("nbformat", reason="nbformat is in the dev extra 
 nbclient = pytest.importorskip("nbclient", reason="nbclient is in the dev extra (pip install -e '.[dev]')")
 pytest.importorskip("ipykernel", reason="ipykernel is in the dev extra (pip install -e '.[dev]')")
 
-from wingbo.jobs.compare.running import config_from_dict, run_comparison  # noqa: E402
+from wingbo.jobs.compare import config_from_dict, run_comparison  # noqa: E402
 
-NOTEBOOK = Path(__file__).resolve().parents[1] / "experiments" / "convergence.ipynb"
+NOTEBOOK = Path(__file__).resolve().parents[2] / "experiments" / "convergence.ipynb"
 KERNEL = "wingbo-pytest-python"
 
 
