@@ -29,7 +29,7 @@ from pathlib import Path
 
 import torch
 
-from wingbo.jobs.dataset.job import DatasetConfig, make_dataset
+from wingbo.jobs.dataset import DatasetConfig, make_dataset
 from wingbo._util.malloc_tuning import tune_malloc
 
 

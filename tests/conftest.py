@@ -1,7 +1,7 @@
 """Shared fixtures of the core acceptance suite (small on purpose).
 
-Reference numbers live in the test files themselves, each with the spec section it comes
-from; nothing here reads the specification at run time.
+Reference numbers live in the test files themselves, each with the section of docs/model.md
+it comes from; nothing here reads any document at run time.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from wingbo.space import PAPER_OPTIMUM
 
 @pytest.fixture(scope="session")
 def chi_star() -> torch.Tensor:
-    """The paper's Table 2 optimum (spec §1), ``1 x 8`` float64, display units."""
+    """The paper's Table 2 optimum (docs/model.md §1), ``1 x 8`` float64, display units."""
     return torch.tensor([PAPER_OPTIMUM], dtype=torch.float64)
 
 

@@ -19,8 +19,10 @@ from wingbo.optim.base import Optimizer
 from wingbo.optim.baselines import RandomSearch, SobolSearch
 from wingbo.optim.registry import METHODS, OptionError, make_optimizer, optimizer_class
 from wingbo.problems.base import FunctionProblem, Outcome
-from wingbo.records.core import CHECKPOINT_FILE, PARTS_DIR, read_metadata, read_run
-from wingbo.runner import LocalEvaluator, RunConfigError, run
+from wingbo.records import CHECKPOINT_FILE, PARTS_DIR, read_metadata, read_run
+from wingbo.errors import RunConfigError
+from wingbo.evaluators import LocalEvaluator
+from wingbo.runner import run
 
 HERE = Path(__file__).resolve().parent
 
@@ -126,7 +128,7 @@ def test_failed_rows_are_recorded_and_told(tmp_path):
     df = read_run(tmp_path / "f")
     failed = df["failed"].to_numpy()
     assert failed.any() and not failed.all()
-    assert (df.loc[failed, "message"] == "non-finite output").all()
+    assert (df.loc[failed, "message"] == "non-finite output (objective = nan)").all()
     assert not df.loc[failed, "feasible"].any()
     assert opt.n_told == 40 and torch.equal(opt.data.failed, torch.tensor(failed))
     np.testing.assert_array_equal(opt.data.u.numpy(), df[["u0", "u1", "u2"]].to_numpy())

@@ -1,4 +1,4 @@
-"""Acceptance tests of the design space (spec §1, §7): bounds, scaling law, unit maps,
+"""Acceptance tests of the design space (docs/model.md §1, §7): bounds, scaling law, unit maps,
 physical validation and the box test."""
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ from wingbo.space import (
     scaling_law,
 )
 
-# spec §1, Table 1 as printed: [r0, L, C_R, f, phi_m, theta_root, theta_tip, C_theta]
+# docs/model.md §1, Table 1 as printed: [r0, L, C_R, f, phi_m, theta_root, theta_tip, C_theta]
 TABLE1_LOWER = [0.0, 78.9, 39.1, 0.0, 0.0, 0.0, 0.0, 0.0]
 TABLE1_UPPER = [100.0, 188.3, 58.7, 30.0, 90.0, 90.0, 90.0, 5.0]
-# spec §1, Table 2 optimum chi*
+# docs/model.md §1, Table 2 optimum chi*
 TABLE2_OPTIMUM = [72.27, 179.81, 51.95, 6.54, 65.88, 39.01, 75.96, 3.18]
-# design-vector order and display units (spec §1)
+# design-vector order and display units (docs/model.md §1)
 EXPECTED_COLUMNS = ("r0_mm", "L_mm", "C_R_mm", "f_hz", "phi_m_deg", "theta_root_deg", "theta_tip_deg", "c_theta")
 # display -> SI factors: mm -> m, Hz, deg -> rad, dimensionless
 SI_SCALE = [1e-3, 1e-3, 1e-3, 1.0, math.pi / 180, math.pi / 180, math.pi / 180, 1.0]
@@ -51,7 +51,7 @@ def test_columns_and_names():
 
 
 def test_c_theta_is_dimensionless():
-    # spec A18: the "deg" unit of C_theta in Table 1 is a typo
+    # docs/model.md A18: the "deg" unit of C_theta in Table 1 is a typo
     p = TABLE1_SPACE.parameters[7]
     assert p.unit == "" and p.si_scale == 1.0
 
@@ -68,10 +68,10 @@ def test_bounds_dtype_and_device():
 
 # ----------------------------------------------------------------------------- scaling law
 def test_scaling_law_values_m30():
-    # spec §7 (P34-P36): L = 21.07 m^0.62, S = 133.42 m^1.15, C_R = 4 S / (pi L) = 8.06 m^0.53
+    # docs/model.md §7 (P34-P36): L = 21.07 m^0.62, S = 133.42 m^1.15, C_R = 4 S / (pi L) = 8.06 m^0.53
     law = scaling_law(30.0)
     assert law["L"] == pytest.approx(21.07 * 30**0.62, rel=1e-12)
-    assert law["L"] == pytest.approx(173.6, abs=0.05)  # spec A15: L_hat = 173.6 mm
+    assert law["L"] == pytest.approx(173.6, abs=0.05)  # docs/model.md A15: L_hat = 173.6 mm
     assert law["S"] == pytest.approx(133.42 * 30**1.15, rel=1e-12)
     assert law["C_R"] == pytest.approx(4 * law["S"] / (math.pi * law["L"]), rel=1e-12)
     # the rounded exponent form 8.06 m^0.53 agrees to rounding of the printed constants
@@ -85,12 +85,12 @@ def test_scaling_law_rejects_bad_mass(bad):
 
 
 def test_scaling_law_box_m30_sigma02_and_A15_discrepancy_with_table1_L():
-    """Spec A15: the law gives L in [138.9, 208.3] mm, but Table 1 prints [78.9, 188.3];
+    """docs/model.md A15: the law gives L in [138.9, 208.3] mm, but Table 1 prints [78.9, 188.3];
     the C_R range [39.1, 58.7] of Table 1 does match the law (to 0.1 mm)."""
     sp = ParameterSpace.from_body_mass(30.0, 0.2)
     b = sp.bounds()
     lo, hi = b[0], b[1]
-    # L box from the law (spec A15)
+    # L box from the law (docs/model.md A15)
     assert float(lo[1]) == pytest.approx(138.9, abs=0.05)
     assert float(hi[1]) == pytest.approx(208.3, abs=0.05)
     # C_R box matches Table 1 to 0.1 mm
@@ -271,7 +271,7 @@ def test_in_bounds_tolerance_is_relative_to_the_span():
 
 
 def test_in_bounds_l_range_of_table1_vs_law():
-    # spec A15: L = 200 mm is inside the law's box but outside Table 1
+    # docs/model.md A15: L = 200 mm is inside the law's box but outside Table 1
     x = opt()
     x[0, 1] = 200.0
     assert not bool(TABLE1_SPACE.in_bounds(x)[0])

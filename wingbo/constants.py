@@ -16,7 +16,7 @@ DEG = math.pi / 180.0
 
 C_ROT = 0.75 * math.pi
 """Rotational-force coefficient pi * (0.75 - x_f / c) with the pitch axis at the leading
-edge, x_f = 0 (spec §1, P23)."""
+edge, x_f = 0 (docs/model.md §1, P23)."""
 
 
 @dataclass(frozen=True)
@@ -24,11 +24,11 @@ class PhysicalConstants:
     """Air and wing properties, SI units.
 
     Attributes:
-        air_density: rho [kg m^-3]; 1.204 = air at 20 degC (spec §1, A14: it reproduces both
+        air_density: rho [kg m^-3]; 1.204 = air at 20 degC (docs/model.md §1, A14: it reproduces both
             the paper's Re and lift).
-        viscosity: dynamic viscosity mu [Pa s]; 1.81e-5 (spec §1).
+        viscosity: dynamic viscosity mu [Pa s]; 1.81e-5 (docs/model.md §1).
         wing_areal_density: rho_S, wing mass per unit area [kg m^-2]; 0.1081, calibrated so
-            that the paper's optimum needs 0.99 W (spec §9).
+            that the paper's optimum needs 0.99 W (docs/model.md §9).
         gravity: g [m s^-2]; 9.8 as in the paper.
     """
 

@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 __all__ = [
     "STYLE", "COMPONENT_STYLE", "VARIABLE_LABELS",
     "plot_figure8", "plot_figure9", "plot_sensitivity", "plot_pitch_contours",
-    "plot_samples", "plot_convergence", "save_figure",
+    "plot_samples", "plot_convergence", "plot_feasible_fraction", "plot_time_per_iteration", "save_figure",
 ]
 
 STYLE: dict[str, object] = {
@@ -422,7 +422,7 @@ def plot_samples(df: pd.DataFrame, threshold: float | None = 10.0, ax=None,
     Args:
         df: DataFrame with columns ``eval_index`` (int), ``penalized_objective`` (the
             paper's F, W/g; > 0) and ``feasible`` (bool), one row per evaluation (e.g.
-            ``wingbo.records.core.read_run(run_dir)``).
+            ``wingbo.read_run(run_dir)``).
         threshold: optional horizontal line (the paper calls F > 10 infeasible); None: none.
         ax: draw into this Axes instead of a new figure (the figure returned is its figure).
 
@@ -546,4 +546,62 @@ def plot_convergence(df_by_method: Mapping[str, pd.DataFrame], reference: float 
                    frameon=False)
         if title:
             fig.suptitle(title, fontsize=9)
+    return fig
+
+
+def plot_feasible_fraction(per_run: pd.DataFrame, labels: Sequence[str]) -> Figure:
+    """Fraction of feasible samples per method: bars = mean over seeds, dots = seeds (3.5 in wide).
+
+    per_run: one row per run with ``label``, ``status`` and ``feasible_fraction`` (0..1).
+    """
+    colors = matplotlib.colormaps["tab10"].colors
+    with _style():
+        fig = _figure(COLUMN_WIDTH_IN, 0.9 + 0.32 * max(len(labels), 2))
+        ax = fig.subplots()
+        ticks = []
+        for i, label in enumerate(labels):
+            g = per_run[(per_run["label"] == label) & (per_run["status"] != "missing")]
+            v = 100 * g["feasible_fraction"].to_numpy(dtype=float) if len(g) else np.array([])
+            v = v[np.isfinite(v)]
+            ticks.append(f"{label} ({v.mean():.1f} %)" if v.size else f"{label} (no runs)")
+            if v.size:
+                ax.barh(i, v.mean(), color=colors[i % len(colors)], alpha=0.45, height=0.6)
+                jitter = np.linspace(-0.15, 0.15, v.size) if v.size > 1 else np.zeros(1)
+                ax.plot(v, i + jitter, "o", ms=3, color=colors[i % len(colors)], mec="black", mew=0.3)
+        ax.set_yticks(range(len(labels)), ticks)
+        ax.invert_yaxis()
+        ax.set_xlim(-2, 100)
+        ax.set_xlabel("Feasible samples [% of evaluations]")
+        ax.grid(axis="y", visible=False)
+        ax.set_title("Bars: mean over seeds; dots: single seeds", fontsize=8)
+    return fig
+
+
+def plot_time_per_iteration(series: Mapping[str, Sequence[pd.Series]]) -> Figure | None:
+    """Proposal (ask) time per iteration vs evaluations: median over seeds per method, log scale.
+
+    series: ``{label: [one pandas Series per seed: ask seconds, indexed by the evaluations done
+    at the end of that ask]}``; None when there is nothing to draw.
+    """
+    from matplotlib.ticker import MaxNLocator
+
+    if not any(series.values()):
+        return None
+    colors = matplotlib.colormaps["tab10"].colors
+    with _style():
+        fig = _figure(COLUMN_WIDTH_IN, 3.0)
+        ax = fig.subplots()
+        for i, (label, per_seed) in enumerate(series.items()):
+            if not per_seed:
+                continue
+            med = pd.concat(list(per_seed), axis=1).sort_index().median(axis=1, skipna=True)
+            y = np.maximum(med.to_numpy(dtype=float), 1e-5)
+            ax.plot(med.index.to_numpy(), y, color=colors[i % len(colors)], label=label, lw=1.1)
+        ax.set_yscale("log")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlabel("Evaluations")
+        ax.set_ylabel("Proposal time per iteration [s]")
+        ax.set_title("Ask time, median over seeds", fontsize=8.5)
+        handles, labs = ax.get_legend_handles_labels()
+        fig.legend(handles, labs, loc="outside lower center", ncol=min(len(handles), 3), frameon=False)
     return fig

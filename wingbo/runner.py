@@ -28,6 +28,11 @@ replays the records into a fresh optimiser: for every recorded iteration it asks
 ``replay_asks=False`` it only tells them (faster, but the generator state then differs from
 the uninterrupted run's).
 
+Stopping. The budget always applies; ``stop=[...]`` adds termination criteria
+(``wingbo.termination``: target value, stall, optimiser-declared convergence, wall time),
+asked after every tell and once at the start of a call (so a run that already met one stops
+at once). The reason is ``RunSummary.stop_reason`` and ``run.json``'s ``stop_reason``.
+
 Ctrl-C (KeyboardInterrupt) stops between samples: files are written with the interrupt
 deferred, the metadata says ``interrupted`` and ``run`` returns a summary with
 ``status="interrupted"``; re-running resumes.
@@ -40,146 +45,35 @@ import datetime as _dt
 import io
 import math
 import os
-import signal
 import sys
-import threading
 import time
 import uuid
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import torch
-from torch import Tensor
 
+from wingbo._util.atomic_files import atomic_write_bytes
+from wingbo._util.interrupts import deferred_interrupt
+from wingbo._util.jsonio import jsonable, write_json_atomic
 from wingbo._util.pause import PausePoint
-from wingbo.errors import RunConfigError
+from wingbo._util.provenance import package_versions, utc_now_iso
+from wingbo.errors import RecordsError, RunConfigError
+from wingbo.evaluators import Evaluator, as_evaluator
 from wingbo.optim.base import Optimizer
-from wingbo.problems.base import Outcome, Problem
-from wingbo.records.core import (
-    CHECKPOINT_FILE,
-    RUN_FILE,
-    RecordSchema,
-    RecordsError,
-    RunRecorder,
-    atomic_write_bytes,
-    is_run_dir,
-    outcome_from_frame,
-    package_versions,
-    read_metadata,
-    read_run,
-    to_jsonable,
-    utc_now_iso,
-    write_json_atomic,
-)
+from wingbo.problems.base import Problem
+from wingbo.records import (CHECKPOINT_FILE, RUN_FILE, RecordSchema, RunRecorder, best_feasible_row, best_so_far,
+                            is_run_dir, outcome_from_frame, read_metadata, read_run)
+from wingbo.termination import Budget, RunState, Termination, describe_all
 
-__all__ = [
-    "run",
-    "RunSummary",
-    "RunConfigError",
-    "Evaluator",
-    "LocalEvaluator",
-    "FunctionEvaluator",
-    "Completion",
-    "new_run_id",
-    "CHECKPOINT_VERSION",
-]
+__all__ = ["run", "RunOptions", "RunSummary", "new_run_id", "CHECKPOINT_VERSION"]
 
 CHECKPOINT_VERSION = 1
-
-
-# ---------------------------------------------------------------------------------------- evaluators
-@dataclass(frozen=True)
-class Completion:
-    """Points of a submitted batch that finished evaluating.
-
-    index: positions (into the submitted ``n x d`` points) of the ``k`` finished points;
-    outcome: their ``k`` outcomes; seconds: wall time of the call that produced them [s].
-    """
-
-    index: tuple[int, ...]
-    outcome: Outcome
-    seconds: float
-
-
-class Evaluator:
-    """How the runner evaluates a batch: a small replaceable strategy object.
-
-    ``__call__(problem, u, with_gradients)`` returns the ``Outcome`` of ``n x d`` unit-cube
-    points; ``completions(...)`` yields ``Completion`` objects as points finish (in any
-    order), so the runner records each point as it completes. Subclasses override one or
-    both (a distributed evaluator, e.g. on Ray workers, yields completions as they arrive).
-    """
-
-    name = "evaluator"
-
-    def __call__(self, problem: Problem, u: Tensor, with_gradients: bool = False) -> Outcome:
-        return problem.evaluate(u, with_gradients=with_gradients)
-
-    def completions(self, problem: Problem, u: Tensor, with_gradients: bool = False) -> Iterator[Completion]:
-        t0 = time.perf_counter()
-        out = self(problem, u, with_gradients)
-        yield Completion(tuple(range(u.shape[0])), out, time.perf_counter() - t0)
-
-    def describe(self) -> dict[str, Any]:
-        return {"name": self.name}
-
-
-class LocalEvaluator(Evaluator):
-    """Evaluate in this process, ``chunk_size`` points per ``problem.evaluate`` call.
-
-    chunk_size: points per call; 1 (default) records every point as soon as it is
-    evaluated, so a killed process loses at most one evaluation; ``None`` evaluates the
-    whole batch in one vectorised call (faster for batched GPU evaluation).
-    """
-
-    name = "local"
-
-    def __init__(self, chunk_size: int | None = 1) -> None:
-        if chunk_size is not None and chunk_size < 1:
-            raise ValueError(f"chunk_size must be >= 1 or None, got {chunk_size}")
-        self.chunk_size = chunk_size
-
-    def completions(self, problem: Problem, u: Tensor, with_gradients: bool = False) -> Iterator[Completion]:
-        n = u.shape[0]
-        step = n if self.chunk_size is None else self.chunk_size
-        for start in range(0, n, step):
-            idx = tuple(range(start, min(start + step, n)))
-            t0 = time.perf_counter()
-            out = problem.evaluate(u[start:start + len(idx)], with_gradients=with_gradients)
-            yield Completion(idx, out, time.perf_counter() - t0)
-
-    def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "chunk_size": self.chunk_size}
-
-
-class FunctionEvaluator(Evaluator):
-    """Wrap a plain callable ``fn(problem, u, with_gradients) -> Outcome`` (one completion per batch)."""
-
-    name = "function"
-
-    def __init__(self, fn: Callable[[Problem, Tensor, bool], Outcome]) -> None:
-        self.fn = fn
-
-    def __call__(self, problem: Problem, u: Tensor, with_gradients: bool = False) -> Outcome:
-        return self.fn(problem, u, with_gradients)
-
-    def describe(self) -> dict[str, Any]:
-        return {"name": self.name, "fn": getattr(self.fn, "__qualname__", repr(self.fn))}
-
-
-def _as_evaluator(evaluator: Evaluator | Callable | None) -> Evaluator:
-    if evaluator is None:
-        return LocalEvaluator()
-    if isinstance(evaluator, Evaluator):
-        return evaluator
-    if callable(evaluator):
-        return FunctionEvaluator(evaluator)
-    raise TypeError(f"evaluator must be an Evaluator or a callable, got {type(evaluator).__name__}")
 
 
 # ---------------------------------------------------------------------------------------- summary
@@ -187,9 +81,10 @@ def _as_evaluator(evaluator: Evaluator | Callable | None) -> Evaluator:
 class RunSummary:
     """What a call of ``run`` did.
 
-    status: ``completed`` or ``interrupted``; n_evaluations: rows in the run now; n_new:
-    points evaluated by this call; best_*: the best feasible row (None/NaN if none):
-    best_u is the ``d`` unit-cube point, best_design its display-unit columns.
+    status: ``completed`` or ``interrupted``; stop_reason: why a completed run stopped (the
+    budget or another criterion); n_evaluations: rows in the run now; n_new: points evaluated
+    by this call; best_*: the best feasible row (None/NaN if none): best_u is the ``d``
+    unit-cube point, best_design its display-unit columns.
     """
 
     run_dir: Path
@@ -208,6 +103,7 @@ class RunSummary:
     best_objective: float = math.nan
     best_u: tuple[float, ...] | None = None
     best_design: dict[str, float] = field(default_factory=dict)
+    stop_reason: str | None = None
 
     @property
     def completed(self) -> bool:
@@ -217,15 +113,35 @@ class RunSummary:
 def _summary_from_rows(df: pd.DataFrame, schema: RecordSchema, **kw: Any) -> RunSummary:
     n = len(df)
     best: dict[str, Any] = {}
-    if n:
-        ok = df[df["feasible"].to_numpy(dtype=bool) & np.isfinite(df["objective"].to_numpy(dtype=float))]
-        if len(ok):
-            row = ok.loc[ok["objective"].idxmin()]
-            best = {"best_eval_index": int(row["eval_index"]), "best_objective": float(row["objective"]),
-                    "best_u": tuple(float(row[f"u{j}"]) for j in range(schema.dim)),
-                    "best_design": {c: float(row[c]) for c in schema.design_names}}
+    row = best_feasible_row(df) if n else None
+    if row is not None:
+        best = {"best_eval_index": int(row["eval_index"]), "best_objective": float(row["objective"]),
+                "best_u": tuple(float(row[f"u{j}"]) for j in range(schema.dim)),
+                "best_design": {c: float(row[c]) for c in schema.design_names}}
     return RunSummary(n_evaluations=n, n_feasible=int(df["feasible"].sum()) if n else 0,
                       n_failed=int(df["failed"].sum()) if n else 0, **kw, **best)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """The less common settings of ``run``.
+
+    method: the ``method`` column and metadata (default ``optimizer.name``); config: extra
+    JSON-serialisable settings to store (e.g. the CLI's options; a resume must pass the same);
+    run_id: identifier of a new run (default ``new_run_id``); resume: allow continuing an
+    existing run (False: refuse a non-empty ``run_dir``); replay_asks: without a checkpoint,
+    replay the asks too (exact; see the module docs); compact: merge the parts into one when
+    the run completes; resume_hint: how to resume, printed after Ctrl-C (default: call
+    ``run`` again with the same ``run_dir``).
+    """
+
+    method: str | None = None
+    config: Mapping[str, Any] | None = None
+    run_id: str | None = None
+    resume: bool = True
+    replay_asks: bool = True
+    compact: bool = True
+    resume_hint: str | None = None
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -234,28 +150,6 @@ def new_run_id(method: str, seed: int) -> str:
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
     return f"{method}-s{seed}-{stamp}-{uuid.uuid4().hex[:6]}"
 
-
-
-@contextlib.contextmanager
-def _deferred_interrupt() -> Iterator[None]:
-    """Defer SIGINT (Ctrl-C) until the block has finished (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got: list[Any] = []
-    try:
-        previous = signal.signal(signal.SIGINT, lambda s, f: got.append((s, f)))
-    except (ValueError, OSError):  # pragma: no cover - not in the main interpreter thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if got and callable(previous):
-            previous(*got[0])
-        elif got and previous != signal.SIG_IGN:
-            raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
@@ -282,7 +176,7 @@ def _save_checkpoint(path: Path, optimizer: Optimizer, n_told: int, iteration: i
     buf = io.BytesIO()
     torch.save({"version": CHECKPOINT_VERSION, "optimizer_name": optimizer.name, "n_told": int(n_told),
                 "iteration": int(iteration), "pending": pending, "optimizer": optimizer.state_dict()}, buf)
-    with _deferred_interrupt():
+    with deferred_interrupt():
         atomic_write_bytes(path, buf.getvalue(), fsync=fsync)
 
 
@@ -296,9 +190,9 @@ def _load_checkpoint(path: Path) -> dict[str, Any] | None:
 def _check_resume(meta: Mapping[str, Any], expected: Mapping[str, Any], budget: int, run_dir: Path) -> None:
     diffs = []
     for key, value in expected.items():
-        stored = to_jsonable(meta.get(key))
-        if stored != to_jsonable(value):
-            diffs.append(f"{key}: stored {_short(stored)}, now {_short(to_jsonable(value))}")
+        stored = jsonable(meta.get(key))
+        if stored != jsonable(value):
+            diffs.append(f"{key}: stored {_short(stored)}, now {_short(jsonable(value))}")
     if diffs:
         raise RunConfigError(f"{run_dir} holds a different run ({'; '.join(diffs)}); use another run directory")
     if budget < int(meta.get("budget", 0)):
@@ -316,13 +210,11 @@ def _rows_for(df: pd.DataFrame, start: int, q: int) -> pd.DataFrame:
 
 
 # ---------------------------------------------------------------------------------------- run
-def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.PathLike, batch_size: int = 1,
-        progress: bool = True, evaluator: Evaluator | Callable | None = None, *, method: str | None = None,
-        config: Mapping[str, Any] | None = None, run_id: str | None = None, resume: bool = True,
-        replay_asks: bool = True, compact: bool = True, fsync: bool = True,
-        callback: Callable[[pd.DataFrame], None] | None = None,
-        resume_hint: str | None = None) -> RunSummary:
-    """Optimise ``problem`` with ``optimizer`` for ``budget`` evaluations, recording every sample.
+def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.PathLike, *, batch_size: int = 1,
+        stop: Sequence[Termination] = (), evaluator: Evaluator | Callable | None = None, progress: bool = True,
+        fsync: bool = True, callback: Callable[[pd.DataFrame], None] | None = None,
+        options: RunOptions | None = None) -> RunSummary:
+    """Optimise ``problem`` with ``optimizer`` for at most ``budget`` evaluations, recording every sample.
 
     Args:
         problem: the problem (only the runner evaluates it).
@@ -331,28 +223,23 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
         run_dir: the run directory; an existing run there is resumed (or extended to a
             larger budget), an empty or missing one starts a new run.
         batch_size: points per ask (q); the last batch is truncated to the budget.
-        progress: show a tqdm bar (evaluations and best feasible objective) on stderr.
+        stop: termination criteria besides the budget (``wingbo.termination``).
         evaluator: an ``Evaluator`` or a callable ``(problem, u, with_gradients) -> Outcome``;
             default ``LocalEvaluator()`` (one point per call).
-        method: the ``method`` column and metadata (default ``optimizer.name``).
-        config: extra JSON-serialisable settings to store (e.g. the CLI's options); a resume
-            must pass the same.
-        run_id: identifier of a new run (default ``new_run_id``).
-        resume: allow continuing an existing run (False: refuse a non-empty ``run_dir``).
-        replay_asks: without a checkpoint, replay the asks too (exact; see the module docs).
-        compact: merge the parts into one when the run completes.
+        progress: show a tqdm bar (evaluations and best feasible objective) on stderr.
         fsync: flush every write to disk (False only for tests).
         callback: called with the DataFrame of each newly recorded chunk of rows.
-        resume_hint: how to resume, printed after Ctrl-C (default: re-run with the same
-            ``run_dir``).
+        options: ``RunOptions`` (method name, stored config, run id, resume, replay, compaction).
 
     Returns:
-        ``RunSummary`` (``status`` is ``interrupted`` after Ctrl-C).
+        ``RunSummary`` (``status`` is ``interrupted`` after Ctrl-C; ``stop_reason`` says why a
+        completed run stopped).
 
     Raises:
         RunConfigError: ``run_dir`` holds another run (method, seed, batch size, problem,
             optimiser settings or config differ, or the budget would shrink), or is in use.
     """
+    opts = options or RunOptions()
     if int(budget) != budget or budget < 1:
         raise ValueError(f"budget must be a positive integer, got {budget!r}")
     if int(batch_size) != batch_size or batch_size < 1:
@@ -360,8 +247,11 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
     if optimizer.dim != problem.dim:
         raise ValueError(f"optimiser has dim {optimizer.dim}, problem {problem.name!r} has dim {problem.dim}")
     budget, batch_size = int(budget), int(batch_size)
-    evaluator = _as_evaluator(evaluator)
-    method = method or optimizer.name
+    stop = list(stop)
+    if not all(isinstance(t, Termination) for t in stop):
+        raise TypeError("stop must hold wingbo.termination.Termination objects (see wingbo.termination.parse_stop)")
+    evaluator = as_evaluator(evaluator)
+    method = opts.method or optimizer.name
     run_dir = Path(run_dir)
     t_start = time.perf_counter()
     with_gradients = bool(getattr(optimizer, "wants_gradients", False))
@@ -369,21 +259,21 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
     existing = run_dir.is_dir() and any(p.name != ".lock" for p in run_dir.iterdir())
     if existing and not is_run_dir(run_dir):
         raise RunConfigError(f"{run_dir} exists and is not a wingbo run directory (no {RUN_FILE})")
-    if existing and not resume:
+    if existing and not opts.resume:
         raise RunConfigError(f"{run_dir} already holds a run (resume=False)")
     run_dir.mkdir(parents=True, exist_ok=True)
 
     expected = {"method": method, "seed": optimizer.seed, "batch_size": batch_size,
                 "problem": problem.describe(), "optimizer": optimizer.config(),
                 "problem_box": {"variables": list(problem.variable_names), "raw_bounds": problem.raw_bounds.tolist()},
-                "config": dict(config or {}), "with_gradients": with_gradients}
+                "config": dict(opts.config or {}), "with_gradients": with_gradients}
     with _lock(run_dir):
         if existing:
             meta = read_metadata(run_dir)
             _check_resume(meta, expected, budget, run_dir)
             run_id = meta["run_id"]
         else:
-            run_id = run_id or new_run_id(method, optimizer.seed)
+            run_id = opts.run_id or new_run_id(method, optimizer.seed)
             meta = {"format": "wingbo-run", "format_version": 1, "run_id": run_id, **expected, "budget": budget,
                     "evaluator": evaluator.describe(), "versions": package_versions(), "created": utc_now_iso(),
                     "updated": utc_now_iso(), "status": "running", "n_evaluations": 0,
@@ -394,25 +284,26 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
         recorder = RunRecorder(run_dir, schema, run_id=run_id, method=method, seed=optimizer.seed, fsync=fsync)
         if existing:
             meta = recorder.update_metadata(budget=max(budget, int(meta.get("budget", 0))), status="running",
-                                            error=None)
-        return _Loop(problem, optimizer, budget, batch_size, evaluator, recorder, run_dir, method, progress,
-                     replay_asks, compact, fsync, callback, with_gradients, existing, t_start,
-                     resume_hint).go()
+                                            error=None, stop_reason=None)
+        return _Loop(problem, optimizer, budget, batch_size, stop, evaluator, recorder, run_dir, method, progress,
+                     opts, fsync, callback, with_gradients, existing, t_start).go()
 
 
 class _Loop:
     """The state of one ``run`` call (kept out of ``run`` for readability)."""
 
-    def __init__(self, problem: Problem, optimizer: Optimizer, budget: int, batch_size: int, evaluator: Evaluator,
-                 recorder: RunRecorder, run_dir: Path, method: str, progress: bool, replay_asks: bool,
-                 compact: bool, fsync: bool, callback: Callable | None, with_gradients: bool, resumed: bool,
-                 t_start: float, resume_hint: str | None = None) -> None:
+    def __init__(self, problem: Problem, optimizer: Optimizer, budget: int, batch_size: int,
+                 stop: list[Termination], evaluator: Evaluator, recorder: RunRecorder, run_dir: Path, method: str,
+                 progress: bool, opts: RunOptions, fsync: bool, callback: Callable | None, with_gradients: bool,
+                 resumed: bool, t_start: float) -> None:
         self.problem, self.opt, self.budget, self.q = problem, optimizer, budget, batch_size
+        self.criteria: list[Termination] = [Budget(budget), *stop]
         self.evaluator, self.rec, self.run_dir, self.method = evaluator, recorder, run_dir, method
-        self.progress, self.replay_asks, self.compact, self.fsync = progress, replay_asks, compact, fsync
+        self.progress, self.replay_asks, self.compact, self.fsync = progress, opts.replay_asks, opts.compact, fsync
         self.callback, self.with_gradients, self.resumed, self.t_start = callback, with_gradients, resumed, t_start
         self.ckpt_path = run_dir / CHECKPOINT_FILE
-        self.resume_hint = resume_hint or f"call run() again with run_dir={str(run_dir)!r}"
+        self.resume_hint = opts.resume_hint or f"call run() again with run_dir={str(run_dir)!r}"
+        self.best_curve: list[float] = []  # best feasible objective after each told evaluation
         self.n_told = 0
         self.iteration = 0
         self.pending: dict[str, Any] | None = None
@@ -516,15 +407,20 @@ class _Loop:
 
     # ------------------------------------------------------------------ the loop
     def go(self) -> RunSummary:
-        status = "interrupted"
+        status, reason = "interrupted", None
         try:
             df = self.restore()
+            told = df[df["eval_index"] < self.n_told] if len(df) else df
+            self.best_curve = best_so_far(told).tolist()
             feas = df[df["feasible"].to_numpy(dtype=bool)] if len(df) else df
             if len(feas):
                 self.best = float(np.nanmin(feas["objective"].to_numpy(dtype=float)))
             self._open_bar(len(df))
-            while self.n_told < self.budget or self.pending is not None:
-                if self.pending is None:
+            while True:
+                if self.pending is None:  # a pending batch is finished first, as an uninterrupted run would
+                    reason = self._stop_reason()
+                    if reason is not None:
+                        break
                     self._ask()
                 self._evaluate_pending()
                 self._tell_pending()
@@ -538,18 +434,28 @@ class _Loop:
         finally:
             if self.bar is not None:
                 self.bar.close()
-        with _deferred_interrupt():
+        with deferred_interrupt():
             if status == "completed" and self.compact:
                 self.rec.compact()
             df = read_run(self.run_dir)
-            self.rec.update_metadata(status=status, n_evaluations=len(df))
+            self.rec.update_metadata(status=status, n_evaluations=len(df), stop_reason=reason,
+                                     stop=describe_all(self.criteria))
         if status == "interrupted":
             print(f"wingbo: interrupted; stopped cleanly after {len(df)} of {self.budget} evaluations "
                   f"(records in {self.run_dir}); to resume: {self.resume_hint}", file=sys.stderr)
         return _summary_from_rows(df, self.rec.schema, run_dir=self.run_dir, run_id=self.rec.run_id,
                                   method=self.method, seed=self.opt.seed, budget=self.budget, status=status,
                                   n_new=self.n_new, resumed=self.resumed,
-                                  elapsed_seconds=time.perf_counter() - self.t_start)
+                                  elapsed_seconds=time.perf_counter() - self.t_start, stop_reason=reason)
+
+    def _stop_reason(self) -> str | None:
+        """The first criterion that says stop (the budget first), or None."""
+        state = RunState(self.n_told, self.best_curve, self.opt.convergence, time.perf_counter() - self.t_start)
+        for criterion in self.criteria:
+            reason = criterion.reason(state)
+            if reason is not None:
+                return reason
+        return None
 
     def _open_bar(self, initial: int) -> None:
         if not self.progress:
@@ -572,7 +478,7 @@ class _Loop:
         ask_seconds = time.perf_counter() - t0
         u = torch.as_tensor(u, dtype=torch.float64).reshape(q, self.problem.dim).clone()
         self.pending = {"iteration": self.iteration, "start": self.n_told, "u": u, "ask_seconds": ask_seconds,
-                        "ask_info": to_jsonable(dict(self.opt.last_ask_info or {}))}
+                        "ask_info": jsonable(dict(self.opt.last_ask_info or {}))}
         _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, self.pending, self.fsync)
 
     def _evaluate_pending(self) -> None:
@@ -590,7 +496,7 @@ class _Loop:
                 continue
             if any(i in self.pending_done for i in pos):
                 raise RecordsError(f"the evaluator returned point(s) {pos} of iteration {p['iteration']} twice")
-            with _deferred_interrupt():
+            with deferred_interrupt():
                 table = self.rec.record(u[torch.as_tensor(pos)], comp.outcome, self.problem,
                                         eval_index=[start + i for i in pos], iteration=int(p["iteration"]),
                                         batch_position=pos, batch_size=q, ask_seconds=float(p["ask_seconds"]),
@@ -625,7 +531,13 @@ class _Loop:
         rows = schema.conform(rows, cols).sort_values("batch_position", kind="stable")
         if rows["batch_position"].tolist() != list(range(q)):
             raise RecordsError(f"iteration {p['iteration']}: recorded positions {rows['batch_position'].tolist()}")
-        self.opt.tell(p["u"], outcome_from_frame(rows, schema))
+        outcome = outcome_from_frame(rows, schema)
+        self.opt.tell(p["u"], outcome)
+        best = self.best_curve[-1] if self.best_curve else math.inf
+        for ok, obj in zip(outcome.feasible.tolist(), outcome.objective.tolist()):
+            if ok:
+                best = min(best, obj)
+            self.best_curve.append(best)
         self.n_told = start + q
         self.iteration = int(p["iteration"]) + 1
         self.pending = None

@@ -1,4 +1,4 @@
-"""The named, unit-aware 8-D design space of the flapping wing (spec §1, §7).
+"""The named, unit-aware 8-D design space of the flapping wing (docs/model.md §1, §7).
 
 Three coordinate systems, and this module owns the maps between them:
 
@@ -14,7 +14,7 @@ The box (``lower``/``upper``) limits the *optimisers*. The evaluator accepts any
 Bounds. ``TABLE1_SPACE`` holds the paper's Table 1 as printed (the default).
 ``ParameterSpace.from_body_mass(m, sigma)`` derives the L and C_R ranges from the paper's
 body-mass scaling law (P34-P36): L_hat = 21.07 m^0.62 mm, S_hat = 133.42 m^1.15 mm^2,
-C_R_hat = 4 S_hat / (pi L_hat), each +- sigma. Note (spec A15): for m = 30 g, sigma = 0.2
+C_R_hat = 4 S_hat / (pi L_hat), each +- sigma. Note (docs/model.md A15): for m = 30 g, sigma = 0.2
 the law gives L in [138.9, 208.3] mm, while Table 1 prints [78.9, 188.3] mm; the C_R range
 [39.1, 58.7] mm agrees with the law. We keep the printed Table 1 as the default because the
 paper's optimiser evidently ran on it (its optimum L = 179.81 mm, and it is the box the
@@ -99,7 +99,7 @@ COLUMNS: tuple[str, ...] = tuple(p.column for p in _TABLE1)
 """Display-unit column names, in design-vector order."""
 
 PAPER_OPTIMUM: tuple[float, ...] = (72.27, 179.81, 51.95, 6.54, 65.88, 39.01, 75.96, 3.18)
-"""The paper's Table 2 design, display units, design-vector order (spec §1)."""
+"""The paper's Table 2 design, display units, design-vector order (docs/model.md §1)."""
 
 
 def scaling_law(mass_g: float) -> dict[str, float]:

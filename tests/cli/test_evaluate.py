@@ -1,8 +1,8 @@
-"""``wingbo evaluate``: the Table 2 report against spec §10, table input/output in CSV, Parquet
+"""``wingbo evaluate``: the Table 2 report against docs/model.md §10, table input/output in CSV, Parquet
 and JSON, the model options, out-of-box designs, and one-line errors that leave no output file.
 
 The CLI is called in-process through ``wingbo.cli.main(argv)`` (one subprocess test checks the
-installed ``wingbo`` script). Everything except the spec-value test runs at a reduced
+installed ``wingbo`` script). Everything except the reference-value test runs at a reduced
 resolution (``--n-span 4 --n-time 8``) to stay fast.
 """
 
@@ -24,8 +24,8 @@ import torch
 from wingbo.cli import main
 from wingbo.space import COLUMNS, PAPER_OPTIMUM
 
-# ---- spec §10 reference values at chi* (copied from tests/test_reference_values.py, which
-# holds the spec's §10 table; one wing, g = 9.8 m/s^2, m = 30 g) ----------------------------
+# ---- docs/model.md §10 reference values at chi* (copied from tests/physics/test_reference_values.py,
+# which holds the §10 table; one wing, g = 9.8 m/s^2, m = 30 g) ---------------------------------
 REF_LIFT_G = 15.13063  # gram-force (0.1482802 N)
 REF_POWER_W = 0.9898584
 REF_POWER_AERO_W = 0.6079739
@@ -34,7 +34,7 @@ REF_REYNOLDS = 12735.58
 REF_P_STAR = 0.03299528  # W/g
 REF_SLACK_LIFT = 0.008708799
 REF_SLACK_RE = 0.0203400  # 1 - Re/13000
-REL = 1e-3  # spec §10: 0.1 %
+REL = 1e-3  # docs/model.md §10: 0.1 %
 
 FAST = ["--n-span", "4", "--n-time", "8"]
 INPUT_COLUMNS = list(COLUMNS)

@@ -9,7 +9,7 @@ import pytest
 from wingbo.cli import main
 from wingbo.cli.optimize import parse_option
 from wingbo.cli.common import CommandError
-from wingbo.records.core import read_metadata, read_run
+from wingbo.records import read_metadata, read_run
 from wingbo.space import COLUMNS
 
 

@@ -18,7 +18,7 @@ from wingbo.jobs.compare import (CompareConfig, MethodSpec, config_from_dict, lo
                             run_comparison, run_dir_for, run_one)
 from wingbo.errors import ConfigError, DependencyError
 from wingbo.problems.hover_spec import HoverSpec
-from wingbo.records.core import read_metadata, read_run
+from wingbo.records import read_metadata, read_run
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "experiments" / "configs" / "compare_tiny.toml"

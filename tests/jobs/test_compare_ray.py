@@ -29,7 +29,7 @@ ray = pytest.importorskip("ray", reason="Ray is not installed here (pip install 
                                         "the Ray backend tests need it")
 
 from wingbo.jobs.compare import config_from_dict, load_config, run_comparison, run_dir_for, run_one  # noqa: E402
-from wingbo.records.core import read_metadata, read_run  # noqa: E402
+from wingbo.records import read_metadata, read_run  # noqa: E402
 
 pytestmark = pytest.mark.ray
 
@@ -178,7 +178,8 @@ def test_ray_evaluator_records_equal_local(cluster, tmp_path, chunk_size):
     from wingbo.physics import Resolution
     from wingbo.problems.hover import HoverProblem
     from wingbo.parallel.ray import RayEvaluator
-    from wingbo.runner import LocalEvaluator, run
+    from wingbo.evaluators import LocalEvaluator
+    from wingbo.runner import run
 
     class GradRandom(RandomSearch):  # a gradient-wanting optimiser: the gradient columns are compared too
         wants_gradients = True

@@ -1,6 +1,7 @@
-"""The dataset generator (``wingbo.jobs.dataset.job``, ``wingbo dataset``): row count, schema and card,
+"""The dataset generator (``wingbo.jobs.dataset``, ``wingbo dataset``): row count, schema and card,
 determinism by seed, chunking (Sobol fast-forward = one long draw), resume after a kill,
-histories and gradients, bounded memory, clear errors. Sizes are tiny on purpose."""
+histories and gradients, bounded memory, clear errors (old formats, foreign parts, rows on
+disk), the CLI's warning for a sub-box outside the optimisation box. Sizes are tiny on purpose."""
 
 from __future__ import annotations
 
@@ -18,10 +19,12 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
-from wingbo.jobs.dataset import job as ds
+import wingbo.jobs.dataset as ds
 from wingbo.cli import main
-from wingbo.jobs.dataset.job import DatasetConfig, make_dataset, read_card, read_dataset, sample_chunk
+from wingbo.jobs.dataset import DatasetConfig, make_dataset, read_card, read_dataset, sample_chunk
+from wingbo.jobs.dataset.schema import HISTORY_COLUMNS
 from wingbo.errors import DatasetError, DependencyError, DeviceError
+from wingbo.problems.hover_spec import HoverSpec
 from wingbo.problems.hover import OUTPUT_COLUMNS, HoverProblem
 from wingbo.sampling import sobol, uniform
 from wingbo.space import COLUMNS, TABLE1_SPACE
@@ -60,12 +63,12 @@ def test_schema_names_dtypes_and_values(small_dataset):
     names = [c.name for c in schema]
     assert list(df.columns) == names
     assert names[:9] == ["design_index", *COLUMNS]
-    assert [f"u_{n}" for n in TABLE1_SPACE.names] == names[9:17]
+    assert [f"u{j}" for j in range(8)] == names[9:17]
     assert names[17:] == list(OUTPUT_COLUMNS)
     expected = {"double": "float64", "int64": "int64", "bool": "bool"}
     assert {c.name: expected[c.dtype] for c in schema} == {c: str(t) for c, t in df.dtypes.items()}
     # inputs: display units = from_unit(u); inside the box; u in [0, 1)
-    u = df[[f"u_{n}" for n in TABLE1_SPACE.names]].to_numpy()
+    u = df[[f"u{j}" for j in range(8)]].to_numpy()
     x = df[list(COLUMNS)].to_numpy()
     assert ((u >= 0) & (u < 1)).all()
     np.testing.assert_array_equal(x, TABLE1_SPACE.from_unit(torch.from_numpy(u.copy())).numpy())
@@ -84,7 +87,7 @@ def test_dataset_card(small_dataset):
     assert card["status"] == "complete" and card["rows"] == 300 and card["n_chunks"] == 3
     s = card["settings"]
     assert (s["n"], s["sampler"], s["seed"], s["chunk_size"], s["batch_size"]) == (300, "sobol", 7, 128, 64)
-    assert s["bounds"]["f_hz"] == [0.0, 30.0] and s["resolution"]["scheme"] == "gauss"
+    assert s["bounds"]["f_hz"] == [0.0, 30.0] and s["problem"]["scheme"] == "gauss"
     by_name = {c["name"]: c for c in card["schema"]}
     assert by_name["L_mm"]["unit"] == "mm" and by_name["f_hz"]["unit"] == "Hz"
     assert by_name["power_w"]["unit"] == "W" and by_name["p_star_w_per_g"]["unit"] == "W/g"
@@ -96,7 +99,7 @@ def test_dataset_card(small_dataset):
     assert run["rows_computed"] == 300 and run["backend"] == "local" and run["rate"] > 0
     readme = (out / "README.md").read_text()
     assert "| `power_w` | double | W |" in readme and "complete" in readme
-    meta = json.loads(pq.read_metadata(out / "part-000001.parquet").metadata[b"wingbo.jobs.dataset.job"])
+    meta = json.loads(pq.read_metadata(out / "part-000001.parquet").metadata[b"wingbo.dataset"])
     assert (meta["chunk"], meta["start"], meta["stop"]) == (1, 128, 256)
     assert meta["settings_hash"] == card["settings_hash"]
 
@@ -151,14 +154,14 @@ def test_values_do_not_depend_on_torch_threads(tmp_path):
 
 
 def test_sub_box(tmp_path):
-    config = DatasetConfig(n=64, chunk_size=64, bounds=(("f_hz", 5, 10), ("theta_tip", 20, 40)))
+    config = DatasetConfig(n=64, chunk_size=64, problem=HoverSpec(bounds=(("f_hz", 5, 10), ("theta_tip", 20, 40))))
     make_dataset(config, tmp_path / "d", progress=False)
     df = read_dataset(tmp_path / "d")
     assert df["f_hz"].between(5, 10).all() and df["theta_tip_deg"].between(20, 40).all()
     assert df["L_mm"].between(78.9, 188.3).all()
     assert read_card(tmp_path / "d")["settings"]["bounds"]["f_hz"] == [5.0, 10.0]
     with pytest.raises(ValueError, match="unknown parameter"):
-        DatasetConfig(bounds=(("wing", 1, 2),))
+        DatasetConfig(problem=HoverSpec(bounds=(("wing", 1, 2),)))
 
 
 # ----------------------------------------------------------------------------- resume
@@ -217,6 +220,8 @@ def test_resume_after_sigkill(tmp_path, monkeypatch, pause_hook):
     proc.wait()
     n_before = len(list(out.glob("part-*.parquet")))
     assert n_before == 2 and read_card(out)["status"] == "running"
+    with pytest.raises(DatasetError, match=r"incomplete \(64 of 1280 rows on disk, in 2 of 40 parts"):
+        read_dataset(out)  # the rows on disk, not the card's count (0) from before the kill
     monkeypatch.setitem(sys.modules, "ray", None)
     config = DatasetConfig(n=1280, chunk_size=32, batch_size=32, seed=4)
     summary = make_dataset(config, out, progress=False, threads=1)
@@ -244,17 +249,143 @@ def test_refuses_other_settings_and_foreign_folders(tmp_path, small_dataset):
     assert sorted(p.name for p in foreign.iterdir()) == ["notes.txt"]
 
 
+def test_other_problem_settings_are_named(small_dataset):
+    ref_dir, _ = small_dataset
+    with pytest.raises(DatasetError, match=r"problem\.mass_g: stored 30\.0, asked 20\.0"):
+        make_dataset(DatasetConfig(**SMALL, seed=7, problem=HoverSpec(mass_g=20.0)), ref_dir, progress=False)
+
+
+def test_card_stores_the_hover_spec_identity(small_dataset):
+    out, _ = small_dataset
+    config = DatasetConfig(**SMALL, seed=7)
+    s = read_card(out)["settings"]
+    assert s["problem"] == config.problem.identity() and s["format_version"] == ds.FORMAT_VERSION == 2
+    assert HoverSpec.from_dict(s["problem"]) == config.problem
+    sub = DatasetConfig(n=8, chunk_size=8, problem=HoverSpec(bounds=(("f", 5.0, 20.0),), mass_g=20.0))
+    assert HoverSpec.from_dict(sub.identity()["problem"]) == sub.problem
+    assert sub.identity()["bounds"]["f_hz"] == [5.0, 20.0]
+
+
+# ----------------------------------------------------------------------------- reading: formats, parts, rows
+def _write_format1_dataset(out: Path) -> None:
+    """A dataset as format 1 wrote it (by hand): ``u_<name>`` columns, flat problem settings,
+    the part metadata under the old key."""
+    out.mkdir()
+    settings = {"format_version": 1, "n": 4, "sampler": "sobol", "seed": 0, "space": "table1", "sigma": None,
+                "bounds": {c: [p.lower, p.upper] for c, p in zip(COLUMNS, TABLE1_SPACE.parameters)},
+                "chunk_size": 4, "batch_size": 4096, "resolution": {"n_span": 6, "n_time": 20, "scheme": "gauss"},
+                "histories": None, "gradients": False, "mass_g": 30.0, "re_max": 13000.0, "dtype": "float64"}
+    card = {"name": "wingbo hover-problem dataset", "format_version": 1, "status": "complete", "rows": 4,
+            "n_chunks": 1, "settings": settings, "settings_hash": "0123456789abcdef", "schema": [], "runs": []}
+    (out / "dataset_card.json").write_text(json.dumps(card))
+    u = sobol(4, 8, seed=0).numpy()
+    table = pa.table({"design_index": np.arange(4), **{f"u_{n}": u[:, j] for j, n in enumerate(TABLE1_SPACE.names)}})
+    meta = {"chunk": 0, "start": 0, "stop": 4, "settings_hash": "0123456789abcdef"}
+    pq.write_table(table.replace_schema_metadata({b"wingbo.jobs.dataset.job": json.dumps(meta).encode()}),
+                   out / "part-000000.parquet")
+
+
+def test_old_format_is_refused_with_how_to_proceed(tmp_path):
+    old = tmp_path / "old"
+    _write_format1_dataset(old)
+    before = {p.name: p.read_bytes() for p in old.iterdir()}
+    expected = r"format 1; this wingbo reads and resumes format 2 only.*u0 \.\. u7.*u_<name>.*new folder"
+    with pytest.raises(DatasetError, match=expected):
+        read_dataset(old)
+    with pytest.raises(DatasetError, match=expected):
+        read_dataset(old, allow_incomplete=True)
+    with pytest.raises(DatasetError, match=expected):  # a resume: refused before anything is written
+        make_dataset(DatasetConfig(n=4, chunk_size=4), old, progress=False)
+    assert {p.name: p.read_bytes() for p in old.iterdir()} == before
+    # the same command into a new folder: the same designs, the unit-cube columns renamed
+    new = read_dataset(make_dataset(DatasetConfig(n=4, chunk_size=4), tmp_path / "new", progress=False).out_dir)
+    ref = pq.read_table(old / "part-000000.parquet").to_pandas()
+    for j, name in enumerate(TABLE1_SPACE.names):
+        np.testing.assert_array_equal(new[f"u{j}"].to_numpy(), ref[f"u_{name}"].to_numpy())
+    # a format-1 part copied into a new dataset is refused too
+    (tmp_path / "new" / "part-000000.parquet").write_bytes((old / "part-000000.parquet").read_bytes())
+    with pytest.raises(DatasetError, match="part-000000.parquet: the part is a part of a dataset in format 1"):
+        read_dataset(tmp_path / "new")
+    card = json.loads((old / "dataset_card.json").read_text())
+    card["format_version"] = 3
+    (old / "dataset_card.json").write_text(json.dumps(card))
+    with pytest.raises(DatasetError, match="format 3, written by a newer wingbo"):
+        read_dataset(old)
+
+
+def test_foreign_parts_are_refused_and_resume_replaces_them(tmp_path, small_dataset):
+    ref_dir, _ = small_dataset
+    other = tmp_path / "other"
+    make_dataset(DatasetConfig(**SMALL, seed=8), other, progress=False)
+    out = tmp_path / "copy"
+    out.mkdir()
+    for p in ref_dir.iterdir():
+        (out / p.name).write_bytes(p.read_bytes())
+    (out / "part-000001.parquet").write_bytes((other / "part-000001.parquet").read_bytes())
+    hash_other = read_card(other)["settings_hash"]
+    with pytest.raises(DatasetError, match=rf"part-000001\.parquet: the part belongs to another dataset "
+                                           rf"\(settings hash {hash_other} in its metadata"):
+        read_dataset(out)
+    with pytest.raises(DatasetError, match="belongs to another dataset"):
+        read_dataset(out, allow_incomplete=True)
+    # a part of this dataset under another chunk's name, and an unreadable one
+    (out / "part-000001.parquet").write_bytes((ref_dir / "part-000000.parquet").read_bytes())
+    with pytest.raises(DatasetError, match=r"part-000001\.parquet: the part holds chunk 0, not chunk 1"):
+        read_dataset(out)
+    (out / "part-000001.parquet").write_bytes(b"PAR1 garbage")
+    with pytest.raises(DatasetError, match=r"part-000001\.parquet: the part cannot be read as Parquet"):
+        read_dataset(out)
+    (out / "part-000001.parquet").write_bytes((ref_dir / "part-000001.parquet").read_bytes())
+    (out / "part-000007.parquet").write_bytes((ref_dir / "part-000000.parquet").read_bytes())
+    with pytest.raises(DatasetError, match=r"part-000007\.parquet: the part has a name outside this dataset's parts"):
+        read_dataset(out)
+    (out / "part-000007.parquet").unlink()
+    # the message's advice: the same command recomputes the chunk in place
+    (out / "part-000001.parquet").write_bytes((other / "part-000001.parquet").read_bytes())
+    summary = make_dataset(DatasetConfig(**SMALL, seed=7), out, progress=False)
+    assert (summary.chunks_computed, summary.chunks_skipped) == (1, 2)
+    pd.testing.assert_frame_equal(read_dataset(out), read_dataset(ref_dir), check_exact=True)
+
+
+def test_incomplete_dataset_reports_the_rows_on_disk(tmp_path):
+    out = tmp_path / "i"
+    config = DatasetConfig(**SMALL, seed=7)
+    with pytest.raises(_Killed):
+        make_dataset(config, out, progress=False, on_chunk=_kill_after(2))
+    # as a SIGKILLed run leaves the card: still "running", with the count from its start
+    card = read_card(out)
+    card.update(status="running", rows=0)
+    (out / "dataset_card.json").write_text(json.dumps(card))
+    with pytest.raises(DatasetError, match=r"incomplete \(256 of 300 rows on disk, in 2 of 3 parts; the card "
+                                           r"says a run is in progress"):
+        read_dataset(out)
+    assert len(read_dataset(out, allow_incomplete=True)) == 256
+    # a "complete" dataset that lost a part says so too
+    make_dataset(config, out, progress=False)
+    (out / "part-000002.parquet").unlink()
+    with pytest.raises(DatasetError, match=r"256 of 300 rows on disk, in 2 of 3 parts; the card says complete"):
+        read_dataset(out)
+
+
+def test_read_dataset_columns(small_dataset):
+    out, _ = small_dataset
+    df = read_dataset(out, columns=["u3", "f_hz"])
+    assert list(df.columns) == ["design_index", "u3", "f_hz"] and len(df) == 300
+    with pytest.raises(DatasetError, match=r"no column\(s\) 'u_f' in this dataset \(the unit-cube columns are u0"):
+        read_dataset(out, columns=["u_f"])
+
+
 # ----------------------------------------------------------------------------- histories, gradients
 def test_histories_and_gradients(tmp_path):
     n_hist = 256
     config = DatasetConfig(n=6, chunk_size=4, batch_size=2, histories=n_hist, gradients=True, seed=5,
-                           bounds=(("f", 5.0, 30.0), ("phi_m", 30.0, 90.0)))
+                           problem=HoverSpec(bounds=(("f", 5.0, 30.0), ("phi_m", 30.0, 90.0))))
     make_dataset(config, tmp_path / "h", progress=False)
     table = read_dataset(tmp_path / "h", as_arrow=True)
     assert table.num_rows == 6
     names = [c.name for c in ds.dataset_schema(config)]
     assert table.column_names == names
-    for name in ds._HISTORY_COLUMNS:
+    for name in HISTORY_COLUMNS:
         assert table.schema.field(name).type == pa.list_(pa.float64(), n_hist), name
     df = table.to_pandas()
     lift = np.stack(df["hist_lift_g"].to_list())
@@ -300,14 +431,14 @@ def test_memory_bounded_by_chunk_and_batch(tmp_path, monkeypatch):
 
     monkeypatch.setattr(HoverProblem, "evaluate_designs", spy)
     chunks = []
-    original_chunk = ds.compute_chunk
+    original_chunk = ds.job.compute_chunk
 
     def spy_chunk(config, k, problem=None):
         table = original_chunk(config, k, problem)
         chunks.append(table.num_rows)
         return table
 
-    monkeypatch.setattr(ds, "compute_chunk", spy_chunk)
+    monkeypatch.setattr(ds.job, "compute_chunk", spy_chunk)
     make_dataset(DatasetConfig(n=500, chunk_size=200, batch_size=48), tmp_path / "m", progress=False)
     assert max(calls) <= 48 and sum(calls) == 500
     assert chunks == [200, 200, 100]
@@ -325,7 +456,8 @@ def test_ray_backend_without_ray_says_how_to_install(tmp_path, monkeypatch):
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the error on a machine without CUDA")
 def test_cuda_without_cuda_is_a_clear_error(tmp_path, capsys):
     with pytest.raises(DeviceError, match="CUDA is not available"):
-        make_dataset(DatasetConfig(n=8, chunk_size=8, device="cuda"), tmp_path / "cuda", progress=False)
+        make_dataset(DatasetConfig(n=8, chunk_size=8, problem=HoverSpec(device="cuda")), tmp_path / "cuda",
+                     progress=False)
     assert main(["dataset", "--n", "8", "--out", str(tmp_path / "cuda2"), "--device", "cuda"]) == 2
     assert "CUDA is not available" in capsys.readouterr().err
     assert not (tmp_path / "cuda2").exists()
@@ -339,7 +471,7 @@ def test_cli(tmp_path, capsys, monkeypatch):
     assert "50 rows, 2 part(s)" in capsys.readouterr().out
     df = read_dataset(out)
     assert len(df) == 50 and df["f_hz"].between(5, 25).all() and df["c_theta"].max() <= 2
-    assert read_card(out)["settings"]["dtype"] == "float32"
+    assert read_card(out)["settings"]["problem"]["dtype"] == "float32"
     assert df["power_w"].dtype == np.float64
     assert main(["dataset", "--n", "50", "--chunk-size", "32", "--seed", "3", "--no-progress",
                  "--bounds", "f=5:25", "c_theta=0:2", "--dtype", "float32"]) == 0
@@ -348,3 +480,17 @@ def test_cli(tmp_path, capsys, monkeypatch):
     assert "NAME=LO:HI" in capsys.readouterr().err
     assert main(["dataset", "--n", "8", "--workers", "2"]) == 2
     assert main(["dataset", "--n", "0"]) == 2
+
+
+def test_cli_warns_once_for_a_sub_box_outside_the_optimisation_box(tmp_path, capsys):
+    args = ["dataset", "--n", "8", "--chunk-size", "8", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "in"), "--bounds", "f=5:25"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert main([*args, "--out", str(tmp_path / "out"), "--bounds", "f=5:50", "theta_tip=10:80"]) == 0
+    err = capsys.readouterr().err
+    (line,) = err.splitlines()
+    assert line == ("wingbo dataset: warning: --bounds reach outside the optimisation box (table1): "
+                    "f_hz sampled in [5, 50], the box is [0, 30]; those designs are evaluated anyway")
+    assert read_dataset(tmp_path / "out")["f_hz"].max() > 30
+    assert main([*args, "--out", str(tmp_path / "sl"), "--space", "scaling-law", "--bounds", "L=50:100"]) == 0
+    assert "L_mm sampled in [50, 100], the box is [" in capsys.readouterr().err

@@ -11,7 +11,7 @@ import pytest
 ray = pytest.importorskip("ray", reason="Ray is not installed here (pip install 'wingbo[ray]'); "
                                         "the Ray backend tests need it")
 
-from wingbo.jobs.dataset.job import DatasetConfig, make_dataset, read_card, read_dataset  # noqa: E402
+from wingbo.jobs.dataset import DatasetConfig, make_dataset, read_card, read_dataset  # noqa: E402
 
 pytestmark = pytest.mark.ray
 

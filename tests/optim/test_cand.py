@@ -13,8 +13,8 @@ from wingbo.problems.base import FunctionProblem, Outcome
 
 torch.set_num_threads(1)
 
-# small and fast settings for the tests (the paper: n_initial=30, 1000 d candidates per group)
-FAST = dict(n_initial=8, n_candidates_per_dim=100)
+# small and fast settings for the tests (the paper: n_init=30, 1000 d candidates per group)
+FAST = dict(n_init=8, n_candidates_per_dim=100)
 
 
 def _problem() -> FunctionProblem:
@@ -174,7 +174,7 @@ def test_fallback_before_enough_data_and_config():
     assert u.shape == (10, 2) and ((u >= 0) & (u <= 1)).all()
     cfg = opt.config()
     assert cfg["mixture"] == "MIX_RcKgM" and cfg["mixture_models"] == ["rbf", "kriging", "mars"]
-    assert cfg["space"] == "raw" and cfg["corrected_weights"] is False and cfg["n_initial"] == 8
+    assert cfg["space"] == "raw" and cfg["corrected_weights"] is False and cfg["n_init"] == 8
     assert CANDOptimizer(2, **FAST).config()["raw_bounds"] == [[0.0, 0.0], [1.0, 1.0]]
 
 
@@ -185,9 +185,9 @@ def test_unit_space_option_and_validation():
     assert ((u >= 0) & (u <= 1)).all()
     assert torch.allclose(opt.sigma_levels, torch.tensor([0.1, 0.01, 0.001], dtype=torch.float64))
     with pytest.raises(ValueError):
-        CANDOptimizer(2, n_initial=4)
+        CANDOptimizer(2, n_init=4)
     with pytest.raises(ValueError):
-        CANDOptimizer(8, n_initial=12)  # SLHD needs 2 d points
+        CANDOptimizer(8, n_init=12)  # SLHD needs 2 d points
     with pytest.raises(ValueError):
         CANDOptimizer(2, raw_bounds=torch.tensor([[0.0, 1.0], [1.0, 1.0]]), **FAST)
     with pytest.raises(ValueError):
@@ -206,7 +206,7 @@ class _BowlStub:
 
 def test_candidates_at_evaluated_points_are_excluded():
     d = 8
-    opt = CANDOptimizer(d, seed=0, n_initial=2 * d)
+    opt = CANDOptimizer(d, seed=0, n_init=2 * d)
     u = torch.rand(d + 3, d, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
     obj = torch.arange(d + 3, dtype=torch.float64)  # point 0 is the best
     opt.tell(u, Outcome(obj, torch.zeros(d + 3, 0, dtype=torch.float64), torch.zeros(d + 3, dtype=torch.bool)))

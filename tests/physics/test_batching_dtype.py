@@ -11,7 +11,7 @@ from wingbo.space import PAPER_OPTIMUM, TABLE1_SPACE
 
 F64 = torch.float64
 SPACE = TABLE1_SPACE.with_bounds(f=(1.0, 30.0), phi_m=(5.0, 90.0), c_theta=(0.05, 5.0))
-FLOAT32_REL = 1e-4  # float32 vs float64: relative, with floors 0.1 g and 1 mW (spec §8's floors)
+FLOAT32_REL = 1e-4  # float32 vs float64: relative, floors 0.1 g and 1 mW (docs/model.md §8)
 
 
 def designs(n: int, seed: int = 5) -> torch.Tensor:

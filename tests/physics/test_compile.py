@@ -12,7 +12,8 @@ import pytest
 import torch
 
 from wingbo import TABLE1_SPACE, UBETEvaluator
-from wingbo.jobs.dataset.job import DatasetConfig
+from wingbo.jobs.dataset import DatasetConfig
+from wingbo.problems.hover_spec import HoverSpec
 from wingbo.sampling import sobol
 
 
@@ -32,8 +33,8 @@ def test_compiled_evaluator_equals_eager():
 
 def test_compile_is_part_of_a_datasets_identity_only_when_on():
     plain = DatasetConfig(n=16)
-    assert "compile" not in plain.identity()  # the hash of every existing dataset is unchanged
-    on = DatasetConfig(n=16, compile=True)
-    assert on.identity()["compile"] is True
+    assert "compile" not in plain.identity()["problem"]  # only non-default extras enter the spec's identity
+    on = DatasetConfig(n=16, problem=HoverSpec(compile=True))
+    assert on.identity()["problem"]["compile"] is True
     assert on.settings_hash() != plain.settings_hash()
     assert on.build_problem().evaluator.compile and not plain.build_problem().evaluator.compile

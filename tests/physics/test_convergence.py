@@ -1,4 +1,4 @@
-"""Acceptance tests of numerical convergence (spec §8): span and time resolution of both
+"""Acceptance tests of numerical convergence (docs/model.md §8): span and time resolution of both
 schemes, the default resolution's 0.1 % accuracy on a few random designs (the full
 256-design check is a benchmark, not a test), and the time quadrature's positive parts."""
 
@@ -14,7 +14,7 @@ from wingbo.physics.quadrature import GaussQuarterTime, MidpointTime, UniformTim
 from wingbo.space import TABLE1_SPACE
 
 F64 = torch.float64
-# spec §8: accuracy box (f >= 1 Hz, phi_m >= 5 deg, C_theta >= 0.05) and error floors
+# docs/model.md §8: accuracy box (f >= 1 Hz, phi_m >= 5 deg, C_theta >= 0.05) and error floors
 SPACE = TABLE1_SPACE.with_bounds(f=(1.0, 30.0), phi_m=(5.0, 90.0), c_theta=(0.05, 5.0))
 LIFT_FLOOR = 0.1e-3 * 9.8  # 0.1 g in N
 POWER_FLOOR = 1e-3  # 1 mW
@@ -35,7 +35,7 @@ def test_resolution_presets():
     d = Resolution()
     assert (d.n_span, d.n_time, d.scheme) == (6, 20, "gauss")
     ref = Resolution.reference()
-    assert (ref.n_span, ref.n_time, ref.scheme) == (100, 600, "midpoint")  # spec §8 plain baseline
+    assert (ref.n_span, ref.n_time, ref.scheme) == (100, 600, "midpoint")  # docs/model.md §8 plain baseline
     conv = Resolution.converged()
     assert conv.scheme == "gauss" and conv.n_span >= 24 and conv.n_time >= 200
 
@@ -95,7 +95,7 @@ def test_gauss_converges_in_n_fine(chi_star, truth):
 
 # ----------------------------------------------------------------------------- midpoint scheme
 def test_midpoint_converges_in_span(chi_star, truth):
-    """O(N^-1.5) (spec §8): doubling N cuts the error by ~2^1.5 = 2.8 (the lift converges
+    """O(N^-1.5) (docs/model.md §8): doubling N cuts the error by ~2^1.5 = 2.8 (the lift converges
     spectrally in time, so M = 200 does not limit it)."""
     (lift,) = _errors(chi_star, truth, [Resolution(n_span=n, n_time=200, scheme="midpoint") for n in (25, 50, 100, 200)],
                       ("lift",))
@@ -106,7 +106,7 @@ def test_midpoint_converges_in_span(chi_star, truth):
 
 
 def test_midpoint_converges_in_time(chi_star, truth):
-    """Powers converge at about second order in time (positive-part kinks, spec §8)."""
+    """Powers converge at about second order in time (positive-part kinks, docs/model.md §8)."""
     power, pitch_i = _errors(chi_star, truth,
                              [Resolution(n_span=200, n_time=m, scheme="midpoint") for m in (20, 40, 80, 160, 320)],
                              ("power", "power_pitch_inertial"))
@@ -124,7 +124,7 @@ def test_midpoint_and_gauss_agree_at_high_resolution(chi_star, truth):
 
 # ----------------------------------------------------------------------------- default accuracy
 def test_default_resolution_within_0p1_percent_of_converged(converged_evaluator):
-    """Spec §8: the default resolution is within 0.1 % (floors 0.1 g, 1 mW) of converged,
+    """docs/model.md §8: the default resolution is within 0.1 % (floors 0.1 g, 1 mW) of converged,
     here on 8 random designs of the accuracy box (the 256-design check is a benchmark)."""
     u = torch.rand(8, 8, dtype=F64, generator=torch.Generator().manual_seed(2024))
     x = SPACE.from_unit(u)

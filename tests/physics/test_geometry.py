@@ -1,5 +1,5 @@
-"""Acceptance tests of the quarter-elliptic planform (spec §2, P1-P2) and the span rules
-(spec §8)."""
+"""Acceptance tests of the quarter-elliptic planform (docs/model.md §2, P1-P2) and the span rules
+(docs/model.md §8)."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ from scipy import integrate
 from wingbo.physics import Resolution, UBETEvaluator
 from wingbo.physics.geometry import Planform, gauss_legendre, span_grid
 
-# spec §10: mean chord, area, aspect ratio, R2 at chi*
+# docs/model.md §10: mean chord, area, aspect ratio, R2 at chi*
 REF_MEAN_CHORD_MM = 40.80143
 REF_AREA_MM2 = 7336.506
 REF_ASPECT = 4.406953
 REF_R2_MM = 156.0008
-# spec §2 rounded values: c_bar = 40.80 mm, S = 7336.5 mm^2, AR = 4.407, R2 = 156.00 mm
+# docs/model.md §2 rounded values: c_bar = 40.80 mm, S = 7336.5 mm^2, AR = 4.407, R2 = 156.00 mm
 
 # a few planforms [r0, L, C_R] in metres, including r0 = 0 and one far outside the box
 PLANFORMS = [
@@ -76,7 +76,7 @@ def test_gauss_span_rule_integrates_planform_spectrally(r0, length, chord):
 
 @pytest.mark.parametrize("r0,length,chord", PLANFORMS[:2])
 def test_midpoint_span_rule_converges_at_order_1p5(r0, length, chord):
-    """Spec §8: the sqrt(1 - u^2) tip makes the midpoint rule O(N^-1.5)."""
+    """docs/model.md §8: the sqrt(1 - u^2) tip makes the midpoint rule O(N^-1.5)."""
     p = planform(r0, length, chord)
     area, r2 = numeric_area_and_r2(r0, length, chord)
     errors = []
@@ -117,13 +117,13 @@ def test_gauss_legendre_nodes():
 
 
 def test_reference_geometry_at_optimum(chi_star):
-    """Spec §10: c_bar = 40.80143 mm, S = 7336.506 mm^2, AR = 4.406953, R2 = 156.0008 mm."""
+    """docs/model.md §10: c_bar = 40.80143 mm, S = 7336.506 mm^2, AR = 4.406953, R2 = 156.0008 mm."""
     r = UBETEvaluator().evaluate(chi_star)
     assert float(r.mean_chord) * 1e3 == pytest.approx(REF_MEAN_CHORD_MM, rel=1e-6)
     assert float(r.area) * 1e6 == pytest.approx(REF_AREA_MM2, rel=1e-6)
     assert float(r.aspect_ratio) == pytest.approx(REF_ASPECT, rel=1e-6)
     assert float(r.r2) * 1e3 == pytest.approx(REF_R2_MM, rel=1e-6)
-    # and the wing mass rho_S S (spec §9: 0.79 g with rho_S = 0.1081 kg m^-2)
+    # and the wing mass rho_S S (docs/model.md §9: 0.79 g with rho_S = 0.1081 kg m^-2)
     assert float(r.wing_mass) == pytest.approx(0.1081 * REF_AREA_MM2 * 1e-6, rel=1e-6)
     assert float(r.wing_mass) * 1e3 == pytest.approx(0.79, abs=0.005)
 

@@ -1,4 +1,4 @@
-"""Acceptance tests of differentiability (spec §8): ``torch.autograd.gradcheck`` in float64
+"""Acceptance tests of differentiability (docs/model.md §8): ``torch.autograd.gradcheck`` in float64
 of lift and power with respect to all 8 inputs, also near the singular limits, and finite
 gradients exactly at them.
 

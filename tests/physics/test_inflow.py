@@ -1,4 +1,4 @@
-"""Acceptance tests of the physical-branch inflow solve (spec §4.2, P13).
+"""Acceptance tests of the physical-branch inflow solve (docs/model.md §4.2, P13).
 
 Notation: psi = arctan(V_i / V_T), lambda = tan psi, alpha = theta - psi, and the bounded
 residual g(psi) = kappa [C_L(alpha) cos psi - C_D(alpha) sin psi] - sin^2 psi. The tests
@@ -15,7 +15,7 @@ import torch
 from wingbo.physics.aero import ForceCoefficients, force_coefficients, reynolds_number, solve_inflow
 
 F64 = torch.float64
-RE_OPT = 12735.58  # spec §10
+RE_OPT = 12735.58  # docs/model.md §10
 
 
 def coeffs(re: float) -> ForceCoefficients:
@@ -56,7 +56,7 @@ def bisect_root(theta, kappa, c, iters=64):
 
 
 THETA = torch.linspace(0, 0.5 * math.pi, 91, dtype=F64)[1:].reshape(1, 1, -1)  # (0, 90] deg, 1 deg steps
-KAPPA = torch.logspace(-3, 2, 41, dtype=F64).reshape(1, -1, 1)  # spec §4.2 scan range
+KAPPA = torch.logspace(-3, 2, 41, dtype=F64).reshape(1, -1, 1)  # docs/model.md §4.2 scan range
 
 
 def test_force_coefficients_p11_p12():
@@ -64,14 +64,14 @@ def test_force_coefficients_p11_p12():
     assert float(c.lift_slope) == pytest.approx(1.966 - 3.94 * RE_OPT**-0.429, rel=1e-15)
     assert float(c.drag_base) == pytest.approx(RE_OPT**-0.764, rel=1e-14)
     assert float(c.drag_slope) == pytest.approx(1.873 - 3.14 * RE_OPT**-0.369, rel=1e-15)
-    # Re >= 1 guard inside the coefficients (f = 0 gives Re = 0, spec §8)
+    # Re >= 1 guard inside the coefficients (f = 0 gives Re = 0, docs/model.md §8)
     c0, c1 = force_coefficients(torch.zeros(1, dtype=F64)), force_coefficients(torch.ones(1, dtype=F64))
     for a, b in ((c0.lift_slope, c1.lift_slope), (c0.drag_base, c1.drag_base), (c0.drag_slope, c1.drag_slope)):
         assert torch.isfinite(a).all() and torch.equal(a, b)
 
 
 def test_reynolds_number_p10():
-    # Re = rho 4 phi_m f R2 c_bar / mu (spec §4.1) at chi* (R2 and c_bar from spec §10)
+    # Re = rho 4 phi_m f R2 c_bar / mu (docs/model.md §4.1) at chi* (R2 and c_bar from §10)
     t = lambda v: torch.tensor(v, dtype=F64)  # noqa: E731
     re = reynolds_number(t(math.radians(65.88)), t(6.54), t(0.1560008), t(0.04080143), 1.204, 1.81e-5)
     assert float(re) == pytest.approx(RE_OPT, rel=1e-6)
@@ -101,7 +101,7 @@ def test_solver_converges_on_theta_kappa_grid_and_matches_bisection(re):
 
 
 def test_root_is_unique_in_zero_theta():
-    """Spec §4.2: over theta in (0, 90) deg and kappa in [1e-3, 1e2] g has one sign change
+    """docs/model.md §4.2: over theta in (0, 90) deg and kappa in [1e-3, 1e2] g has one sign change
     on [0, theta] (g(0) = kappa C_L(theta) > 0 > g(theta)). At theta = 90 deg g(0) = 0
     (see the continuous-branch test)."""
     c = coeffs(RE_OPT)
@@ -151,7 +151,7 @@ def test_lambda_vanishes_with_kappa():
 
 def test_theta_half_pi_takes_the_continuous_branch():
     """At theta = pi/2 psi = 0 is also a root; the solver keeps the continuous branch
-    psi ~ (2 a_L - d0 - 2 d1) kappa (spec §4.2)."""
+    psi ~ (2 a_L - d0 - 2 d1) kappa (docs/model.md §4.2)."""
     c = coeffs(RE_OPT)
     slope = float(2 * c.lift_slope - c.drag_base - 2 * c.drag_slope)
     assert slope == pytest.approx(0.24, abs=0.005)
@@ -197,7 +197,7 @@ def test_float32_solver():
 
 
 def test_inflow_gradient_is_the_implicit_function_gradient():
-    """d psi / d(theta, kappa) by autograd equals -g_x / g_psi at the root (spec §8)."""
+    """d psi / d(theta, kappa) by autograd equals -g_x / g_psi at the root (docs/model.md §8)."""
     c = coeffs(RE_OPT)
     theta = torch.deg2rad(torch.tensor([20.0, 50.0, 85.0], dtype=F64)).reshape(1, 1, 3).requires_grad_(True)
     kappa = torch.tensor([0.01, 0.3, 3.0], dtype=F64).reshape(1, 3, 1).requires_grad_(True)

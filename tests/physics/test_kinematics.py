@@ -1,4 +1,4 @@
-"""Acceptance tests of the kinematics (spec §3, P3-P5): the pitch shape G and its analytic
+"""Acceptance tests of the kinematics (docs/model.md §3, P3-P5): the pitch shape G and its analytic
 derivatives, its C_theta -> 0 limit, the angle of attack, and the pitch-reversal share."""
 
 from __future__ import annotations
@@ -14,12 +14,13 @@ from wingbo.physics.kinematics import SMALL_C_THETA, flapping, pitch_amplitude, 
 F64 = torch.float64
 OMEGA = 2 * math.pi * 6.54  # chi*'s flapping frequency [rad/s]
 
-# spec §3 / §10 at chi*: mid-stroke AoA root / tip / unweighted span mean [deg]
+# docs/model.md §3 / §10 at chi*: mid-stroke AoA root / tip / unweighted span mean [deg]
 AOA_ROOT_DEG = 50.99
 AOA_TIP_DEG = 14.04
 AOA_MEAN_DEG = 32.52  # = 90 - (39.01 + 75.96)/2 = 32.515, printed rounded to 32.52
-TWIST_DEG = 36.95  # spec §3
-# spec §3 / §10: fraction of a half cycle with |G| < 0.95 per rotation at C_theta = 3.18
+TWIST_DEG = 36.95  # docs/model.md §3
+# docs/model.md §3 / §10 (and §13 E5): duration of one rotation phase (pronation or supination,
+# |G| < 0.95) as a fraction of a half cycle at C_theta = 3.18
 REVERSAL_FRACTION = 0.19142
 
 
@@ -56,7 +57,7 @@ def test_g_shape_properties(c):
     assert float(g[180]) == pytest.approx(1.0, abs=1e-15)  # tau = pi/2
     assert float(g[540]) == pytest.approx(-1.0, abs=1e-15)  # tau = 3 pi/2
     assert abs(float(g[0])) < 1e-15 and abs(float(g[360])) < 1e-15  # reversals
-    # G(tau + pi) = -G(tau); G(pi - tau) = G(tau) (quarter-period mirror, spec §8); the
+    # G(tau + pi) = -G(tau); G(pi - tau) = G(tau) (quarter-period mirror, docs/model.md §8); the
     # tolerance covers the rounding of sin(tau) on the grid, amplified by G' ~ C
     assert torch.allclose(g[:360], -g[360:720], rtol=0, atol=1e-14)
     assert torch.allclose(g[:181], g[180:361].flip(0), rtol=0, atol=1e-14)
@@ -99,7 +100,7 @@ def test_series_branch_is_exact(c):
 # ----------------------------------------------------------------------------- derivatives
 @pytest.mark.parametrize("c", [0.0, 0.99e-4, 1.01e-4, 0.3, 3.18, 5.0])
 def test_analytic_derivatives_match_finite_differences(c):
-    """G' and G'' (spec §3) against central differences in time (h = 1e-5 / omega)."""
+    """G' and G'' (docs/model.md §3) against central differences in time (h = 1e-5 / omega)."""
     tau = torch.linspace(0.01, 2 * math.pi - 0.01, 400, dtype=F64)
     h = 1e-5  # in tau
     s0 = shape_at(c, tau)
@@ -154,7 +155,7 @@ def test_pitch_amplitude_linear_in_span():
     assert float(th[0, 0, 0]) == 0.4 and float(th[0, -1, 0]) == pytest.approx(1.3, rel=1e-15)
 
 
-# ----------------------------------------------------------------------------- AoA (spec §3)
+# ----------------------------------------------------------------------------- AoA (docs/model.md §3)
 def test_aoa_mid_stroke_and_reversal_at_optimum(chi_star):
     ev = UBETEvaluator()
     u = torch.linspace(0, 1, 10001, dtype=F64)
@@ -200,7 +201,8 @@ def test_aoa_zero_pitch_is_90_and_full_pitch_is_0(chi_star):
 
 # ----------------------------------------------------------------------------- reversal share
 def test_reversal_fraction_at_c_theta_3p18():
-    """Spec §3/§10: each rotation (|G| < 0.95) lasts 0.19142 of a half cycle at C = 3.18."""
+    """docs/model.md §3/§10: each rotation phase (|G| < 0.95) lasts 0.19142 of a half cycle
+    at C = 3.18."""
     closed = math.asin(math.atanh(0.95 * math.tanh(3.18)) / 3.18) / math.pi
     assert closed == pytest.approx(REVERSAL_FRACTION, abs=5e-6)
     n = 400_000  # midpoint samples over one half cycle, two rotations (start and end)

@@ -1,18 +1,18 @@
-"""Acceptance tests of the singular and degenerate limits (spec §3, §4.2, §8 guards).
+"""Acceptance tests of the singular and degenerate limits (docs/model.md §3, §4.2, §8 guards).
 
-Two limits are checked against independent closed forms computed here from the spec's
-equations (numpy quadrature, no wingbo physics):
+Two limits are checked against independent closed forms computed here from the equations of
+docs/model.md (numpy quadrature, no wingbo physics):
 
 * theta_rm = 0 (AoA 90 deg everywhere, no pitching): only the translational force is left.
   Its vertical part is NOT zero: at theta = pi/2 the solver keeps the continuous inflow
-  branch psi ~ 0.24 kappa (spec §4.2), and by (P13) the vertical force then equals the
+  branch psi ~ 0.24 kappa (docs/model.md §4.2), and by (P13) the vertical force then equals the
   momentum thrust 4 rho phi_m r V_i^2 dr > 0 -- small (~0.1 % of chi*'s lift). The added-mass
   vertical force is exactly zero there (cos theta_r = 0 in P20), as are the rotational and
   inertial ones (theta_r' = 0).
 * phi_m = 0 with f > 0 (pitching in place): V_T = 0, so translational and rotational forces
   and every flapping power vanish, but the pitch acceleration still drives the added mass
   (P18: a_n = c/2 theta_r''), whose mean vertical force is NOT zero (~0.9 g at chi*'s other
-  parameters). Spec §8's remark "all forces vanish anyway when f or phi_m is 0" is only
+  parameters). docs/model.md §8's remark "all forces vanish anyway when f or phi_m is 0" is only
   true for f = 0 (or for phi_m = 0 together with theta_rm = 0); the implementation follows
   (P17)-(P20) and is tested against them.
 """
@@ -32,7 +32,7 @@ from wingbo.physics.geometry import SpanGrid
 from wingbo.space import PAPER_OPTIMUM
 
 F64 = torch.float64
-RHO, MU = 1.204, 1.81e-5  # spec §1
+RHO, MU = 1.204, 1.81e-5  # docs/model.md §1
 SCHEMES = {
     "gauss": Resolution(),
     "midpoint": Resolution(n_span=60, n_time=120, scheme="midpoint"),
@@ -100,7 +100,8 @@ def test_pitching_in_place_phi_m_zero(scheme):
     for name in ("lift_translational", "lift_rotational", "power_flap_trans", "power_flap_rot", "power_flap_added",
                  "power_flap_inertial", "power_pitch_trans", "power_pitch_rot"):
         assert abs(float(getattr(r, name))) < 1e-15, name
-    assert abs(float(r.lift_inertial)) < 1e-9 * float(r.lift_added_mass)  # zero mean (spec §6), to quadrature error
+    # zero mean (docs/model.md §6), to quadrature error
+    assert abs(float(r.lift_inertial)) < 1e-9 * float(r.lift_added_mass)
     assert float(r.power_pitch_added) > 0 and float(r.power_pitch_inertial) > 0
 
     # independent closed form: dF_A,zeta = -rho pi/8 c^3 theta_rm G'' sin(gamma) cos(gamma) (P17-P20)
@@ -168,7 +169,7 @@ def test_zero_pitch_amplitude_matches_momentum_closed_form():
     assert lift == pytest.approx(momentum, rel=1e-9)
     assert float(r.lift_translational) == pytest.approx(lift, rel=1e-6)
     assert float(r.lift) == pytest.approx(lift, rel=1e-6)
-    assert 0 < float(r.lift) < 0.003 * 0.1482802  # tiny against chi*'s 0.148 N (spec §10)
+    assert 0 < float(r.lift) < 0.003 * 0.1482802  # tiny against chi*'s 0.148 N (docs/model.md §10)
     assert float(r.power_flap_trans) == pytest.approx(p_flap, rel=1e-6)
     # the flapping power of the added mass and the wing's inertia are positive parts of
     # a pure r phi'' term: (1/T) int max(P, 0) = half the mean of |P|
@@ -254,7 +255,7 @@ def test_zero_chord_tip_element_is_finite_and_contributes_nothing():
 
 
 def test_rotational_power_nonnegative_and_reversal_finite_for_large_c_theta():
-    """dP_r,R = x_R rho V_T C_Rot theta_r'^2 c^2 >= 0 (spec §5) even at C_theta = 5."""
+    """dP_r,R = x_R rho V_T C_Rot theta_r'^2 c^2 >= 0 (docs/model.md §5) even at C_theta = 5."""
     assert C_ROT == pytest.approx(0.75 * math.pi, rel=1e-15)
     h = UBETEvaluator().histories(design(c_theta=5.0), n_time=400)
     assert float(h.pitch_power.rotational.min()) >= 0.0

@@ -1,13 +1,14 @@
-"""Acceptance tests against the reference values of spec §10 at the paper's optimum chi*.
+"""Acceptance tests against the reference values of docs/model.md §10 at the paper's optimum chi*.
 
-Every line of the §10 table is checked to 0.1 % (the spec's acceptance criterion) at a
+Every line of the §10 table is checked to 0.1 % (the acceptance criterion of §10) at a
 converged resolution (``Resolution.converged()``) and at the default ``Resolution()``.
 
-Note on a few of the spec's component values: they were computed with a midpoint time rule
-at M = 1600, which carries a small O(h^2) error from the kinks of the positive parts. E.g.
-the pitch-rotational component is 0.02359734 W in the spec, ~0.0235966 W converged
-(-0.003 %), and the pitching-inertial one 0.0246572 rho_S in the spec against ~0.024654
-rho_S converged (-0.013 %). Both are well inside the 0.1 % asserted here.
+Note on a few of the reference component values (docs/model.md §13, E1): they were computed
+with a midpoint time rule at M = 1600, which carries a small O(h^2) error from the kinks of
+the positive parts. E.g. the pitch-rotational component is 0.02359734 W in the §10 table,
+~0.0235966 W converged (-0.003 %), and the pitching-inertial one 0.0246572 rho_S in the
+table against ~0.024654 rho_S converged (-0.013 %). Both are well inside the 0.1 % asserted
+here.
 """
 
 from __future__ import annotations
@@ -18,12 +19,12 @@ from wingbo.constants import PhysicalConstants
 from wingbo.physics import Resolution, UBETEvaluator
 from wingbo.problems.hover import HoverProblem
 
-RHO_S = 0.1081  # spec §1 / §9, kg m^-2
-G = 9.8  # spec §1
-MASS_G = 30.0  # spec §1
-REL = 1e-3  # spec §10: "better than 0.1 % on every line"
+RHO_S = 0.1081  # docs/model.md §1 / §9, kg m^-2
+G = 9.8  # docs/model.md §1
+MASS_G = 30.0  # docs/model.md §1
+REL = 1e-3  # docs/model.md §10: "better than 0.1 % on every line"
 
-# ---- spec §10 reference values at chi* (one wing, SI) -----------------------------------
+# ---- docs/model.md §10 reference values at chi* (one wing, SI) -----------------------------------
 REF = {
     "reynolds": 12735.58,
     "lift": 0.1482802,  # N
@@ -38,7 +39,7 @@ REF = {
     "power_pitch_inertial": 0.0246572 * RHO_S,  # midpoint value; converged ~0.024654 rho_S
     "power_inertial": 0.3818845,
     "power": 0.9898584,
-    "power_inertial_net": 0.81944 * RHO_S,  # plain mean of P_f,I + P_r,I (spec §5, §10)
+    "power_inertial_net": 0.81944 * RHO_S,  # plain mean of P_f,I + P_r,I (docs/model.md §5, §10)
 }
 LIFT_G = 15.13063  # gram-force
 LIFT_T_G = 14.03125
@@ -78,7 +79,7 @@ def test_lift_in_grams_and_components(result):
     to_g = 1e3 / G
     assert float(result.lift_translational) * to_g == pytest.approx(LIFT_T_G, rel=REL)
     assert float(result.lift_added_mass) * to_g == pytest.approx(LIFT_A_G, rel=REL)
-    # rotational and inertial means vanish (spec §6): below 1e-9 of the total
+    # rotational and inertial means vanish (docs/model.md §6): below 1e-9 of the total
     assert abs(float(result.lift_rotational)) < 1e-9 * float(result.lift)
     assert abs(float(result.lift_inertial)) < 1e-9 * float(result.lift)
     total = (result.lift_translational + result.lift_rotational + result.lift_added_mass + result.lift_inertial)
@@ -118,7 +119,7 @@ def test_problem_quantities(res_name, chi_star):
     # slack_lift amplifies relative lift errors ~115x; at these resolutions it still meets 0.1 %
     assert float(r.slack_lift) == pytest.approx(SLACK_LIFT, rel=REL)
     re = float(r.ubet.reynolds)
-    assert 13000.0 / re - 1.0 == pytest.approx(RE_TERM_P51, rel=REL)  # the spec's P51 form
+    assert 13000.0 / re - 1.0 == pytest.approx(RE_TERM_P51, rel=REL)  # the P51 form (docs/model.md §7)
     assert float(r.slack_re) == pytest.approx(1.0 - REF["reynolds"] / 13000.0, rel=REL)  # 0.0203400
     assert float(r.slack_re) == pytest.approx(0.0203400, abs=1e-6)
     assert float(r.penalized) == pytest.approx(PENALIZED, rel=REL)
@@ -127,7 +128,7 @@ def test_problem_quantities(res_name, chi_star):
 
 
 def test_rho_s_linearity_of_inertial_power(chi_star):
-    """Spec §5, §9: P_m,a is independent of rho_S and P_m,i exactly proportional to it."""
+    """docs/model.md §5, §9: P_m,a is independent of rho_S and P_m,i exactly proportional to it."""
     base = UBETEvaluator().evaluate(chi_star)
     other = UBETEvaluator(constants=PhysicalConstants(wing_areal_density=2 * RHO_S)).evaluate(chi_star)
     zero = UBETEvaluator(constants=PhysicalConstants(wing_areal_density=0.0)).evaluate(chi_star)
@@ -135,21 +136,21 @@ def test_rho_s_linearity_of_inertial_power(chi_star):
     assert float(other.power_inertial) == pytest.approx(2 * float(base.power_inertial), rel=1e-12)
     assert float(zero.power_inertial) == 0.0
     assert float(zero.lift) == pytest.approx(float(base.lift), rel=1e-9)  # inertial lift mean is zero
-    # spec §9 calibration: P_m,a = 0.60797 W, P_m,i = 3.53270 rho_S W
+    # docs/model.md §9 calibration: P_m,a = 0.60797 W, P_m,i = 3.53270 rho_S W
     assert float(base.power_inertial) / RHO_S == pytest.approx(3.53270, rel=REL)
 
 
 @pytest.mark.parametrize("res", [Resolution(n_span=40, n_time=80, scheme="midpoint"), Resolution.reference()],
                          ids=["midpoint-40x80", "reference-100x600"])
 def test_midpoint_schemes_at_optimum(res, chi_star):
-    """Spec §8: at chi* alone, midpoint N=40, M=80 already gives 0.1 % (F and P_m)."""
+    """docs/model.md §8: at chi* alone, midpoint N=40, M=80 already gives 0.1 % (F and P_m)."""
     r = UBETEvaluator(res).evaluate(chi_star)
     assert float(r.lift) == pytest.approx(REF["lift"], rel=REL)
     assert float(r.power) == pytest.approx(REF["power"], rel=REL)
 
 
 def test_paper_reported_values_roughly(converged_at_optimum):
-    """What the paper itself reports (spec §10, last paragraph): F ~ 15.05 g, P_m ~ 0.99 W,
+    """What the paper itself reports (docs/model.md §10, last paragraph): F ~ 15.05 g, P_m ~ 0.99 W,
     Re ~ 12,740, AR = 4.41; the model agrees to about 0.5 %."""
     r = converged_at_optimum
     assert float(r.lift_g) == pytest.approx(15.05, rel=0.01)

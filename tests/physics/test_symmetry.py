@@ -1,4 +1,4 @@
-"""Acceptance tests of the model's symmetries (spec §5, §6, §8) and of the factored fast
+"""Acceptance tests of the model's symmetries (docs/model.md §5, §6, §8) and of the factored fast
 scheme against the reference per-element path on the same quadrature."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from wingbo.physics.quadrature import GaussQuarterTime, MidpointTime
 from wingbo.space import PAPER_OPTIMUM, TABLE1_SPACE
 
 F64 = torch.float64
-# the box of spec §8's accuracy statement (f >= 1 Hz, phi_m >= 5 deg, C_theta >= 0.05)
+# the box of docs/model.md §8's accuracy statement (f >= 1 Hz, phi_m >= 5 deg, C_theta >= 0.05)
 SPACE = TABLE1_SPACE.with_bounds(f=(1.0, 30.0), phi_m=(5.0, 90.0), c_theta=(0.05, 5.0))
 
 
@@ -32,7 +32,7 @@ X = designs(5, 11)
 
 # ----------------------------------------------------------------------------- zero means
 def test_rotational_and_inertial_vertical_means_vanish_midpoint():
-    """The reference path integrates every component; R and I average to zero (spec §6)."""
+    """The reference path integrates every component; R and I average to zero (docs/model.md §6)."""
     r = UBETEvaluator(Resolution(n_span=40, n_time=200, scheme="midpoint")).evaluate(X)
     scale = r.lift.abs().max()
     assert float(r.lift_rotational.abs().max()) < 1e-12 * float(scale)
@@ -63,7 +63,7 @@ def test_fast_scheme_zero_means_in_result():
 # ----------------------------------------------------------------------------- half-period symmetry
 @pytest.mark.parametrize("group", ["vertical", "horizontal", "flap_power", "pitch_power"])
 def test_half_period_symmetry_of_histories(group):
-    """zeta forces and powers are T/2-periodic, eta forces T/2-antiperiodic (spec §8)."""
+    """zeta forces and powers are T/2-periodic, eta forces T/2-antiperiodic (docs/model.md §8)."""
     m = 240
     h = UBETEvaluator().histories(X, n_time=m)
     for name, v in getattr(h, group).items():
@@ -83,7 +83,7 @@ def test_half_period_symmetry_of_histories(group):
 
 def test_quarter_period_mirror_of_translational_power():
     """t -> T/2 - t: theta, V_T, psi are even about T/4, so the translational flapping power
-    (a function of them only) is mirror-symmetric in each half-stroke (spec §8)."""
+    (a function of them only) is mirror-symmetric in each half-stroke (docs/model.md §8)."""
     m = 240
     h = UBETEvaluator().histories(X, n_time=m)
     v = h.flap_power.translational[..., : m // 2 + 1]
@@ -93,7 +93,7 @@ def test_quarter_period_mirror_of_translational_power():
 
 
 def test_half_period_means_equal_full_period_means():
-    """Evaluating (0, T/2) only gives the same means (spec §8)."""
+    """Evaluating (0, T/2) only gives the same means (docs/model.md §8)."""
     ev = UBETEvaluator()
     m = 400
     h = ev.histories(X, n_time=m)
@@ -142,9 +142,9 @@ def _same_grid(n_span, n_time, n_fine, x=X_FAST):
 def test_fast_scheme_equals_reference_physics_on_same_gauss_grid(n_span, n_time, n_fine):
     """``fast_cycle_means`` (factored) against the reference per-element path
     (``wing_histories``, every force on every element) on the same Gauss quarter grid, with
-    the same positive-part rule: nodewise for T and R (sign-definite on each quarter, spec
-    §8, as the fast scheme integrates them) and ``grid.positive_mean`` for A and I. Agreement
-    ~1e-10 relative, i.e. the factorisation is exact."""
+    the same positive-part rule: nodewise for T and R (sign-definite on each quarter,
+    docs/model.md §8, as the fast scheme integrates them) and ``grid.positive_mean`` for A
+    and I. Agreement ~1e-10 relative, i.e. the factorisation is exact."""
     design, span, grid = _same_grid(n_span, n_time, n_fine)
     fast = fast_cycle_means(design, span, grid, DEFAULT_CONSTANTS)
     h = wing_histories(design, span, grid.sin_tau, grid.cos_tau, DEFAULT_CONSTANTS, grid.mirrored)

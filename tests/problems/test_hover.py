@@ -1,4 +1,4 @@
-"""Acceptance tests of the hover problem (spec §7, P34-P39, P43, P50-P52)."""
+"""Acceptance tests of the hover problem (docs/model.md §7, P34-P39, P43, P50-P52)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from wingbo.problems.hover import OUTPUT_COLUMNS, HoverProblem
 from wingbo.space import PAPER_OPTIMUM, TABLE1_SPACE, DesignError, ParameterSpace
 
 F64 = torch.float64
-# spec §10 at chi*
+# docs/model.md §10 at chi*
 P_STAR = 0.03299528  # W/g
 SLACK_LIFT = 0.008708799  # 2F/(mg) - 1
 RE = 12735.58
@@ -48,7 +48,7 @@ def test_objective_slacks_penalty_at_optimum(hp):
     assert float(r.penalized) == pytest.approx(PENALIZED, rel=1e-3)
     assert float(r.penalized) == float(r.p_star)
     assert bool(r.feasible)
-    # definitions (spec §7): P* = P_m / m [W/g], slack = 2F/(m g) - 1 with m in kg
+    # definitions (docs/model.md §7): P* = P_m / m [W/g], slack = 2F/(m g) - 1 with m in kg
     assert float(r.p_star) == pytest.approx(float(r.ubet.power) / 30.0, rel=1e-15)
     assert float(r.slack_lift) == pytest.approx(2 * float(r.ubet.lift) / (0.030 * G) - 1, rel=1e-12)
     assert hp.weight == pytest.approx(0.030 * G, rel=1e-15)
@@ -197,7 +197,7 @@ def test_custom_constants_and_resolution():
     consts = PhysicalConstants(air_density=1.225, gravity=9.81)
     hp = HoverProblem(constants=consts, resolution=Resolution(n_span=8, n_time=24))
     r = hp.evaluate_designs(design())
-    # spec A14: ISA rho = 1.225 gives Re = 12958 (+1.7 %) and F = 15.40 g (+2.3 %) (at g = 9.8)
+    # docs/model.md A14: ISA rho = 1.225 gives Re = 12958 (+1.7 %) and F = 15.40 g (+2.3 %) (at g = 9.8)
     assert float(r.ubet.reynolds) == pytest.approx(12958, rel=1e-4)
     assert float(r.ubet.lift) * 1e3 / 9.8 == pytest.approx(15.40, abs=0.01)
     assert hp.weight == pytest.approx(0.030 * 9.81, rel=1e-15)

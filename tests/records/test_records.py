@@ -13,17 +13,9 @@ import torch
 
 import wingbo
 from wingbo.problems.base import FunctionProblem, Outcome
-from wingbo.records.core import (
-    PARTS_DIR,
-    RecordSchema,
-    RecordValidationError,
-    RecordsError,
-    RunRecorder,
-    outcome_from_frame,
-    package_versions,
-    read_run,
-    read_schema,
-)
+from wingbo._util.provenance import package_versions
+from wingbo.errors import RecordsError, RecordValidationError
+from wingbo.records import PARTS_DIR, RecordSchema, RunRecorder, outcome_from_frame, read_run, read_schema
 
 
 def _fn(x):

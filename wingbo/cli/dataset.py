@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
-from wingbo.cli.common import CommandError, add_model_options, device_from_args, spec_from_args
+from wingbo.cli.common import CommandError, add_model_options, spec_from_args
 from wingbo.space import TABLE1_SPACE
 
 __all__ = ["register", "config_from_args", "parse_bounds"]
@@ -15,9 +16,12 @@ _EPILOG = f"""
 layout: OUT/part-000000.parquet, part-000001.parquet, ... (one per chunk, written atomically),
 OUT/dataset_card.json and OUT/README.md (schema, units, settings, package versions, timing).
 Rerunning the same command resumes a killed run; other settings in the same folder are refused.
+Columns: design_index, the design in display units (r0_mm ... c_theta), its unit-cube
+coordinates u0 .. u7 in the sampled box, every output; optionally hist_* and gradients.
 
 bounds: --bounds NAME=LO:HI (display units; NAME a parameter or column name:
-  {', '.join(f'{n}|{c}' for n, c in zip(TABLE1_SPACE.names, TABLE1_SPACE.columns))})
+  {', '.join(f'{n}|{c}' for n, c in zip(TABLE1_SPACE.names, TABLE1_SPACE.columns))});
+  a range reaching outside the optimisation box (--space) is sampled, with a warning
 
 examples:
   wingbo dataset --n 100000                              # datasets/sobol-100000-seed0/
@@ -26,7 +30,7 @@ examples:
   wingbo dataset --n 1000000 --backend ray --workers 2   # a local Ray cluster with 2 CPUs
   wingbo dataset --n 10000000 --backend ray --address auto --out /shared/datasets/big
 
-read it: from wingbo.jobs.dataset.job import read_dataset; df = read_dataset("datasets/sobol-100000-seed0")
+read it: from wingbo.jobs.dataset import read_dataset; df = read_dataset("datasets/sobol-100000-seed0")
 """
 
 
@@ -90,29 +94,37 @@ def parse_bounds(items: list[str]) -> tuple[tuple[str, float, float], ...]:
 
 
 def config_from_args(args: argparse.Namespace):
-    from wingbo.jobs.dataset.job import DatasetConfig, default_chunk_size
+    """The ``DatasetConfig`` of the options: the model options and ``--bounds``/``--compile``
+    make its ``HoverSpec``."""
+    from wingbo.jobs.dataset import DatasetConfig, default_chunk_size
 
-    device = device_from_args(args.device)  # clear error for cuda without CUDA
-    chunk = args.chunk_size or default_chunk_size(args.histories, args.gradients)
-    try:
-        return DatasetConfig(
-            n=args.n, sampler=args.sampler, seed=args.seed, space=args.space, sigma=args.sigma,
-            bounds=parse_bounds(args.bounds), chunk_size=chunk, batch_size=args.batch_size,
-            resolution=spec_from_args(args).resolution(), histories=args.histories, gradients=args.gradients,
-            mass_g=args.mass_g, re_max=args.re_max, dtype=args.dtype, device=str(device),
-            compile=args.compile)
-    except (ValueError, TypeError, KeyError) as exc:
-        raise CommandError(str(exc)) from None
+    spec = spec_from_args(args, bounds=parse_bounds(args.bounds), compile=args.compile)
+    chunk = default_chunk_size(args.histories, args.gradients) if args.chunk_size is None else args.chunk_size
+    return DatasetConfig(n=args.n, sampler=args.sampler, seed=args.seed, chunk_size=chunk,
+                         batch_size=args.batch_size, histories=args.histories, gradients=args.gradients,
+                         problem=spec)
+
+
+def _warn_outside_box(config) -> None:
+    """One warning line where the sampled box reaches outside the optimisation box."""
+    outside = config.outside_optimisation_box()
+    if not outside:
+        return
+    what = "; ".join(f"{col} sampled in [{lo:g}, {hi:g}], the box is [{blo:g}, {bhi:g}]"
+                     for col, (lo, hi), (blo, bhi) in outside)
+    print(f"wingbo dataset: warning: --bounds reach outside the optimisation box ({config.problem.space}): "
+          f"{what}; those designs are evaluated anyway", file=sys.stderr)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from wingbo.jobs.dataset.job import default_out_dir, make_dataset
+    from wingbo.jobs.dataset import default_out_dir, make_dataset
 
     if args.backend == "local" and (args.address or args.workers):
         raise CommandError("--address and --workers apply to --backend ray only")
     if args.backend == "ray" and args.threads != 1:
         raise CommandError("--threads applies to --backend local only (Ray tasks use one thread each)")
     config = config_from_args(args)
+    _warn_outside_box(config)
     out = Path(args.out) if args.out else default_out_dir(config)
     summary = make_dataset(config, out, backend=args.backend, address=args.address, workers=args.workers,
                            progress=not args.no_progress, threads=args.threads)

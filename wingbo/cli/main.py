@@ -18,6 +18,7 @@ __all__ = ["main", "build_parser"]
 _COMMAND_MODULES = (
     "wingbo.cli.evaluate",
     "wingbo.cli.optimize",
+    "wingbo.cli.runs",
     "wingbo.cli.reproduce",
     "wingbo.cli.compare",
     "wingbo.cli.dataset",

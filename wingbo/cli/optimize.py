@@ -18,7 +18,9 @@ import torch
 
 from wingbo.cli.common import MODEL_ARGS, CommandError, add_model_options, device_from_args, one_line_errors
 from wingbo.problems.hover_spec import HoverSpec
-from wingbo.records.core import RecordsError, is_run_dir, read_metadata, read_run, summarize_run
+from wingbo.termination import STOP_HELP, parse_stop
+from wingbo.errors import RecordsError
+from wingbo.records import is_run_dir, read_metadata, read_run
 from wingbo.space import PAPER_OPTIMUM
 
 __all__ = ["register", "parse_option", "DEFAULT_METHOD", "DEFAULT_BUDGET", "DEFAULT_RUNS_ROOT"]
@@ -30,6 +32,9 @@ DEFAULT_BUDGET = 100
 DEFAULT_SEED = 0
 DEFAULT_BATCH_SIZE = 1
 DEFAULT_RUNS_ROOT = "runs"
+#: the main job stops when bo-grad declares convergence (its polish ended at a KKT point and the
+#: trust region collapsed around it): the budget's remaining evaluations could not improve it
+DEFAULT_STOP = ("converged",)
 
 # model options of cli_common that identify the problem (the device does not: a run may be
 # resumed on another device)
@@ -72,6 +77,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "--runs-root named <method>-s<seed>-<time>)")
     g.add_argument("--runs-root", default=DEFAULT_RUNS_ROOT, metavar="DIR",
                    help=f"where new run directories go (default {DEFAULT_RUNS_ROOT}/)")
+    g.add_argument("--stop", action="append", default=None, metavar="RULE",
+                   help=f"stop before the budget when a rule holds (repeatable): {STOP_HELP}. Default for a new "
+                        f"run: {' '.join(DEFAULT_STOP)}; a resumed run keeps its rules; --budget on an existing run "
+                        "extends it to the budget (add --stop to stop early again)")
     o = p.add_argument_group("method options")
     o.add_argument("--option", "-o", action="append", default=None, metavar="KEY=VALUE",
                    help="an option of the method's from_problem (repeatable); VALUE is read as JSON "
@@ -89,14 +98,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     # model options not given on the command line come from a stored run (or their defaults)
     p.set_defaults(func=_optimize, **{k: _UNSET for k in _PROBLEM_ARGS})
     one_line_errors(p, "optimize")
-
-    r = sub.add_parser("runs", help="summarise run directories (method, seed, evaluations, best design, ...)",
-                       description="Print one line per run: method, seed, evaluations, feasible fraction, best "
-                                   "feasible objective (P* for the hover problem) and its design, time per iteration.")
-    r.add_argument("dirs", nargs="+", metavar="DIR", help="run directories, or folders that contain run directories")
-    r.add_argument("--format", choices=("table", "csv", "json"), default="table", help="output format (default table)")
-    r.set_defaults(func=_runs)
-    one_line_errors(r, "runs")
 
 
 # ---------------------------------------------------------------------------------------- options
@@ -178,9 +179,23 @@ def _new_run_dir(root: Path, method: str, seed: int) -> Path:
     return path
 
 
+def _stop_rules(args: argparse.Namespace, stored: dict[str, Any] | None) -> list[str]:
+    """The ``--stop`` rules of this call: the given ones; else, resuming, none when ``--budget``
+    is given (an extension runs to the new budget) and the stored run's rules otherwise; else the
+    default (``DEFAULT_STOP``)."""
+    if args.stop is not None:
+        return list(args.stop)
+    if stored is not None:
+        if args.budget is not None:
+            return []
+        return [r for r in stored.get("stop") or [] if not str(r).startswith("budget=")]
+    return list(DEFAULT_STOP)
+
+
 def _optimize(args: argparse.Namespace) -> int:
     from wingbo.optim.registry import METHODS, MethodUnavailableError, OptionError, UnknownMethodError, make_optimizer
-    from wingbo.runner import LocalEvaluator, RunConfigError, run
+    from wingbo.evaluators import LocalEvaluator
+    from wingbo.runner import RunOptions, run
 
     for flag, value in (("--budget", args.budget), ("--batch-size", args.batch_size)):
         if value is not None and value < 1:
@@ -212,6 +227,7 @@ def _optimize(args: argparse.Namespace) -> int:
     batch_size = _resolve("--batch-size", args.batch_size, stored, "batch_size", DEFAULT_BATCH_SIZE, where)
     options = _resolve("--option", options, cfg if stored else None, "options", {}, where)
     budget = args.budget if args.budget is not None else (stored or {}).get("budget", DEFAULT_BUDGET)
+    stop = parse_stop(_stop_rules(args, stored))
     if stored is not None and budget < int(stored.get("budget", 0)):
         raise CommandError(f"{where} has budget {stored['budget']}; --budget may keep or extend it, not shrink it")
     # the problem: the stored run's spec (or the defaults), with the options given now; a given
@@ -244,15 +260,10 @@ def _optimize(args: argparse.Namespace) -> int:
         print(f"wingbo optimize: {verb} {method} (seed {seed}, budget {budget}, batch size {batch_size}) "
               f"in {run_dir}", file=sys.stderr)
     evaluator = LocalEvaluator(chunk_size=args.chunk_size or None)
-    try:
-        summary = run(problem, optimizer, budget, run_dir, batch_size=batch_size,
-                      progress=not (args.no_progress or args.quiet), evaluator=evaluator, method=method,
-                      config={"options": options, "problem_args": problem_args},
-                      resume_hint=f"wingbo optimize --run-dir {run_dir}")
-    except RunConfigError as exc:
-        raise CommandError(str(exc)) from None
-    except RecordsError as exc:
-        raise CommandError(str(exc)) from None
+    summary = run(problem, optimizer, budget, run_dir, batch_size=batch_size, stop=stop,
+                  progress=not (args.no_progress or args.quiet), evaluator=evaluator,
+                  options=RunOptions(method=method, config={"options": options, "problem_args": problem_args},
+                                     resume_hint=f"wingbo optimize --run-dir {run_dir}"))
 
     if args.quiet:
         print(f"{run_dir}\t{summary.best_objective:.6g}")
@@ -268,7 +279,10 @@ def format_result(problem, run_dir: Path, summary) -> str:
     df = read_run(run_dir)
     lines = [f"run {summary.run_id}: {summary.n_evaluations} of {summary.budget} evaluations "
              f"({summary.status}), {summary.n_feasible} feasible, {summary.n_failed} failed; "
-             f"records in {run_dir}", ""]
+             f"records in {run_dir}"]
+    if summary.stop_reason:
+        lines.append(f"stopped: {summary.stop_reason}")
+    lines.append("")
     if summary.best_eval_index is None:
         lines.append("no feasible design found")
         fin = df[np.isfinite(df["penalized_objective"].to_numpy(dtype=float))] if len(df) else df
@@ -305,58 +319,3 @@ def _fmt(v: Any) -> str:
     except (TypeError, ValueError):
         return str(v)
     return "-" if math.isnan(x) else f"{x:.6g}"
-
-
-# ---------------------------------------------------------------------------------------- runs
-def _find_runs(dirs: list[str]) -> list[Path]:
-    found: list[Path] = []
-    for d in dirs:
-        p = Path(d)
-        if not p.exists():
-            raise CommandError(f"{p}: no such directory")
-        if is_run_dir(p):
-            found.append(p)
-            continue
-        children = sorted(c for c in p.iterdir() if c.is_dir() and is_run_dir(c)) if p.is_dir() else []
-        if not children:
-            raise CommandError(f"{p}: not a wingbo run directory and holds none")
-        found += children
-    return found
-
-
-def runs_table(dirs: list[str | Path]) -> pd.DataFrame:
-    """One row per run (see ``records.summarize_run``), design columns flattened."""
-    rows = []
-    for p in _find_runs([str(d) for d in dirs]):
-        try:
-            s = summarize_run(p)
-        except RecordsError as exc:
-            raise CommandError(str(exc)) from None
-        row = {"run": p.name, "method": s["method"], "seed": s["seed"], "evaluations": s["evaluations"],
-               "budget": s["budget"], "feasible_fraction": s["feasible_fraction"], "best": s["best_objective"],
-               "best_eval_index": s["best_eval_index"], **s["design"],
-               "seconds_per_iteration": s["seconds_per_iteration"], "status": s["status"], "run_dir": str(p),
-               "problem": s["problem"]}
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def _runs(args: argparse.Namespace) -> int:
-    table = runs_table(args.dirs)
-    if args.format == "csv":
-        print(table.to_csv(index=False), end="")
-        return 0
-    if args.format == "json":
-        print(table.to_json(orient="records", indent=2))
-        return 0
-    hover = set(table["problem"].dropna()) == {"hover"}
-    show = table.drop(columns=["run_dir", "problem", "best_eval_index"]).copy()
-    show["evaluations"] = [f"{n}/{b}" for n, b in zip(table["evaluations"], table["budget"])]
-    show = show.drop(columns=["budget"])
-    show["feasible_fraction"] = [f"{100 * v:.0f}%" if math.isfinite(v) else "-" for v in table["feasible_fraction"]]
-    show = show.rename(columns={"evaluations": "evals", "feasible_fraction": "feasible",
-                                "best": "best P* [W/g]" if hover else "best objective",
-                                "seconds_per_iteration": "s/iter"})
-    with pd.option_context("display.max_columns", None, "display.width", 250):
-        print(show.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.5g}"))
-    return 0

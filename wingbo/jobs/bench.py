@@ -1,7 +1,7 @@
 """Benchmarks of the evaluator: throughput, peak memory, gradient cost and accuracy.
 
 Used by ``wingbo bench``. Timings are noisy on a shared machine, so every throughput is
-reported with a baseline measured in the same run (the plain midpoint scheme of spec §8)
+reported with a baseline measured in the same run (the plain midpoint scheme of docs/model.md §8)
 and as a ratio to it; each figure is the median of several repeats (the best is shown too).
 """
 
@@ -157,7 +157,7 @@ def accuracy(resolution: Resolution | None = None, truth: Resolution | None = No
              seed: int = 2024, device: str = "cpu") -> dict:
     """Max relative error of lift and power of ``resolution`` against ``truth`` over ``n``
     fixed scrambled-Sobol designs spread over the whole Table 1 box. Relative to
-    max(|F_true|, 0.1 g) and max(P_true, 1 mW) (spec §8 floors)."""
+    max(|F_true|, 0.1 g) and max(P_true, 1 mW) (docs/model.md §8 floors)."""
     res, tru = resolution or Resolution(), truth or Resolution.converged()
     x = _designs(n, seed, torch.float64, device)
     a = UBETEvaluator(res, validate=False).evaluate(x)
@@ -199,7 +199,7 @@ def run_benchmark(device: str = "cpu", quick: bool = False, out=print) -> dict:
     base = throughput((64,), Resolution.reference(), "float64", device, repeats)[0]
     rows.append(base)
     out(f"  {base.scheme:<15}{base.resolution:<12}{base.dtype:<9}{base.batch:>7}{base.designs_per_s_median:>14,.1f}"
-        f"{base.designs_per_s_best:>12,.1f}{base.peak_memory_mb:>10.1f}   <- baseline (plain midpoint rules, spec §8)")
+        f"{base.designs_per_s_best:>12,.1f}{base.peak_memory_mb:>10.1f}   <- baseline (plain midpoint rules, docs/model.md §8)")
     fast1024 = next(r for r in rows if r.batch == 1024 and r.dtype == "float64" and r.scheme == "gauss")  # eager
     out(f"  speed-up of the fast scheme (float64, batch 1024) over the baseline: "
         f"{fast1024.designs_per_s_median / base.designs_per_s_median:,.0f}x")

@@ -153,6 +153,15 @@ class Optimizer(ABC):
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         pass
 
+    @property
+    def convergence(self) -> str | None:
+        """Why the optimiser considers itself converged (one line), or None (the default: never).
+
+        The runner's ``Converged`` criterion (``wingbo.termination``) stops a run on it. It must
+        be a function of the optimiser's state (told data and counters), so that a resumed run
+        stops where an uninterrupted one does."""
+        return None
+
     def config(self) -> dict[str, Any]:
         """JSON-serialisable settings for run metadata."""
         return {"name": self.name, "seed": self.seed}

@@ -90,7 +90,7 @@ class CANDOptimizer(Optimizer):
             paper's method only sees the penalised objective).
         raw_bounds: ``2 x d`` box in the problem's display units (``Problem.raw_bounds``);
             default the unit cube.
-        n_initial: size of the SLHD initial design (30 in the paper; ``>= max(d + 3, 2 d)``).
+        n_init: size of the SLHD initial design (30 in the paper; ``>= max(d + 3, 2 d)``).
         mixture: ``'MIX_RcKgM'`` (RBF + Kriging + MARS, the paper's text; default) or
             ``'MIX_RcKg'`` (RBF + Kriging: what the toolbox label names).
         corrected_weights: ``False`` reproduces the toolbox's Dempster-Shafer quirks.
@@ -116,7 +116,7 @@ class CANDOptimizer(Optimizer):
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,
                  known_constraints: tuple[KnownConstraint, ...] = (), raw_bounds: Tensor | None = None,
-                 n_initial: int = 30, mixture: str = "MIX_RcKgM", corrected_weights: bool = False,
+                 n_init: int = 30, mixture: str = "MIX_RcKgM", corrected_weights: bool = False,
                  space: str = "raw", sigma_mode: str = "per_perturbation", evidence: str = "toolbox",
                  n_candidates_per_dim: int = 1000, penalty: float = 1000.0, tolerance: float = 1e-6,
                  max_redraws: int = 100, kriging_max_iter: int = 200, threads: int | None = 1) -> None:
@@ -129,9 +129,9 @@ class CANDOptimizer(Optimizer):
             raise ValueError(f"sigma_mode must be one of {SIGMA_MODES}, got {sigma_mode!r}")
         if evidence not in EVIDENCE_MODES:
             raise ValueError(f"evidence must be one of {EVIDENCE_MODES}, got {evidence!r}")
-        if n_initial < max(dim + 3, 2 * dim):
-            raise ValueError(f"n_initial must be >= max(dim + 3, 2 dim) = {max(dim + 3, 2 * dim)} (full-rank "
-                             f"SLHD; leave-one-out Kriging with a linear trend), got {n_initial}")
+        if n_init < max(dim + 3, 2 * dim):
+            raise ValueError(f"n_init must be >= max(dim + 3, 2 dim) = {max(dim + 3, 2 * dim)} (full-rank "
+                             f"SLHD; leave-one-out Kriging with a linear trend), got {n_init}")
         if n_candidates_per_dim < 1 or not (tolerance >= 0) or not (penalty >= 0) or max_redraws < 1:
             raise ValueError("n_candidates_per_dim and max_redraws must be >= 1, tolerance and penalty >= 0")
         if raw_bounds is None:
@@ -144,7 +144,7 @@ class CANDOptimizer(Optimizer):
             raise ValueError(f"raw_bounds: need lower < upper, variable {bad} has "
                              f"[{float(raw_bounds[0, bad])}, {float(raw_bounds[1, bad])}]")
         self.raw_bounds = raw_bounds
-        self.n_initial, self.mixture, self.corrected_weights = int(n_initial), mixture, bool(corrected_weights)
+        self.n_init, self.mixture, self.corrected_weights = int(n_init), mixture, bool(corrected_weights)
         self.space, self.sigma_mode, self.evidence = space, sigma_mode, evidence
         self.n_candidates_per_dim, self.penalty = int(n_candidates_per_dim), float(penalty)
         self.tolerance, self.max_redraws, self.kriging_max_iter = float(tolerance), int(max_redraws), int(kriging_max_iter)
@@ -153,7 +153,7 @@ class CANDOptimizer(Optimizer):
         self.threads = threads
 
         # drawn once, in this order, from the optimiser's own generator
-        self.initial_design = slhd(self.n_initial, dim, self.generator)
+        self.initial_design = slhd(self.n_init, dim, self.generator)
         self.run_sigma_index = torch.randint(0, len(SIGMA_LEVELS), (dim,), generator=self.generator)
 
         self._init_pos = 0  # initial-design points handed out
@@ -222,13 +222,13 @@ class CANDOptimizer(Optimizer):
         out: list[Tensor] = []
         phases: list[str] = []
         ws: list[float | None] = []
-        n_init = min(n, self.n_initial - self._init_pos)
-        if n_init > 0:
-            out.append(self.initial_design[self._init_pos:self._init_pos + n_init])
-            self._init_pos += n_init
-            phases += ["init"] * n_init
-            ws += [None] * n_init
-        n_cand = n - n_init
+        k_init = min(n, self.n_init - self._init_pos)
+        if k_init > 0:
+            out.append(self.initial_design[self._init_pos:self._init_pos + k_init])
+            self._init_pos += k_init
+            phases += ["init"] * k_init
+            ws += [None] * k_init
+        n_cand = n - k_init
         info: dict[str, Any] = {"mixture": self.mixture}
         if n_cand > 0:
             if len(self.data) < self.dim + 3:
@@ -333,7 +333,7 @@ class CANDOptimizer(Optimizer):
                 "method": "SLHD + Dempster-Shafer mixture surrogate + CAND (Mueller 2012 toolbox replica)",
                 "mixture": self.mixture, "mixture_models": list(MIXTURES[self.mixture]),
                 "corrected_weights": self.corrected_weights, "evidence": self.evidence,
-                "n_initial": self.n_initial, "initial_design": "SLHD", "space": self.space,
+                "n_init": self.n_init, "initial_design": "SLHD", "space": self.space,
                 "raw_bounds": self.raw_bounds.tolist(), "sigma_mode": self.sigma_mode,
                 "sigma_levels": list(SIGMA_LEVELS), "perturbation_probability": perturbation_probability(self.dim),
                 "n_candidates_per_group": self.n_candidates_per_dim * self.dim,

@@ -1,35 +1,21 @@
 """The high-budget reference optimiser: multi-start SLSQP on the evaluator's own gradients.
 
-Two entry points:
+Two entry points, both on ``wingbo.optim.slsqp``:
 
-* ``ReferenceOptimizer`` (``name = "reference"``): the same method in ask/tell form, so the
-  runner records every sample. A scrambled Sobol design, then SLSQP chains (``jac=True``,
-  box bounds, the slacks as ``ineq`` constraints) from the best distinct feasible points of
-  the design (topped up with the least-penalised infeasible ones).
+* ``ReferenceOptimizer`` (``name = "reference"``): the method in ask/tell form, so the
+  runner records every sample. A scrambled Sobol design, then SLSQP chains (``SLSQPChain``,
+  replayed on the told points; ``jac=True``, box bounds, the slacks as ``ineq``
+  constraints) from the best distinct feasible points of the design (topped up with the
+  least-penalised infeasible ones).
 * ``find_reference_optimum(problem)``: a plain function, no ask/tell, that finds the
-  model's constrained optimum (multi-start SLSQP calling ``problem.evaluate(u,
+  model's constrained optimum (``multistart_slsqp`` calling ``problem.evaluate(u,
   with_gradients=True)`` directly), cross-checks it with scipy's ``differential_evolution``
   on the penalised objective (a gradient-free, independent method; ``vectorized=True`` uses
   the batched evaluator), and re-evaluates the winner at a finer resolution.
-
-How SLSQP runs in ask/tell form (``SLSQPChain``). SLSQP is deterministic, so a chain is
-*replayed* from its start point at every ask, on a memo of every point told so far (value
-and gradient). The first point it asks for that has not been told raises a private
-exception, which ends the replay; that point becomes the next ask. The chain's whole state
-is therefore its start point and the told data, which makes resume trivially exact. A
-chain ends when SLSQP returns (converged or gave up), when a point it needs failed, or
-after ``max_evals`` distinct points. Replays cost only SLSQP's own linear algebra (no
-evaluations), a few ms per ask.
-
-Conventions. Slacks >= 0 are feasible (our convention and scipy's ``ineq``). SLSQP may end
-a hair outside an active constraint (1e-12), which a strict ``slack >= 0`` test calls
-infeasible, so the chains ask for ``slack >= margin`` (default 1e-9: a negligible cost in the
-objective). The objective is divided by ``|f(x0)|`` so that ``ftol`` is relative.
 """
 
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -42,196 +28,9 @@ from torch import Tensor
 from wingbo.problems.base import KnownConstraint, Outcome, Problem
 from wingbo.sampling import sobol
 from wingbo.optim.base import Optimizer
+from wingbo.optim.slsqp import GradientMemo, SLSQPChain, direct_chain, multistart_slsqp, point_key, select_starts
 
-__all__ = ["ReferenceOptimizer", "ReferenceConfig", "SLSQPChain", "GradientMemo", "find_reference_optimum",
-           "ReferenceResult", "multistart_slsqp"]
-
-
-# ---------------------------------------------------------------------------------------- memo
-def _key(x: np.ndarray) -> bytes:
-    return np.ascontiguousarray(x, dtype=np.float64).tobytes()
-
-
-class GradientMemo:
-    """Told points with values and gradients, looked up by the exact float64 bytes.
-
-    Rows: ``u`` (d), ``objective`` (float), ``objective_grad`` (d), ``slacks`` (m),
-    ``slack_grad`` (m x d), ``failed`` (bool). Rows told without gradients are stored with
-    NaN gradients (a chain that reaches one stops, as on a failure).
-    """
-
-    def __init__(self, dim: int, m: int) -> None:
-        self.dim, self.m = dim, m
-        self._rows: dict[bytes, tuple[float, np.ndarray, np.ndarray, np.ndarray, bool]] = {}
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    def add(self, u: Tensor, outcome: Outcome) -> None:
-        u_np = torch.as_tensor(u, dtype=torch.float64).reshape(-1, self.dim).numpy()
-        n = u_np.shape[0]
-        og = (outcome.objective_grad.double().numpy() if outcome.objective_grad is not None
-              else np.full((n, self.dim), np.nan))
-        sg = (outcome.slack_grad.double().numpy().reshape(n, self.m, self.dim) if outcome.slack_grad is not None
-              else np.full((n, self.m, self.dim), np.nan))
-        obj = outcome.objective.double().numpy()
-        sl = outcome.slacks.double().numpy().reshape(n, self.m)
-        failed = outcome.failed.numpy()
-        for i in range(n):
-            bad = bool(failed[i]) or not np.isfinite(obj[i]) or not np.isfinite(sl[i]).all()
-            self._rows[_key(u_np[i])] = (float(obj[i]), og[i].copy(), sl[i].copy(), sg[i].copy(), bad)
-
-    def get(self, x: np.ndarray):
-        return self._rows.get(_key(x))
-
-    def __contains__(self, x: np.ndarray) -> bool:
-        return _key(x) in self._rows
-
-
-class _NeedEvaluation(Exception):
-    def __init__(self, x: np.ndarray) -> None:
-        super().__init__("need evaluation")
-        self.x = x
-
-
-class _ChainStop(Exception):
-    def __init__(self, reason: str) -> None:
-        super().__init__(reason)
-        self.reason = reason
-
-
-@dataclass
-class ChainStep:
-    """Result of one replay: ``x`` to evaluate next (``d``), or ``done`` with a reason."""
-
-    x: np.ndarray | None
-    done: bool
-    reason: str = ""
-    n_points: int = 0          # distinct points the chain has visited so far
-    best: float = math.nan     # best feasible objective among them
-
-
-@dataclass(frozen=True)
-class SLSQPChain:
-    """One SLSQP run from ``x0`` (``d`` in the unit cube), replayed on a ``GradientMemo``.
-
-    Objective ``f(x) / |f(x0)|`` (or ``log f`` with ``log_objective`` when ``f > 0``),
-    constraints ``slack_j(x) - margin >= 0``, bounds ``[0, 1]^d``; ``maxiter`` and ``ftol``
-    as scipy's; ``max_evals`` distinct points at most; ``patience``: stop when the last
-    this-many new points did not improve the chain's best feasible objective.
-    """
-
-    x0: tuple[float, ...]
-    maxiter: int = 200
-    ftol: float = 1e-10
-    margin: float = 1e-9
-    max_evals: int = 500
-    log_objective: bool = False
-    patience: int | None = None
-
-    def replay(self, memo: GradientMemo, pending: Callable[[np.ndarray], bool] = lambda x: False) -> ChainStep:
-        """Run SLSQP on the memo until it needs an untold point (returned) or stops.
-
-        ``pending(x)``: whether ``x`` was asked but not told yet; such a point blocks the
-        chain (``ChainStep(x=None, done=False, reason="pending")``).
-        """
-        from scipy.optimize import minimize
-
-        x0 = np.clip(np.asarray(self.x0, dtype=np.float64), 0.0, 1.0)
-        seen: dict[bytes, tuple[float, bool]] = {}
-        scale: list[float] = []
-        stall = [math.inf, 0]  # best feasible so far, points since it improved
-
-        def lookup(x: np.ndarray):
-            x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
-            rec = memo.get(x)
-            k = _key(x)
-            if rec is None:
-                if pending(x):
-                    raise _ChainStop("pending")
-                if len(seen) >= self.max_evals:
-                    raise _ChainStop("max_evals")
-                if self.patience is not None and stall[1] >= self.patience:
-                    raise _ChainStop("stalled")
-                raise _NeedEvaluation(x.copy())
-            obj, og, sl, sg, bad = rec
-            if k not in seen:
-                ok = (not bad) and bool((sl >= 0).all())
-                seen[k] = (obj, ok)
-                if ok and obj < stall[0]:
-                    stall[0], stall[1] = obj, 0
-                else:
-                    stall[1] += 1
-            if bad or not np.isfinite(og).all() or not np.isfinite(sg).all():
-                raise _ChainStop("failed point" if bad else "no gradient")
-            if not scale:
-                scale.append(max(abs(obj), 1e-300))
-            return obj, og, sl, sg
-
-        def fun(x):
-            obj, og, _, _ = lookup(x)
-            if self.log_objective and obj > 0:
-                return math.log(obj), og / obj
-            return obj / scale[0], og / scale[0]
-
-        cons = {"type": "ineq", "fun": lambda x: lookup(x)[2] - self.margin, "jac": lambda x: lookup(x)[3]}
-
-        def summary() -> tuple[int, float]:
-            feas = [v for v, ok in seen.values() if ok]
-            return len(seen), (min(feas) if feas else math.nan)
-
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                res = minimize(fun, x0, jac=True, method="SLSQP", bounds=[(0.0, 1.0)] * x0.shape[0],
-                               constraints=[cons], options={"maxiter": self.maxiter, "ftol": self.ftol})
-        except _NeedEvaluation as need:
-            n, best = summary()
-            return ChainStep(need.x, False, "", n, best)
-        except _ChainStop as stop:
-            n, best = summary()
-            return ChainStep(None, stop.reason != "pending", stop.reason, n, best)
-        n, best = summary()
-        return ChainStep(None, True, f"slsqp status {res.status}: {res.message}", n, best)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-def _distinct(u: Tensor, order: Tensor, k: int, min_dist: float, chosen: list[int] | None = None) -> list[int]:
-    """``chosen`` extended to up to ``k`` indices from ``order``, all ``min_dist`` apart (inf-norm)."""
-    chosen = list(chosen or [])
-    if len(chosen) >= k:
-        return chosen
-    for i in order.tolist():
-        if all(float((u[i] - u[j]).abs().max()) >= min_dist for j in chosen):
-            chosen.append(i)
-        if len(chosen) >= k:
-            break
-    return chosen
-
-
-def select_starts(u: Tensor, objective: Tensor, slacks: Tensor, failed: Tensor, k: int,
-                  min_dist: float = 0.05, penalized: Tensor | None = None) -> list[int]:
-    """Indices of ``k`` start points: the best distinct feasible points by objective, then
-    (if too few are feasible) the least infeasible ones (penalised objective when given,
-    else total violation).
-
-    u: ``n x d``; objective: ``n``; slacks: ``n x m``; failed: ``n``.
-    """
-    ok = ~failed & torch.isfinite(objective) & torch.isfinite(slacks).all(-1)
-    feas = ok & (slacks >= 0).all(-1) if slacks.shape[-1] else ok
-    inf = torch.tensor(float("inf"), dtype=torch.float64)
-    f_order = torch.argsort(torch.where(feas, objective, inf))[: int(feas.sum())]
-    starts = _distinct(u, f_order, k, min_dist)
-    if len(starts) < k:
-        if penalized is not None and torch.isfinite(penalized).any():
-            score = torch.where(ok & ~feas, penalized, inf)
-        else:
-            score = torch.where(ok & ~feas, (-slacks).clamp(min=0).sum(-1), inf)
-        i_order = torch.argsort(score)[: int((ok & ~feas).sum())]
-        starts = _distinct(u, i_order, k, min_dist, starts)
-    return starts
+__all__ = ["ReferenceOptimizer", "ReferenceConfig", "ReferenceResult", "find_reference_optimum"]
 
 
 # ---------------------------------------------------------------------------------------- ask/tell
@@ -324,8 +123,8 @@ class ReferenceOptimizer(Optimizer):
                     break
                 if self._done[i]:
                     continue
-                step = self._chain(i).replay(self.memo, lambda x: _key(x) in self._pending
-                                             or any(_key(x) == _key(o) for o in out))
+                step = self._chain(i).replay(self.memo, lambda x: point_key(x) in self._pending
+                                             or any(point_key(x) == point_key(o) for o in out))
                 if step.done:
                     self._done[i] = True
                     continue
@@ -341,48 +140,26 @@ class ReferenceOptimizer(Optimizer):
             info = info or {"phase": "sobol"}
         u = torch.as_tensor(np.stack(out), dtype=torch.float64)
         for row in u.numpy():
-            self._pending[_key(row)] = None
+            self._pending[point_key(row)] = None
         self.last_ask_info = info
         return u
 
     def _tell(self, u: Tensor, outcome: Outcome) -> None:
         self.memo.add(u, outcome)
         for row in u.numpy():
-            self._pending.pop(_key(row), None)
+            self._pending.pop(point_key(row), None)
 
     def _extra_state(self) -> dict[str, Any]:
         g = lambda t: None if t is None else t  # noqa: E731
         return {"starts": g(self._starts), "done": list(self._done), "pending": list(self._pending),
-                "n_sobol": self._n_sobol, "grads": _grad_state(self.memo, self.data)}
+                "n_sobol": self._n_sobol, "grads": self.memo.gradient_state(self.data)}
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         self._starts = None if state.get("starts") is None else [tuple(s) for s in state["starts"]]
         self._done = list(state.get("done", []))
         self._pending = {k: None for k in state.get("pending", [])}
         self._n_sobol = int(state.get("n_sobol", 0))
-        _load_grad_state(self.memo, self.data, state.get("grads"))
-
-
-def _grad_state(memo: GradientMemo, data) -> dict[str, Tensor]:
-    """The memo's gradients in the order of ``data`` (n x d and n x m x d)."""
-    n, d, m = len(data), data.dim, data.m
-    og = torch.full((n, d), float("nan"), dtype=torch.float64)
-    sg = torch.full((n, m, d), float("nan"), dtype=torch.float64)
-    for i in range(n):
-        rec = memo.get(data.u[i].numpy())
-        if rec is not None:
-            og[i] = torch.as_tensor(rec[1])
-            sg[i] = torch.as_tensor(rec[3])
-    return {"objective_grad": og, "slack_grad": sg}
-
-
-def _load_grad_state(memo: GradientMemo, data, grads: dict[str, Tensor] | None) -> None:
-    memo._rows.clear()
-    if len(data) == 0:
-        return
-    og = grads["objective_grad"] if grads else None
-    sg = grads["slack_grad"] if grads else None
-    memo.add(data.u, Outcome(data.objective, data.slacks, data.failed, objective_grad=og, slack_grad=sg))
+        self.memo.load_gradient_state(self.data, state.get("grads"))
 
 
 # ---------------------------------------------------------------------------------------- plain function
@@ -403,86 +180,6 @@ class ReferenceResult:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def _direct_chain(problem: Problem, x0: np.ndarray, maxiter: int, ftol: float, margin: float,
-                  max_evals: int) -> tuple[np.ndarray, float, np.ndarray, int, str]:
-    """SLSQP from ``x0`` calling ``problem.evaluate(.., with_gradients=True)`` directly.
-
-    Returns (best feasible x, its objective, its slacks, evaluations, message); x is the
-    final iterate if no visited point was feasible.
-    """
-    from scipy.optimize import minimize
-
-    cache: dict[bytes, tuple] = {}
-    best: list = [None]
-
-    def ev(x):
-        x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
-        k = _key(x)
-        if k not in cache:
-            if len(cache) >= max_evals:
-                raise _ChainStop("max_evals")
-            o = problem.evaluate(torch.as_tensor(x).reshape(1, -1), with_gradients=True)
-            rec = (float(o.objective[0]), o.objective_grad[0].numpy().copy(), o.slacks[0].numpy().copy(),
-                   o.slack_grad[0].numpy().copy(), bool(o.failed[0]))
-            cache[k] = rec
-            if not rec[4] and (rec[2] >= 0).all() and (best[0] is None or rec[0] < best[0][1]):
-                best[0] = (x.copy(), rec[0], rec[2].copy())
-            if rec[4]:
-                raise _ChainStop("failed point")
-        return cache[k]
-
-    scale = max(abs(ev(x0)[0]), 1e-300)
-    cons = {"type": "ineq", "fun": lambda x: ev(x)[2] - margin, "jac": lambda x: ev(x)[3]}
-    msg = ""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = minimize(lambda x: (ev(x)[0] / scale, ev(x)[1] / scale), x0, jac=True, method="SLSQP",
-                           bounds=[(0.0, 1.0)] * len(x0), constraints=[cons],
-                           options={"maxiter": maxiter, "ftol": ftol})
-        msg = f"status {res.status}: {res.message}"
-        xf = np.clip(res.x, 0.0, 1.0)
-    except _ChainStop as stop:
-        msg, xf = stop.reason, x0
-    if best[0] is None:
-        rec = ev(xf) if _key(np.clip(xf, 0, 1)) in cache else cache[_key(np.clip(x0, 0, 1))]
-        return np.clip(xf, 0, 1), rec[0], rec[2], len(cache), msg
-    return best[0][0], best[0][1], best[0][2], len(cache), msg
-
-
-def multistart_slsqp(problem: Problem, n_sobol: int = 4096, n_starts: int = 20, seed: int = 0,
-                     maxiter: int = 300, ftol: float = 1e-12, margin: float = 1e-9, max_evals: int = 2000,
-                     min_start_distance: float = 0.05, progress: Callable[[str], None] | None = None
-                     ) -> tuple[np.ndarray, float, np.ndarray, list[dict[str, Any]], int]:
-    """Multi-start SLSQP: a batched Sobol scan picks ``n_starts`` distinct starts (best
-    feasible first, then least penalised), SLSQP runs from each.
-
-    Returns (x_best ``d``, objective, slacks ``m``, per-start summaries, evaluations).
-    """
-    u = sobol(n_sobol, problem.dim, seed=seed)
-    out = problem.evaluate(u)
-    idx = select_starts(u, out.objective, out.slacks, out.failed, n_starts, min_start_distance, out.penalized)
-    runs: list[dict[str, Any]] = []
-    best = None
-    n_evals = n_sobol
-    for j, i in enumerate(idx):
-        t0 = time.perf_counter()
-        x, f, s, ne, msg = _direct_chain(problem, u[i].numpy(), maxiter, ftol, margin, max_evals)
-        n_evals += ne
-        feas = bool((s >= 0).all())
-        runs.append({"start": u[i].tolist(), "start_objective": float(out.objective[i]),
-                     "start_feasible": bool(out.feasible[i]), "x": x.tolist(), "objective": f,
-                     "slacks": s.tolist(), "feasible": feas, "evaluations": ne, "message": msg,
-                     "seconds": time.perf_counter() - t0})
-        if progress:
-            progress(f"start {j + 1}/{len(idx)}: P={f:.8g} feasible={feas} evals={ne} ({msg})")
-        if feas and (best is None or f < best[1]):
-            best = (x, f, s)
-    if best is None:
-        raise RuntimeError("multistart_slsqp: no start reached a feasible point")
-    return best[0], best[1], best[2], runs, n_evals
 
 
 def find_reference_optimum(problem: Problem, n_sobol: int = 4096, n_starts: int = 20, seed: int = 0,
@@ -523,7 +220,9 @@ def find_reference_optimum(problem: Problem, n_sobol: int = 4096, n_starts: int 
                 "relative_difference_at_winner": float(o.objective[0]) / f - 1.0}
         say(f"fine resolution at the winner: P={fine['objective_at_winner']:.10g} slacks={fine['slacks_at_winner']}")
         if fine_polish:
-            xf, ff, sf, ne, msg = _direct_chain(fine_problem, x, fine_maxiter, ftol, margin, 4 * fine_maxiter)
+            polished = direct_chain(fine_problem, x, fine_maxiter, ftol, margin, 4 * fine_maxiter)
+            xf, ff, sf = polished.x, polished.objective, polished.slacks
+            ne, msg = polished.evaluations, polished.message
             fine.update({"polished_u": xf.tolist(), "polished_objective": ff, "polished_slacks": sf.tolist(),
                          "polished_evaluations": ne, "polished_message": msg,
                          "polished_relative_difference": ff / f - 1.0,

@@ -14,12 +14,12 @@ from wingbo.problems.base import Problem
 from wingbo.errors import MethodUnavailableError, OptionError, UnknownMethodError
 from wingbo.optim.base import Optimizer
 
-__all__ = ["METHODS", "make_optimizer", "optimizer_class", "available_methods", "UnknownMethodError",
-           "MethodUnavailableError", "OptionError"]
+__all__ = ["METHODS", "make_optimizer", "optimizer_class", "UnknownMethodError", "MethodUnavailableError",
+           "OptionError"]
 
 METHODS: dict[str, str] = {
-    "bo": "wingbo.optim.bo.optimizer:BayesianOptimizer",
-    "bo-grad": "wingbo.optim.bo.optimizer:GradientBayesianOptimizer",
+    "bo": "wingbo.optim.bo:BayesianOptimizer",
+    "bo-grad": "wingbo.optim.bo:GradientBayesianOptimizer",
     "cand": "wingbo.optim.cand:CANDOptimizer",
     "sobol": "wingbo.optim.baselines:SobolSearch",
     "random": "wingbo.optim.baselines:RandomSearch",
@@ -44,18 +44,6 @@ def optimizer_class(method: str) -> type[Optimizer]:
         return getattr(module, cls_name)
     except AttributeError:
         raise MethodUnavailableError(f"method {method!r} is not available: {module_name} has no {cls_name}") from None
-
-
-def available_methods() -> dict[str, str | None]:
-    """``{method: None if importable else the reason}``."""
-    out: dict[str, str | None] = {}
-    for m in METHODS:
-        try:
-            optimizer_class(m)
-            out[m] = None
-        except MethodUnavailableError as exc:
-            out[m] = str(exc)
-    return out
 
 
 def make_optimizer(method: str, problem: Problem, seed: int = 0, **options: Any) -> Optimizer:

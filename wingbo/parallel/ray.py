@@ -31,7 +31,7 @@ from torch import Tensor
 
 from wingbo.errors import ConfigError, DependencyError, EvaluationError, first_line
 from wingbo.problems.base import Outcome, Problem
-from wingbo.runner import Completion, Evaluator
+from wingbo.evaluators import Completion, Evaluator
 
 __all__ = ["RayEvaluator", "RayEvaluationError", "import_ray", "init_ray"]
 

@@ -1,5 +1,5 @@
 """Aerodynamics of one blade element: Reynolds number, force coefficients and the
-physical-branch inflow solve (spec §4.1-4.2, P6-P13).
+physical-branch inflow solve (docs/model.md §4.1-4.2, P6-P13).
 
 Shapes: per-design ``B x 1 x 1``; fields ``B x N x M`` (broadcasting allowed). SI units.
 """
@@ -32,7 +32,7 @@ class ForceCoefficients:
 
 def force_coefficients(reynolds: Tensor) -> ForceCoefficients:
     """a_L = 1.966 - 3.94 Re^-0.429, d0 = Re^-0.764, d1 = 1.873 - 3.14 Re^-0.369 (P11, P12),
-    with Re >= 1 inside the coefficients (spec §8 guard; f = 0 gives Re = 0)."""
+    with Re >= 1 inside the coefficients (docs/model.md §8 guard; f = 0 gives Re = 0)."""
     re = torch.clamp(reynolds, min=1.0)
     return ForceCoefficients(
         lift_slope=1.966 - 3.94 * re.pow(-0.429),
@@ -68,7 +68,7 @@ def _coefficients(kappa_lift: Tensor, kappa_drag0: Tensor, kappa_drag1: Tensor, 
     """Coefficients p0..p4 of P(t) = g(psi) (1 + t^2)^3, t = tan(psi/2), a polynomial of degree 6.
 
     With g(psi) = kappa [C_L(theta - psi) cos psi - C_D(theta - psi) sin psi] - sin^2 psi (the
-    bounded form of P13, spec §4.2), sin psi = 2t/(1+t^2), cos psi = (1-t^2)/(1+t^2), and
+    bounded form of P13, docs/model.md §4.2), sin psi = 2t/(1+t^2), cos psi = (1-t^2)/(1+t^2), and
     X = kappa a_L sin 2theta, V = kappa a_L cos 2theta, W = kappa d1 cos 2theta,
     Z = kappa d1 sin 2theta, K0 = kappa (d0 + d1):
 
@@ -101,7 +101,7 @@ def _poly(t: Tensor, p: tuple[Tensor, ...]) -> tuple[Tensor, Tensor]:
 
 
 def _newton_step(t: Tensor, half_t_max: Tensor, p: tuple[Tensor, ...]) -> Tensor:
-    """One safeguarded Newton step on P, limited to [t/2, (t + tan(theta/2))/2] (spec §4.2);
+    """One safeguarded Newton step on P, limited to [t/2, (t + tan(theta/2))/2] (docs/model.md §4.2);
     ``half_t_max`` = tan(theta/2) / 2. (Fused ops: this runs on every point, several times.)"""
     val, der = _poly(t, p)
     der = torch.clamp(der, max=-1e-300)  # P decreases through the root: keeps the step's direction
@@ -113,7 +113,7 @@ def solve_inflow(theta: Tensor, sin_theta: Tensor, cos_theta: Tensor, kappa: Ten
                  tol: float | None = None) -> InflowSolution:
     """Solve (P13) on the physical branch psi in [0, theta] (lambda = tan psi >= 0).
 
-    Newton's method in t = tan(psi/2) as recommended in spec §4.2, applied to the degree-6
+    Newton's method in t = tan(psi/2) as recommended in docs/model.md §4.2, applied to the degree-6
     polynomial P(t) = g (1 + t^2)^3 (``_coefficients``): initial guess psi0 = min(psi_hat,
     theta), psi_hat the positive root of a0 + b psi - psi^2 = 0; each new iterate limited to
     [t/2, (t + tan(theta/2))/2] (a bracket that keeps psi inside (0, theta)). ``min_iter``
@@ -127,7 +127,7 @@ def solve_inflow(theta: Tensor, sin_theta: Tensor, cos_theta: Tensor, kappa: Ten
     with autograd on applies the implicit-function theorem, dt = -P_x / P_t dx: the gradient
     is exact at the converged root and costs one polynomial evaluation.
 
-    Special cases: psi = 0 where theta <= 0 or a_L <= 0 (spec §4.2). At theta = pi/2 the
+    Special cases: psi = 0 where theta <= 0 or a_L <= 0 (docs/model.md §4.2). At theta = pi/2 the
     quadratic guess already sits on the continuous branch psi ~ (2a_L - d0 - 2d1) kappa,
     so no decision by the sign of g(0) is needed.
 

@@ -1,4 +1,4 @@
-"""The batched, differentiable UBET evaluator (spec §2-§8).
+"""The batched, differentiable UBET evaluator (docs/model.md §2-§8).
 
 ``UBETEvaluator(resolution, constants).evaluate(X)`` takes designs ``... x 8`` in display
 units (mm, mm, mm, Hz, deg, deg, deg, -) and returns a frozen ``UBETResult`` of named
@@ -59,7 +59,7 @@ class Resolution:
     designs; n_fine = 2, 4, 8 and 16 give the same worst case, 1 does not).
 
     scheme "midpoint" (reference): ``n_span`` equal elements x ``n_time`` samples over the
-    full period (spec §8); ~100 x 600 for 0.1 %.
+    full period (docs/model.md §8); ~100 x 600 for 0.1 %.
     """
 
     n_span: int = 6
@@ -83,7 +83,7 @@ class Resolution:
 
     @classmethod
     def reference(cls) -> "Resolution":
-        """The plain midpoint baseline of spec §8 (100 x 600)."""
+        """The plain midpoint baseline of docs/model.md §8 (100 x 600)."""
         return cls(n_span=100, n_time=600, scheme="midpoint")
 
     @classmethod
@@ -187,7 +187,7 @@ class UBETEvaluator:
 
     Args:
         resolution: quadrature (default: the fast Gauss scheme, 6 x 20).
-        constants: air density, viscosity, wing areal density, g (spec §1 defaults).
+        constants: air density, viscosity, wing areal density, g (docs/model.md §1 defaults).
         space: the parameter space (units and physical validation).
         validate: check every design is physically meaningful (finite, lengths > 0, angles
             in [0, 90] deg, ...) and raise ``DesignError`` naming the row, column and value.
@@ -260,7 +260,7 @@ class UBETEvaluator:
         )
 
     def angle_of_attack(self, designs: Tensor, u: Tensor, tau: Tensor) -> Tensor:
-        """Geometric AoA theta = pi/2 - theta_rm(u) |G(tau)| [rad] (spec §3).
+        """Geometric AoA theta = pi/2 - theta_rm(u) |G(tau)| [rad] (docs/model.md §3).
 
         ``designs``: ``B x 8`` display units; ``u = (r - r0)/L``: ``K``; ``tau = 2 pi f t``:
         ``M``. Returns ``B x K x M``.

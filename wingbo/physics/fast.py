@@ -1,7 +1,7 @@
-"""The fast cycle-mean scheme: the forces and powers of spec §4-§6 in *factored* form.
+"""The fast cycle-mean scheme: the forces and powers of docs/model.md §4-§6 in *factored* form.
 
 The reference path (``fields.wing_histories``) builds every force on every blade element at
-every time node, as the spec writes them. This module computes the same cycle means with a
+every time node, as docs/model.md writes them. This module computes the same cycle means with a
 fraction of the tensor passes, using two exact facts:
 
 1. **Time-only factors leave the span integral.** Every term is a product of a function of
@@ -10,13 +10,14 @@ fraction of the tensor passes, using two exact facts:
    The span integrals of the remaining fields are batched matrix products
    ``(B x K x N) @ (B x N x P)`` with K span coefficients per field.
 2. **The quarter-period mirror is a sign flip.** Under tau -> pi - tau, phi'' and G' change sign
-   and everything else is even (spec §8). Each history is split into an even part E and an
+   and everything else is even (docs/model.md §8). Each history is split into an even part E and an
    odd part O on quarter 1; quarter 2 is E - O. Only quarter 1 is evaluated.
 
 Notation below (first half-stroke, phi' <= 0): s = sin gamma, c_ = cos gamma, so
 sin theta_r = c_, cos theta_r = -s, AoA theta = pi/2 - gamma (theta_rm >= 0 for physically
-meaningful designs). Equation tags refer to the spec; ``tests/test_symmetry.py`` checks
-this module against the reference path on the same quadrature.
+meaningful designs). Equation tags refer to docs/model.md (this scheme: §12.5);
+``tests/physics/test_symmetry.py`` checks this module against the reference path on the same
+quadrature.
 
 Shapes: per design ``B x 1 x 1``; span ``B x N x 1``; quarter-1 time ``B x 1 x P``;
 fields ``B x N x P``; histories ``B x P``.

@@ -25,7 +25,8 @@ from wingbo.physics.power import flapping_power, pitching_power
 __all__ = ["WingDesign", "WingHistories", "wing_histories", "PHI_M_GUARD"]
 
 PHI_M_GUARD = 1e-9
-"""phi_m >= 1e-9 rad inside kappa = c / (8 phi_m r) (spec §8); forces vanish with phi_m anyway."""
+"""phi_m >= 1e-9 rad inside kappa = c / (8 phi_m r) (docs/model.md §8, §12.7); the translational
+force that kappa feeds vanishes with phi_m anyway (V_T = 0)."""
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,8 @@ def wing_histories(design: WingDesign, span: SpanGrid, sin_tau: Tensor, cos_tau:
     shape = pitch_shape(design.c_theta, omega, sin_tau, cos_tau)
     theta_rm = pitch_amplitude(design.theta_root, design.theta_tip, span.u)  # B x N x 1, >= 0
     # theta_r = pi/2 + gamma, gamma = theta_rm G (P4, A1); AoA theta = pi/2 - theta_rm |G| in both
-    # half-strokes (spec §3). |G| (not |gamma|) keeps d theta / d theta_rm = -|G| also at theta_rm = 0.
+    # half-strokes (docs/model.md §3). |G| (not |gamma|) keeps d theta / d theta_rm = -|G| also at
+    # theta_rm = 0.
     gamma_abs = theta_rm * shape.value.abs()
     sin_abs, cos_g = torch.sin(gamma_abs), torch.cos(gamma_abs)
     sin_g = torch.sign(shape.value) * sin_abs

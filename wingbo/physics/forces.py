@@ -1,4 +1,4 @@
-"""Blade-element forces (spec §4.3-4.6): translational (P14-P16), added mass (P17-P20),
+"""Blade-element forces (docs/model.md §4.3-4.6): translational (P14-P16), added mass (P17-P20),
 rotational (P21-P25) and wing inertia (P26-P29), and their pitch-moment arms (P32-P33).
 
 Every force is the force *on the wing*, per unit span [N/m], in the co-rotating frame:
@@ -28,7 +28,7 @@ class ElementState:
     radius, chord: ``B x N x 1``; rate, accel (flapping phi', phi''): ``B x 1 x M``;
     the rest ``B x N x M``: ``sin_r``/``cos_r`` of the rotation angle theta_r, its rate and
     acceleration, and the geometric angle of attack ``aoa`` = pi/2 - theta_rm |G| in
-    [0, pi/2] (spec §3) with its sine and cosine.
+    [0, pi/2] (docs/model.md §3) with its sine and cosine.
     """
 
     radius: Tensor

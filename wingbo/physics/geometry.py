@@ -1,4 +1,4 @@
-"""Planform of the quarter-elliptic wing (spec §2, P1-P2) and span quadrature grids.
+"""Planform of the quarter-elliptic wing (docs/model.md §2, P1-P2) and span quadrature grids.
 
 Shapes: per-design scalars are ``B x 1 x 1``; span data ``B x N x 1``. SI units.
 """
@@ -13,11 +13,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["Planform", "SpanGrid", "span_grid", "gauss_legendre"]
+__all__ = ["Planform", "SpanGrid", "span_grid", "gauss_legendre", "gauss_legendre_np"]
 
 
 @lru_cache(maxsize=64)
-def _gauss_legendre_np(n: int) -> tuple[np.ndarray, np.ndarray]:
+def gauss_legendre_np(n: int) -> tuple[np.ndarray, np.ndarray]:
     x, w = np.polynomial.legendre.leggauss(n)
     return x, w
 
@@ -26,7 +26,7 @@ def gauss_legendre(n: int, dtype: torch.dtype, device) -> tuple[Tensor, Tensor]:
     """Gauss-Legendre nodes and weights on [-1, 1] (``n`` each)."""
     if n < 1:
         raise ValueError(f"need at least one Gauss node, got {n}")
-    x, w = _gauss_legendre_np(n)
+    x, w = gauss_legendre_np(n)
     return (torch.as_tensor(x, dtype=dtype, device=device), torch.as_tensor(w, dtype=dtype, device=device))
 
 
@@ -87,10 +87,10 @@ def span_grid(planform: Planform, n: int, rule: str = "gauss") -> SpanGrid:
 
     ``rule="gauss"``: Gauss-Legendre in beta with r = r0 + L sin(beta), beta in [0, pi/2].
     Then c dr = C_R L cos^2(beta) d beta: the square-root tip of the chord becomes a smooth
-    integrand, so the rule converges spectrally (spec §8, "sine" substitution, with Gauss
+    integrand, so the rule converges spectrally (docs/model.md §8, "sine" substitution, with Gauss
     nodes instead of midpoints).
 
-    ``rule="midpoint"``: N equal elements, r_i = r0 + L (i + 1/2)/N, dr = L/N (spec §8);
+    ``rule="midpoint"``: N equal elements, r_i = r0 + L (i + 1/2)/N, dr = L/N (docs/model.md §8);
     the transparent reference, O(N^-1.5) because of the square-root tip.
     """
     like = planform.length

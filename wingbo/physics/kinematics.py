@@ -1,4 +1,4 @@
-"""Flapping and pitching kinematics with analytic time derivatives (spec §3, P3-P5).
+"""Flapping and pitching kinematics with analytic time derivatives (docs/model.md §3, P3-P5).
 
 Time enters only through ``sin(tau)`` and ``cos(tau)``, tau = 2 pi f t, so the quarter-period
 mirror (tau -> pi - tau) is exact in floating point: the mirrored grid reuses sin and
@@ -46,7 +46,7 @@ class PitchShape:
 
 
 def pitch_shape(c_theta: Tensor, omega: Tensor, sin_tau: Tensor, cos_tau: Tensor) -> PitchShape:
-    """G = tanh(C sin wt)/tanh C and its analytic derivatives (P4, spec §3):
+    """G = tanh(C sin wt)/tanh C and its analytic derivatives (P4, docs/model.md §3):
 
     G'  = C w cos(wt) sech^2(w_) / tanh C,
     G'' = C w^2 sech^2(w_) / tanh C * (-sin wt - 2 C cos^2(wt) tanh w_),  w_ = C sin wt.

@@ -1,4 +1,4 @@
-"""Actuator power of one blade element (spec §5, P30-P31).
+"""Actuator power of one blade element (docs/model.md §5, P30-P31).
 
 The powers are those that the flapping and pitching actuators must *supply* for the force
 ``F`` acting on the wing:

@@ -1,13 +1,13 @@
-"""Time quadrature over one flapping period: cycle means and positive-part means (spec §8).
+"""Time quadrature over one flapping period: cycle means and positive-part means (docs/model.md §8).
 
 Two rules share one interface (``sin_tau``/``cos_tau`` nodes ``B x 1 x M``, ``mean`` and
 ``positive_mean`` of span-integrated histories ``B x M`` -> ``B``):
 
 * ``MidpointTime`` -- M samples t_k = (k + 1/2) T / M over the full period, arithmetic means
-  and pointwise positive parts. The transparent reference (spec §8).
+  and pointwise positive parts. The transparent reference (docs/model.md §8).
 * ``GaussQuarterTime`` -- the fast rule. Every zeta-force and power history is T/2-periodic
   and the quarter-period mirror tau -> pi - tau maps the first quarter onto the second
-  exactly (spec §8), so nodes are placed on the first quarter only: two Gauss-Legendre
+  exactly (docs/model.md §8), so nodes are placed on the first quarter only: two Gauss-Legendre
   panels split at tau_s = min(pi/4, arcsin(1.5 / C_theta)), which isolates the fast pitch
   reversal. The node list is [quarter 1 | its mirror in quarter 2]; the mirror reuses sin
   and negates cos, and the inflow is solved on quarter 1 only (theta is even about T/4).
@@ -17,7 +17,7 @@ inside a panel has a kink. ``GaussQuarterTime.positive_mean_quarters`` treats ea
 Gauss values as its interpolating polynomial, integrates it exactly over the node segments
 where it keeps one sign, and refines only the few node segments where it changes sign
 (local cubics with the crossing located by Newton steps). The translational and rotational
-components keep one sign per quarter (spec §8), so the fast scheme takes their positive
+components keep one sign per quarter (docs/model.md §8), so the fast scheme takes their positive
 parts exactly from the Gauss values; only the added-mass and inertial powers cross zero.
 Hand-written because no library integrates positive parts of batched interpolants.
 """
@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from wingbo.physics.geometry import _gauss_legendre_np
+from wingbo.physics.geometry import gauss_legendre_np
 
 __all__ = ["MidpointTime", "GaussQuarterTime", "UniformTime", "crossing_area_cubic"]
 
@@ -43,7 +43,7 @@ HALF_PI = 0.5 * math.pi
 def _barycentric_weights_np(n_nodes: int) -> np.ndarray:
     """Barycentric weights 1 / prod_{k != j} (x_j - x_k) of the Gauss nodes, scaled by a
     constant (irrelevant in the barycentric formula) to avoid overflow for large n."""
-    x, _ = _gauss_legendre_np(n_nodes)
+    x, _ = gauss_legendre_np(n_nodes)
     diff = x[:, None] - x[None, :]
     np.fill_diagonal(diff, 1.0)
     log_abs = np.log(np.abs(diff)).sum(axis=1)
@@ -53,7 +53,7 @@ def _barycentric_weights_np(n_nodes: int) -> np.ndarray:
 
 def _barycentric_np(n_nodes: int, points: np.ndarray) -> np.ndarray:
     """``len(points) x n_nodes``: values at ``points`` of the Lagrange basis on the Gauss nodes."""
-    x, _ = _gauss_legendre_np(n_nodes)
+    x, _ = gauss_legendre_np(n_nodes)
     bw = _barycentric_weights_np(n_nodes)
     diff = points[:, None] - x[None, :]
     exact = np.isclose(diff, 0.0, atol=1e-15)
@@ -77,10 +77,10 @@ def _panel_rules_np(n_nodes: int, n_sub: int) -> tuple[np.ndarray, ...]:
             node segment plus one point beyond each end (for the four-point rule);
         sub_h: ``n+1``, the sub-segment length of each node segment.
     """
-    x, _ = _gauss_legendre_np(n_nodes)
+    x, _ = gauss_legendre_np(n_nodes)
     edges = np.concatenate([[-1.0], x, [1.0]])
     ends = _barycentric_np(n_nodes, np.array([-1.0, 1.0]))
-    gx, gw = _gauss_legendre_np(n_nodes)  # exact for the degree n-1 interpolant
+    gx, gw = gauss_legendre_np(n_nodes)  # exact for the degree n-1 interpolant
     seg_int = np.zeros((n_nodes + 1, n_nodes))
     sub = np.zeros((n_nodes + 1, n_sub + 3, n_nodes))
     sub_h = np.zeros(n_nodes + 1)
@@ -119,7 +119,7 @@ def crossing_area_cubic(ym: Tensor, y0: Tensor, y1: Tensor, y2: Tensor, newton_s
 
 @dataclass(frozen=True)
 class MidpointTime:
-    """t_k = (k + 1/2) T / M, k = 0..M-1, over the full period (spec §8)."""
+    """t_k = (k + 1/2) T / M, k = 0..M-1, over the full period (docs/model.md §8)."""
 
     sin_tau: Tensor
     cos_tau: Tensor
@@ -168,7 +168,7 @@ class UniformTime:
 
 @dataclass(frozen=True)
 class GaussQuarterTime:
-    """Two Gauss panels on the first quarter period plus their exact mirror (spec §8).
+    """Two Gauss panels on the first quarter period plus their exact mirror (docs/model.md §8).
 
     Nodes ``B x 1 x 2P`` with P = 2 n: [panel 1 | panel 2 | mirror of both]. ``weight``
     (``B x 1 x P``) are the Gauss weights in tau on quarter 1; the half-period mean of x is
@@ -191,7 +191,7 @@ class GaussQuarterTime:
         if n_fine < 1:
             raise ValueError(f"n_fine must be >= 1, got {n_fine}")
         n = n_time // 2
-        x_np, w_np = _gauss_legendre_np(n)
+        x_np, w_np = gauss_legendre_np(n)
         x = torch.as_tensor(x_np, dtype=c_theta.dtype, device=c_theta.device).reshape(1, 1, n)
         w = torch.as_tensor(w_np, dtype=c_theta.dtype, device=c_theta.device).reshape(1, 1, n)
         # split point; arcsin's argument is clamped below 1 so its gradient stays finite

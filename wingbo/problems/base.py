@@ -25,6 +25,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from wingbo.errors import EvaluationError
+
 __all__ = ["Outcome", "Problem", "FunctionProblem", "KnownConstraint"]
 
 
@@ -130,6 +132,8 @@ class Problem(ABC):
     dim: int
     constraint_names: tuple[str, ...] = ()
     variable_names: tuple[str, ...] = ()
+    #: one line per extra output name (``Outcome.extras``), for the record schema
+    column_descriptions: Mapping[str, str] = {}
 
     @property
     def n_constraints(self) -> int:
@@ -217,8 +221,33 @@ class FunctionProblem(Problem):
             obj, slacks = self.fn(x)
         except Exception as exc:  # the function's own failure: record it, keep the run alive
             return Outcome.failure(n, m, f"{type(exc).__name__}: {exc}")
-        obj = torch.as_tensor(obj, dtype=torch.float64).reshape(n)
-        slacks = torch.as_tensor(slacks, dtype=torch.float64).reshape(n, m)
-        failed = ~torch.isfinite(obj) | ~torch.isfinite(slacks).all(-1)
-        msgs = tuple("non-finite output" if f else "" for f in failed.tolist())
-        return Outcome(obj, slacks, failed, msgs)
+        obj, slacks = self._shaped(obj, slacks, n, m)
+        bad_obj, bad_slacks = ~torch.isfinite(obj), ~torch.isfinite(slacks)
+        failed = bad_obj | bad_slacks.any(-1)
+        msgs = []
+        for i in range(n):
+            what = ([f"objective = {float(obj[i])}"] if bad_obj[i] else []) + [
+                f"slack {self.constraint_names[j]!r} = {float(slacks[i, j])}" for j in range(m) if bad_slacks[i, j]]
+            msgs.append(f"non-finite output ({', '.join(what)})" if what else "")
+        # a failed row carries NaN outcomes (Outcome's contract), whatever the function returned
+        obj = torch.where(failed, torch.full_like(obj, float("nan")), obj)
+        slacks = torch.where(failed.unsqueeze(-1), torch.full_like(slacks, float("nan")), slacks)
+        return Outcome(obj, slacks, failed, tuple(msgs))
+
+    def _shaped(self, obj, slacks, n: int, m: int) -> tuple[Tensor, Tensor]:
+        """The function's outputs as ``n`` and ``n x m`` float64 tensors; ``EvaluationError``
+        naming the expected shapes otherwise (``n``, or ``n x 1``; ``n x m``, or ``n`` when m = 1)."""
+        try:
+            obj = torch.as_tensor(obj, dtype=torch.float64)
+            slacks = torch.as_tensor(slacks, dtype=torch.float64)
+        except (TypeError, ValueError, RuntimeError) as exc:
+            raise EvaluationError(f"{self.name}: the function must return (objective, slacks) as numbers or tensors "
+                                  f"({type(exc).__name__}: {exc})") from None
+        ok_obj = tuple(obj.shape) in ((n,), (n, 1))
+        ok_slacks = tuple(slacks.shape) == (n, m) or (m == 1 and tuple(slacks.shape) == (n,)) or (
+            m == 0 and slacks.numel() == 0)
+        if not (ok_obj and ok_slacks):
+            raise EvaluationError(
+                f"{self.name}: for {n} point(s) the function must return an objective of shape ({n},) and slacks of "
+                f"shape ({n}, {m}); it returned shapes {tuple(obj.shape)} and {tuple(slacks.shape)}")
+        return obj.reshape(n), slacks.reshape(n, m)

@@ -1,4 +1,4 @@
-"""The hover design problem (spec §7, P34-P39, P43, P50-P52).
+"""The hover design problem (docs/model.md §7, P34-P39, P43, P50-P52).
 
     minimise    P* = P_m / m          [W/g]: one wing's mean mechanical power over body mass in g
     subject to  2 F_zeta >= m g       (P43)  -> slack_lift = 2 F / (m g) - 1 >= 0
@@ -9,7 +9,7 @@ and the paper's exterior-penalty objective (P51), with r = s = 1000:
 
     F(chi) = P* + r min(2F/(mg) - 1, 0)^2 + s min(Re_max/Re - 1, 0)^2.
 
-(The Re term's "-1" is the spec's reconstruction, A12; its normalisation differs from the
+(The Re term's "-1" is a reconstruction, docs/model.md A12; its normalisation differs from the
 slack's, 1 - Re/Re_max, but the sign and the feasible set are the same.)
 
 ``HoverProblem`` is one instance of the generic ``Problem`` protocol; optimisers see only
@@ -157,7 +157,7 @@ class HoverProblem(Problem):
         return self.from_result(self.evaluator.evaluate(x))
 
     def reynolds_slack_unit(self, u: Tensor) -> Tensor:
-        """Closed-form slack 1 - Re/Re_max of unit-cube points ``... x 8`` (spec §4.1):
+        """Closed-form slack 1 - Re/Re_max of unit-cube points ``... x 8`` (docs/model.md §4.1):
         Re = rho 4 phi_m f R2 c_bar / mu depends on r0, L, C_R, f, phi_m only."""
         si = self.space.to_si(self.space.from_unit(u))
         plan = Planform(si[..., 0], si[..., 1], si[..., 2])

@@ -24,7 +24,7 @@ Fields (display units, as on the command line):
   be resumed on another device);
 * ``compile``: evaluate through ``torch.compile``;
 * ``penalty_lift``, ``penalty_re``: r and s of the paper's exterior penalty (P51);
-* ``constants``: the physical constants (spec defaults).
+* ``constants``: the physical constants (docs/model.md §1 defaults).
 """
 
 from __future__ import annotations

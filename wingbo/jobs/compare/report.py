@@ -12,16 +12,18 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import numpy as np
 import pandas as pd
 
 from wingbo._util.atomic_files import atomic_write_text
 from wingbo._util.data import DATA_DIR
+from wingbo._util.jsonio import jsonable
 from wingbo.jobs.compare.config import CompareConfig, run_dir_for
 from wingbo.errors import ConfigError
-from wingbo.records.core import is_run_dir, package_versions, read_metadata, read_run, read_schema, utc_now_iso
+from wingbo._util.provenance import package_versions, utc_now_iso
+from wingbo.records import best_so_far, is_run_dir, read_metadata, read_run, read_schema
 
 __all__ = ["summarize", "summarize_runs", "convergence_frames", "load_reference", "write_outputs",
            "summary_markdown", "REACH_TOLERANCES", "DEFAULT_REFERENCE_PATH", "END_ITERATIONS"]
@@ -71,13 +73,6 @@ def _reference_value(doc: Mapping[str, Any]) -> float:
 
 
 # ============================================================================ summaries
-def _best_so_far(df: pd.DataFrame) -> np.ndarray:
-    """Best feasible objective after each evaluation (inf before the first feasible one)."""
-    obj = df["objective"].to_numpy(dtype=float)
-    ok = df["feasible"].to_numpy(dtype=bool) & np.isfinite(obj)
-    return np.minimum.accumulate(np.where(ok, obj, np.inf)) if len(obj) else np.empty(0)
-
-
 def _run_frames(config: CompareConfig, out: Path) -> dict[tuple[str, int], pd.DataFrame]:
     """The records of every run, cut at the comparison's budget (a run extended beyond it, e.g.
     by hand with ``wingbo optimize --budget``, is compared on its first ``budget`` samples)."""
@@ -111,7 +106,7 @@ def summarize_runs(config: CompareConfig, out_dir: str | os.PathLike, reference:
         row.update(status=meta.get("status"), evaluations=n,
                    feasible_fraction=float(df["feasible"].mean()) if n else math.nan,
                    failed=int(df["failed"].sum()) if n else 0)
-        best = _best_so_far(df)
+        best = best_so_far(df)
         b = float(best[-1]) if n and math.isfinite(best[-1]) else math.nan
         row["best_objective"] = b
         if math.isfinite(b):
@@ -213,7 +208,7 @@ def convergence_frames(config: CompareConfig, out_dir: str | os.PathLike) -> dic
             df = frames.get((spec.label, seed))
             if df is None:
                 continue
-            best = _best_so_far(df)
+            best = best_so_far(df)
             # inf (not NaN) before the first feasible point: a seed without one still counts in the median
             parts.append(pd.DataFrame({"eval_index": df["eval_index"].to_numpy() + 1, "seed": seed,
                                        "best_feasible_objective": best}))
@@ -295,26 +290,8 @@ def summary_markdown(config: CompareConfig, summary: pd.DataFrame, reference: fl
     return "\n".join(lines) + "\n"
 
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, float):
-        return None if math.isnan(v) else ("inf" if math.isinf(v) else v)
-    if isinstance(v, (np.floating,)):
-        return _jsonable(float(v))
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    if isinstance(v, Mapping):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, Path):
-        return str(v)
-    return v
-
-
 def _records(df: pd.DataFrame) -> list[dict[str, Any]]:
-    return [_jsonable({k: (None if (v is pd.NA) else v) for k, v in r.items()}) for r in df.to_dict("records")]
+    return [jsonable({k: (None if (v is pd.NA) else v) for k, v in r.items()}) for r in df.to_dict("records")]
 
 
 def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, per_run: pd.DataFrame, summary: pd.DataFrame,
@@ -323,7 +300,7 @@ def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, per_run: pd
     """Write summary.md/.csv, runs.csv, comparison.json and the figures; returns ``{name: path}``."""
     from matplotlib.ticker import MaxNLocator
 
-    from wingbo.plots import plot_convergence, save_figure
+    from wingbo.plots import plot_convergence, plot_feasible_fraction, plot_time_per_iteration, save_figure
 
     out = Path(out_dir)
     files: dict[str, Path] = {}
@@ -337,7 +314,7 @@ def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, per_run: pd
     text("runs.csv", per_run.to_csv(index=False))
     doc = {"format": "wingbo-comparison", "format_version": 1, "config": config.to_dict(),
            "reference": {"p_star_ref": reference, "note": note}, "methods": _records(summary),
-           "runs": _records(per_run), "invocation": _jsonable(dict(invocation or {})), "updated": utc_now_iso(),
+           "runs": _records(per_run), "invocation": jsonable(dict(invocation or {})), "updated": utc_now_iso(),
            "versions": package_versions()}
     old = out / "comparison.json"
     if old.is_file():
@@ -348,7 +325,7 @@ def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, per_run: pd
     else:
         doc["invocations"] = []
     if invocation:
-        doc["invocations"].append(_jsonable({k: v for k, v in invocation.items() if k != "runs"}))
+        doc["invocations"].append(jsonable({k: v for k, v in invocation.items() if k != "runs"}))
     text("comparison.json", json.dumps(doc, indent=2, allow_nan=False) + "\n")
 
     frames = {k: v for k, v in convergence_frames(config, out).items()
@@ -367,91 +344,24 @@ def write_outputs(config: CompareConfig, out_dir: str | os.PathLike, per_run: pd
         fig = plot_feasible_fraction(per_run, [m.label for m in config.methods])
         for p in save_figure(fig, out / "feasible_fraction"):
             files[Path(p).name] = Path(p)
-        fig = plot_time_per_iteration(config, out)
+        fig = plot_time_per_iteration(_ask_time_series(config, out))
         if fig is not None:
             for p in save_figure(fig, out / "time_per_iteration"):
                 files[Path(p).name] = Path(p)
     return files
 
 
-# ------------------------------------------------------------------ figures of the report
-def _style():
-    import matplotlib
-
-    from wingbo.plots import STYLE
-
-    return matplotlib.rc_context(STYLE)
-
-
-def _new_figure(width: float, height: float):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def plot_feasible_fraction(per_run: pd.DataFrame, labels: Sequence[str]):
-    """Fraction of feasible samples per method: bars = mean over seeds, dots = seeds (3.5 x 2.6 in)."""
-    import matplotlib
-
-    colors = matplotlib.colormaps["tab10"].colors
-    with _style():
-        fig = _new_figure(3.5, 0.9 + 0.32 * max(len(labels), 2))
-        ax = fig.subplots()
-        ticks = []
-        for i, label in enumerate(labels):
-            g = per_run[(per_run["label"] == label) & (per_run["status"] != "missing")]
-            v = 100 * g["feasible_fraction"].to_numpy(dtype=float) if len(g) else np.array([])
-            v = v[np.isfinite(v)]
-            ticks.append(f"{label} ({v.mean():.1f} %)" if v.size else f"{label} (no runs)")
-            if v.size:
-                ax.barh(i, v.mean(), color=colors[i % len(colors)], alpha=0.45, height=0.6)
-                jitter = np.linspace(-0.15, 0.15, v.size) if v.size > 1 else np.zeros(1)
-                ax.plot(v, i + jitter, "o", ms=3, color=colors[i % len(colors)], mec="black", mew=0.3)
-        ax.set_yticks(range(len(labels)), ticks)
-        ax.invert_yaxis()
-        ax.set_xlim(-2, 100)
-        ax.set_xlabel("Feasible samples [% of evaluations]")
-        ax.grid(axis="y", visible=False)
-        ax.set_title("Bars: mean over seeds; dots: single seeds", fontsize=8)
-    return fig
-
-
-def plot_time_per_iteration(config: CompareConfig, out_dir: Path):
-    """Proposal (ask) time per iteration vs evaluations: median over seeds per method, log scale."""
-    import matplotlib
-    from matplotlib.ticker import MaxNLocator
-
+def _ask_time_series(config: CompareConfig, out_dir: Path) -> dict[str, list[pd.Series]]:
+    """``{label: [per seed: ask seconds indexed by evaluations at the ask's last point]}``."""
     frames = _run_frames(config, Path(out_dir))
-    if not frames:
-        return None
-    colors = matplotlib.colormaps["tab10"].colors
-    with _style():
-        fig = _new_figure(3.5, 3.0)
-        ax = fig.subplots()
-        lo = math.inf
-        for i, spec in enumerate(config.methods):
-            series = []
-            for seed in config.seeds:
-                df = frames.get((spec.label, seed))
-                if df is None:
-                    continue
-                it = df.groupby("iteration").agg(n=("eval_index", "max"), ask=("ask_seconds", "first"))
-                series.append(pd.Series(it["ask"].to_numpy(dtype=float), index=it["n"].to_numpy() + 1))
-            if not series:
+    out: dict[str, list[pd.Series]] = {}
+    for spec in config.methods:
+        series = []
+        for seed in config.seeds:
+            df = frames.get((spec.label, seed))
+            if df is None:
                 continue
-            wide = pd.concat(series, axis=1).sort_index()
-            med = wide.median(axis=1, skipna=True)
-            y = np.maximum(med.to_numpy(dtype=float), 1e-5)
-            lo = min(lo, float(np.nanmin(y)))
-            ax.plot(med.index.to_numpy(), y, color=colors[i % len(colors)], label=spec.label, lw=1.1)
-        ax.set_yscale("log")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_xlabel("Evaluations")
-        ax.set_ylabel("Proposal time per iteration [s]")
-        ax.set_title("Ask time, median over seeds", fontsize=8.5)
-        handles, labs = ax.get_legend_handles_labels()
-        fig.legend(handles, labs, loc="outside lower center", ncol=min(len(handles), 3), frameon=False)
-    return fig
+            it = df.groupby("iteration").agg(n=("eval_index", "max"), ask=("ask_seconds", "first"))
+            series.append(pd.Series(it["ask"].to_numpy(dtype=float), index=it["n"].to_numpy() + 1))
+        out[spec.label] = series  # every label, so that each method keeps its colour
+    return out

@@ -36,110 +36,27 @@ runs the runs. ``wingbo.jobs.compare`` gathers the public names of all three.
 
 from __future__ import annotations
 
-import contextlib
-import json
-import math
 import os
 import socket
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import pandas as pd
 
-from wingbo._util.pause import PAUSE_ENV_VARS
-from wingbo.jobs.compare.config import CompareConfig, MethodSpec, check_methods, config_from_dict, run_dir_for
-from wingbo.jobs.compare.report import _jsonable, load_reference, summarize, summarize_runs, write_outputs
+from wingbo._util.jsonio import write_json_atomic
+from wingbo._util.provenance import utc_now_iso
 from wingbo.errors import ConfigError, first_line
-from wingbo.records.core import RecordsError, is_run_dir, read_metadata, utc_now_iso, write_json_atomic
-from wingbo._util.threads import torch_threads
+from wingbo.jobs.compare.config import CompareConfig, check_methods, run_dir_for
+from wingbo.jobs.compare.on_ray import run_on_ray
+from wingbo.jobs.compare.report import load_reference, summarize, summarize_runs, write_outputs
+from wingbo.jobs.compare.runs import failed_result, progress_line, run_one, run_state
+from wingbo.jobs.compare.workers import run_processes
 
-__all__ = ["ComparisonResult", "run_comparison", "run_one", "run_config", "run_state"]
+__all__ = ["ComparisonResult", "run_comparison"]
 
-
-
-# ============================================================================ one run
-
-def run_config(config: CompareConfig, spec: MethodSpec) -> dict[str, Any]:
-    """The ``config`` stored in the run's metadata: the same shape as ``wingbo optimize``'s, so
-    ``wingbo optimize --run-dir OUT/runs/<label>-seed<k>`` can resume or extend a run too."""
-    return {"options": dict(spec.options), "problem_args": config.problem.identity()}
-
-
-def run_state(config: CompareConfig, label: str, seed: int, out_dir: str | os.PathLike) -> str:
-    """``missing`` | ``completed`` (this run, finished with >= budget rows) | ``unfinished``
-    (anything else: interrupted, killed, failed, a smaller budget, or a run directory that holds
-    another run, which the runner then refuses with a message naming the difference)."""
-    run_dir = run_dir_for(out_dir, label, seed)
-    if not is_run_dir(run_dir):
-        return "missing"
-    try:
-        meta = read_metadata(run_dir)
-    except RecordsError:
-        return "unfinished"
-    spec = config.method(label)
-    same = (meta.get("method") == spec.method and meta.get("seed") == seed
-            and meta.get("batch_size") == config.batch_size
-            and meta.get("config") == json.loads(json.dumps(run_config(config, spec))))
-    if same and meta.get("status") == "completed" and int(meta.get("n_evaluations") or 0) >= config.budget \
-            and int(meta.get("budget") or 0) >= config.budget:
-        return "completed"
-    return "unfinished"
-
-
-def run_one(config: CompareConfig, label: str, seed: int, out_dir: str | os.PathLike, progress: bool = False,
-            evaluator: Any = None, callback: Callable[[pd.DataFrame], None] | None = None,
-            fsync: bool = True, threads: int | None = 1, lock_wait: float = 30.0) -> dict[str, Any]:
-    """Run, resume or skip one (method, seed) run of the comparison; used by both backends.
-
-    Returns ``{"label", "seed", "run_dir", "action" (skipped|started|resumed), "status",
-    "n_evaluations", "n_new", "best_objective", "seconds", "host"}``. ``threads``: torch
-    intra-op threads while the run executes (1, the default, makes the floats independent
-    of the machine: torch's pool and, through threadpoolctl, numpy/scipy's BLAS and OpenMP;
-    None leaves them alone). ``lock_wait``: seconds to wait for a run
-    directory that another process still holds (e.g. a worker of a killed driver that has not
-    died yet) before giving up. Raises what the runner raises.
-    """
-    from wingbo.optim.registry import make_optimizer
-    from wingbo.runner import RunConfigError, run
-
-    spec = config.method(label)
-    run_dir = run_dir_for(out_dir, label, seed)
-    state = run_state(config, label, seed, out_dir)
-    t0 = time.perf_counter()
-    base = {"label": label, "seed": int(seed), "run_dir": str(run_dir), "host": socket.gethostname()}
-    if state == "completed":
-        meta = read_metadata(run_dir)
-        return {**base, "action": "skipped", "status": "completed", "n_evaluations": int(meta["n_evaluations"]),
-                "n_new": 0, "best_objective": math.nan, "seconds": 0.0}
-    with contextlib.ExitStack() as stack:
-        if threads is not None:
-            stack.enter_context(torch_threads(threads))
-            # numpy/scipy's BLAS and OpenMP pools too (Ray workers get OMP_NUM_THREADS=1): the rounding of a
-            # multi-threaded BLAS call depends on the thread count, and the optimisers' scipy steps see it
-            from threadpoolctl import threadpool_limits  # a dependency of botorch
-
-            stack.enter_context(threadpool_limits(limits=threads))
-        problem = config.problem.build()
-        optimizer = make_optimizer(spec.method, problem, seed=int(seed), **spec.options)
-        deadline = time.monotonic() + lock_wait
-        while True:
-            try:
-                summary = run(problem, optimizer, config.budget, run_dir, batch_size=config.batch_size,
-                              progress=progress, evaluator=evaluator, method=spec.method,
-                              config=run_config(config, spec), fsync=fsync, callback=callback,
-                              resume_hint="rerun the same comparison command")
-                break
-            except RunConfigError as exc:
-                # a worker of a killed driver may still hold the run's lock for a moment
-                if "in use by another process" not in str(exc) or time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
-    return {**base, "action": "resumed" if summary.resumed else "started", "status": summary.status,
-            "n_evaluations": summary.n_evaluations, "n_new": summary.n_new,
-            "best_objective": summary.best_objective, "seconds": time.perf_counter() - t0}
 
 
 # ============================================================================ driver
@@ -236,11 +153,11 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
         if todo:
             if backend == "local":
                 if isolate:
-                    status = _run_processes(config, out, todo, workers or 1, progress, fsync, done, log, total)
+                    status = run_processes(config, out, todo, workers or 1, progress, fsync, done, log, total)
                 else:
                     status = _run_local(config, out, todo, progress, fsync, done, log, total)
             else:
-                status = _run_ray(config, out, todo, address, workers, fsync, done, log, total)
+                status = run_on_ray(config, out, todo, address, workers, fsync, done, log, total)
     except KeyboardInterrupt:
         status = "interrupted"
     if status == "completed" and any(r.get("action") == "failed" for r in done):
@@ -257,16 +174,6 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
     return ComparisonResult(out, config, backend, done, summary, per_run, reference, note, files, status, seconds)
 
 
-def _line(r: Mapping[str, Any], k: int, total: int) -> str:
-    head = f"[{k}/{total}] {r['label']} seed {r['seed']}: "
-    if r.get("action") == "failed":
-        return head + f"FAILED ({r.get('error')}); rerun to resume it"
-    best = r.get("best_objective", math.nan)
-    best_s = f", best feasible {best:.5g}" if isinstance(best, float) and math.isfinite(best) else ""
-    return head + (f"{r['action']}, {r['status']}, {r.get('n_evaluations')} evaluations ({r.get('n_new', 0)} new)"
-                   f"{best_s}, {r.get('seconds', 0.0):.1f} s")
-
-
 def _run_local(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], progress: bool, fsync: bool,
                done: list[dict[str, Any]], log: Callable[[str], None], total: int) -> str:
     for label, seed in todo:
@@ -275,222 +182,11 @@ def _run_local(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]]
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # one failed run does not stop the others
-            r = _failed(out, label, seed, f"{type(exc).__name__}: {first_line(exc)}")
+            r = failed_result(out, label, seed, f"{type(exc).__name__}: {first_line(exc)}")
         done.append(r)
-        log(_line(r, len(done), total))
+        log(progress_line(r, len(done), total))
         if r.get("status") == "interrupted":
             return "interrupted"
     return "completed"
-
-
-#: the thread environment of every run's process (a Ray worker with num_cpus=1 gets OMP_NUM_THREADS=1)
-SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-
-
-@contextlib.contextmanager
-def _environ(values: Mapping[str, str]):
-    """Set environment variables for the block (child processes started in it inherit them)."""
-    old = {k: os.environ.get(k) for k in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
-_WORKER_CODE = "import sys; from wingbo.jobs.compare.running import _worker_main; sys.exit(_worker_main())"
-
-
-def _worker_main() -> int:
-    """A local worker process: one JSON task per line on stdin -> one JSON result per line.
-
-    Everything the run prints (to stdout too) goes to stderr; results go to the original
-    stdout. The worker stops its run cleanly (as after Ctrl-C) when its parent dies.
-    """
-    results = os.fdopen(os.dup(1), "w", buffering=1)
-    os.dup2(2, 1)  # prints of the optimisers, C libraries included, go to stderr
-    sys.stdout = sys.stderr
-    parent = os.getppid()
-
-    def orphaned(_rows: Any) -> None:
-        if os.getppid() != parent:
-            raise KeyboardInterrupt
-
-    try:
-        for line in sys.stdin:
-            task = json.loads(line)
-            try:
-                r = run_one(config_from_dict(task["config"]), task["label"], task["seed"], task["out"],
-                            progress=task["progress"], fsync=task["fsync"], callback=orphaned, threads=1)
-            except Exception as exc:  # reported by the driver; the worker goes on
-                r = _failed(Path(task["out"]), task["label"], task["seed"],
-                            f"{type(exc).__name__}: {first_line(exc)}")
-            results.write(json.dumps(_jsonable(r)) + "\n")
-    except KeyboardInterrupt:
-        return 130
-    except BrokenPipeError:  # the driver is gone
-        return 1
-    return 0
-
-
-class _Worker:
-    """A local worker process (``_worker_main``) started with ``SINGLE_THREAD_ENV``."""
-
-    def __init__(self) -> None:
-        import subprocess
-
-        env = {**os.environ, **SINGLE_THREAD_ENV}
-        self.proc = subprocess.Popen([sys.executable, "-c", _WORKER_CODE], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, env=env, text=True, bufsize=1)
-        self.task: tuple[str, int] | None = None
-
-    def submit(self, task: dict[str, Any]) -> None:
-        self.task = (task["label"], task["seed"])
-        assert self.proc.stdin is not None
-        self.proc.stdin.write(json.dumps(task) + "\n")
-        self.proc.stdin.flush()
-
-    def close(self, timeout: float = 60.0) -> None:
-        import subprocess
-
-        try:
-            if self.proc.stdin is not None:
-                self.proc.stdin.close()
-        except OSError:
-            pass
-        try:
-            self.proc.wait(timeout=timeout)
-        except (subprocess.TimeoutExpired, KeyboardInterrupt):
-            self.proc.kill()
-            self.proc.wait()
-
-
-def _run_processes(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], workers: int,
-                   progress: bool, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
-                   total: int) -> str:
-    """The local backend: the runs in ``workers`` fresh worker processes (one BLAS/OpenMP thread each).
-
-    Plain subprocesses (not multiprocessing), so that it works from any script or notebook.
-    A worker that dies costs its own run (reported as failed; the next call resumes it).
-    """
-    import selectors
-
-    doc, status = config.to_dict(), "completed"
-    bars = progress and workers == 1  # several bars at once would garble the terminal
-    queue = list(todo)
-    pool = [_Worker() for _ in range(min(workers, len(queue)))]
-    sel = selectors.DefaultSelector()
-    for w in pool:
-        sel.register(w.proc.stdout, selectors.EVENT_READ, w)
-
-    def dispatch(w: _Worker) -> None:
-        label, seed = queue.pop(0)
-        w.submit({"config": doc, "label": label, "seed": seed, "out": str(out.resolve()), "progress": bars,
-                  "fsync": fsync})
-
-    try:
-        for w in pool:
-            if queue:
-                dispatch(w)
-        while any(w.task is not None for w in pool):
-            for key, _ in sel.select():
-                w = key.data
-                line = w.proc.stdout.readline()
-                label, seed = w.task
-                if line:
-                    r = json.loads(line)
-                else:  # the worker died (killed, out of memory): report its run, start another worker
-                    w.proc.wait()
-                    r = _failed(out, label, seed, f"the worker process died (exit status {w.proc.returncode})")
-                    sel.unregister(w.proc.stdout)
-                    pool.remove(w)
-                    w = _Worker()
-                    pool.append(w)
-                    sel.register(w.proc.stdout, selectors.EVENT_READ, w)
-                w.task = None
-                done.append(r)
-                log(_line(r, len(done), total))
-                if r.get("status") == "interrupted":
-                    status, queue = "interrupted", []
-                if queue:
-                    dispatch(w)
-    except KeyboardInterrupt:
-        status = "interrupted"  # Ctrl-C reaches the workers too: their runners stop cleanly between samples
-    finally:
-        sel.close()
-        for w in pool:
-            w.close()
-    return status
-
-
-def _failed(out: Path, label: str, seed: int, error: str) -> dict[str, Any]:
-    return {"label": label, "seed": seed, "run_dir": str(run_dir_for(out, label, seed)), "action": "failed",
-            "status": "failed", "error": error}
-
-
-# ------------------------------------------------------------------ Ray
-def _ray_run_task(config_doc: dict[str, Any], label: str, seed: int, out_dir: str, fsync: bool) -> dict[str, Any]:
-    """One Ray task: ``run_one`` with one torch thread (the same call as the local backend)."""
-    config = config_from_dict(config_doc)
-    return run_one(config, label, seed, out_dir, progress=False, fsync=fsync, threads=1)
-
-
-def _task_env() -> dict[str, str]:
-    """The environment of a run's Ray task: one thread, and the test hook's variables if set
-    (a Ray worker does not inherit the driver's environment)."""
-    env = dict(SINGLE_THREAD_ENV)
-    env.update({k: os.environ[k] for k in PAUSE_ENV_VARS if k in os.environ})
-    return env
-
-
-def _run_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], address: str | None,
-             workers: int | None, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
-             total: int) -> str:
-    from wingbo.parallel.ray import init_ray
-
-    ray, started_here = init_ray(address, workers)
-    try:
-        cpus = int(ray.cluster_resources().get("CPU", 1))
-        in_flight_max = workers or max(1, cpus)
-        # a worker killed by the OS is retried once (the retry resumes its run); an exception is not retried
-        task = ray.remote(_ray_run_task).options(num_cpus=1, max_retries=1, retry_exceptions=False,
-                                                 runtime_env={"env_vars": _task_env()})
-        doc, out_abs = config.to_dict(), str(out.resolve())
-        queue, pending = list(todo), {}
-        try:
-            while queue or pending:
-                while queue and len(pending) < in_flight_max:
-                    label, seed = queue.pop(0)
-                    pending[task.remote(doc, label, seed, out_abs, fsync)] = (label, seed)
-                ready, _ = ray.wait(list(pending), num_returns=1)
-                for ref in ready:
-                    label, seed = pending.pop(ref)
-                    try:
-                        r = ray.get(ref)
-                        if not is_run_dir(run_dir_for(out, label, seed)):
-                            raise ConfigError(
-                                f"the run was written by a worker on {r.get('host')} but "
-                                f"{run_dir_for(out, label, seed)} is not visible here: on a multi-node cluster "
-                                "the --out folder must be on storage shared by all nodes")
-                    except (ray.exceptions.RayError, ConfigError) as exc:
-                        cause = getattr(exc, "cause", None) or exc
-                        r = {"label": label, "seed": seed, "run_dir": str(run_dir_for(out, label, seed)),
-                             "action": "failed", "status": "failed",
-                             "error": f"{type(cause).__name__}: {first_line(cause)}"}
-                    done.append(r)
-                    log(_line(r, len(done), total))
-        finally:
-            for ref in pending:  # Ctrl-C: stop what still runs (every record is atomic; rerun resumes)
-                ray.cancel(ref, force=True)
-        return "completed"
-    finally:
-        if started_here:
-            ray.shutdown()
-
-
 
 

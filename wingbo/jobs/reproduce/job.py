@@ -43,7 +43,7 @@ from wingbo import __version__
 from wingbo._util.data import DATA_DIR
 from wingbo.physics import Resolution
 from wingbo.problems.hover import HoverProblem
-from wingbo.records.core import utc_now_iso
+from wingbo._util.provenance import utc_now_iso
 from wingbo.space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE
 
 __all__ = [
@@ -233,46 +233,14 @@ class ReproductionResult:
 
 
 # ---------------------------------------------------------------------------------------- search
-class _Stop(Exception):
-    pass
+def _best_feasible_from(problem: HoverProblem, u0: np.ndarray, maxiter: int = 200,
+                        max_evals: int = 400) -> tuple[np.ndarray | None, float, int]:
+    """SLSQP from ``u0`` (``wingbo.optim.slsqp.direct_chain``): (best feasible u or None, its
+    P* (inf if none), evaluations)."""
+    from wingbo.optim.slsqp import direct_chain
 
-
-def _slsqp(problem: HoverProblem, u0: np.ndarray, maxiter: int = 200, ftol: float = 1e-12,
-           margin: float = 1e-9, max_evals: int = 400) -> tuple[np.ndarray | None, float, int]:
-    """SLSQP from ``u0`` (unit cube) on ``problem.evaluate(u, with_gradients=True)``:
-    minimise P* subject to slack >= margin. Returns (best feasible u or None, its P*, evals)."""
-    from scipy.optimize import minimize
-
-    cache: dict[bytes, tuple] = {}
-    best: list = [None, math.inf]
-
-    def ev(u):
-        u = np.clip(np.asarray(u, dtype=np.float64), 0.0, 1.0)
-        k = u.tobytes()
-        if k not in cache:
-            if len(cache) >= max_evals:
-                raise _Stop
-            o = problem.evaluate(torch.as_tensor(u).reshape(1, -1), with_gradients=True)
-            if bool(o.failed[0]):
-                raise _Stop
-            rec = (float(o.objective[0]), o.objective_grad[0].numpy().copy(), o.slacks[0].numpy().copy(),
-                   o.slack_grad[0].numpy().copy())
-            cache[k] = rec
-            if (rec[2] >= 0).all() and rec[0] < best[1]:
-                best[0], best[1] = u.copy(), rec[0]
-        return cache[k]
-
-    try:
-        scale = max(abs(ev(u0)[0]), 1e-300)
-        cons = {"type": "ineq", "fun": lambda u: ev(u)[2] - margin, "jac": lambda u: ev(u)[3]}
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            minimize(lambda u: (ev(u)[0] / scale, ev(u)[1] / scale), np.asarray(u0, dtype=np.float64), jac=True,
-                     method="SLSQP", bounds=[(0.0, 1.0)] * len(u0), constraints=[cons],
-                     options={"maxiter": maxiter, "ftol": ftol})
-    except _Stop:
-        pass
-    return best[0], best[1], len(cache)
+    res = direct_chain(problem, u0, maxiter=maxiter, max_evals=max_evals)
+    return (res.x, res.objective, res.evaluations) if res.feasible else (None, math.inf, res.evaluations)
 
 
 def search_best_design(problem: HoverProblem, polish_problem: HoverProblem | None = None, n_sobol: int = 512,
@@ -281,19 +249,19 @@ def search_best_design(problem: HoverProblem, polish_problem: HoverProblem | Non
     """Quick built-in search for the model's constrained optimum.
 
     SLSQP (the evaluator's autograd gradients) from the Table 2 design and from ``n_starts``
-    starts picked from a ``n_sobol``-point Sobol scan (``wingbo.optim.reference.
+    starts picked from a ``n_sobol``-point Sobol scan (``wingbo.optim.slsqp.
     multistart_slsqp``), all on ``problem``; the winner is re-polished on
     ``polish_problem`` (the report's resolution) so that it is feasible there. ``maxiter``:
     SLSQP iterations per start.
     """
-    from wingbo.optim.reference import multistart_slsqp
+    from wingbo.optim.slsqp import multistart_slsqp
 
     say = progress or (lambda s: None)
     t0 = time.perf_counter()
     space = problem.space
     u_paper = space.to_unit(torch.tensor(PAPER_OPTIMUM, dtype=torch.float64)).clamp(0, 1).numpy()
     candidates: list[tuple[float, np.ndarray, str]] = []
-    u, f, n_paper = _slsqp(problem, u_paper, maxiter=maxiter)
+    u, f, n_paper = _best_feasible_from(problem, u_paper, maxiter=maxiter)
     if u is not None:
         candidates.append((f, u, "SLSQP from the Table 2 design"))
     say(f"  SLSQP from the Table 2 design: P* = {f:.6g} W/g ({n_paper} evaluations)")
@@ -311,7 +279,7 @@ def search_best_design(problem: HoverProblem, polish_problem: HoverProblem | Non
     f_best, u_best, how = min(candidates, key=lambda c: c[0])
     n_polish = 0
     if polish_problem is not None:
-        up, fp, n_polish = _slsqp(polish_problem, u_best, maxiter=40, max_evals=60)
+        up, fp, n_polish = _best_feasible_from(polish_problem, u_best, maxiter=40, max_evals=60)
         if up is not None:
             u_best, f_best = up, fp
         say(f"  polished at the report resolution: P* = {f_best:.6g} W/g ({n_polish} evaluations)")

@@ -1,0 +1,297 @@
+"""The optimiser contract (``wingbo.optim.base``), checked for every registered method.
+
+``OptimizerContract`` runs over one case per method of ``wingbo.optim.registry.METHODS`` on a
+small function problem and on the hover problem at a coarse resolution, plus BO variants
+(trust region off, qLogNEI): ``ask(n)`` gives ``n x d`` float64 points in ``[0, 1]``; ``tell``
+takes failed rows (NaN values); a ``state_dict`` round trip gives bit-identical next asks;
+the same seed gives the same asks, another seed others; ``config()`` is JSON; a run
+interrupted in the middle of a batch and resumed by the runner records the same samples as
+an uninterrupted one. Options keep each case cheap: the budgets reach the model-based phase
+of every method, not its performance.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from wingbo.evaluators import LocalEvaluator
+from wingbo.optim.registry import METHODS, make_optimizer
+from wingbo.problems.base import FunctionProblem, KnownConstraint, Outcome, Problem
+from wingbo.records import read_run
+from wingbo.runner import run
+
+
+# ---------------------------------------------------------------------------------------- problems
+def _quad(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """min (x0-1)^2 + (x1-1)^2 + (x2-0.5)^2  s.t.  x0 + x1 <= 1, x2 >= 0.2 (the unit cube)."""
+    f = (x[:, 0] - 1) ** 2 + (x[:, 1] - 1) ** 2 + (x[:, 2] - 0.5) ** 2
+    return f, torch.stack([1.0 - x[:, 0] - x[:, 1], x[:, 2] - 0.2], -1)
+
+
+class Quad(FunctionProblem):
+    """``_quad`` with autograd gradients on request and its second constraint known in closed form."""
+
+    def __init__(self) -> None:
+        super().__init__(_quad, lower=[0, 0, 0], upper=[1, 1, 1], constraint_names=["sum", "x2"], name="quad3")
+
+    @property
+    def known_constraints(self) -> tuple[KnownConstraint, ...]:
+        return (KnownConstraint(1, lambda u: u[..., 2] - 0.2),)
+
+    def _evaluate(self, u: torch.Tensor, with_gradients: bool) -> Outcome:
+        out = super()._evaluate(u, with_gradients)
+        if not with_gradients:
+            return out
+        x = u.detach().clone().requires_grad_(True)  # the box is the unit cube: d/du = d/dx
+        f, s = _quad(x)
+        og = torch.autograd.grad(f.sum(), x, retain_graph=True)[0]
+        sg = torch.stack([torch.autograd.grad(s[:, j].sum(), x, retain_graph=True)[0] for j in range(2)], 1)
+        return Outcome(out.objective, out.slacks, out.failed, out.messages, objective_grad=og, slack_grad=sg)
+
+
+def _hover() -> Problem:
+    from wingbo.problems.hover import HoverProblem
+
+    return HoverProblem(n_span=4, n_time=8)
+
+
+PROBLEMS: dict[str, Callable[[], Problem]] = {"function": Quad, "hover": _hover}
+
+
+# ---------------------------------------------------------------------------------------- cases
+_BO_FAST = {"num_restarts": 2, "raw_samples": 32, "mc_samples": 32, "acq_maxiter": 20, "fit_maxiter": 40,
+            "warm_fit_maxiter": 10, "n_init": 4}
+#: cheap options per method and problem (a method not named here runs with its defaults)
+CHEAP: dict[str, dict[str, dict[str, Any]]] = {
+    "bo": {"function": _BO_FAST, "hover": _BO_FAST},
+    "bo-grad": {"function": {**_BO_FAST, "polish_after": 4, "polish_max_evals": 4},
+                "hover": {**_BO_FAST, "polish_after": 4, "polish_max_evals": 4}},
+    "cand": {"function": {"n_init": 6, "n_candidates_per_dim": 50},
+             "hover": {"n_init": 16, "n_candidates_per_dim": 20}},
+    "reference": {"function": {"n_init": 8, "n_starts": 2}, "hover": {"n_init": 8, "n_starts": 2}},
+}
+#: points told before the checks: the initial design and one model-based batch
+WARM: dict[str, dict[str, int]] = {"bo": {"function": 6, "hover": 6}, "bo-grad": {"function": 6, "hover": 6},
+                                   "cand": {"function": 8, "hover": 18},
+                                   "reference": {"function": 10, "hover": 10}}
+
+
+def _has_hypers(state: dict[str, Any]) -> bool:
+    return state["extra"]["hypers"] is not None  # a fitted GP is part of the state
+
+
+@dataclass(frozen=True)
+class Case:
+    method: str
+    problem: str
+    options: dict[str, Any] = field(default_factory=dict)
+    warm: int = 4
+    q: int = 2
+    #: an extra check of the state after the warm-up (method-specific content)
+    state_check: Callable[[dict[str, Any]], bool] | None = None
+
+    @property
+    def id(self) -> str:
+        extra = [f"{k}={v}" for k, v in self.options.items() if k not in CHEAP.get(self.method, {}).get(self.problem, {})]
+        return "-".join([self.method, self.problem, *extra])
+
+    def make(self, problem: Problem, seed: int):
+        return make_optimizer(self.method, problem, seed=seed, **self.options)
+
+
+def _case(method: str, problem: str, **extra: Any) -> Case:
+    return Case(method, problem, {**CHEAP.get(method, {}).get(problem, {}), **extra},
+                WARM.get(method, {}).get(problem, 4), state_check=_has_hypers if method == "bo" else None)
+
+
+CASES = [_case(m, p) for m in METHODS for p in PROBLEMS]
+CASES += [_case("bo", "function", trust_region=False), _case("bo", "function", acquisition="qlognei")]
+
+
+def test_every_registered_method_has_cases():
+    assert {c.method for c in CASES} == set(METHODS)
+
+
+# ---------------------------------------------------------------------------------------- helpers
+def _evaluate(opt, problem: Problem, u: torch.Tensor) -> Outcome:
+    return problem.evaluate(u, with_gradients=opt.wants_gradients)
+
+
+def _advance(opt, problem: Problem, until: int, q: int) -> list[torch.Tensor]:
+    """Ask and tell in batches of ``q`` until ``until`` points are told; the asks."""
+    asks = []
+    while opt.n_told < until:
+        u = opt.ask(min(q, until - opt.n_told))
+        asks.append(u)
+        opt.tell(u, _evaluate(opt, problem, u))
+    return asks
+
+
+def _failed(outcome: Outcome, rows: list[int]) -> Outcome:
+    """``outcome`` with ``rows`` failed: NaN values (and gradients), ``failed`` set."""
+    idx = torch.as_tensor(rows, dtype=torch.long)
+
+    def nan(t):
+        if t is None:
+            return None
+        t = t.clone()
+        t[idx] = float("nan")
+        return t
+
+    failed = outcome.failed.clone()
+    failed[idx] = True
+    msgs = tuple("forced failure" if i in rows else outcome.message(i) for i in range(outcome.n))
+    return Outcome(nan(outcome.objective), nan(outcome.slacks), failed, msgs, nan(outcome.penalized),
+                   objective_grad=nan(outcome.objective_grad), slack_grad=nan(outcome.slack_grad))
+
+
+def _without_timings(info: Any) -> Any:
+    if isinstance(info, dict):
+        return {k: _without_timings(v) for k, v in info.items() if not k.endswith("_seconds")}
+    if isinstance(info, list):
+        return [_without_timings(v) for v in info]
+    return info
+
+
+def _assert_same(a: Any, b: Any, path: str = "state") -> None:
+    """Exact equality of nested states (tensors and arrays bit for bit, NaN equal to NaN)."""
+    assert type(a) is type(b), f"{path}: {type(a).__name__} != {type(b).__name__}"
+    if isinstance(a, dict):
+        assert list(a) == list(b), f"{path}: keys {list(a)} != {list(b)}"
+        for k in a:
+            _assert_same(a[k], b[k], f"{path}[{k!r}]")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), f"{path}: length {len(a)} != {len(b)}"
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{path}[{i}]")
+    elif isinstance(a, torch.Tensor):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, equal_nan=True, msg=lambda m: f"{path}: {m}")
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_array_equal(a, b, err_msg=path)
+    elif isinstance(a, float) and math.isnan(a):
+        assert math.isnan(b), path
+    else:
+        assert a == b, f"{path}: {a!r} != {b!r}"
+
+
+def _saved(state: dict[str, Any]) -> dict[str, Any]:
+    """``state`` after ``torch.save`` and ``torch.load`` (as in a checkpoint)."""
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    buf.seek(0)
+    return torch.load(buf, weights_only=False)
+
+
+class _InterruptAt(LocalEvaluator):
+    """Raises KeyboardInterrupt (as Ctrl-C would) on evaluation call number ``k``."""
+
+    def __init__(self, k: int) -> None:
+        super().__init__(chunk_size=1)
+        self.k, self.calls = k, 0
+
+    def completions(self, problem, u, with_gradients=False):
+        for comp in super().completions(problem, u, with_gradients):
+            self.calls += 1
+            if self.calls == self.k:
+                raise KeyboardInterrupt
+            yield comp
+
+
+# ---------------------------------------------------------------------------------------- the contract
+@pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)
+class TestOptimizerContract:
+    """The contract of ``wingbo.optim.base.Optimizer``, for one case (method, problem, options)."""
+
+    def test_ask_shape_and_range(self, case):
+        problem = PROBLEMS[case.problem]()
+        opt = case.make(problem, seed=0)
+        with pytest.raises(ValueError):
+            opt.ask(0)
+        for n in (1, case.q, case.q, 1, case.q, 3):  # through the initial design into the model phase
+            u = opt.ask(n)
+            assert u.shape == (n, problem.dim) and u.dtype == torch.float64
+            assert bool(torch.isfinite(u).all()) and bool(((u >= 0) & (u <= 1)).all())
+            assert isinstance(opt.last_ask_info, dict) and "phase" in opt.last_ask_info
+            opt.tell(u, _evaluate(opt, problem, u))
+        assert opt.n_asked == opt.n_told == len(opt.data)
+
+    def test_tell_accepts_failed_rows(self, case):
+        problem = PROBLEMS[case.problem]()
+        opt = case.make(problem, seed=0)
+        u = opt.ask(case.q)
+        opt.tell(u, _failed(_evaluate(opt, problem, u), list(range(case.q))))  # a whole batch failed
+        while opt.n_told < case.warm + 2 * case.q:  # one failed row in every further batch
+            u = opt.ask(case.q)
+            assert u.shape == (case.q, problem.dim) and bool(((u >= 0) & (u <= 1)).all())
+            opt.tell(u, _failed(_evaluate(opt, problem, u), [0]))
+        assert int(opt.data.failed.sum()) == case.q + (opt.n_told - case.q) // case.q
+        u = opt.ask(1)
+        assert u.shape == (1, problem.dim) and bool(torch.isfinite(u).all()) and bool(((u >= 0) & (u <= 1)).all())
+
+    def test_state_round_trip_gives_identical_next_asks(self, case):
+        problem = PROBLEMS[case.problem]()
+        a = case.make(problem, seed=2)
+        _advance(a, problem, case.warm, case.q)
+        state = a.state_dict()
+        if case.state_check is not None:
+            assert case.state_check(state)
+        b = case.make(problem, seed=3)  # the seed comes from the state too
+        b.load_state_dict(_saved(state))
+        for n in (case.q, 1):
+            ua, ub = a.ask(n), b.ask(n)
+            assert torch.equal(ua, ub)
+            assert _without_timings(a.last_ask_info) == _without_timings(b.last_ask_info)
+            out = _evaluate(a, problem, ua)
+            a.tell(ua, out)
+            b.tell(ub, out)
+        _assert_same(a.state_dict(), b.state_dict())
+
+    def test_same_seed_same_asks_other_seed_other_asks(self, case):
+        problem = PROBLEMS[case.problem]()
+        a, b, c = case.make(problem, seed=5), case.make(problem, seed=5), case.make(problem, seed=6)
+        asks_a = _advance(a, problem, case.warm + case.q, case.q)
+        asks_b = _advance(b, problem, case.warm + case.q, case.q)
+        assert all(torch.equal(x, y) for x, y in zip(asks_a, asks_b)) and len(asks_a) == len(asks_b)
+        assert not torch.equal(asks_a[0], c.ask(case.q))
+
+    def test_config_is_json(self, case):
+        problem = PROBLEMS[case.problem]()
+        opt = case.make(problem, seed=4)
+        for cfg in (opt.config(), (_advance(opt, problem, case.q, case.q), opt.config())[1]):
+            text = json.dumps(cfg, allow_nan=False)
+            assert json.loads(text) == cfg
+            assert cfg["name"] == opt.name == case.method and cfg["seed"] == 4
+
+    def test_runner_resumes_exactly(self, case, tmp_path):
+        if case.problem != "function":
+            pytest.skip("the function problem is enough for the runner's resume")
+        problem = PROBLEMS[case.problem]()
+        budget, q = case.warm + case.q, case.q
+        cols = ["eval_index", "iteration", "batch_position", "u0", "u1", "u2", "objective", "slack_sum", "slack_x2",
+                "failed"]
+
+        def go(name, evaluator=None):
+            return run(problem, case.make(problem, 0), budget, tmp_path / name, batch_size=q, progress=False,
+                       fsync=False, evaluator=evaluator)
+
+        def samples(name):
+            return read_run(tmp_path / name)[cols].reset_index(drop=True)
+
+        go("a")
+        go("b")
+        a = samples("a")
+        assert len(a) == budget
+        pd.testing.assert_frame_equal(a, samples("b"), obj=f"{case.id}: same seed")
+        s = go("c", evaluator=_InterruptAt(budget))  # the last batch half recorded
+        assert s.status == "interrupted"
+        go("c")
+        pd.testing.assert_frame_equal(a, samples("c"), obj=f"{case.id}: interrupted + resumed")

@@ -1,0 +1,127 @@
+"""``BOConfig``: the options of ``BayesianOptimizer`` and ``GradientBayesianOptimizer``, validated
+in ``__post_init__`` (see ``wingbo.optim.bo.optimizer`` for what each phase does)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["BOConfig", "ACQUISITIONS", "INIT_DESIGNS"]
+
+#: acquisition functions of the BO phase
+ACQUISITIONS = ("qlogei", "qlognei")
+#: kinds of initial design (``wingbo.sampling.sample_unit`` and ``wingbo.optim.design.slhd``)
+INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
+
+
+@dataclass(frozen=True)
+class BOConfig:
+    """Options of ``BayesianOptimizer`` (defaults: the best settings measured on the hover
+    benchmark; see the README's "Bayesian optimisation" section).
+
+    acquisition: 'qlogei' or 'qlognei'.
+    log_objective: model log(objective) (only while every observed objective is > 0).
+    constraint_transform: 'bilog' or 'none' for the modelled slacks.
+    use_known_constraints: use the problem's closed-form constraints instead of GPs.
+    n_init, init_design: size (None: 2 (d + 1)) and kind ('sobol', 'lhs', 'slhd', 'uniform').
+    eta: sigmoid temperature of the feasibility indicators, in units of each slack's std.
+    known_eta: the same for the known constraints (None: ``eta``); their slack is exact, so a
+        sharper indicator lets the proposals sit closer to an active known constraint.
+    mc_samples, num_restarts, raw_samples, acq_maxiter, acq_maxls: acquisition settings
+        (L-BFGS-B iterations and line-search steps per iteration of its optimisation).
+    fixed_noise: None to infer the GP noise, else a fixed noise variance (in standardised
+        units) for a deterministic objective.
+    fit_jitters: Cholesky jitters for the retries after a failed fit (cold starts).
+    fit_maxiter, warm_fit_maxiter: L-BFGS-B iterations of a cold / warm-started fit.
+    refit_every: optimise the hyperparameters at every this-many BO asks; in between the
+        GP keeps the last hyperparameters and is only conditioned on the new data (cheaper).
+    warm_start: start each fit from the previous fit's hyperparameters (kept in the state,
+        so resume stays exact); the first fit and the retries start from the defaults.
+    trust_region and tr_*: the trust region (``wingbo.optim.bo.trust_region``); tr_failure_tol
+        None: ceil(max(4, d) / q).
+    tr_local_points: fit the GP on the nearest this-many points to the TR centre (None: all).
+    tr_lengthscale_weights: scale the TR's sides by the objective GP's lengthscales (TuRBO);
+        False: a cube of side ``length``.
+    polish and polish_*: the gradient-aware local phase (see ``wingbo.optim.bo.polish``):
+        polish_after: evaluations before the first chain; polish_gap: BO evaluations
+        between chains; polish_max_evals: points per chain; polish_ftol, polish_maxiter,
+        polish_margin: SLSQP settings (margin: slack >= margin, so the end point is
+        strictly feasible); polish_patience: end a chain after this many points without
+        a better feasible point.
+    exploit_every: every this-many BO asks (0: never) the first point is the GP's own
+        constrained optimum instead of an acquisition maximiser: argmin of the posterior mean
+        of the objective subject to mean - exploit_beta * std >= 0 for the modelled slacks and
+        the exact known constraints, by SLSQP inside the trust region (the whole box
+        without one), from the best feasible points. Falls back to the acquisition when the
+        model optimum is already a sample. ``last_ask_info["step"]`` says which.
+    """
+
+    acquisition: str = "qlogei"
+    log_objective: bool = True
+    constraint_transform: str = "bilog"
+    use_known_constraints: bool = True
+    n_init: int | None = None
+    init_design: str = "sobol"
+    eta: float = 1e-3
+    known_eta: float | None = 1e-5
+    mc_samples: int = 64
+    num_restarts: int = 4
+    raw_samples: int = 256
+    acq_maxiter: int = 40
+    acq_maxls: int = 10
+    fixed_noise: float | None = 1e-6
+    fit_jitters: tuple[float, ...] = (1e-6, 1e-4)
+    fit_maxiter: int = 200
+    warm_start: bool = True
+    warm_fit_maxiter: int = 30
+    refit_every: int = 1
+    trust_region: bool = True
+    tr_length_init: float = 0.8
+    tr_length_min: float = 0.5 ** 7
+    tr_length_max: float = 1.6
+    tr_success_tol: int = 3
+    tr_failure_tol: int | None = None
+    tr_success_threshold: float = 1e-3
+    tr_restart: str = "reset"
+    tr_local_points: int | None = None
+    tr_lengthscale_weights: bool = True
+    polish: bool = False
+    polish_after: int = 0
+    polish_gap: int = 10
+    polish_max_evals: int = 100
+    polish_maxiter: int = 200
+    polish_ftol: float = 1e-10
+    polish_margin: float = 1e-9
+    polish_patience: int | None = 30
+    exploit_every: int = 0
+    exploit_beta: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.acquisition not in ACQUISITIONS:
+            raise ValueError(f"acquisition must be one of {ACQUISITIONS}, got {self.acquisition!r}")
+        if self.constraint_transform not in ("bilog", "none"):
+            raise ValueError(f"constraint_transform must be 'bilog' or 'none', got {self.constraint_transform!r}")
+        if self.init_design not in INIT_DESIGNS:
+            raise ValueError(f"init_design must be one of {INIT_DESIGNS}, got {self.init_design!r}")
+        if self.n_init is not None and self.n_init < 1:
+            raise ValueError(f"n_init must be >= 1 (or None), got {self.n_init}")
+        if not self.eta > 0 or (self.known_eta is not None and not self.known_eta > 0):
+            raise ValueError(f"eta and known_eta must be > 0, got {self.eta}, {self.known_eta}")
+        for name in ("mc_samples", "num_restarts", "raw_samples", "acq_maxiter", "acq_maxls", "fit_maxiter",
+                     "warm_fit_maxiter", "refit_every", "tr_success_tol", "polish_max_evals", "polish_maxiter"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.tr_failure_tol is not None and self.tr_failure_tol < 1:
+            raise ValueError(f"tr_failure_tol must be >= 1 (or None), got {self.tr_failure_tol}")
+        if not (0 < self.tr_length_min <= self.tr_length_init <= self.tr_length_max):
+            raise ValueError("need 0 < tr_length_min <= tr_length_init <= tr_length_max")
+        if self.tr_restart not in ("reset", "hold"):
+            raise ValueError(f"tr_restart must be 'reset' or 'hold', got {self.tr_restart!r}")
+        if self.tr_local_points is not None and self.tr_local_points < 4:
+            raise ValueError(f"tr_local_points must be >= 4 (or None), got {self.tr_local_points}")
+        if self.fixed_noise is not None and not self.fixed_noise > 0:
+            raise ValueError(f"fixed_noise must be > 0 (or None), got {self.fixed_noise}")
+        if self.polish_after < 0 or self.polish_gap < 0 or self.tr_success_threshold < 0:
+            raise ValueError("polish_after, polish_gap and tr_success_threshold must be >= 0")
+        if not (self.polish_ftol > 0 and self.polish_margin >= 0):
+            raise ValueError("need polish_ftol > 0 and polish_margin >= 0")
+        object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

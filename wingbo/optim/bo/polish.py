@@ -1,0 +1,122 @@
+"""The gradient polish of ``GradientBayesianOptimizer`` (``BOConfig.polish=True``).
+
+BO runs the global phase; then a constrained local polish: SLSQP (``jac=True``) on the
+evaluator's autograd gradients of the objective (plain, divided by its value at the start:
+with log P* SLSQP heads for f -> 0 and stalls) and slacks, in the unit cube, from the best
+feasible point. SLSQP runs in ask/tell form by replay (``wingbo.optim.slsqp.SLSQPChain``):
+every told point is memoised with its gradients, SLSQP is re-run from its start at each
+ask, and the first untold point it needs becomes the ask. One forward+backward evaluation
+is one evaluation and one recorded sample. When a chain ends, BO resumes; a new chain
+starts (after ``polish_gap`` more evaluations) only from a best feasible point that no
+chain has visited.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, Container
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from wingbo.optim.base import ObservedData
+from wingbo.optim.bo.config import BOConfig
+from wingbo.optim.slsqp import GradientMemo, SLSQPChain, point_key
+from wingbo.problems.base import Outcome
+
+__all__ = ["PolishChain", "Polish"]
+
+
+@dataclass
+class PolishChain:
+    """One chain: its start ``x0`` (``d``), whether it ended, why, and ``n_told`` when it did."""
+
+    x0: tuple[float, ...]
+    done: bool = False
+    reason: str = ""
+    end: int = -1
+
+
+class Polish:
+    """The polish chains and the gradient memo they replay on.
+
+    Args:
+        dim, n_constraints: of the problem.
+        cfg: the optimiser's ``BOConfig`` (``polish_*`` settings; ``polish`` says whether
+            told gradients are memoised and kept in the state).
+    """
+
+    def __init__(self, dim: int, n_constraints: int, cfg: BOConfig) -> None:
+        self.cfg = cfg
+        self.memo = GradientMemo(dim, n_constraints)
+        self.chains: list[PolishChain] = []
+        self.visited: set[bytes] = set()  # every point a chain has asked for
+
+    def _slsqp(self, x0: tuple[float, ...]) -> SLSQPChain:
+        c = self.cfg
+        # plain (scaled) objective: with log P* SLSQP heads for f -> 0 (P* -> 0) and stalls; measured
+        return SLSQPChain(x0, c.polish_maxiter, c.polish_ftol, c.polish_margin, c.polish_max_evals, False,
+                          c.polish_patience)
+
+    def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
+                    pending: Container[bytes]) -> tuple[list[Tensor], list[dict[str, Any]]]:
+        """Up to ``k`` points ``d`` from the chains (fewer, possibly none, when no chain may
+        run now or the active one waits on a pending point) and their ask infos.
+
+        already: points asked earlier in this batch; data, n_told: the optimiser's told
+        data; pending: the keys (``point_key``) of the points asked but not told.
+        """
+        cfg = self.cfg
+        out: list[Tensor] = []
+        infos: list[dict[str, Any]] = []
+        keys_already = {point_key(a.numpy()) for a in already}
+        is_pending = lambda x: point_key(x) in pending or point_key(x) in keys_already  # noqa: E731
+        for _ in range(k):
+            active = [(i, c) for i, c in enumerate(self.chains) if not c.done]
+            if not active:
+                best = data.best_feasible()
+                last_end = max((c.end for c in self.chains), default=None)
+                if best is None or n_told < cfg.polish_after:
+                    break
+                if last_end is not None and n_told - last_end < cfg.polish_gap:
+                    break
+                x0 = data.u[best[0]].numpy()
+                if point_key(x0) in self.visited or any(point_key(np.asarray(c.x0)) == point_key(x0)
+                                                        for c in self.chains):
+                    break
+                self.chains.append(PolishChain(tuple(x0.tolist())))
+                active = [(len(self.chains) - 1, self.chains[-1])]
+            index, chain = active[0]
+            step = self._slsqp(chain.x0).replay(self.memo, is_pending)
+            if step.done:
+                chain.done, chain.reason, chain.end = True, step.reason, n_told
+                continue
+            if step.x is None:  # blocked by a pending point
+                break
+            x = torch.as_tensor(step.x, dtype=torch.float64)
+            keys_already.add(point_key(step.x))
+            self.visited.add(point_key(step.x))
+            out.append(x)
+            infos.append({"phase": "polish", "chain": index, "chain_points": step.n_points, "chain_best": step.best})
+        return out, infos
+
+    def tell(self, u: Tensor, outcome: Outcome) -> None:
+        """Memoise told points ``n x d`` with their gradients (only with ``cfg.polish``)."""
+        if self.cfg.polish:
+            self.memo.add(u, outcome)
+
+    def state_dict(self, data: ObservedData) -> dict[str, Any]:
+        """``chains``, ``chain_keys`` and (with ``cfg.polish``) ``grads``, the memo's gradients
+        in the order of ``data``."""
+        st: dict[str, Any] = {"chains": [asdict(c) for c in self.chains], "chain_keys": sorted(self.visited)}
+        if self.cfg.polish:
+            st["grads"] = self.memo.gradient_state(data)
+        return st
+
+    def load_state_dict(self, state: dict[str, Any], data: ObservedData) -> None:
+        """The inverse of ``state_dict`` (``data`` already loaded)."""
+        self.chains = [PolishChain(**c) for c in state.get("chains", [])]
+        self.visited = set(state.get("chain_keys", []))
+        if self.cfg.polish:
+            self.memo.load_gradient_state(data, state.get("grads"))

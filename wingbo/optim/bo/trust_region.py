@@ -1,0 +1,101 @@
+"""The SCBO-style trust region of BO (``BOConfig.trust_region=True``).
+
+A box centred on the best feasible point, side ``length`` in the unit cube scaled per
+dimension by the objective GP's lengthscales (TuRBO weights, geometric mean 1), clipped to
+the cube. After each told batch that holds trust-region points: an improvement of the best
+feasible objective by more than ``tr_success_threshold`` (relative) is a success, anything
+else a failure; ``tr_success_tol`` successes in a row double the length (up to
+``tr_length_max``), ``tr_failure_tol`` failures in a row (default ``ceil(max(4, d) / q)``)
+halve it; below ``tr_length_min`` the region restarts at ``tr_length_init``
+(``tr_restart="reset"``, data kept) or stays at the minimum (``"hold"``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from wingbo.optim.bo.config import BOConfig
+
+__all__ = ["TrustRegion"]
+
+
+@dataclass
+class TrustRegion:
+    """The trust region's state.
+
+    length: side in the unit cube (before the lengthscale weights); success, failure: the
+    current run of successes / failures; restarts: how often the length was reset; best: the
+    best feasible objective after the last tell (None while there is none); last_q: the
+    batch size of the last ask (for the default failure tolerance).
+    """
+
+    length: float
+    success: int = 0
+    failure: int = 0
+    restarts: int = 0
+    best: float | None = None
+    last_q: int = 1
+
+    @classmethod
+    def initial(cls, cfg: BOConfig) -> "TrustRegion":
+        """The state before any tell: length ``cfg.tr_length_init``."""
+        return cls(length=cfg.tr_length_init)
+
+    def bounds(self, model, center: Tensor, lengthscale_weights: bool = True) -> tuple[Tensor, Tensor]:
+        """(lower, upper), ``d`` each: the box of side ``length`` around ``center`` (``d``),
+        each side scaled by the objective GP's lengthscale relative to their geometric mean
+        (``lengthscale_weights``), clipped to the unit cube."""
+        dim = center.shape[-1]
+        ls = model.covar_module.lengthscale.detach().reshape(-1, dim)[0].double()
+        tf = model.input_transform
+        rng = (tf.ranges.reshape(-1) if hasattr(tf, "ranges") else torch.ones(dim, dtype=torch.float64))
+        ls = (ls * rng).clamp(min=1e-6)
+        w = ls / ls.mean()
+        w = w / w.log().mean().exp()
+        if not lengthscale_weights:
+            w = torch.ones_like(w)
+        half = w * self.length / 2.0
+        return (center - half).clamp(0.0, 1.0), (center + half).clamp(0.0, 1.0)
+
+    def update(self, new_best: float | None, told_tr_points: bool, cfg: BOConfig, dim: int) -> None:
+        """After a tell: ``new_best`` the best feasible objective now (None: none yet);
+        ``told_tr_points``: the told batch holds points proposed in the region. Counts a
+        success or a failure, resizes or restarts the region, and remembers ``new_best``."""
+        if cfg.trust_region and new_best is not None and self.best is not None and told_tr_points:
+            thr = cfg.tr_success_threshold * abs(self.best)
+            if new_best < self.best - thr:
+                self.success += 1
+                self.failure = 0
+            else:
+                self.failure += 1
+                self.success = 0
+            fail_tol = cfg.tr_failure_tol or math.ceil(max(4.0, float(dim)) / self.last_q)
+            if self.success >= cfg.tr_success_tol:
+                self.length = min(2.0 * self.length, cfg.tr_length_max)
+                self.success = 0
+            elif self.failure >= fail_tol:
+                self.length /= 2.0
+                self.failure = 0
+            if self.length < cfg.tr_length_min:
+                if cfg.tr_restart == "reset":
+                    self.length = cfg.tr_length_init
+                    self.restarts += 1
+                else:
+                    self.length = cfg.tr_length_min
+        self.best = new_best
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"length": self.length, "success": self.success, "failure": self.failure,
+                "restarts": self.restarts, "best": self.best, "last_q": self.last_q}
+
+    @classmethod
+    def from_state_dict(cls, state: dict[str, Any], cfg: BOConfig) -> "TrustRegion":
+        """The inverse of ``state_dict`` (missing entries: the initial state)."""
+        return cls(length=float(state.get("length", cfg.tr_length_init)), success=int(state.get("success", 0)),
+                   failure=int(state.get("failure", 0)), restarts=int(state.get("restarts", 0)),
+                   best=state.get("best"), last_q=int(state.get("last_q", 1)))

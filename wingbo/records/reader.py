@@ -1,0 +1,158 @@
+"""Reading run directories: metadata, schema, parts -> one DataFrame; outcomes for ``tell``.
+
+A run directory holds (see ``docs/records_and_runner.md``)::
+
+    run.json         run metadata: config, seed, budget, problem and optimiser description,
+                     package versions, start time, status, stop reason (written atomically)
+    schema.json      the declared columns (name, dtype, nullable, role, description)
+    parts/           append-only parquet parts, one per completed evaluation (or chunk of a
+                     batch), named ``<first eval_index>-<last eval_index>.parquet``
+    checkpoint.pt    the optimiser's state for an exact resume (written by the runner)
+
+Readers ignore hidden and temporary files, so a killed writer never leaves a half-written
+part behind that a reader would see.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import torch
+from torch import Tensor
+
+from wingbo.errors import RecordsError
+from wingbo.problems.base import Outcome
+from wingbo.records.schema import RecordSchema
+
+__all__ = ["RUN_FILE", "SCHEMA_FILE", "PARTS_DIR", "CHECKPOINT_FILE", "is_run_dir", "read_metadata", "read_schema",
+           "part_files", "read_table", "read_run", "outcome_from_frame"]
+
+RUN_FILE = "run.json"
+SCHEMA_FILE = "schema.json"
+PARTS_DIR = "parts"
+CHECKPOINT_FILE = "checkpoint.pt"
+
+
+def is_run_dir(path: str | os.PathLike) -> bool:
+    return (Path(path) / RUN_FILE).is_file()
+
+
+def read_metadata(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """The run metadata (``run.json``)."""
+    path = Path(run_dir) / RUN_FILE
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise RecordsError(f"{run_dir}: not a wingbo run directory (no {RUN_FILE})") from None
+    except json.JSONDecodeError as exc:
+        raise RecordsError(f"{path}: unreadable run metadata ({exc})") from None
+
+
+def read_schema(run_dir: str | os.PathLike) -> RecordSchema | None:
+    path = Path(run_dir) / SCHEMA_FILE
+    if not path.is_file():
+        return None
+    try:
+        return RecordSchema.from_json(json.loads(path.read_text()))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise RecordsError(f"{path}: unreadable record schema ({exc})") from None
+
+
+def part_files(run_dir: Path) -> list[Path]:
+    """Finished parts, in name order; hidden/temporary files (``.*``) are ignored."""
+    parts = run_dir / PARTS_DIR
+    if not parts.is_dir():
+        return []
+    return sorted(p for p in parts.iterdir()
+                  if p.is_file() and p.suffix == ".parquet" and not p.name.startswith("."))
+
+
+def read_table(run_dir: Path) -> pa.Table | None:
+    tables = []
+    for p in part_files(run_dir):
+        try:
+            tables.append(pq.read_table(p))
+        except (pa.ArrowException, OSError) as exc:
+            raise RecordsError(f"{p}: unreadable record part ({exc}); move it away to continue") from None
+    if not tables:
+        return None
+    return pa.concat_tables(tables, promote_options="default")
+
+
+def read_run(run_dir: str | os.PathLike) -> pd.DataFrame:
+    """All samples of a run, one row per evaluation, ordered by ``eval_index``.
+
+    Columns: see the module docstring and the README ("Records and runs"); the hover
+    problem's outputs carry the names of ``wingbo evaluate`` (``p_star_w_per_g``,
+    ``lift_g``, ``feasible``, ...). Rows are de-duplicated on ``eval_index`` (first part
+    wins). An empty run gives an empty frame with the declared columns.
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RecordsError(f"{run_dir}: no such run directory")
+    schema = read_schema(run_dir)
+    table = read_table(run_dir)
+    if schema is None:
+        if table is None:
+            if not is_run_dir(run_dir):
+                raise RecordsError(f"{run_dir}: not a wingbo run directory (no {RUN_FILE})")
+            return pd.DataFrame()
+        df = table.to_pandas()
+    elif table is None:
+        df = pd.DataFrame({c.name: pd.Series([], dtype=c.pandas_dtype) for c in schema.columns})
+    else:
+        df = schema.to_pandas(table)
+    if "eval_index" in df.columns and len(df):
+        df = df.sort_values("eval_index", kind="stable").drop_duplicates("eval_index", keep="first")
+    return df.reset_index(drop=True)
+
+
+def outcome_from_frame(rows: pd.DataFrame, schema: RecordSchema) -> Outcome:
+    """Rebuild the ``Outcome`` of recorded rows (in the frame's order) for ``Optimizer.tell``.
+
+    The runner tells every batch through this function, both in a fresh run and after a
+    resume, so that an optimiser sees bit-identical outcomes either way. ``penalized`` is
+    None when every value is NaN; an extra is included when it is a float (NaN where
+    missing) or when a bool/int extra has no missing values; gradients are included when
+    the run records them (NaN where missing).
+    """
+    n = len(rows)
+    def f64(name: str) -> Tensor:
+        return torch.from_numpy(np.array(rows[name].to_numpy(dtype=np.float64, na_value=np.nan), copy=True))
+
+    objective = f64("objective")
+    slacks = (torch.stack([f64(f"slack_{c}") for c in schema.constraint_names], -1) if schema.constraint_names
+              else torch.empty(n, 0, dtype=torch.float64))
+    failed = torch.from_numpy(np.array(rows["failed"].to_numpy(dtype=bool), copy=True))
+    messages = tuple(str(m) for m in rows["message"].tolist())
+    pen = f64("penalized_objective")
+    penalized = None if n and bool(torch.isnan(pen).all()) else pen
+    extras: dict[str, Tensor] = {}
+    for c in schema.columns:
+        if c.role != "extra":
+            continue
+        s = rows[c.name]
+        if c.dtype == "float64":
+            extras[c.name] = f64(c.name)
+        elif not s.isna().any():
+            extras[c.name] = torch.from_numpy(np.array(s.to_numpy(dtype=bool if c.dtype == "bool" else np.int64),
+                                                       copy=True))
+    obj_grad = slack_grad = None
+    if schema.gradients:
+        d, m = schema.dim, len(schema.constraint_names)
+        obj_grad = torch.stack([f64(f"grad_objective_u{j}") for j in range(d)], -1)
+        if m:
+            slack_grad = torch.stack([torch.stack([f64(f"grad_slack_{c}_u{j}") for j in range(d)], -1)
+                                      for c in schema.constraint_names], 1)
+        else:
+            slack_grad = torch.empty(n, 0, d, dtype=torch.float64)
+    return Outcome(objective, slacks, failed, messages, penalized, extras, obj_grad, slack_grad)
+
+

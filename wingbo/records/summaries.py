@@ -1,0 +1,69 @@
+"""Summaries of recorded runs: the best feasible row, the best-so-far curve, one line per run.
+
+The one home of "best feasible objective": the runner's summary, ``wingbo runs``, the
+comparison's tables and figures and the convergence notebook all use these.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from wingbo.records.reader import read_metadata, read_run, read_schema
+
+__all__ = ["feasible_mask", "best_feasible_row", "best_so_far", "summarize_run"]
+
+
+def feasible_mask(df: pd.DataFrame, objective: str = "objective") -> np.ndarray:
+    """``n`` bool: rows that are feasible with a finite objective."""
+    obj = df[objective].to_numpy(dtype=float) if len(df) else np.empty(0)
+    return df["feasible"].to_numpy(dtype=bool) & np.isfinite(obj) if len(df) else np.zeros(0, dtype=bool)
+
+
+def best_feasible_row(df: pd.DataFrame, objective: str = "objective") -> pd.Series | None:
+    """The feasible row with the lowest finite ``objective`` (the first of ties), or None."""
+    ok = df[feasible_mask(df, objective)]
+    if not len(ok):
+        return None
+    return ok.loc[ok[objective].idxmin()]
+
+
+def best_so_far(df: pd.DataFrame, objective: str = "objective") -> np.ndarray:
+    """Best feasible objective after each row, in row order (``inf`` before the first feasible
+    row): ``n`` floats."""
+    if not len(df):
+        return np.empty(0)
+    obj = df[objective].to_numpy(dtype=float)
+    return np.minimum.accumulate(np.where(feasible_mask(df, objective), obj, np.inf))
+
+
+def summarize_run(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """One line of ``wingbo runs``: method, seed, evaluations, feasible fraction, the best
+    feasible objective and its design, and the mean time per iteration (ask + evaluations)."""
+    meta = read_metadata(run_dir)
+    df = read_run(run_dir)
+    schema = read_schema(run_dir)
+    n = len(df)
+    out: dict[str, Any] = {
+        "run_dir": str(run_dir), "run_id": meta.get("run_id"), "method": meta.get("method"),
+        "seed": meta.get("seed"), "budget": meta.get("budget"), "evaluations": n, "status": meta.get("status"),
+        "problem": (meta.get("problem") or {}).get("name"),
+        "feasible_fraction": float(df["feasible"].mean()) if n else math.nan,
+        "failed": int(df["failed"].sum()) if n else 0,
+        "best_objective": math.nan, "best_eval_index": None, "design": {},
+        "seconds_per_iteration": math.nan, "stop_reason": meta.get("stop_reason"),
+    }
+    if n:
+        best = best_feasible_row(df)
+        if best is not None:
+            out["best_objective"] = float(best["objective"])
+            out["best_eval_index"] = int(best["eval_index"])
+            names = schema.design_names if schema is not None else ()
+            out["design"] = {k: float(best[k]) for k in names}
+        per_iter = df.groupby("iteration").agg(ask=("ask_seconds", "first"), ev=("eval_seconds", "sum"))
+        out["seconds_per_iteration"] = float((per_iter["ask"] + per_iter["ev"]).mean())
+    return out
