@@ -1,4 +1,6 @@
-"""The runner: budget and batches, failed rows, determinism, Ctrl-C, resume (also after SIGKILL)."""
+"""The runner: budget and batches, failed rows, determinism, Ctrl-C, resume (also after SIGKILL).
+
+Every registered method through the runner: ``tests/optim/test_contract.py``."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ import torch
 
 from wingbo.optim.base import Optimizer
 from wingbo.optim.baselines import RandomSearch, SobolSearch
-from wingbo.optim.registry import METHODS, OptionError, make_optimizer, optimizer_class
+from wingbo.optim.registry import OptionError, make_optimizer
 from wingbo.problems.base import FunctionProblem, Outcome
 from wingbo.records import CHECKPOINT_FILE, PARTS_DIR, read_metadata, read_run
 from wingbo.errors import RunConfigError
@@ -307,44 +309,3 @@ def test_registry_errors():
         make_optimizer("sobol", problem, colour="red")
     assert make_optimizer("sobol", problem, seed=4, scramble=False).config() == {
         "name": "sobol", "seed": 4, "scramble": False}
-
-
-# cheap settings for the test problem where a method accepts them, and budgets that reach
-# the model-based phase (BO: 4 initial points, then one batch of 2 -- bo-grad: a gradient
-# polish batch -- interrupted half-way)
-_CHEAP = {"bo": {"num_restarts": 2, "raw_samples": 32, "mc_samples": 32, "acq_maxiter": 20, "n_init": 4}}
-_CHEAP["bo-grad"] = {**_CHEAP["bo"], "polish_after": 4, "polish_max_evals": 4}
-_BUDGET = {"bo": 6, "bo-grad": 6}
-
-
-def _method_or_skip(method):
-    optimizer_class(method)  # every registered method must be importable: a missing one fails
-
-
-def _make(method, problem, seed):
-    try:
-        return make_optimizer(method, problem, seed=seed, **_CHEAP.get(method, {}))
-    except OptionError:
-        return make_optimizer(method, problem, seed=seed)
-
-
-@pytest.mark.parametrize("method", list(METHODS))
-def test_every_method_is_deterministic_and_resumes_exactly(tmp_path, method):
-    _method_or_skip(method)
-    problem = grad_problem()  # gradients for the methods that want them
-    budget, q = _BUDGET.get(method, 8), 2
-    cols = ["eval_index", "iteration", "batch_position", "u0", "u1", "objective", "slack_c", "failed"]
-
-    def go(name, evaluator=None):
-        return run(problem, _make(method, problem, 0), budget, tmp_path / name, batch_size=q, progress=False,
-                   fsync=False, evaluator=evaluator)
-
-    go("a")
-    go("b")
-    a = _samples(tmp_path / "a", cols)
-    assert len(a) == budget
-    pd.testing.assert_frame_equal(a, _samples(tmp_path / "b", cols), obj=f"{method}: same seed")
-    s = go("c", evaluator=InterruptAfter(budget))  # the last batch half recorded
-    assert s.status == "interrupted"
-    go("c")
-    pd.testing.assert_frame_equal(a, _samples(tmp_path / "c", cols), obj=f"{method}: interrupted + resumed")

@@ -51,14 +51,14 @@ import uuid
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import torch
 
-from wingbo._util.atomic_files import atomic_write_bytes
+from wingbo._util.atomic_files import atomic_write_bytes, make_writable_dir
 from wingbo._util.interrupts import deferred_interrupt
 from wingbo._util.jsonio import jsonable, write_json_atomic
 from wingbo._util.pause import PausePoint
@@ -68,7 +68,8 @@ from wingbo.evaluators import Evaluator, as_evaluator
 from wingbo.optim.base import Optimizer
 from wingbo.problems.base import Problem
 from wingbo.records import (CHECKPOINT_FILE, RUN_FILE, RecordSchema, RunRecorder, best_feasible_row, best_so_far,
-                            is_run_dir, outcome_from_frame, read_metadata, read_run)
+                            is_run_dir, outcome_from_frame, read_metadata, read_run, repair_hint)
+from wingbo.records.lock import run_dir_lock
 from wingbo.termination import Budget, RunState, Termination, describe_all
 
 __all__ = ["run", "RunOptions", "RunSummary", "new_run_id", "CHECKPOINT_VERSION"]
@@ -150,25 +151,6 @@ def new_run_id(method: str, seed: int) -> str:
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
     return f"{method}-s{seed}-{stamp}-{uuid.uuid4().hex[:6]}"
 
-
-
-@contextlib.contextmanager
-def _lock(run_dir: Path) -> Iterator[None]:
-    """An exclusive advisory lock on the run directory (released when the process dies)."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - non-POSIX
-        yield
-        return
-    fh = open(run_dir / ".lock", "a+")
-    try:
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise RunConfigError(f"{run_dir} is in use by another process") from None
-        yield
-    finally:
-        fh.close()
 
 
 def _save_checkpoint(path: Path, optimizer: Optimizer, n_told: int, iteration: int,
@@ -261,13 +243,13 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
         raise RunConfigError(f"{run_dir} exists and is not a wingbo run directory (no {RUN_FILE})")
     if existing and not opts.resume:
         raise RunConfigError(f"{run_dir} already holds a run (resume=False)")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    make_writable_dir(run_dir, RecordsError, "run directory")
 
     expected = {"method": method, "seed": optimizer.seed, "batch_size": batch_size,
                 "problem": problem.describe(), "optimizer": optimizer.config(),
                 "problem_box": {"variables": list(problem.variable_names), "raw_bounds": problem.raw_bounds.tolist()},
                 "config": dict(opts.config or {}), "with_gradients": with_gradients}
-    with _lock(run_dir):
+    with run_dir_lock(run_dir):
         if existing:
             meta = read_metadata(run_dir)
             _check_resume(meta, expected, budget, run_dir)
@@ -342,11 +324,11 @@ class _Loop:
             told = df[df["eval_index"] < self.n_told]
             if len(told) != self.n_told:
                 raise RecordsError(f"{self.run_dir}: the checkpoint has {self.n_told} told evaluations but the "
-                                   f"records hold {len(told)} of them; the run directory is inconsistent")
+                                   f"records hold {len(told)} of them; {repair_hint(self.run_dir)}")
             hi = self.n_told + (self.pending["u"].shape[0] if self.pending else 0)
             if (df["eval_index"] >= hi).any():
                 raise RecordsError(f"{self.run_dir}: records beyond the checkpoint's pending batch "
-                                   f"(eval_index >= {hi}); the run directory is inconsistent")
+                                   f"(eval_index >= {hi}); {repair_hint(self.run_dir)}")
         if self.pending is not None:
             start, q = int(self.pending["start"]), self.pending["u"].shape[0]
             logged = _rows_for(df, start, q)
@@ -357,7 +339,7 @@ class _Loop:
                 if not torch.equal(self.pending["u"][pos], logged_u):
                     raise RecordsError(f"{self.run_dir}: the recorded points of iteration "
                                        f"{self.pending['iteration']} differ from the checkpoint's pending points; "
-                                       "the run directory is inconsistent")
+                                       f"{repair_hint(self.run_dir)}")
                 self.pending_frames.append(logged)
                 self.pending_done.update(int(i) - start for i in logged["eval_index"])
         return df
@@ -370,13 +352,15 @@ class _Loop:
             return
         iters = sorted(df["iteration"].unique().tolist())
         if iters != list(range(len(iters))):
-            raise RecordsError(f"{self.run_dir}: recorded iterations {iters} are not contiguous")
+            raise RecordsError(f"{self.run_dir}: recorded iterations {_span(iters)} are not contiguous; "
+                               f"{repair_hint(self.run_dir)}")
         start, mismatch = 0, False
         for it in iters:
             rows = df[df["iteration"] == it].sort_values("batch_position")
             q = int(rows["batch_size"].iloc[0])
             if not (rows["eval_index"] - rows["batch_position"] == start).all():
-                raise RecordsError(f"{self.run_dir}: iteration {it} has inconsistent eval_index values")
+                raise RecordsError(f"{self.run_dir}: iteration {it} has inconsistent eval_index values; "
+                                   f"{repair_hint(self.run_dir)}")
             logged_u = torch.from_numpy(np.array(rows[[f"u{j}" for j in range(self.problem.dim)]]
                                                  .to_numpy(np.float64), copy=True))
             pos = [int(i) for i in rows["batch_position"].tolist()]
@@ -427,9 +411,12 @@ class _Loop:
             status = "completed"
         except KeyboardInterrupt:
             status = "interrupted"
+        except OSError as exc:  # the disk: full, gone read-only, ...
+            self._record_failure(exc)
+            raise RecordsError(f"{self.run_dir}: cannot write the records ({exc.strerror or exc}); what is on "
+                               f"disk is intact; to resume: {self.resume_hint}") from None
         except BaseException as exc:
-            with contextlib.suppress(Exception):
-                self.rec.update_metadata(status="failed", error=f"{type(exc).__name__}: {exc}")
+            self._record_failure(exc)
             raise
         finally:
             if self.bar is not None:
@@ -447,6 +434,12 @@ class _Loop:
                                   method=self.method, seed=self.opt.seed, budget=self.budget, status=status,
                                   n_new=self.n_new, resumed=self.resumed,
                                   elapsed_seconds=time.perf_counter() - self.t_start, stop_reason=reason)
+
+    def _record_failure(self, exc: BaseException) -> None:
+        """Mark the run failed in its metadata, with the rows actually on disk (best effort)."""
+        with contextlib.suppress(Exception):
+            self.rec.update_metadata(status="failed", error=f"{type(exc).__name__}: {exc}",
+                                     n_evaluations=len(read_run(self.run_dir)))
 
     def _stop_reason(self) -> str | None:
         """The first criterion that says stop (the budget first), or None."""
@@ -543,6 +536,11 @@ class _Loop:
         self.pending = None
         self.pending_done, self.pending_tables, self.pending_frames = set(), [], []
         _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, None, self.fsync)
+
+
+def _span(iters: list[int]) -> str:
+    """Short text of a list of iteration numbers (the first and last few)."""
+    return str(iters) if len(iters) <= 8 else f"[{', '.join(map(str, iters[:4]))}, ..., {', '.join(map(str, iters[-3:]))}]"
 
 
 def _loads(s: str) -> dict[str, Any]:

@@ -22,7 +22,7 @@ import pytest
 import torch
 
 from wingbo.cli import main
-from wingbo.space import COLUMNS, PAPER_OPTIMUM
+from wingbo.space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE
 
 # ---- docs/model.md §10 reference values at chi* (copied from tests/physics/test_reference_values.py,
 # which holds the §10 table; one wing, g = 9.8 m/s^2, m = 30 g) ---------------------------------
@@ -662,3 +662,33 @@ def test_installed_script_bad_input_exit_status(tmp_path):
     line = one_error_line(proc.stderr)
     assert "row 2" in line and "theta_tip_deg" in line and "95" in line
     assert not dst.exists()
+
+
+# ------------------------------------------------------------------ the fast CSV path
+def test_a_repeated_column_is_named_as_written(capsys, tmp_path):
+    src = tmp_path / "dup.csv"
+    src.write_text(",".join(INPUT_COLUMNS + ["f_hz"]) + "\n" + ",".join(["1"] * 9) + "\n")
+    rc, out, err = run_cli(capsys, "-i", src, "-o", tmp_path / "r.csv", *FAST)
+    assert rc == 2 and not (tmp_path / "r.csv").exists()
+    assert one_error_line(err) == (f"wingbo evaluate: error: {src}: column f_hz appears 2 times (each of "
+                                   f"{', '.join(INPUT_COLUMNS)} must appear once)")
+
+
+def test_csv_and_parquet_paths_give_identical_values(capsys, tmp_path):
+    rng = np.random.default_rng(5)
+    lo, hi = TABLE1_SPACE.bounds().numpy()
+    x = lo + (hi - lo) * rng.random((50, 8))
+    df = design_frame(x.tolist())
+    for suffix in (".csv", ".parquet"):
+        rc, _, err = run_cli(capsys, "-i", write_designs(df, tmp_path / f"d{suffix}"), "-o",
+                             tmp_path / f"r{suffix}", *FAST)
+        assert rc == 0, err
+    a, b = read_results(tmp_path / "r.csv"), read_results(tmp_path / "r.parquet")
+    assert list(a.columns) == list(b.columns)
+    for c in b.columns:  # shortest round-trip text: every double reads back bit for bit
+        if b[c].dtype.kind == "f":
+            np.testing.assert_array_equal(a[c].to_numpy(), b[c].to_numpy())
+        else:
+            assert a[c].tolist() == b[c].tolist(), c
+    header = (tmp_path / "r.csv").read_text().splitlines()[0]
+    assert header == ",".join(b.columns)  # plain header, the frame's column order

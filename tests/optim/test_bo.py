@@ -1,4 +1,5 @@
-"""Constrained Bayesian optimisation (BoTorch/GPyTorch) in ask/tell form."""
+"""Constrained Bayesian optimisation (BoTorch/GPyTorch) in ask/tell form (determinism and the
+state round trip: the optimiser contract, ``test_contract.py``)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,9 @@ import io
 import pytest
 import torch
 
-from wingbo.optim.bo.optimizer import BayesianOptimizer, BOConfig, GradientBayesianOptimizer, _botorch_constraints, bilog
+from wingbo.optim.bo import BayesianOptimizer, BOConfig, GradientBayesianOptimizer
+from wingbo.optim.bo.acquisition import botorch_constraints
+from wingbo.optim.bo.model import bilog
 from wingbo.problems.base import FunctionProblem, KnownConstraint, Outcome, Problem
 from wingbo.sampling import sobol
 
@@ -72,33 +75,6 @@ def test_bo_beats_sobol_at_equal_budget_across_seeds():
     wins = sum(b < s for b, s in zip(bo_regret, sobol_regret))
     assert wins == 3, (bo_regret, sobol_regret)
     assert sorted(bo_regret)[1] < 0.5 * sorted(sobol_regret)[1]
-
-
-@pytest.mark.parametrize("trust_region", [True, False])
-def test_same_seed_same_samples(trust_region):
-    p = Toy()
-    a = _run(BayesianOptimizer.from_problem(p, seed=5, n_init=6, trust_region=trust_region, **FAST), p, 8)
-    b = _run(BayesianOptimizer.from_problem(p, seed=5, n_init=6, trust_region=trust_region, **FAST), p, 8)
-    assert torch.equal(a.data.u, b.data.u)
-    c = BayesianOptimizer.from_problem(p, seed=6, n_init=6, trust_region=trust_region, **FAST)
-    assert not torch.equal(a.data.u[:6], c.ask(6))
-
-
-def test_state_dict_round_trip_gives_identical_next_asks():
-    p = Toy()
-    a = _run(BayesianOptimizer.from_problem(p, seed=2, n_init=6, acquisition="qlognei", **FAST), p, 7)
-    assert a.state_dict()["extra"]["hypers"] is not None  # a fitted GP is part of the state
-    buf = io.BytesIO()
-    torch.save(a.state_dict(), buf)
-    buf.seek(0)
-    b = BayesianOptimizer.from_problem(p, seed=2, n_init=6, acquisition="qlognei", **FAST)
-    b.load_state_dict(torch.load(buf, weights_only=False))
-    ua, ub = a.ask(1), b.ask(1)
-    assert torch.equal(ua, ub)
-    out = p.evaluate(ua)
-    a.tell(ua, out)
-    b.tell(ub, out)
-    assert a.state_dict()["extra"]["tr"] == b.state_dict()["extra"]["tr"]
 
 
 def test_all_infeasible_start_uses_the_feasibility_phase():
@@ -187,7 +163,7 @@ def test_gradient_variant_polishes_to_the_optimum_and_resumes():
 
 
 def test_sign_convention_and_bilog():
-    cons = _botorch_constraints([1], [2.0])
+    cons = botorch_constraints([1], [2.0])
     Y = torch.tensor([[0.0, 4.0], [0.0, -4.0]])
     assert cons[0](Y).tolist() == [-2.0, 2.0]  # slack 4 >= 0 feasible -> c <= 0
     y = torch.tensor([-3.0, 0.0, 3.0])

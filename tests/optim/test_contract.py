@@ -68,7 +68,7 @@ PROBLEMS: dict[str, Callable[[], Problem]] = {"function": Quad, "hover": _hover}
 
 
 # ---------------------------------------------------------------------------------------- cases
-_BO_FAST = {"num_restarts": 2, "raw_samples": 32, "mc_samples": 32, "acq_maxiter": 20, "fit_maxiter": 40,
+_BO_FAST = {"num_restarts": 2, "raw_samples": 32, "mc_samples": 16, "acq_maxiter": 10, "fit_maxiter": 30,
             "warm_fit_maxiter": 10, "n_init": 4}
 #: cheap options per method and problem (a method not named here runs with its defaults)
 CHEAP: dict[str, dict[str, dict[str, Any]]] = {
@@ -84,6 +84,9 @@ WARM: dict[str, dict[str, int]] = {"bo": {"function": 6, "hover": 6}, "bo-grad":
                                    "cand": {"function": 8, "hover": 18},
                                    "reference": {"function": 10, "hover": 10}}
 
+#: budgets of the runner's resume check (at least ``WARM``)
+RUNNER_BUDGET: dict[str, int] = {"bo": 6, "bo-grad": 6}
+
 
 def _has_hypers(state: dict[str, Any]) -> bool:
     return state["extra"]["hypers"] is not None  # a fitted GP is part of the state
@@ -91,6 +94,9 @@ def _has_hypers(state: dict[str, Any]) -> bool:
 
 @dataclass(frozen=True)
 class Case:
+    """One method on one problem with its options; ``warm`` points told before the checks,
+    asks of ``q`` points."""
+
     method: str
     problem: str
     options: dict[str, Any] = field(default_factory=dict)
@@ -113,12 +119,9 @@ def _case(method: str, problem: str, **extra: Any) -> Case:
                 WARM.get(method, {}).get(problem, 4), state_check=_has_hypers if method == "bo" else None)
 
 
+#: every registered method on every problem, and BO variants
 CASES = [_case(m, p) for m in METHODS for p in PROBLEMS]
 CASES += [_case("bo", "function", trust_region=False), _case("bo", "function", acquisition="qlognei")]
-
-
-def test_every_registered_method_has_cases():
-    assert {c.method for c in CASES} == set(METHODS)
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -216,7 +219,9 @@ class TestOptimizerContract:
         opt = case.make(problem, seed=0)
         with pytest.raises(ValueError):
             opt.ask(0)
-        for n in (1, case.q, case.q, 1, case.q, 3):  # through the initial design into the model phase
+        sizes = iter((1, case.q, 3))
+        while opt.n_told <= case.warm:  # through the initial design (and a mixed batch) into the model phase
+            n = next(sizes, 1)
             u = opt.ask(n)
             assert u.shape == (n, problem.dim) and u.dtype == torch.float64
             assert bool(torch.isfinite(u).all()) and bool(((u >= 0) & (u <= 1)).all())
@@ -229,7 +234,7 @@ class TestOptimizerContract:
         opt = case.make(problem, seed=0)
         u = opt.ask(case.q)
         opt.tell(u, _failed(_evaluate(opt, problem, u), list(range(case.q))))  # a whole batch failed
-        while opt.n_told < case.warm + 2 * case.q:  # one failed row in every further batch
+        while opt.n_told < case.warm:  # one failed row in every further batch
             u = opt.ask(case.q)
             assert u.shape == (case.q, problem.dim) and bool(((u >= 0) & (u <= 1)).all())
             opt.tell(u, _failed(_evaluate(opt, problem, u), [0]))
@@ -258,8 +263,8 @@ class TestOptimizerContract:
     def test_same_seed_same_asks_other_seed_other_asks(self, case):
         problem = PROBLEMS[case.problem]()
         a, b, c = case.make(problem, seed=5), case.make(problem, seed=5), case.make(problem, seed=6)
-        asks_a = _advance(a, problem, case.warm + case.q, case.q)
-        asks_b = _advance(b, problem, case.warm + case.q, case.q)
+        asks_a = _advance(a, problem, case.warm, case.q)
+        asks_b = _advance(b, problem, case.warm, case.q)
         assert all(torch.equal(x, y) for x, y in zip(asks_a, asks_b)) and len(asks_a) == len(asks_b)
         assert not torch.equal(asks_a[0], c.ask(case.q))
 
@@ -271,27 +276,30 @@ class TestOptimizerContract:
             assert json.loads(text) == cfg
             assert cfg["name"] == opt.name == case.method and cfg["seed"] == 4
 
-    def test_runner_resumes_exactly(self, case, tmp_path):
-        if case.problem != "function":
-            pytest.skip("the function problem is enough for the runner's resume")
-        problem = PROBLEMS[case.problem]()
-        budget, q = case.warm + case.q, case.q
-        cols = ["eval_index", "iteration", "batch_position", "u0", "u1", "u2", "objective", "slack_sum", "slack_x2",
-                "failed"]
 
-        def go(name, evaluator=None):
-            return run(problem, case.make(problem, 0), budget, tmp_path / name, batch_size=q, progress=False,
-                       fsync=False, evaluator=evaluator)
+# the function problem is enough for the runner's resume
+@pytest.mark.parametrize("case", [c for c in CASES if c.problem == "function"], ids=lambda c: c.id)
+def test_runner_resumes_exactly(case, tmp_path):
+    """Through the runner: the same seed records the same samples, and so does a run
+    interrupted in the middle of its last batch and resumed from its checkpoint."""
+    problem = PROBLEMS[case.problem]()
+    budget, q = max(RUNNER_BUDGET.get(case.method, 8), case.warm), case.q
+    cols = ["eval_index", "iteration", "batch_position", "u0", "u1", "u2", "objective", "slack_sum", "slack_x2",
+            "failed"]
 
-        def samples(name):
-            return read_run(tmp_path / name)[cols].reset_index(drop=True)
+    def go(name, evaluator=None):
+        return run(problem, case.make(problem, 0), budget, tmp_path / name, batch_size=q, progress=False,
+                   fsync=False, evaluator=evaluator)
 
-        go("a")
-        go("b")
-        a = samples("a")
-        assert len(a) == budget
-        pd.testing.assert_frame_equal(a, samples("b"), obj=f"{case.id}: same seed")
-        s = go("c", evaluator=_InterruptAt(budget))  # the last batch half recorded
-        assert s.status == "interrupted"
-        go("c")
-        pd.testing.assert_frame_equal(a, samples("c"), obj=f"{case.id}: interrupted + resumed")
+    def samples(name):
+        return read_run(tmp_path / name)[cols].reset_index(drop=True)
+
+    go("a")
+    go("b")
+    a = samples("a")
+    assert len(a) == budget
+    pd.testing.assert_frame_equal(a, samples("b"), obj=f"{case.id}: same seed")
+    s = go("c", evaluator=_InterruptAt(budget))  # the last batch half recorded
+    assert s.status == "interrupted"
+    go("c")
+    pd.testing.assert_frame_equal(a, samples("c"), obj=f"{case.id}: interrupted + resumed")

@@ -8,8 +8,8 @@ import math
 import pytest
 import torch
 
-from wingbo.optim.reference import (GradientMemo, ReferenceOptimizer, SLSQPChain, find_reference_optimum,
-                                    select_starts)
+from wingbo.optim.reference import ReferenceOptimizer, find_reference_optimum
+from wingbo.optim.slsqp import GradientMemo, SLSQPChain, select_starts
 from wingbo.problems.base import Outcome, Problem
 
 # min sum (x - 0.8)^2 s.t. |x|^2 <= 0.64 in [0, 1]^3: x* = 0.8 * (1, 1, 1) / sqrt(3)

@@ -15,7 +15,7 @@ import uuid
 from pathlib import Path
 from typing import Callable
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "fsync_dir"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "fsync_dir", "make_writable_dir"]
 
 
 def fsync_dir(path: str | os.PathLike) -> None:
@@ -69,3 +69,21 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, fsync: bool = True)
 def atomic_write_text(path: str | os.PathLike, text: str, fsync: bool = True) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically (see ``atomic_write``)."""
     atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"), fsync=fsync)
+
+
+def make_writable_dir(path: str | os.PathLike, error: type[Exception], what: str = "folder") -> Path:
+    """Create the folder ``path`` (and its parents) and check that it is writable; ``error``
+    (a wingbo error class) naming the path and the problem otherwise (a read-only file system, no
+    permission), before anything is written into it."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise error(f"{path}: exists and is not a folder") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot create the {what} ({exc.strerror or exc}); check the permissions of its "
+                    f"parent or choose another {what}") from None
+    if not os.access(path, os.W_OK):
+        raise error(f"{path}: the {what} is not writable (a read-only file system or no permission); nothing was "
+                    f"changed; choose another {what}")
+    return path

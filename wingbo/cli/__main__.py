@@ -2,6 +2,10 @@
 
 import sys
 
-from wingbo.cli.main import main
+try:
+    from wingbo.cli.main import main
+except KeyboardInterrupt:  # Ctrl-C while importing: one line, status 130
+    print("wingbo: interrupted", file=sys.stderr)
+    sys.exit(130)
 
 sys.exit(main())

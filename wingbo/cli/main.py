@@ -14,16 +14,8 @@ from wingbo.errors import WingboError
 
 __all__ = ["main", "build_parser"]
 
-# subcommand modules, in --help order; a module that is missing is skipped
-_COMMAND_MODULES = (
-    "wingbo.cli.evaluate",
-    "wingbo.cli.optimize",
-    "wingbo.cli.runs",
-    "wingbo.cli.reproduce",
-    "wingbo.cli.compare",
-    "wingbo.cli.dataset",
-    "wingbo.cli.bench",
-)
+#: the commands, in --help order; command NAME lives in module wingbo.cli.NAME (its ``register``)
+COMMANDS = ("evaluate", "optimize", "runs", "reproduce", "compare", "dataset", "bench")
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -33,40 +25,52 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv`` naming a command, only that command's module is imported (start-up
+    time: ``wingbo evaluate`` need not import the optimisers), otherwise every command's."""
     parser = _OneLineParser(
         prog="wingbo",
         description="Design hovering flapping wings: evaluate the UBET model, optimise, reproduce the paper.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
-    for name in _COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
-        module.register(sub)
+    first = next((a for a in (argv or []) if not a.startswith("-")), None)
+    for name in (first,) if first in COMMANDS else COMMANDS:
+        importlib.import_module(f"wingbo.cli.{name}").register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    from wingbo._util.malloc_tuning import tune_malloc
+    """Run the command line; returns the exit status (0, 2 for an error, 130 after Ctrl-C)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = "wingbo"
+    try:  # Ctrl-C at any moment, imports included: one line and status 130, never a traceback
+        from wingbo._util.malloc_tuning import tune_malloc
 
-    tune_malloc()  # keep freed tensor memory for reuse (glibc): up to 2x faster large batches
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "command", None):
-        parser.print_help()
-        return 0
-    try:
+        tune_malloc()  # keep freed tensor memory for reuse (glibc): up to 2x faster large batches
+        parser = build_parser(argv)
+        args = parser.parse_args(argv)
+        if not getattr(args, "command", None):
+            parser.print_help()
+            return 0
+        command = f"wingbo {args.command}"
+        _one_line_warnings(command)
         return int(args.func(args) or 0)
     except WingboError as exc:  # every domain error (CommandError included): one line, exit 2
-        print(f"wingbo {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"wingbo {args.command}: interrupted", file=sys.stderr)
+        print(f"{command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line_warnings(command: str) -> None:
+    """Library warnings as one ``wingbo CMD: warning: ...`` line each (no source line echoed)."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001 - warnings API
+        print(f"{command}: warning: {message}", file=file or sys.stderr)
+
+    warnings.showwarning = show
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,23 +4,44 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 import pandas as pd
 
 from wingbo.cli.common import CommandError, one_line_errors
 from wingbo.errors import RecordsError
-from wingbo.records import is_run_dir, summarize_run
+from wingbo.records import is_run_dir, repair_run, summarize_run
 
 __all__ = ["register", "runs_table"]
 
 
+_EPILOG = """
+examples:
+  wingbo runs runs/                         # one line per run directory under runs/
+  wingbo runs runs/bo-s0-* --format csv
+  wingbo runs repair runs/bo-s0-20261216     # quarantine damaged parts, keep the consistent records
+
+A run that cannot be read is reported on its own line (on stderr) and the others are listed;
+the exit status is 0 unless --strict. "repair" keeps the longest complete prefix of a run's
+evaluations, moves every damaged or inconsistent file (and the optimiser checkpoint) into
+DIR/quarantine/, and marks the run repaired; rerunning its wingbo optimize (or compare)
+command then resumes it exactly, re-evaluating the lost evaluations. Nothing is deleted.
+"""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    r = sub.add_parser("runs", help="summarise run directories (method, seed, evaluations, best design, ...)",
+    r = sub.add_parser("runs", help="summarise run directories (method, seed, evaluations, best design, ...); "
+                                    "'runs repair DIR' mends a damaged one",
                        description="Print one line per run: method, seed, evaluations, feasible fraction, best "
-                                   "feasible objective (P* for the hover problem) and its design, time per iteration.")
-    r.add_argument("dirs", nargs="+", metavar="DIR", help="run directories, or folders that contain run directories")
+                                   "feasible objective (P* for the hover problem) and its design, time per iteration, "
+                                   "status and stop reason. 'wingbo runs repair DIR ...' repairs damaged runs.",
+                       epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("dirs", nargs="+", metavar="DIR",
+                   help="run directories, or folders that contain run directories; or 'repair' followed by run "
+                        "directories (a folder literally named repair: write ./repair)")
     r.add_argument("--format", choices=("table", "csv", "json"), default="table", help="output format (default table)")
+    r.add_argument("--strict", action="store_true", help="exit with status 2 when a run cannot be read")
     r.set_defaults(func=_runs)
     one_line_errors(r, "runs")
 
@@ -41,39 +62,59 @@ def _find_runs(dirs: list[str]) -> list[Path]:
     return found
 
 
-def runs_table(dirs: list[str | Path]) -> pd.DataFrame:
-    """One row per run (see ``records.summarize_run``), design columns flattened."""
-    rows = []
+def runs_table(dirs: list[str | Path]) -> tuple[pd.DataFrame, list[tuple[Path, str]]]:
+    """(one row per readable run (see ``records.summarize_run``, design columns flattened),
+    [(run directory, problem) for every run that cannot be read])."""
+    rows, bad = [], []
     for p in _find_runs([str(d) for d in dirs]):
         try:
             s = summarize_run(p)
         except RecordsError as exc:
-            raise CommandError(str(exc)) from None
-        row = {"run": p.name, "method": s["method"], "seed": s["seed"], "evaluations": s["evaluations"],
-               "budget": s["budget"], "feasible_fraction": s["feasible_fraction"], "best": s["best_objective"],
-               "best_eval_index": s["best_eval_index"], **s["design"],
-               "seconds_per_iteration": s["seconds_per_iteration"], "status": s["status"], "run_dir": str(p),
-               "problem": s["problem"]}
-        rows.append(row)
-    return pd.DataFrame(rows)
+            bad.append((p, str(exc)))
+            continue
+        rows.append({"run": p.name, "method": s["method"], "seed": s["seed"], "evaluations": s["evaluations"],
+                     "budget": s["budget"], "feasible_fraction": s["feasible_fraction"], "best": s["best_objective"],
+                     "best_eval_index": s["best_eval_index"], **s["design"],
+                     "seconds_per_iteration": s["seconds_per_iteration"], "status": s["status"],
+                     "stop_reason": s["stop_reason"], "run_dir": str(p), "problem": s["problem"]})
+    return pd.DataFrame(rows), bad
+
+
+def _repair(dirs: list[str]) -> int:
+    if not dirs:
+        raise CommandError("repair: give the run directories to repair")
+    for d in dirs:
+        report = repair_run(d)
+        print(report.describe())
+        if report.changed:
+            print(f"  to resume it: rerun its wingbo optimize command, e.g. wingbo optimize --run-dir {d}")
+    return 0
 
 
 def _runs(args: argparse.Namespace) -> int:
-    table = runs_table(args.dirs)
+    if args.dirs[0] == "repair":
+        return _repair(args.dirs[1:])
+    table, bad = runs_table(args.dirs)
+    for p, why in bad:
+        print(f"wingbo runs: unreadable run {p}: {why}", file=sys.stderr)
+    status = 2 if (bad and args.strict) else 0
+    if not len(table):
+        return status
     if args.format == "csv":
         print(table.to_csv(index=False), end="")
-        return 0
+        return status
     if args.format == "json":
         print(table.to_json(orient="records", indent=2))
-        return 0
+        return status
     hover = set(table["problem"].dropna()) == {"hover"}
     show = table.drop(columns=["run_dir", "problem", "best_eval_index"]).copy()
     show["evaluations"] = [f"{n}/{b}" for n, b in zip(table["evaluations"], table["budget"])]
     show = show.drop(columns=["budget"])
     show["feasible_fraction"] = [f"{100 * v:.0f}%" if math.isfinite(v) else "-" for v in table["feasible_fraction"]]
+    show["stop_reason"] = [(r or "-").split(":")[0] for r in table["stop_reason"]]
     show = show.rename(columns={"evaluations": "evals", "feasible_fraction": "feasible",
                                 "best": "best P* [W/g]" if hover else "best objective",
-                                "seconds_per_iteration": "s/iter"})
+                                "seconds_per_iteration": "s/iter", "stop_reason": "stopped by"})
     with pd.option_context("display.max_columns", None, "display.width", 250):
         print(show.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.5g}"))
-    return 0
+    return status

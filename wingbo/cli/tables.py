@@ -7,6 +7,7 @@ Rows are numbered from 1 (the first data row) in messages.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -76,15 +77,51 @@ def _too_long_row(path: Path) -> str | None:
     return None
 
 
+def _header(path: Path) -> list[str] | None:
+    """The header cells of a CSV file (None if it cannot be read as text)."""
+    try:
+        with open(path, newline="") as fh:
+            return [c.strip() for c in next(csv.reader(fh), [])]
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return None
+
+
+def _fast_csv(path: Path, expected: list[str]) -> pd.DataFrame | None:
+    """The design columns of a well-formed CSV file as float64, read by pyarrow (about 10x faster
+    than pandas' text path), or None when anything is unusual (a text cell, an empty cell, a row
+    of the wrong length, blanks around numbers): the careful path then names the problem."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    try:
+        table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
+            column_types={c: pa.float64() for c in expected}, strings_can_be_null=False,
+            quoted_strings_can_be_null=False, null_values=[]))
+    except (pa.ArrowInvalid, pa.ArrowTypeError, OSError, KeyError):
+        return None
+    if sorted(table.column_names) != sorted(expected):
+        return None
+    return pd.DataFrame({c: table.column(c).to_numpy() for c in table.column_names})
+
+
 def read_designs(path: str | os.PathLike, space: ParameterSpace) -> pd.DataFrame:
     """Read a design table with exactly the space's columns (any order) -> float DataFrame
     in the space's column order. Raises ``CommandError`` naming the file, row, column and
-    value for: missing or extra columns, empty table, empty cells, text in a number column,
-    NaN or inf, and physically meaningless values (``space.validate_physical``)."""
+    value for: missing, extra or repeated columns, empty table, empty cells, text in a number
+    column, NaN or inf, and physically meaningless values (``space.validate_physical``)."""
     path = Path(path)
-    raw = _read_raw(path)
-    raw.columns = [str(c).strip() for c in raw.columns]
     expected = list(space.columns)
+    fmt = _format_of(path)
+    header = _header(path) if fmt == ".csv" and path.is_file() else None
+    if header:
+        repeated = sorted({c for c in header if header.count(c) > 1})
+        if repeated:
+            raise CommandError(f"{path}: column {repeated[0]} appears {header.count(repeated[0])} times "
+                               f"(each of {', '.join(expected)} must appear once)")
+    raw = _fast_csv(path, expected) if header and sorted(header) == sorted(expected) else None
+    if raw is None:
+        raw = _read_raw(path)
+    raw.columns = [str(c).strip() for c in raw.columns]
     missing = [c for c in expected if c not in raw.columns]
     extra = [c for c in raw.columns if c not in expected]
     if missing or extra:
@@ -97,22 +134,9 @@ def read_designs(path: str | os.PathLike, space: ParameterSpace) -> pd.DataFrame
         raise CommandError(f"{path}: {'; '.join(parts)} (expected exactly: {', '.join(expected)})")
     if len(raw) == 0:
         raise CommandError(f"{path}: the table has a header but no rows")
-    values = np.empty((len(raw), len(expected)), dtype=float)
-    for j, col in enumerate(expected):
-        series = raw[col]
-        for i, cell in enumerate(series.tolist()):
-            row = i + 1
-            if cell is None or (isinstance(cell, str) and cell.strip() == ""):
-                raise CommandError(f"{path}: row {row}, column {col}: empty cell (a number is required)")
-            if isinstance(cell, (bool, np.bool_)):
-                raise CommandError(f"{path}: row {row}, column {col}: {cell!r} is not a number")
-            try:
-                value = float(cell)
-            except (TypeError, ValueError):
-                raise CommandError(f"{path}: row {row}, column {col}: {str(cell)!r} is not a number") from None
-            if not math.isfinite(value):
-                raise CommandError(f"{path}: row {row}, column {col}: {value!r} is not a finite number")
-            values[i, j] = value
+    values = _numbers(raw, expected)
+    if values is None:  # something is not a finite number: find and name the first such cell
+        _first_bad_cell(path, raw, expected)
     import torch
 
     from wingbo.space import DesignError
@@ -128,6 +152,43 @@ def read_designs(path: str | os.PathLike, space: ParameterSpace) -> pd.DataFrame
     return pd.DataFrame(values, columns=expected)
 
 
+def _numbers(raw: pd.DataFrame, expected: list[str]) -> np.ndarray | None:
+    """The design columns as a finite float array (vectorised), or None if any cell is not a
+    finite number (booleans and text included)."""
+    cols = []
+    for col in expected:
+        s = raw[col]
+        if s.dtype.kind == "f" or s.dtype.kind in "iu":
+            v = s.to_numpy(dtype=float)
+        else:
+            if any(isinstance(c, (bool, np.bool_)) for c in s.tolist()):
+                return None
+            v = pd.to_numeric(s.map(lambda c: c.strip() if isinstance(c, str) else c).replace("", np.nan),
+                              errors="coerce").to_numpy(dtype=float)
+        if not np.isfinite(v).all():
+            return None
+        cols.append(v)
+    return np.stack(cols, axis=1)
+
+
+def _first_bad_cell(path: Path, raw: pd.DataFrame, expected: list[str]) -> None:
+    """Raise ``CommandError`` for the first cell (column by column) that is not a finite number."""
+    for col in expected:
+        for i, cell in enumerate(raw[col].tolist()):
+            row = i + 1
+            if cell is None or (isinstance(cell, str) and cell.strip() == ""):
+                raise CommandError(f"{path}: row {row}, column {col}: empty cell (a number is required)")
+            if isinstance(cell, (bool, np.bool_)):
+                raise CommandError(f"{path}: row {row}, column {col}: {cell!r} is not a number")
+            try:
+                value = float(cell)
+            except (TypeError, ValueError):
+                raise CommandError(f"{path}: row {row}, column {col}: {str(cell)!r} is not a number") from None
+            if not math.isfinite(value):
+                raise CommandError(f"{path}: row {row}, column {col}: {value!r} is not a finite number")
+    raise AssertionError("no bad cell found")  # pragma: no cover - _numbers said there was one
+
+
 def write_table(df: pd.DataFrame, path: str | os.PathLike) -> None:
     """Write ``df`` to CSV/Parquet/JSON by extension, atomically: a temporary file in the
     same folder is renamed into place, so a failure never leaves a partial output."""
@@ -141,7 +202,7 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike) -> None:
 
     def write(tmp: Path) -> None:
         if fmt == ".csv":
-            df.to_csv(tmp, index=False)
+            _write_csv(df, tmp)
         elif fmt == ".parquet":
             df.to_parquet(tmp, index=False)
         else:  # Python's float repr: shortest text that round-trips
@@ -154,3 +215,18 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike) -> None:
         atomic_write(path, write)
     except OSError as exc:
         raise CommandError(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def _write_csv(df: pd.DataFrame, path: Path) -> None:
+    """CSV by pyarrow's writer (about 5x faster than pandas'): the frame's columns in order, a
+    plain header, floats in the shortest text that reads back to the same double (e.g.
+    ``0.00001`` for 1e-05), booleans as ``true``/``false``, missing values as empty cells."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    with open(path, "wb") as fh:
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow(table.column_names)  # arrow quotes every header name
+        fh.write(buf.getvalue().encode())
+        pacsv.write_csv(table, fh, write_options=pacsv.WriteOptions(include_header=False, quoting_style="needed"))

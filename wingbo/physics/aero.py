@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from wingbo.physics.compile_support import compile_excluded
+
 __all__ = ["ForceCoefficients", "force_coefficients", "reynolds_number", "InflowSolution", "solve_inflow"]
 
 
@@ -172,7 +174,7 @@ def solve_inflow(theta: Tensor, sin_theta: Tensor, cos_theta: Tensor, kappa: Ten
     return InflowSolution(half_tan=t, iterations=iterations, nonconverged=nonconverged)
 
 
-@torch.compiler.disable  # data-dependent sizes: would recompile for every batch under torch.compile
+@compile_excluded  # data-dependent sizes: would recompile for every batch under torch.compile
 def _refine(t: Tensor, step: Tensor, slow: Tensor, half_t_max: Tensor, p: tuple[Tensor, ...], tol: float,
             done: int, max_iter: int) -> tuple[Tensor, Tensor, int]:
     """Continue Newton on the slow points only (gathered), until ``tol`` or ``max_iter``."""

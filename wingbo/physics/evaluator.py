@@ -28,6 +28,7 @@ from wingbo.physics.fields import WingDesign, WingHistories, wing_histories
 from wingbo.physics.geometry import span_grid
 from wingbo.physics.kinematics import flapping, pitch_amplitude, pitch_shape
 from wingbo.physics.quadrature import GaussQuarterTime, MidpointTime, UniformTime
+from wingbo.physics.compile_support import prepare_for_compile
 
 __all__ = ["Resolution", "UBETEvaluator", "UBETResult", "UBETHistoryResult", "evaluate"]
 
@@ -43,6 +44,7 @@ def _compiled_fast_cycle_means() -> Callable:
     breaks). The first call compiles, about 10-90 s (torch caches the kernels on disk)."""
     fn = _COMPILED.get("fast")
     if fn is None:
+        prepare_for_compile()  # the data-dependent parts stay eager (graph breaks)
         fn = _COMPILED["fast"] = torch.compile(fast_cycle_means, dynamic=False)
     return fn
 

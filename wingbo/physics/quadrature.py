@@ -33,6 +33,7 @@ import torch
 from torch import Tensor
 
 from wingbo.physics.geometry import gauss_legendre_np
+from wingbo.physics.compile_support import compile_excluded
 
 __all__ = ["MidpointTime", "GaussQuarterTime", "UniformTime", "crossing_area_cubic"]
 
@@ -217,7 +218,7 @@ class GaussQuarterTime:
         """Cycle mean of max(x, 0) for a T/2-periodic history ``B x 2P`` -> ``B``."""
         return self.positive_mean_quarters(x.unsqueeze(1)).squeeze(1)
 
-    @torch.compiler.disable  # data-dependent gathers: would recompile for every batch under torch.compile
+    @compile_excluded  # data-dependent gathers: would recompile for every batch under torch.compile
     def positive_mean_quarters(self, x: Tensor) -> Tensor:
         """Cycle means of max(x, 0) for C T/2-periodic histories ``B x C x 2P`` -> ``B x C``.
 

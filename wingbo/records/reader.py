@@ -27,17 +27,23 @@ import pyarrow.parquet as pq
 import torch
 from torch import Tensor
 
-from wingbo.errors import RecordsError
+from wingbo.errors import RecordsError, first_line
 from wingbo.problems.base import Outcome
 from wingbo.records.schema import RecordSchema
 
-__all__ = ["RUN_FILE", "SCHEMA_FILE", "PARTS_DIR", "CHECKPOINT_FILE", "is_run_dir", "read_metadata", "read_schema",
+__all__ = ["repair_hint", "RUN_FILE", "SCHEMA_FILE", "PARTS_DIR", "CHECKPOINT_FILE", "is_run_dir", "read_metadata", "read_schema",
            "part_files", "read_table", "read_run", "outcome_from_frame"]
 
 RUN_FILE = "run.json"
 SCHEMA_FILE = "schema.json"
 PARTS_DIR = "parts"
 CHECKPOINT_FILE = "checkpoint.pt"
+
+
+def repair_hint(run_dir: str | os.PathLike) -> str:
+    """What to do about a damaged run directory (the end of every such error message)."""
+    return (f"to keep its consistent records and resume from there, run: wingbo runs repair {run_dir} "
+            "(wingbo.records.repair_run; damaged files are moved to its quarantine/ folder, nothing is deleted)")
 
 
 def is_run_dir(path: str | os.PathLike) -> bool:
@@ -80,7 +86,7 @@ def read_table(run_dir: Path) -> pa.Table | None:
         try:
             tables.append(pq.read_table(p))
         except (pa.ArrowException, OSError) as exc:
-            raise RecordsError(f"{p}: unreadable record part ({exc}); move it away to continue") from None
+            raise RecordsError(f"{p}: unreadable record part ({first_line(exc)}); {repair_hint(run_dir)}") from None
     if not tables:
         return None
     return pa.concat_tables(tables, promote_options="default")

@@ -46,6 +46,7 @@ from typing import Any, Callable, Sequence
 
 import pandas as pd
 
+from wingbo._util.atomic_files import make_writable_dir
 from wingbo._util.jsonio import write_json_atomic
 from wingbo._util.provenance import utc_now_iso
 from wingbo.errors import ConfigError, first_line
@@ -133,7 +134,8 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
     if log is None:
         log = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else (lambda s: None)
     check_methods(config)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
+    make_writable_dir(out, ConfigError, "results folder")
+    make_writable_dir(out / "runs", ConfigError, "results folder")
     write_json_atomic(out / "config.json", config.to_dict(), fsync=fsync)
     t0 = time.perf_counter()
     started = utc_now_iso()

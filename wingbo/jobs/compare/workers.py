@@ -13,7 +13,7 @@ from wingbo.errors import first_line
 from wingbo.jobs.compare.config import CompareConfig, config_from_dict
 from wingbo.jobs.compare.runs import failed_result, progress_line, run_one
 
-__all__ = ["SINGLE_THREAD_ENV", "run_processes", "worker_main"]
+__all__ = ["SINGLE_THREAD_ENV", "WORKER_CODE", "run_processes", "worker_main"]
 
 
 #: the thread environment of every run's process (a Ray worker with num_cpus=1 gets OMP_NUM_THREADS=1)
@@ -21,7 +21,7 @@ SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_N
 
 
 # a Ctrl-C while the worker still imports must not print a traceback: one exit status, 130
-_WORKER_CODE = ("import sys\ntry:\n    from wingbo.jobs.compare.workers import worker_main\n"
+WORKER_CODE = ("import sys\ntry:\n    from wingbo.jobs.compare.workers import worker_main\n"
                 "except KeyboardInterrupt:\n    sys.exit(130)\nsys.exit(worker_main())")
 
 
@@ -64,7 +64,7 @@ class _Worker:
         import subprocess
 
         env = {**os.environ, **SINGLE_THREAD_ENV}
-        self.proc = subprocess.Popen([sys.executable, "-c", _WORKER_CODE], stdin=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-c", WORKER_CODE], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, env=env, text=True, bufsize=1)
         self.task: tuple[str, int] | None = None
 

@@ -28,6 +28,7 @@ from typing import Any, Callable, Sequence
 
 import torch
 
+from wingbo._util.atomic_files import make_writable_dir
 from wingbo._util.pause import PausePoint
 from wingbo._util.threads import torch_threads
 from wingbo.errors import ConfigError, DatasetError, EvaluationError
@@ -108,7 +109,7 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out}: exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    make_writable_dir(out, DatasetError, "dataset folder")
 
     runs: list[dict] = []
     created = utc_now_iso()
