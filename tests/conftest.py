@@ -66,3 +66,10 @@ class PauseHook:
 @pytest.fixture
 def pause_hook(tmp_path) -> PauseHook:
     return PauseHook(tmp_path / "pause")
+
+
+def pytest_collection_modifyitems(items) -> None:
+    """Tests that start a Ray cluster belong to the full tier (``-m "not slow"`` skips them)."""
+    for item in items:
+        if item.get_closest_marker("ray") is not None:
+            item.add_marker(pytest.mark.slow)

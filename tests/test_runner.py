@@ -216,6 +216,7 @@ def _child(run_dir: str, budget: int, batch_size: int, delay: float) -> None:  #
     run(problem, LocalSearch.from_problem(problem, seed=0), budget, run_dir, batch_size=batch_size, progress=False)
 
 
+@pytest.mark.slow  # a subprocess killed and resumed
 def test_resume_after_sigkill_matches_uninterrupted(tmp_path, pause_hook):
     budget, q = 30, 3
     run_dir = tmp_path / "killed"

@@ -14,6 +14,8 @@ import pytest
 
 from wingbo.cli import main
 
+pytestmark = pytest.mark.slow  # each case starts a Python process: the full tier only
+
 #: raise KeyboardInterrupt when MODULE is first imported (as Ctrl-C during that import would)
 HOOK = textwrap.dedent("""
     import sys

@@ -119,10 +119,15 @@ def test_default_run_dir_under_runs_root(tmp_path, capsys):
     assert len(read_run(made[0])) == 2
 
 
-@pytest.mark.parametrize("method, key", [("bo", "n_init"), ("cand", "n_initial")])
-def test_n_init_maps_to_the_methods_keyword(method, key):
-    from wingbo.cli.optimize import _n_init_name
-    from wingbo.optim.registry import optimizer_class
-
-    optimizer_class(method)  # importable
-    assert _n_init_name(method) == key
+@pytest.mark.parametrize("method", ["bo", "cand"])
+def test_n_init_is_one_option_name_for_every_method(method, tmp_path, capsys):
+    run_dir = tmp_path / method
+    assert main(["optimize", "--method", method, "--n-init", "16", "--budget", "16", "--run-dir", str(run_dir),
+                 "--no-progress", "--quiet", "--n-span", "4", "--n-time", "8"]) == 0
+    meta = read_metadata(run_dir)
+    assert meta["config"]["options"] == {"n_init": 16} and meta["optimizer"]["n_init"] == 16
+    assert (read_run(run_dir)["phase"] == "init").all()
+    capsys.readouterr()
+    assert main(["optimize", "--method", "sobol", "--n-init", "3", "--budget", "3", "--run-dir",
+                 str(tmp_path / "s")]) == 2
+    assert "n_init" in capsys.readouterr().err and not (tmp_path / "s").exists()

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # each case starts wingbo as another user: the full tier only
+
 FAST = ["--n-span", "4", "--n-time", "8"]
 NOBODY = 65534
 

@@ -15,6 +15,8 @@ pytest.importorskip("ipykernel", reason="ipykernel is in the dev extra (pip inst
 
 from wingbo.jobs.compare import config_from_dict, run_comparison  # noqa: E402
 
+pytestmark = pytest.mark.slow  # executes the notebook on a comparison: the full tier only
+
 NOTEBOOK = Path(__file__).resolve().parents[2] / "experiments" / "convergence.ipynb"
 KERNEL = "wingbo-pytest-python"
 

@@ -20,6 +20,8 @@ from wingbo.errors import ConfigError, DependencyError
 from wingbo.problems.hover_spec import HoverSpec
 from wingbo.records import read_metadata, read_run
 
+pytestmark = pytest.mark.slow  # comparisons in worker processes and a subprocess: the full tier only
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "experiments" / "configs" / "compare_tiny.toml"
 DEFAULT = ROOT / "experiments" / "configs" / "compare_default.toml"

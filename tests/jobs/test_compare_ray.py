@@ -31,7 +31,7 @@ ray = pytest.importorskip("ray", reason="Ray is not installed here (pip install 
 from wingbo.jobs.compare import config_from_dict, load_config, run_comparison, run_dir_for, run_one  # noqa: E402
 from wingbo.records import read_metadata, read_run  # noqa: E402
 
-pytestmark = pytest.mark.ray
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 VOLATILE = ("run_id", "eval_seconds", "ask_seconds", "timestamp")
 DOC = {"name": "r", "budget": 12, "batch_size": 3, "seeds": [0, 1], "reference": "none",

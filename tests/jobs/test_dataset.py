@@ -205,6 +205,7 @@ def test_resume_after_interruption(tmp_path, small_dataset):
     assert again.chunks_computed == 0 and again.chunks_skipped == 3
 
 
+@pytest.mark.slow  # a subprocess killed and resumed
 def test_resume_after_sigkill(tmp_path, monkeypatch, pause_hook):
     """A CLI run killed with SIGKILL mid-way, resumed through the API with the same settings
     (and with Ray made unimportable: the local backend never needs it)."""

@@ -13,7 +13,7 @@ ray = pytest.importorskip("ray", reason="Ray is not installed here (pip install 
 
 from wingbo.jobs.dataset import DatasetConfig, make_dataset, read_card, read_dataset  # noqa: E402
 
-pytestmark = pytest.mark.ray
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 # 5 chunks (64, 64, 64, 64, 44), with histories and gradients so every column kind is compared
 CONFIG = DatasetConfig(n=300, chunk_size=64, batch_size=32, seed=11, histories=8, gradients=True)

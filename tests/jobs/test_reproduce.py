@@ -24,6 +24,8 @@ from wingbo.jobs.reproduce.job import (DATA_DIR, FIGURES, QUICK_RESOLUTION, load
                               rotation_fraction, search_best_design)
 from wingbo.space import COLUMNS, PAPER_OPTIMUM
 
+pytestmark = pytest.mark.slow  # runs the reproduction (figures, tables): the full tier only
+
 # a feasible design near the model's optimum (found by the built-in search); only used as input
 BEST = [100.0, 188.3, 58.7, 3.6141, 90.0, 50.9485, 68.9336, 4.3563]
 

@@ -64,6 +64,7 @@ def _best(obj, feasible):
     return float(obj[feasible].min()) if feasible.any() else float("inf")
 
 
+@pytest.mark.slow  # 3 seeds of BO and Sobol
 def test_bo_beats_sobol_at_equal_budget_across_seeds():
     p, budget = Toy(), 15
     bo_regret, sobol_regret = [], []

@@ -124,6 +124,14 @@ CASES = [_case(m, p) for m in METHODS for p in PROBLEMS]
 CASES += [_case("bo", "function", trust_region=False), _case("bo", "function", acquisition="qlognei")]
 
 
+def params(cases: list[Case]) -> list:
+    """The cases as pytest params; the hover problem and the BO variants in the full tier only."""
+    def slow(c: Case) -> bool:
+        return c.problem == "hover" or bool(set(c.options) - set(CHEAP.get(c.method, {}).get(c.problem, {})))
+
+    return [pytest.param(c, id=c.id, marks=[pytest.mark.slow] if slow(c) else []) for c in cases]
+
+
 # ---------------------------------------------------------------------------------------- helpers
 def _evaluate(opt, problem: Problem, u: torch.Tensor) -> Outcome:
     return problem.evaluate(u, with_gradients=opt.wants_gradients)
@@ -210,7 +218,7 @@ class _InterruptAt(LocalEvaluator):
 
 
 # ---------------------------------------------------------------------------------------- the contract
-@pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)
+@pytest.mark.parametrize("case", params(CASES))
 class TestOptimizerContract:
     """The contract of ``wingbo.optim.base.Optimizer``, for one case (method, problem, options)."""
 
@@ -278,7 +286,7 @@ class TestOptimizerContract:
 
 
 # the function problem is enough for the runner's resume
-@pytest.mark.parametrize("case", [c for c in CASES if c.problem == "function"], ids=lambda c: c.id)
+@pytest.mark.parametrize("case", params([c for c in CASES if c.problem == "function"]))
 def test_runner_resumes_exactly(case, tmp_path):
     """Through the runner: the same seed records the same samples, and so does a run
     interrupted in the middle of its last batch and resumed from its checkpoint."""

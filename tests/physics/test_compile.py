@@ -16,6 +16,8 @@ from wingbo.jobs.dataset import DatasetConfig
 from wingbo.problems.hover_spec import HoverSpec
 from wingbo.sampling import sobol
 
+pytestmark = pytest.mark.slow  # torch.compile compiles for seconds to a minute: the full tier only
+
 
 @pytest.mark.skipif(shutil.which("g++") is None and shutil.which("c++") is None,
                     reason="torch.compile on the CPU needs a C++ compiler")

@@ -86,8 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="an option of the method's from_problem (repeatable); VALUE is read as JSON "
                         "(numbers, true/false, null, lists) or else as a string")
     o.add_argument("--n-init", type=int, default=None, metavar="N",
-                   help="initial-design size, for methods that have one (--option n_init=N for bo, "
-                        "n_initial=N for cand)")
+                   help="initial-design size, for methods that have one (= --option n_init=N)")
     e = p.add_argument_group("evaluation and output")
     e.add_argument("--chunk-size", type=int, default=1, metavar="K",
                    help="points per evaluation call (default 1: every point is recorded as soon as it is "
@@ -125,20 +124,6 @@ def parse_option(text: str) -> tuple[str, Any]:
     return key, value
 
 
-def _n_init_name(method: str) -> str:
-    """The keyword for the initial-design size: ``n_initial`` (CAND) or ``n_init`` (BO, ...)."""
-    import inspect
-
-    from wingbo.optim.registry import MethodUnavailableError, optimizer_class
-
-    try:
-        cls = optimizer_class(method)
-    except MethodUnavailableError as exc:
-        raise CommandError(str(exc)) from None
-    params = inspect.signature(cls.__init__).parameters
-    return "n_initial" if "n_initial" in params and "n_init" not in params else "n_init"
-
-
 def _options_from_args(args: argparse.Namespace, method: str) -> dict[str, Any] | None:
     if args.option is None and args.n_init is None:
         return None
@@ -149,7 +134,7 @@ def _options_from_args(args: argparse.Namespace, method: str) -> dict[str, Any] 
             raise CommandError(f"--option {k} given twice")
         opts[k] = v
     if args.n_init is not None:
-        key = _n_init_name(method)
+        key = "n_init"  # one name for the initial-design size in every method
         if key in opts and opts[key] != args.n_init:
             raise CommandError(f"--n-init and --option {key} disagree")
         if args.n_init < 1:
