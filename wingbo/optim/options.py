@@ -9,6 +9,7 @@ failing in the middle of a run. Ranges are the config's own ``__post_init__`` ch
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import types
 import typing
@@ -16,7 +17,7 @@ from typing import Any, Mapping
 
 from wingbo.errors import OptionError
 
-__all__ = ["check_options", "describe_type"]
+__all__ = ["check_options", "describe_type", "option_types"]
 
 
 def describe_type(tp: Any) -> str:
@@ -75,11 +76,27 @@ def _convert(tp: Any, value: Any) -> tuple[bool, Any]:
     return True, value  # an annotation this checker does not know: the config checks it
 
 
-def check_options(config_cls: type, options: Mapping[str, Any], method: str) -> dict[str, Any]:
-    """``options`` checked against ``config_cls``'s fields and converted (ints to floats where a
-    number is expected); ``OptionError`` for an unknown option or a value of the wrong type."""
-    fields = {f.name: f for f in dataclasses.fields(config_cls)}
-    hints = typing.get_type_hints(config_cls)
+#: constructor parameters that are not options (the problem and the seed give them)
+NOT_OPTIONS = ("self", "dim", "n_constraints", "seed", "known_constraints", "raw_bounds", "config", "options")
+
+
+def option_types(source: Any) -> dict[str, Any]:
+    """``{option: annotation}`` of a config dataclass, or of a constructor's keyword parameters."""
+    if dataclasses.is_dataclass(source):
+        hints = typing.get_type_hints(source)
+        return {f.name: hints.get(f.name, Any) for f in dataclasses.fields(source)}
+    fn = source.__init__ if isinstance(source, type) else source
+    hints = typing.get_type_hints(fn)
+    return {name: hints.get(name, Any) for name, p in inspect.signature(fn).parameters.items()
+            if name not in NOT_OPTIONS and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+
+
+def check_options(source: Any, options: Mapping[str, Any], method: str) -> dict[str, Any]:
+    """``options`` checked against ``source`` (a config dataclass, or a class whose constructor's
+    keyword parameters are the options) and converted (ints to floats where a number is
+    expected); ``OptionError`` for an unknown option or a value of the wrong type."""
+    fields = option_types(source)
+    hints = fields
     out: dict[str, Any] = {}
     for key, value in options.items():
         if key not in fields:

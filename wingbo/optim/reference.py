@@ -69,6 +69,7 @@ class ReferenceOptimizer(Optimizer):
     """
 
     name = "reference"
+    options_source = ReferenceConfig
     wants_gradients = True
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,

@@ -2,7 +2,9 @@
 
 Entries are ``"module:Class"`` strings imported lazily, so a method whose module is not
 installed (or not written yet) only fails when it is asked for, with a clear message.
-Every class provides ``from_problem(problem, seed=..., **options)``.
+Every class provides ``from_problem(problem, seed=..., **options)``; the options are checked
+against ``Class.options_source`` (its config dataclass) or, without one, the constructor's
+keyword parameters, before the optimiser is made (``wingbo.optim.options``).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Any
 from wingbo.problems.base import Problem
 from wingbo.errors import MethodUnavailableError, OptionError, UnknownMethodError
 from wingbo.optim.base import Optimizer
+from wingbo.optim.options import check_options
 
 __all__ = ["METHODS", "make_optimizer", "optimizer_class", "UnknownMethodError", "MethodUnavailableError",
            "OptionError"]
@@ -53,6 +56,7 @@ def make_optimizer(method: str, problem: Problem, seed: int = 0, **options: Any)
     does not accept, or invalid option values reported by the method).
     """
     cls = optimizer_class(method)
+    options = check_options(getattr(cls, "options_source", None) or cls, options, method)
     try:
         return cls.from_problem(problem, seed=seed, **options)
     except TypeError as exc:

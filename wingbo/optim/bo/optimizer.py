@@ -66,6 +66,7 @@ class BayesianOptimizer(Optimizer):
     """
 
     name = "bo"
+    options_source = BOConfig  # the options a user may give (type-checked by the registry)
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,
                  known_constraints: tuple[KnownConstraint, ...] = (), config: BOConfig | None = None,
