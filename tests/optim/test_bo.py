@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import io
 
+import numpy as np
 import pytest
 import torch
 
 from wingbo.optim.bo import BayesianOptimizer, BOConfig, GradientBayesianOptimizer
 from wingbo.optim.bo.acquisition import botorch_constraints
 from wingbo.optim.bo.model import bilog
+from wingbo.optim.registry import make_optimizer
 from wingbo.problems.base import FunctionProblem, KnownConstraint, Outcome, Problem
 from wingbo.sampling import sobol
 
@@ -179,3 +181,42 @@ def test_config_validation_and_options():
     opt = BayesianOptimizer.from_problem(Toy(), seed=0, use_known_constraints=False)
     assert opt._modelled == (0, 1)
     assert BayesianOptimizer.from_problem(Toy(), seed=0)._modelled == (0,)
+
+
+@pytest.mark.slow  # two short bo-grad runs
+def test_bo_grad_declares_convergence_at_a_kkt_point_and_the_runner_stops(tmp_path):
+    """min (x0 - 0.7)^2 + (x1 - 0.6)^2 + (x2 - 0.2)^2 s.t. x0 + x1 <= 1 in [0, 1]^3: the optimum is
+    (0.55, 0.45, 0.2) with the constraint active; FunctionProblem's autograd gradients feed the polish."""
+    from wingbo.records import read_metadata
+    from wingbo.runner import run
+    from wingbo.termination import Converged
+
+    def fn(x):
+        f = (x[:, 0] - 0.7) ** 2 + (x[:, 1] - 0.6) ** 2 + (x[:, 2] - 0.2) ** 2
+        return f, (1.0 - x[:, 0] - x[:, 1]).unsqueeze(-1)
+
+    problem = FunctionProblem(fn, lower=[0, 0, 0], upper=[1, 1, 1], constraint_names=["sum"])
+    opt = make_optimizer("bo-grad", problem, seed=0, n_init=6, **FAST)
+    s = run(problem, opt, 80, tmp_path / "c", stop=[Converged()], progress=False, fsync=False)
+    assert s.stop_reason.startswith("converged: the polish ended at a KKT point") and s.n_evaluations < 80
+    assert "active: constraint 0" in s.stop_reason
+    assert s.best_objective == pytest.approx(0.045, rel=1e-6)
+    np.testing.assert_allclose(s.best_u, [0.55, 0.45, 0.2], atol=1e-5)
+    assert read_metadata(tmp_path / "c")["stop_reason"] == s.stop_reason
+    # the same run without the stop rule goes on: the collapsed trust region restarts
+    opt2 = make_optimizer("bo-grad", problem, seed=0, n_init=6, **FAST)
+    s2 = run(problem, opt2, s.n_evaluations + 3, tmp_path / "d", progress=False, fsync=False)
+    assert s2.n_evaluations == s.n_evaluations + 3 and opt2.convergence is None
+
+
+def test_kkt_check_on_known_points():
+    from wingbo.optim.slsqp import kkt_check
+
+    # min x0 + x1 s.t. slack x0 - 0.5 >= 0 (active at x0 = 0.5) and x1 >= 0 (a bound, active)
+    c = kkt_check(np.array([0.5, 0.0]), np.array([1.0, 1.0]), np.array([0.0]), np.array([[1.0, 0.0]]))
+    assert c.satisfied(1e-12) and c.active_constraints == (0,) and c.active_bounds == ((1, "lower"),)
+    assert c.multipliers == pytest.approx((1.0, 1.0))
+    # the wrong side: moving x1 up lowers f, nothing holds it
+    c = kkt_check(np.array([0.5, 0.5]), np.array([1.0, -1.0]), np.array([0.0]), np.array([[1.0, 0.0]]))
+    assert not c.satisfied(1e-3) and c.residual == pytest.approx(np.sqrt(0.5), rel=1e-9)
+    assert c.describe().startswith("stationarity residual 7.1e-01; active: constraint 0")

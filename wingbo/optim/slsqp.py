@@ -40,7 +40,7 @@ from wingbo.problems.base import Outcome, Problem
 from wingbo.sampling import sobol
 
 __all__ = ["point_key", "GradientMemo", "ChainStep", "SLSQPChain", "select_starts", "ChainResult", "direct_chain",
-           "multistart_slsqp"]
+           "multistart_slsqp", "KKTCheck", "kkt_check"]
 
 
 # ---------------------------------------------------------------------------------------- memo
@@ -360,3 +360,57 @@ def multistart_slsqp(problem: Problem, n_sobol: int = 4096, n_starts: int = 20, 
     if best is None:
         raise RuntimeError("multistart_slsqp: no start reached a feasible point")
     return best[0], best[1], best[2], runs, n_evals
+
+
+@dataclass(frozen=True)
+class KKTCheck:
+    """The first-order optimality check of a point (``kkt_check``).
+
+    residual: ||grad f - sum_i lambda_i grad g_i|| / ||grad f|| with lambda >= 0 from
+    non-negative least squares over the active constraints and bounds (0 where grad f = 0);
+    active_constraints: indices of the slacks at or below the activity tolerance;
+    active_bounds: ``(j, "lower" | "upper")`` of the coordinates on a bound; multipliers:
+    the lambda of each active constraint, then of each active bound.
+    """
+
+    residual: float
+    active_constraints: tuple[int, ...]
+    active_bounds: tuple[tuple[int, str], ...]
+    multipliers: tuple[float, ...]
+
+    def satisfied(self, tol: float) -> bool:
+        return math.isfinite(self.residual) and self.residual <= tol
+
+    def describe(self) -> str:
+        parts = [f"constraint {i}" for i in self.active_constraints]
+        parts += [f"u{j} {side} bound" for j, side in self.active_bounds]
+        return f"stationarity residual {self.residual:.1e}; active: {', '.join(parts) or 'none'}"
+
+
+def kkt_check(x: np.ndarray, objective_grad: np.ndarray, slacks: np.ndarray, slack_grads: np.ndarray,
+              active_tol: float = 1e-6, bound_tol: float = 1e-9) -> KKTCheck:
+    """KKT stationarity at a feasible unit-cube point ``x`` (``d``) of min f s.t. g(x) >= 0,
+    0 <= x <= 1: objective_grad ``d``, slacks ``m``, slack_grads ``m x d`` (all w.r.t. the unit cube).
+
+    Hand-written (a few lines on ``scipy.optimize.nnls``): no library checks the KKT conditions
+    of a point given its gradients."""
+    from scipy.optimize import nnls
+
+    x, g = np.asarray(x, dtype=np.float64), np.asarray(objective_grad, dtype=np.float64)
+    cons = tuple(int(i) for i in np.nonzero(np.asarray(slacks) <= active_tol)[0])
+    bounds = tuple([(int(j), "lower") for j in np.nonzero(x <= bound_tol)[0]]
+                   + [(int(j), "upper") for j in np.nonzero(x >= 1.0 - bound_tol)[0]])
+    columns = [np.asarray(slack_grads[i], dtype=np.float64) for i in cons]
+    for j, side in bounds:  # x_j >= 0 has gradient e_j, 1 - x_j >= 0 has gradient -e_j
+        e = np.zeros_like(x)
+        e[j] = 1.0 if side == "lower" else -1.0
+        columns.append(e)
+    norm = float(np.linalg.norm(g))
+    if not np.isfinite(g).all() or not all(np.isfinite(c).all() for c in columns):
+        return KKTCheck(math.inf, cons, bounds, ())
+    if norm == 0.0:
+        return KKTCheck(0.0, cons, bounds, (0.0,) * len(columns))
+    if not columns:
+        return KKTCheck(1.0, cons, bounds, ())
+    lam, rnorm = nnls(np.stack(columns, axis=1), g)
+    return KKTCheck(float(rnorm) / norm, cons, bounds, tuple(float(v) for v in lam))

@@ -184,6 +184,12 @@ class FunctionProblem(Problem):
         lower, upper: box bounds (``d`` each).
         constraint_names: one name per slack column (none for an unconstrained problem).
         variable_names: optional names of the ``d`` variables (record columns).
+
+    Gradients: asked for ``with_gradients=True`` (by gradient-aware optimisers such as
+    ``bo-grad`` and ``reference``), they are taken by autograd through ``fn`` with respect to
+    the unit cube, row by row (``fn`` must treat rows independently, as a vectorised function
+    does); a function that is not differentiable in torch gives NaN gradients, on which the
+    gradient polish stops.
     """
 
     def __init__(self, fn: Callable[[Tensor], tuple[Tensor, Tensor]], lower: Sequence[float],
@@ -216,12 +222,15 @@ class FunctionProblem(Problem):
 
     def _evaluate(self, u: Tensor, with_gradients: bool) -> Outcome:
         n, m = u.shape[0], self.n_constraints
-        x = self.to_box(u)
+        u = u.detach().clone().requires_grad_(True) if with_gradients else u
         try:
-            obj, slacks = self.fn(x)
+            with torch.set_grad_enabled(with_gradients):
+                obj, slacks = self.fn(self.to_box(u))
         except Exception as exc:  # the function's own failure: record it, keep the run alive
             return Outcome.failure(n, m, f"{type(exc).__name__}: {exc}")
         obj, slacks = self._shaped(obj, slacks, n, m)
+        grads = self._gradients(u, obj, slacks) if with_gradients else (None, None)
+        obj, slacks = obj.detach(), slacks.detach()
         bad_obj, bad_slacks = ~torch.isfinite(obj), ~torch.isfinite(slacks)
         failed = bad_obj | bad_slacks.any(-1)
         msgs = []
@@ -232,7 +241,21 @@ class FunctionProblem(Problem):
         # a failed row carries NaN outcomes (Outcome's contract), whatever the function returned
         obj = torch.where(failed, torch.full_like(obj, float("nan")), obj)
         slacks = torch.where(failed.unsqueeze(-1), torch.full_like(slacks, float("nan")), slacks)
-        return Outcome(obj, slacks, failed, tuple(msgs))
+        return Outcome(obj, slacks, failed, tuple(msgs), objective_grad=grads[0], slack_grad=grads[1])
+
+    def _gradients(self, u: Tensor, obj: Tensor, slacks: Tensor) -> tuple[Tensor, Tensor]:
+        """(``n x d``, ``n x m x d``) autograd gradients w.r.t. the unit cube (NaN where ``fn``
+        is not differentiable in torch)."""
+        n, m, d = u.shape[0], slacks.shape[-1], u.shape[-1]
+        outs = [obj] + [slacks[:, j] for j in range(m)]
+        grads = []
+        for k, out in enumerate(outs):
+            if out.requires_grad:
+                (g,) = torch.autograd.grad(out.sum(), u, retain_graph=k < len(outs) - 1, allow_unused=True)
+            else:
+                g = None
+            grads.append(torch.full((n, d), float("nan"), dtype=torch.float64) if g is None else g.detach())
+        return grads[0], (torch.stack(grads[1:], 1) if m else torch.empty(n, 0, d, dtype=torch.float64))
 
     def _shaped(self, obj, slacks, n: int, m: int) -> tuple[Tensor, Tensor]:
         """The function's outputs as ``n`` and ``n x m`` float64 tensors; ``EvaluationError``

@@ -47,6 +47,15 @@ class BOConfig:
         polish_margin: SLSQP settings (margin: slack >= margin, so the end point is
         strictly feasible); polish_patience: end a chain after this many points without
         a better feasible point.
+    converge_*: when bo-grad declares convergence (``Optimizer.convergence``; the runner's
+        ``Converged`` stop rule): a polish chain ended at the best feasible point and that point
+        satisfies the KKT conditions (stationarity residual, relative to the objective's
+        gradient, <= converge_kkt_tol, with the constraints whose slack <= converge_active_tol
+        and the bounds it touches active, multipliers >= 0); then the trust region restarts
+        around it at side converge_tr_length and is halved after every BO proposal that does
+        not improve the best feasible objective; when it falls below tr_length_min without an
+        improvement, the optimiser is converged. A local optimum, verified; not a proof that no
+        better basin exists.
     exploit_every: every this-many BO asks (0: never) the first point is the GP's own
         constrained optimum instead of an acquisition maximiser: argmin of the posterior mean
         of the objective subject to mean - exploit_beta * std >= 0 for the modelled slacks and
@@ -92,6 +101,9 @@ class BOConfig:
     polish_ftol: float = 1e-10
     polish_margin: float = 1e-9
     polish_patience: int | None = 30
+    converge_kkt_tol: float = 1e-4
+    converge_active_tol: float = 1e-6
+    converge_tr_length: float = 0.0625
     exploit_every: int = 0
     exploit_beta: float = 0.0
 
@@ -124,4 +136,8 @@ class BOConfig:
             raise ValueError("polish_after, polish_gap and tr_success_threshold must be >= 0")
         if not (self.polish_ftol > 0 and self.polish_margin >= 0):
             raise ValueError("need polish_ftol > 0 and polish_margin >= 0")
+        if not (self.converge_kkt_tol > 0 and self.converge_active_tol >= 0):
+            raise ValueError("need converge_kkt_tol > 0 and converge_active_tol >= 0")
+        if not (self.tr_length_min < self.converge_tr_length <= self.tr_length_max):
+            raise ValueError("need tr_length_min < converge_tr_length <= tr_length_max")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

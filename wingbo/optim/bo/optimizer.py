@@ -46,7 +46,7 @@ from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.bo.model import fit_gp, hyperparameters, training_data, with_jitter_retries
 from wingbo.optim.bo.polish import Polish
 from wingbo.optim.bo.trust_region import TrustRegion
-from wingbo.optim.slsqp import point_key
+from wingbo.optim.slsqp import kkt_check, point_key
 from wingbo.problems.base import KnownConstraint, Outcome, Problem
 from wingbo.sampling import sample_unit, sobol
 
@@ -90,6 +90,7 @@ class BayesianOptimizer(Optimizer):
         self._fallbacks = 0                       # proposals that fell back
         self._hypers: dict[str, Tensor] | None = None
         self._n_bo_asks = 0
+        self._kkt: dict[str, Any] | None = None   # the KKT point a confirmation runs around
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -127,8 +128,19 @@ class BayesianOptimizer(Optimizer):
                 self._init_design = sample_unit(kind, n, d, seed=self.seed)
         return self._init_design
 
+    @property
+    def convergence(self) -> str | None:
+        """Declared (bo-grad) once a polish chain ended at a KKT point and the trust region
+        collapsed around it without improvement (``BOConfig.converge_*``); None otherwise."""
+        if not (self.trust_region.collapsed and self._kkt is not None):
+            return None
+        return (f"the polish ended at a KKT point (evaluation {self._kkt['eval_index']}, "
+                f"{self._kkt['check']}) and the trust region around it collapsed below "
+                f"{self.cfg.tr_length_min:g} without improvement")
+
     def _ask(self, n: int) -> Tensor:
         self.trust_region.last_q = n
+        self.trust_region.reopen(self.cfg)  # a run that goes on after convergence explores again
         points: list[Tensor] = []
         infos: list[dict[str, Any]] = []
         n_init_left = self.n_init - min(self.n_asked, self.n_init)
@@ -138,9 +150,12 @@ class BayesianOptimizer(Optimizer):
             points += list(self.initial_design()[start:start + k])
             infos += [{"phase": "init"}] * k
         if self.cfg.polish and len(points) < n:
+            done_before = sum(c.done for c in self.polish.chains)
             p, i = self.polish.next_points(n - len(points), points, self.data, self.n_told, self._pending)
             points += p
             infos += i
+            if sum(c.done for c in self.polish.chains) > done_before:
+                self._check_convergence()
         if len(points) < n:
             p, i = self._bo_points(n - len(points), points)
             points += p
@@ -150,6 +165,19 @@ class BayesianOptimizer(Optimizer):
             self._pending[point_key(row)] = info["phase"]
         self.last_ask_info = infos[0] if n == 1 else {"phase": infos[0]["phase"], "points": infos}
         return u
+
+    def _check_convergence(self) -> None:
+        """After a polish chain ended: if the best feasible point satisfies the KKT conditions,
+        re-centre the trust region on it for the confirmation (``TrustRegion.confirm``)."""
+        best = self.data.best_feasible()
+        rec = None if best is None else self.polish.memo.get(self.data.u[best[0]].numpy())
+        if rec is None or not self.cfg.trust_region:
+            return
+        _obj, og, sl, sg, bad = rec
+        check = kkt_check(self.data.u[best[0]].numpy(), og, sl, sg, self.cfg.converge_active_tol)
+        if not bad and check.satisfied(self.cfg.converge_kkt_tol):
+            self._kkt = {"eval_index": int(best[0]), "check": check.describe()}
+            self.trust_region.confirm(self.cfg)
 
     def _sobol_point(self) -> Tensor:
         x = sobol(1, self.dim, seed=self.seed, skip=self.n_init + self._n_fallback)[0]
@@ -284,7 +312,7 @@ class BayesianOptimizer(Optimizer):
     def _extra_state(self) -> dict[str, Any]:
         return {"tr": self.trust_region.state_dict(), "pending": [(k, v) for k, v in self._pending.items()],
                 "n_fallback": self._n_fallback, "fallbacks": self._fallbacks, "hypers": self._hypers,
-                "n_bo_asks": self._n_bo_asks, **self.polish.state_dict(self.data)}
+                "n_bo_asks": self._n_bo_asks, "kkt": self._kkt, **self.polish.state_dict(self.data)}
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         self.trust_region = TrustRegion.from_state_dict(state.get("tr", {}), self.cfg)
@@ -293,6 +321,7 @@ class BayesianOptimizer(Optimizer):
         self._fallbacks = int(state.get("fallbacks", 0))
         self._hypers = state.get("hypers")
         self._n_bo_asks = int(state.get("n_bo_asks", 0))
+        self._kkt = state.get("kkt")
         self.polish.load_state_dict(state, self.data)
 
 

@@ -8,6 +8,11 @@ else a failure; ``tr_success_tol`` successes in a row double the length (up to
 ``tr_length_max``), ``tr_failure_tol`` failures in a row (default ``ceil(max(4, d) / q)``)
 halve it; below ``tr_length_min`` the region restarts at ``tr_length_init``
 (``tr_restart="reset"``, data kept) or stays at the minimum (``"hold"``).
+
+Confirmation (bo-grad's convergence check, ``confirm``): the region is re-centred on a point
+that satisfies the KKT conditions, at side ``converge_tr_length``; every told batch of region
+points that does not improve halves it (failure tolerance 1); below ``tr_length_min`` it is
+``collapsed`` (no restart) until the next ask restarts it. An improvement ends the confirmation.
 """
 
 from __future__ import annotations
@@ -40,6 +45,8 @@ class TrustRegion:
     restarts: int = 0
     best: float | None = None
     last_q: int = 1
+    confirming: bool = False
+    collapsed: bool = False
 
     @classmethod
     def initial(cls, cfg: BOConfig) -> "TrustRegion":
@@ -62,19 +69,33 @@ class TrustRegion:
         half = w * self.length / 2.0
         return (center - half).clamp(0.0, 1.0), (center + half).clamp(0.0, 1.0)
 
+    def confirm(self, cfg: BOConfig) -> None:
+        """Start a confirmation around the current centre (see the module docstring)."""
+        self.length, self.success, self.failure = cfg.converge_tr_length, 0, 0
+        self.confirming, self.collapsed = True, False
+
+    def reopen(self, cfg: BOConfig) -> None:
+        """Before an ask: a collapsed region restarts at ``tr_length_init`` (the run went on)."""
+        if self.collapsed:
+            self.length, self.success, self.failure = cfg.tr_length_init, 0, 0
+            self.confirming = self.collapsed = False
+            self.restarts += 1
+
     def update(self, new_best: float | None, told_tr_points: bool, cfg: BOConfig, dim: int) -> None:
         """After a tell: ``new_best`` the best feasible objective now (None: none yet);
         ``told_tr_points``: the told batch holds points proposed in the region. Counts a
         success or a failure, resizes or restarts the region, and remembers ``new_best``."""
         if cfg.trust_region and new_best is not None and self.best is not None and told_tr_points:
             thr = cfg.tr_success_threshold * abs(self.best)
-            if new_best < self.best - thr:
+            improved = new_best < self.best - thr
+            if improved:
                 self.success += 1
                 self.failure = 0
+                self.confirming = False
             else:
                 self.failure += 1
                 self.success = 0
-            fail_tol = cfg.tr_failure_tol or math.ceil(max(4.0, float(dim)) / self.last_q)
+            fail_tol = 1 if self.confirming else (cfg.tr_failure_tol or math.ceil(max(4.0, float(dim)) / self.last_q))
             if self.success >= cfg.tr_success_tol:
                 self.length = min(2.0 * self.length, cfg.tr_length_max)
                 self.success = 0
@@ -82,7 +103,9 @@ class TrustRegion:
                 self.length /= 2.0
                 self.failure = 0
             if self.length < cfg.tr_length_min:
-                if cfg.tr_restart == "reset":
+                if self.confirming:
+                    self.collapsed = True
+                elif cfg.tr_restart == "reset":
                     self.length = cfg.tr_length_init
                     self.restarts += 1
                 else:
@@ -91,11 +114,13 @@ class TrustRegion:
 
     def state_dict(self) -> dict[str, Any]:
         return {"length": self.length, "success": self.success, "failure": self.failure,
-                "restarts": self.restarts, "best": self.best, "last_q": self.last_q}
+                "restarts": self.restarts, "best": self.best, "last_q": self.last_q,
+                "confirming": self.confirming, "collapsed": self.collapsed}
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any], cfg: BOConfig) -> "TrustRegion":
         """The inverse of ``state_dict`` (missing entries: the initial state)."""
         return cls(length=float(state.get("length", cfg.tr_length_init)), success=int(state.get("success", 0)),
                    failure=int(state.get("failure", 0)), restarts=int(state.get("restarts", 0)),
-                   best=state.get("best"), last_q=int(state.get("last_q", 1)))
+                   best=state.get("best"), last_q=int(state.get("last_q", 1)),
+                   confirming=bool(state.get("confirming", False)), collapsed=bool(state.get("collapsed", False)))
