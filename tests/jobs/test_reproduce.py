@@ -20,7 +20,8 @@ from wingbo import plots
 from wingbo.cli import build_parser, main
 from wingbo.physics.kinematics import pitch_shape
 from wingbo.problems.hover import HoverProblem
-from wingbo.jobs.reproduce.job import (DATA_DIR, FIGURES, QUICK_RESOLUTION, load_reference_optimum, reproduce,
+from wingbo._util.data import DATA_DIR
+from wingbo.jobs.reproduce import (FIGURES, QUICK_RESOLUTION, load_reference_optimum, reproduce,
                               rotation_fraction, search_best_design)
 from wingbo.space import COLUMNS, PAPER_OPTIMUM
 
@@ -92,7 +93,7 @@ def test_report_table_parses_and_matches_a_direct_evaluation(run):
     by_key = dict(zip(result.table["key"], rows))
     assert float(by_key["lift_g"][1].lstrip("≈ ")) == paper["lift_one_wing_g"]["value"]
     assert float(by_key["reynolds"][1].lstrip("≈ ")) == paper["reynolds"]["value"]
-    # the spec's §10 values of the model itself, to the accuracy of the quick resolution
+    # the docs/model.md §10 values of the model itself, to the accuracy of the quick resolution
     assert float(by_key["lift_g"][2]) == pytest.approx(15.13063, rel=1e-3)
     assert float(by_key["power_w"][2]) == pytest.approx(0.9898584, rel=1e-3)
 
@@ -137,7 +138,7 @@ def test_sensitivity_stops_angles_at_90_deg(run):
 
 
 def test_rotation_fraction_matches_the_pitch_shape():
-    assert rotation_fraction(3.18) == pytest.approx(0.19142, abs=1e-5)  # spec §10
+    assert rotation_fraction(3.18) == pytest.approx(0.19142, abs=1e-5)  # docs/model.md §10
     for c in (0.3, 1.0, 3.18, 5.0):
         tau = torch.linspace(0, 2 * math.pi, 200001, dtype=torch.float64)[:-1]
         g = pitch_shape(torch.tensor(c, dtype=torch.float64), torch.tensor(1.0, dtype=torch.float64),

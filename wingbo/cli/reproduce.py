@@ -57,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _resolution(args: argparse.Namespace):
     from wingbo.physics import Resolution
-    from wingbo.jobs.reproduce.job import QUICK_RESOLUTION, REPORT_RESOLUTION
+    from wingbo.jobs.reproduce import QUICK_RESOLUTION, REPORT_RESOLUTION
 
     if args.n_span is None and args.n_time is None:
         return None
@@ -69,7 +69,7 @@ def _resolution(args: argparse.Namespace):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from wingbo.jobs.reproduce.job import reproduce
+    from wingbo.jobs.reproduce import reproduce
 
     formats = tuple(f.strip().lower() for f in args.formats.split(",") if f.strip())
     bad = [f for f in formats if f not in ("png", "svg", "pdf")]
