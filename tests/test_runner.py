@@ -23,8 +23,9 @@ from wingbo.optim.registry import OptionError, make_optimizer
 from wingbo.problems.base import FunctionProblem, Outcome
 from wingbo.records import CHECKPOINT_FILE, PARTS_DIR, read_metadata, read_run
 from wingbo.errors import RunConfigError
-from wingbo.evaluators import LocalEvaluator
 from wingbo.runner import run
+
+from tests.helpers import InterruptAfter
 
 HERE = Path(__file__).resolve().parent
 
@@ -88,21 +89,6 @@ def _run(tmp_path, name, opt_cls=LocalSearch, seed=0, budget=20, batch_size=3, p
 
 def _samples(run_dir, columns=SAMPLE_COLUMNS):
     return read_run(run_dir)[columns].reset_index(drop=True)
-
-
-class InterruptAfter(LocalEvaluator):
-    """Raises KeyboardInterrupt (as Ctrl-C would) on evaluation call number ``k``."""
-
-    def __init__(self, k):
-        super().__init__(chunk_size=1)
-        self.k, self.calls = k, 0
-
-    def completions(self, problem, u, with_gradients=False):
-        for comp in super().completions(problem, u, with_gradients):
-            self.calls += 1
-            if self.calls == self.k:
-                raise KeyboardInterrupt
-            yield comp
 
 
 # ---------------------------------------------------------------------------------------- basics

@@ -23,11 +23,12 @@ import pandas as pd
 import pytest
 import torch
 
-from wingbo.evaluators import LocalEvaluator
 from wingbo.optim.registry import METHODS, make_optimizer
 from wingbo.problems.base import FunctionProblem, KnownConstraint, Outcome, Problem
 from wingbo.records import read_run
 from wingbo.runner import run
+
+from tests.helpers import InterruptAfter
 
 
 # ---------------------------------------------------------------------------------------- problems
@@ -202,21 +203,6 @@ def _saved(state: dict[str, Any]) -> dict[str, Any]:
     return torch.load(buf, weights_only=False)
 
 
-class _InterruptAt(LocalEvaluator):
-    """Raises KeyboardInterrupt (as Ctrl-C would) on evaluation call number ``k``."""
-
-    def __init__(self, k: int) -> None:
-        super().__init__(chunk_size=1)
-        self.k, self.calls = k, 0
-
-    def completions(self, problem, u, with_gradients=False):
-        for comp in super().completions(problem, u, with_gradients):
-            self.calls += 1
-            if self.calls == self.k:
-                raise KeyboardInterrupt
-            yield comp
-
-
 # ---------------------------------------------------------------------------------------- the contract
 @pytest.mark.parametrize("case", params(CASES))
 class TestOptimizerContract:
@@ -307,7 +293,7 @@ def test_runner_resumes_exactly(case, tmp_path):
     a = samples("a")
     assert len(a) == budget
     pd.testing.assert_frame_equal(a, samples("b"), obj=f"{case.id}: same seed")
-    s = go("c", evaluator=_InterruptAt(budget))  # the last batch half recorded
+    s = go("c", evaluator=InterruptAfter(budget))  # the last batch half recorded
     assert s.status == "interrupted"
     go("c")
     pd.testing.assert_frame_equal(a, samples("c"), obj=f"{case.id}: interrupted + resumed")
