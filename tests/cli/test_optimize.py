@@ -131,3 +131,16 @@ def test_n_init_is_one_option_name_for_every_method(method, tmp_path, capsys):
     assert main(["optimize", "--method", "sobol", "--n-init", "3", "--budget", "3", "--run-dir",
                  str(tmp_path / "s")]) == 2
     assert "n_init" in capsys.readouterr().err and not (tmp_path / "s").exists()
+
+
+def test_a_corrupt_checkpoint_is_one_warning_line_and_the_run_resumes(tmp_path, capsys):
+    run_dir = tmp_path / "r"
+    args = ["optimize", "--method", "random", "--run-dir", str(run_dir), "--no-progress", "--quiet",
+            "--n-span", "4", "--n-time", "8"]
+    assert main([*args, "--budget", "3"]) == 0
+    (run_dir / "checkpoint.pt").write_bytes(b"garbage")
+    capsys.readouterr()
+    assert main([*args, "--budget", "5"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1 and err[0].startswith("wingbo optimize: warning: ") and "replaying the records" in err[0]
+    assert read_run(run_dir)["eval_index"].tolist() == list(range(5))
