@@ -32,7 +32,7 @@ from typing import Any, Sequence
 from wingbo.errors import ConfigError
 
 __all__ = ["RunState", "Termination", "Budget", "Target", "Stall", "Converged", "WallTime", "parse_stop",
-           "STOP_HELP"]
+           "STOP_HELP", "describe_all", "from_descriptions"]
 
 
 @dataclass(frozen=True)

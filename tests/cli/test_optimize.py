@@ -144,3 +144,25 @@ def test_a_corrupt_checkpoint_is_one_warning_line_and_the_run_resumes(tmp_path, 
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(err) == 1 and err[0].startswith("wingbo optimize: warning: ") and "replaying the records" in err[0]
     assert read_run(run_dir)["eval_index"].tolist() == list(range(5))
+
+
+def test_stop_rules_on_the_command_line(tmp_path, capsys):
+    run_dir = tmp_path / "s"
+    base = ["optimize", "--method", "random", "--run-dir", str(run_dir), "--no-progress", "--mass-g", "10",
+            "--n-span", "4", "--n-time", "8"]
+    assert main([*base, "--budget", "40", "--stop", "target=1e9"]) == 0  # the first feasible sample meets it
+    out = capsys.readouterr().out
+    meta = read_metadata(run_dir)
+    n = meta["n_evaluations"]
+    assert n < 40 and meta["stop_reason"].startswith("target:") and "stopped: target: best feasible" in out
+    assert meta["stop"] == ["budget=40", "target=1000000000.0"]
+    assert main(base) == 0  # a rerun keeps the stored rules: nothing to do
+    assert read_metadata(run_dir)["n_evaluations"] == n
+    assert main([*base, "--budget", "40"]) == 0  # --budget extends to the budget
+    meta = read_metadata(run_dir)
+    assert meta["n_evaluations"] == 40 and meta["stop_reason"] == "budget: 40 evaluations"
+    capsys.readouterr()
+    assert main(["optimize", "--method", "random", "--stop", "sometimes", "--run-dir", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("wingbo optimize: error: --stop 'sometimes': unknown stop rule")
+    assert not (tmp_path / "x").exists()

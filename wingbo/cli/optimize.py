@@ -18,7 +18,7 @@ import torch
 
 from wingbo.cli.common import MODEL_ARGS, CommandError, add_model_options, device_from_args, one_line_errors
 from wingbo.problems.hover_spec import HoverSpec
-from wingbo.termination import STOP_HELP, parse_stop
+from wingbo.termination import STOP_HELP, from_descriptions, parse_stop
 from wingbo.errors import RecordsError
 from wingbo.records import is_run_dir, read_metadata, read_run
 from wingbo.space import PAPER_OPTIMUM
@@ -164,17 +164,15 @@ def _new_run_dir(root: Path, method: str, seed: int) -> Path:
     return path
 
 
-def _stop_rules(args: argparse.Namespace, stored: dict[str, Any] | None) -> list[str]:
-    """The ``--stop`` rules of this call: the given ones; else, resuming, none when ``--budget``
-    is given (an extension runs to the new budget) and the stored run's rules otherwise; else the
-    default (``DEFAULT_STOP``)."""
+def _stop_rules(args: argparse.Namespace, stored: dict[str, Any] | None) -> list:
+    """The stop rules of this call (``wingbo.termination`` criteria): the ``--stop`` ones; else,
+    resuming, none when ``--budget`` is given (an extension runs to the new budget) and the
+    stored run's rules otherwise; else the default (``DEFAULT_STOP``)."""
     if args.stop is not None:
-        return list(args.stop)
+        return parse_stop(args.stop)
     if stored is not None:
-        if args.budget is not None:
-            return []
-        return [r for r in stored.get("stop") or [] if not str(r).startswith("budget=")]
-    return list(DEFAULT_STOP)
+        return [] if args.budget is not None else from_descriptions(stored.get("stop") or [])
+    return parse_stop(DEFAULT_STOP)
 
 
 def _optimize(args: argparse.Namespace) -> int:
@@ -212,7 +210,7 @@ def _optimize(args: argparse.Namespace) -> int:
     batch_size = _resolve("--batch-size", args.batch_size, stored, "batch_size", DEFAULT_BATCH_SIZE, where)
     options = _resolve("--option", options, cfg if stored else None, "options", {}, where)
     budget = args.budget if args.budget is not None else (stored or {}).get("budget", DEFAULT_BUDGET)
-    stop = parse_stop(_stop_rules(args, stored))
+    stop = _stop_rules(args, stored)
     if stored is not None and budget < int(stored.get("budget", 0)):
         raise CommandError(f"{where} has budget {stored['budget']}; --budget may keep or extend it, not shrink it")
     # the problem: the stored run's spec (or the defaults), with the options given now; a given
