@@ -156,14 +156,41 @@ class HoverProblem(Problem):
         x = designs.to(device=self.device, dtype=self.dtype)
         return self.from_result(self.evaluator.evaluate(x))
 
+    def _reynolds_si(self, si: Tensor) -> Tensor:
+        """Re of SI designs ``... x 8`` (docs/model.md §4.1): rho 4 phi_m f R2 c_bar / mu."""
+        plan = Planform(si[..., 0], si[..., 1], si[..., 2])
+        return reynolds_number(si[..., 4], si[..., 3], plan.r2, plan.mean_chord,
+                               self.constants.air_density, self.constants.viscosity)
+
+    def designs_from_unit(self, u: Tensor) -> Tensor:
+        """Unit-cube points ``... x 8`` -> designs in display units: the box's affine map, and with
+        ``spec.reparametrise_re`` the frequency coordinate read as ``s`` in
+        ``f = f_lo + s max(min(f_hi, f_Re) - f_lo, 0)``, ``f_Re`` the frequency at which Re =
+        Re_max for the other variables (Re is linear in f; less a relative margin of
+        max(1e-12, 16 eps) of the problem's dtype, so that the slack stays >= 0 after rounding in
+        float32 too), so that Re <= Re_max wherever ``f_lo`` allows it.
+        Differentiable in ``u``."""
+        x = self.space.from_unit(u)
+        if not self.spec.reparametrise_re:
+            return x
+        j = self.space.columns.index("f_hz")
+        p = self.space.parameters[j]
+        unit_f = x.clone()
+        unit_f[..., j] = 1.0  # Re at f = 1 Hz
+        re_1hz = self._reynolds_si(self.space.to_si(unit_f))
+        safe = re_1hz > self.re_max / p.upper
+        # at s = 1 the slack stays >= 0 after rounding (float32's eps is 1.2e-7: 1 - 1e-12 == 1 there)
+        eps = max(torch.finfo(self.dtype).eps, torch.finfo(u.dtype).eps if u.is_floating_point() else 0.0)
+        margin = max(1e-12, 16.0 * eps)  # the coarser of the points' and the evaluation's dtype
+        f_cap = torch.where(safe, (1.0 - margin) * self.re_max / torch.where(safe, re_1hz, torch.ones_like(re_1hz)),
+                            torch.full_like(re_1hz, p.upper))
+        f = p.lower + u[..., j] * (f_cap - p.lower).clamp(min=0.0)
+        return torch.cat([x[..., :j], f.unsqueeze(-1), x[..., j + 1:]], dim=-1)
+
     def reynolds_slack_unit(self, u: Tensor) -> Tensor:
         """Closed-form slack 1 - Re/Re_max of unit-cube points ``... x 8`` (docs/model.md §4.1):
         Re = rho 4 phi_m f R2 c_bar / mu depends on r0, L, C_R, f, phi_m only."""
-        si = self.space.to_si(self.space.from_unit(u))
-        plan = Planform(si[..., 0], si[..., 1], si[..., 2])
-        re = reynolds_number(si[..., 4], si[..., 3], plan.r2, plan.mean_chord,
-                             self.constants.air_density, self.constants.viscosity)
-        return 1.0 - re / self.re_max
+        return 1.0 - self._reynolds_si(self.space.to_si(self.designs_from_unit(u))) / self.re_max
 
     @property
     def known_constraints(self) -> tuple[KnownConstraint, ...]:
@@ -176,7 +203,7 @@ class HoverProblem(Problem):
 
     # ------------------------------------------------------------------ Problem protocol
     def _evaluate(self, u: Tensor, with_gradients: bool) -> Outcome:
-        problems = [f"DesignError: {m}" if m else "" for m in self.space.physical_problems(self.space.from_unit(u))]
+        problems = [f"DesignError: {m}" if m else "" for m in self.space.physical_problems(self.designs_from_unit(u))]
         if any(problems):  # evaluate the meaningful rows; the others fail with their reason
             good = torch.tensor([not m for m in problems])
             parts = self._evaluate_valid(u[good], with_gradients) if bool(good.any()) else None
@@ -190,7 +217,7 @@ class HoverProblem(Problem):
             x_unit = x_unit.detach().requires_grad_(True)
         try:
             with torch.set_grad_enabled(with_gradients):
-                res = self.evaluate_designs(self.space.from_unit(x_unit))
+                res = self.evaluate_designs(self.designs_from_unit(x_unit))
         except (DesignError, RuntimeError, ValueError) as exc:
             return Outcome.failure(n, 2, f"{type(exc).__name__}: {exc}")
         obj_grad = slack_grad = None
@@ -210,7 +237,7 @@ class HoverProblem(Problem):
                        objective_grad=obj_grad, slack_grad=slack_grad)
 
     def design_columns(self, u: Tensor) -> dict[str, np.ndarray]:
-        return self.space.columns_to_dict(self.space.from_unit(u.detach().double().cpu()))
+        return self.space.columns_to_dict(self.designs_from_unit(u.detach().double().cpu()))
 
     # ------------------------------------------------------------------ tables
     def output_columns(self, res: HoverResult) -> dict[str, np.ndarray]:
@@ -241,7 +268,7 @@ class HoverProblem(Problem):
         return {"name": self.name, "dim": self.dim, "constraints": list(self.constraint_names),
                 "space": self.space.label, "bounds": {p.column: [p.lower, p.upper] for p in self.space.parameters},
                 "mass_g": self.mass_g, "re_max": self.re_max, "penalty_lift": self.penalty_lift,
-                "penalty_re": self.penalty_re, "resolution": vars(self.evaluator.resolution).copy()
+                "penalty_re": self.penalty_re, "reparametrise_re": self.spec.reparametrise_re, "resolution": vars(self.evaluator.resolution).copy()
                 if hasattr(self.evaluator.resolution, "__dict__") else str(self.evaluator.resolution),
                 "constants": vars(self.constants).copy() if hasattr(self.constants, "__dict__") else {}}
 

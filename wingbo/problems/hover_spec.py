@@ -24,6 +24,12 @@ Fields (display units, as on the command line):
   be resumed on another device);
 * ``compile``: evaluate through ``torch.compile``;
 * ``penalty_lift``, ``penalty_re``: r and s of the paper's exterior penalty (P51);
+* ``reparametrise_re`` (default off): the optimiser's frequency coordinate becomes
+  ``s = f / min(f_max, f_Re)`` in [0, 1], where ``f_Re`` is the frequency at which Re =
+  ``re_max`` for the other variables (Re is linear in f, docs/model.md §4.1), so that
+  ``Re <= re_max`` holds by construction for every point of the unit cube. The problem, its
+  optimum and every recorded design (display units, the physical f) are the same; only the
+  map from the unit cube onto the designs changes (``HoverProblem.designs_from_unit``);
 * ``constants``: the physical constants (docs/model.md §1 defaults).
 """
 
@@ -82,6 +88,7 @@ class HoverSpec:
     compile: bool = False
     penalty_lift: float = 1000.0
     penalty_re: float = 1000.0
+    reparametrise_re: bool = False
     constants: PhysicalConstants = field(default_factory=lambda: DEFAULT_CONSTANTS)
 
     def __post_init__(self) -> None:
@@ -102,6 +109,8 @@ class HoverSpec:
             raise ConfigError(f"device must be a device name such as 'cpu' or 'cuda', got {self.device!r}")
         if not isinstance(self.compile, bool):
             raise ConfigError(f"compile must be true or false, got {self.compile!r}")
+        if not isinstance(self.reparametrise_re, bool):
+            raise ConfigError(f"reparametrise_re must be true or false, got {self.reparametrise_re!r}")
         if isinstance(self.constants, Mapping):
             try:
                 set_("constants", PhysicalConstants(**self.constants))

@@ -43,11 +43,33 @@ __all__ = ["botorch_constraints", "make_acquisition", "optimize_acquisition", "p
 def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list[Callable[[Tensor], Tensor]]:
     """The one place where our sign convention meets BoTorch's.
 
-    Our slacks: ``s >= 0`` feasible. BoTorch's ``constraints=`` callables: ``c(Y) <= 0``
-    feasible. So ``c(Y) = -Y[..., j] / scale_j`` for model output column ``j``; dividing by
-    the slack's std makes ``eta`` a fraction of its spread.
+    Our slacks: ``s >= 0`` feasible. BoTorch's ``constraints=`` callables (the MC acquisition
+    functions): ``c(Y) <= 0`` feasible. So ``c(Y) = -Y[..., j] / scale_j`` for model output
+    column ``j``; dividing by the slack's std makes ``eta`` a fraction of its spread.
+    ``botorch_constraint_bounds`` gives the same constraints in the analytic acquisition
+    functions' form; the known constraints enter scipy's SLSQP as ``slack - margin >= 0``,
+    which is already our sign (``hard_constraints``).
     """
     return [(lambda Y, j=int(j), s=float(s): -Y[..., j] / s) for j, s in zip(columns, scales)]
+
+
+def botorch_constraint_bounds(columns: Sequence[int]) -> dict[int, tuple[float | None, float | None]]:
+    """Our ``s >= 0`` in the analytic acquisition functions' form (``{output: (lower, upper)}``,
+    feasible when ``lower <= Y_j <= upper``): ``{j: (0, None)}`` for model output column ``j``
+    (see ``botorch_constraints``)."""
+    return {int(j): (0.0, None) for j in columns}
+
+
+#: margin of the known constraints in the acquisition's optimisation (SLSQP may end a hair
+#: outside an active constraint; a strict ``slack >= 0`` test would call that infeasible)
+HARD_MARGIN = 1e-9
+
+
+def hard_constraints(fns: Sequence[Callable[[Tensor], Tensor]]) -> list[tuple[Callable[[Tensor], Tensor], bool]]:
+    """The known constraints as BoTorch/scipy nonlinear inequality constraints: ``(fn, True)``
+    with ``fn(x) = slack(x) - HARD_MARGIN >= 0`` feasible (scipy's ``ineq`` sign is ours) for a
+    ``d`` point ``x`` (intra-point)."""
+    return [(lambda x, fn=fn: fn(x) - HARD_MARGIN, True) for fn in fns]
 
 
 def _known_indicator(X: Tensor, fns: Sequence[Callable[[Tensor], Tensor]], scales: Sequence[float],
@@ -76,6 +98,42 @@ def _make_known_weighted(model, base, fns, scales, eta):
     return _KnownConstraintWeighted()
 
 
+def _fast_ok(model) -> bool:
+    from wingbo.optim.bo.model import FastPosterior
+
+    return FastPosterior.supports(model)
+
+
+def _make_fast_analytic(model, feasibility: bool, n_slacks: int, best_f: float | None):
+    """``LogConstrainedExpectedImprovement`` (``LogExpectedImprovement`` without modelled
+    constraints; ``LogProbabilityOfFeasibility`` in the feasibility phase) of the objective to
+    minimise, output 0, with the slacks in outputs ``1..n_slacks`` feasible at >= 0, on
+    ``FastPosterior`` (the same values as BoTorch's, tested, at a fraction of the cost)."""
+    from botorch.acquisition import AcquisitionFunction
+    from botorch.acquisition.analytic import _log_ei_helper
+    from botorch.utils.probability.utils import log_ndtr
+
+    from wingbo.optim.bo.model import FastPosterior
+
+    post = FastPosterior(model)
+
+    class _FastLogCEI(AcquisitionFunction):
+        def __init__(self) -> None:
+            super().__init__(model=model)
+
+        def forward(self, X: Tensor) -> Tensor:  # X: b x 1 x d -> b
+            mean, var = post(X.reshape(-1, X.shape[-1]))
+            sigma = var.clamp_min(1e-12).sqrt()
+            out = X.new_zeros(mean.shape[0])
+            if not feasibility:
+                out = _log_ei_helper((best_f - mean[:, 0]) / sigma[:, 0]) + sigma[:, 0].log()
+            if n_slacks:  # our sign: P(s >= 0) = Phi(mean / sigma) (see botorch_constraint_bounds)
+                out = out + log_ndtr(mean[:, 1:1 + n_slacks] / sigma[:, 1:1 + n_slacks]).sum(-1)
+            return out.reshape(X.shape[:-2])
+
+    return _FastLogCEI()
+
+
 def make_acquisition(model, cfg: BOConfig, feasibility: bool, slack_scales: Sequence[float],
                      known_fns: Sequence[Callable[[Tensor], Tensor]], known_scales: Sequence[float], seed: int,
                      X_pending: Tensor | None, best_f: float | None = None, X_baseline: Tensor | None = None):
@@ -85,41 +143,71 @@ def make_acquisition(model, cfg: BOConfig, feasibility: bool, slack_scales: Sequ
     ``wingbo.optim.bo.model``); feasibility: no feasible point known yet (log probability of
     feasibility instead of improvement); slack_scales: the std of each modelled slack
     column; known_fns, known_scales: the known constraints' exact slacks (``... x d`` ->
-    ``...``) and their std over the data; seed: of the QMC sampler; X_pending: ``p x d``
-    points asked but not told (or None); best_f: the best feasible (negated, transformed)
-    objective (qLogEI); X_baseline: ``n x d`` baseline points (qLogNEI).
+    ``...``) and their std over the data, entering as smoothed indicators (pass none when the
+    optimiser takes them as hard constraints, ``cfg.known_constraints == "hard"``); seed: of
+    the QMC sampler; X_pending: ``p x d`` points asked but not told (or None); best_f: the
+    best feasible transformed objective (to minimise); X_baseline: ``n x d`` baseline points
+    (qLogNEI).
+
+    ``cfg.acquisition == "logei"`` without pending points: the analytic ``LogExpectedImprovement``
+    (``LogConstrainedExpectedImprovement`` with modelled constraints) and the analytic
+    ``LogProbabilityOfFeasibility`` in the feasibility phase: exact for one point and much cheaper
+    than the MC forms, which it falls back to (qLogEI) for greedy batches.
     """
     from botorch.acquisition import qLogExpectedImprovement, qLogNoisyExpectedImprovement
+    from botorch.acquisition.analytic import (LogConstrainedExpectedImprovement, LogExpectedImprovement,
+                                              LogProbabilityOfFeasibility)
     from botorch.acquisition.logei import qLogProbabilityOfFeasibility
     from botorch.acquisition.objective import GenericMCObjective
     from botorch.sampling import SobolQMCNormalSampler
 
-    cons = botorch_constraints(range(1, 1 + len(slack_scales)), slack_scales)
-    sampler = SobolQMCNormalSampler(sample_shape=torch.Size([cfg.mc_samples]), seed=seed)
-    if feasibility:
-        base = (qLogProbabilityOfFeasibility(model, cons, sampler=sampler, X_pending=X_pending, eta=cfg.eta)
-                if cons else None)
-    else:
-        objective = GenericMCObjective(lambda Yc, X=None: -Yc[..., 0])
-        if cfg.acquisition == "qlogei":
-            base = qLogExpectedImprovement(model, best_f=best_f, sampler=sampler, objective=objective,
-                                           constraints=cons or None, eta=cfg.eta, X_pending=X_pending)
+    columns = range(1, 1 + len(slack_scales))
+    analytic = cfg.acquisition == "logei" and X_pending is None
+    if analytic and (not feasibility or len(slack_scales)) and _fast_ok(model):
+        base = _make_fast_analytic(model, feasibility, len(slack_scales), best_f)
+    elif analytic:
+        bounds = botorch_constraint_bounds(columns)
+        if feasibility:
+            base = LogProbabilityOfFeasibility(model, bounds) if bounds else None
+        elif bounds:
+            base = LogConstrainedExpectedImprovement(model, best_f=best_f, objective_index=0, constraints=bounds,
+                                                     maximize=False)
         else:
-            base = qLogNoisyExpectedImprovement(model, X_baseline=X_baseline, sampler=sampler, objective=objective,
-                                                constraints=cons or None, eta=cfg.eta, X_pending=X_pending,
-                                                prune_baseline=True, cache_root=False)
+            base = LogExpectedImprovement(model, best_f=best_f, maximize=False)
+    else:
+        cons = botorch_constraints(columns, slack_scales)
+        sampler = SobolQMCNormalSampler(sample_shape=torch.Size([cfg.mc_samples]), seed=seed)
+        if feasibility:
+            base = (qLogProbabilityOfFeasibility(model, cons, sampler=sampler, X_pending=X_pending, eta=cfg.eta)
+                    if cons else None)
+        else:
+            objective = GenericMCObjective(lambda Yc, X=None: -Yc[..., 0])
+            if cfg.acquisition in ("qlogei", "logei"):
+                base = qLogExpectedImprovement(model, best_f=None if best_f is None else -best_f, sampler=sampler,
+                                               objective=objective, constraints=cons or None, eta=cfg.eta,
+                                               X_pending=X_pending)
+            else:
+                base = qLogNoisyExpectedImprovement(model, X_baseline=X_baseline, sampler=sampler,
+                                                    objective=objective, constraints=cons or None, eta=cfg.eta,
+                                                    X_pending=X_pending, prune_baseline=True, cache_root=False)
     return _make_known_weighted(model, base, known_fns, known_scales,
                                 cfg.known_eta if cfg.known_eta is not None else cfg.eta)
 
 
 def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], seed: int, avoid: Sequence[Tensor],
-                         observed: Tensor, cfg: BOConfig) -> tuple[Tensor | None, float]:
+                         observed: Tensor, cfg: BOConfig,
+                         hard: Sequence[Callable[[Tensor], Tensor]] = ()) -> tuple[Tensor | None, float]:
     """The maximiser ``d`` of ``acq`` in the box ``[lb, ub]`` (``d`` each) and its value.
 
     ``cfg.raw_samples`` scrambled Sobol points (``seed``) and ``starts`` (clipped to the box)
     are scored, the best ``cfg.num_restarts`` improved by L-BFGS-B; the best candidate more
     than 1e-8 (inf-norm) from every point of ``avoid`` and 1e-10 from every row of
     ``observed`` (``n x d``) wins. (None, NaN) when no finite candidate is left.
+
+    ``hard``: exact slacks (``... x d`` -> ``...``, >= 0 feasible) that every candidate must
+    satisfy (the known constraints): only raw points that satisfy them are scored, and SLSQP
+    with them as nonlinear constraints (``hard_constraints``) replaces L-BFGS-B, so that the
+    maximiser can lie on, and move along, an active known constraint.
     """
     from botorch.generation.gen import gen_candidates_scipy
 
@@ -130,21 +218,37 @@ def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], 
         raw = torch.cat([raw, torch.minimum(torch.maximum(torch.stack(list(starts)), lb), ub)])
     with torch.no_grad():
         vals = torch.cat([acq(chunk.unsqueeze(-2)) for chunk in raw.split(256)])
+        if hard:
+            ok = torch.stack([fn(raw) for fn in hard], -1).ge(HARD_MARGIN).all(-1)
+            vals = torch.where(ok, vals, torch.full_like(vals, -float("inf")))
     vals = torch.where(torch.isfinite(vals), vals, torch.full_like(vals, -float("inf")))
     top = torch.argsort(vals, descending=True)[: cfg.num_restarts]
+    top = top[torch.isfinite(vals[top])] if hard else top
+    if not len(top):
+        return None, float("nan")
     ic = raw[top].unsqueeze(-2)
+    opts: dict = {"maxiter": cfg.acq_maxiter}
+    kw: dict = {}
+    if hard:  # one SLSQP per start (BoTorch's nonlinear constraints need that)
+        kw["nonlinear_inequality_constraints"] = hard_constraints(hard)
+        opts["max_optimization_problem_aggregation_size"] = 1
+    else:
+        opts["maxls"] = cfg.acq_maxls
     # ABNORMAL line searches are common and harmless here; BoTorch re-enables its own warnings
     # with simplefilter("always"), so record them (and drop them) instead of filtering
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("ignore")
-        cands, cvals = gen_candidates_scipy(ic, acq, lower_bounds=lb, upper_bounds=ub,
-                                            options={"maxiter": cfg.acq_maxiter, "maxls": cfg.acq_maxls})
+        cands, cvals = gen_candidates_scipy(ic, acq, lower_bounds=lb, upper_bounds=ub, options=opts, **kw)
     cands = cands.detach().reshape(-1, dim)
     cvals = cvals.detach().reshape(-1)
     # the raw starts compete too (L-BFGS-B can only improve them, but keep them as a safety net)
     allc = torch.cat([cands, raw[top]])
     allv = torch.cat([cvals, vals[top]])
     allv = torch.where(torch.isfinite(allv), allv, torch.full_like(allv, -float("inf")))
+    if hard:
+        with torch.no_grad():
+            ok = torch.stack([fn(allc) for fn in hard], -1).ge(0.0).all(-1)
+        allv = torch.where(ok, allv, torch.full_like(allv, -float("inf")))
     for i in torch.argsort(allv, descending=True).tolist():
         x = allc[i].clamp(0.0, 1.0)
         if not torch.isfinite(allv[i]):
@@ -164,19 +268,28 @@ def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tenso
     of ``avoid`` or a row of ``observed`` (``n x d``)."""
     from scipy.optimize import minimize
 
+    from wingbo.optim.bo.model import FastPosterior
+
     cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    fast = FastPosterior(model) if FastPosterior.supports(model) else None
+
+    def mean_var(x: Tensor) -> tuple[Tensor, Tensor]:  # x: 1 x d -> k, k
+        if fast is not None:
+            m, v = fast(x)
+            return m.reshape(-1), v.reshape(-1)
+        post = model.posterior(x.unsqueeze(0))
+        return post.mean.reshape(-1), post.variance.reshape(-1)
 
     def values(x_np: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         kx = point_key(x_np)
         if kx not in cache:
             x = torch.as_tensor(np.array(x_np, dtype=np.float64)).reshape(1, -1).requires_grad_(True)
-            post = model.posterior(x.unsqueeze(0))
-            mean = post.mean.reshape(-1)
+            mean, var = mean_var(x)
             outs = [mean[0]]
             if mean.shape[0] > 1:
                 cons = mean[1:]
                 if beta:
-                    cons = cons - beta * post.variance.reshape(-1)[1:].clamp(min=1e-30).sqrt()
+                    cons = cons - beta * var[1:].clamp(min=1e-30).sqrt()
                 outs += list(cons)
             outs += [fn(x).reshape(()) - 1e-9 for fn in known_fns]  # exact: keep a hair inside
             vals = torch.stack(outs)

@@ -8,7 +8,9 @@ from dataclasses import dataclass
 __all__ = ["BOConfig", "ACQUISITIONS", "INIT_DESIGNS"]
 
 #: acquisition functions of the BO phase
-ACQUISITIONS = ("qlogei", "qlognei")
+ACQUISITIONS = ("qlogei", "qlognei", "logei")
+#: transforms of the modelled slacks (``wingbo.optim.bo.model.training_data``)
+CONSTRAINT_TRANSFORMS = ("bilog", "bilog-scaled", "none")
 #: kinds of initial design (``wingbo.sampling.sample_unit`` and ``wingbo.optim.design.slhd``)
 INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 
@@ -16,12 +18,27 @@ INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 @dataclass(frozen=True)
 class BOConfig:
     """Options of ``BayesianOptimizer`` (defaults: the best settings measured on the hover
-    benchmark; see the README's "Bayesian optimisation" section).
+    benchmark; see the README's "Optimisers" section). The options added for the suite
+    (``logei``, ``objective_tail``, ``bilog-scaled``, ``known_handling``, ``known_elimination``,
+    ``tr_infeasible``, ``polish_infeasible_start``, ``warm_fit_ftol``) are off by default: they
+    are being screened on the benchmark suite (``experiments/bo_suite.py``) and become defaults
+    only when they help across problems.
 
-    acquisition: 'qlogei' or 'qlognei'.
+    acquisition: 'qlogei', 'qlognei' or 'logei' (the analytic LogEI / LogCEI / log PoF for one
+        point at a time, on ``model.FastPosterior``; qLogEI for greedy batches).
     log_objective: model log(objective) (only while every observed objective is > 0).
-    constraint_transform: 'bilog' or 'none' for the modelled slacks.
+    objective_tail: None, or log-compress the modelled objective's values more than this many
+        robust standard deviations below the best feasible one (``model.compress_low_tail``:
+        infeasible points far "better" than anything feasible, e.g. log P* at f = 0, would
+        otherwise dominate the GP's standardisation and lengthscales).
+    constraint_transform: 'bilog', 'bilog-scaled' (bilog of each slack over its std in the
+        initial design: unit-free) or 'none' for the modelled slacks.
     use_known_constraints: use the problem's closed-form constraints instead of GPs.
+    known_handling: 'indicator' (a smoothed indicator weights the acquisition) or 'hard' (the
+        acquisition is maximised subject to them by SLSQP, so proposals can lie on them).
+    known_elimination: solve one known constraint that is monotone in a coordinate for that
+        coordinate, so that BO's search cube satisfies it by construction
+        (``wingbo.optim.bo.elimination``).
     n_init, init_design: size (None: 2 (d + 1)) and kind ('sobol', 'lhs', 'slhd', 'uniform').
     eta: sigmoid temperature of the feasibility indicators, in units of each slack's std.
     known_eta: the same for the known constraints (None: ``eta``); their slack is exact, so a
@@ -31,7 +48,8 @@ class BOConfig:
     fixed_noise: None to infer the GP noise, else a fixed noise variance (in standardised
         units) for a deterministic objective.
     fit_jitters: Cholesky jitters for the retries after a failed fit (cold starts).
-    fit_maxiter, warm_fit_maxiter: L-BFGS-B iterations of a cold / warm-started fit.
+    fit_maxiter, warm_fit_maxiter: L-BFGS-B iterations of a cold / warm-started fit;
+        warm_fit_ftol: None, or the relative tolerance that ends a warm-started fit early.
     refit_every: optimise the hyperparameters at every this-many BO asks; in between the
         GP keeps the last hyperparameters and is only conditioned on the new data (cheaper).
     warm_start: start each fit from the previous fit's hyperparameters (kept in the state,
@@ -41,12 +59,15 @@ class BOConfig:
     tr_local_points: fit the GP on the nearest this-many points to the TR centre (None: all).
     tr_lengthscale_weights: scale the TR's sides by the objective GP's lengthscales (TuRBO);
         False: a cube of side ``length``.
+    tr_infeasible: while nothing is feasible, keep a trust region around the least-violating
+        point and count its successes by the total violation (SCBO).
     polish and polish_*: the gradient-aware local phase (see ``wingbo.optim.bo.polish``):
         polish_after: evaluations before the first chain; polish_gap: BO evaluations
         between chains; polish_max_evals: points per chain; polish_ftol, polish_maxiter,
         polish_margin: SLSQP settings (margin: slack >= margin, so the end point is
         strictly feasible); polish_patience: end a chain after this many points without
-        a better feasible point.
+        a better feasible point; polish_infeasible_start: start the first chain from the
+        least-violating point when no point is feasible yet.
     converge_*: when bo-grad declares convergence (``Optimizer.convergence``; the runner's
         ``Converged`` stop rule): a polish chain ended at the best feasible point and that point
         satisfies the KKT conditions (stationarity residual, relative to the objective's
@@ -66,8 +87,11 @@ class BOConfig:
 
     acquisition: str = "qlogei"
     log_objective: bool = True
+    objective_tail: float | None = None
     constraint_transform: str = "bilog"
     use_known_constraints: bool = True
+    known_handling: str = "indicator"
+    known_elimination: bool = False
     n_init: int | None = None
     init_design: str = "sobol"
     eta: float = 1e-3
@@ -82,6 +106,7 @@ class BOConfig:
     fit_maxiter: int = 200
     warm_start: bool = True
     warm_fit_maxiter: int = 30
+    warm_fit_ftol: float | None = None
     refit_every: int = 1
     trust_region: bool = True
     tr_length_init: float = 0.8
@@ -93,6 +118,7 @@ class BOConfig:
     tr_restart: str = "reset"
     tr_local_points: int | None = None
     tr_lengthscale_weights: bool = True
+    tr_infeasible: bool = False
     polish: bool = False
     polish_after: int = 0
     polish_gap: int = 10
@@ -101,6 +127,7 @@ class BOConfig:
     polish_ftol: float = 1e-10
     polish_margin: float = 1e-9
     polish_patience: int | None = 30
+    polish_infeasible_start: bool = False
     converge_kkt_tol: float = 1e-4
     converge_active_tol: float = 1e-6
     converge_tr_length: float = 0.0625
@@ -110,8 +137,11 @@ class BOConfig:
     def __post_init__(self) -> None:
         if self.acquisition not in ACQUISITIONS:
             raise ValueError(f"acquisition must be one of {ACQUISITIONS}, got {self.acquisition!r}")
-        if self.constraint_transform not in ("bilog", "none"):
-            raise ValueError(f"constraint_transform must be 'bilog' or 'none', got {self.constraint_transform!r}")
+        if self.constraint_transform not in CONSTRAINT_TRANSFORMS:
+            raise ValueError(f"constraint_transform must be one of {CONSTRAINT_TRANSFORMS}, "
+                             f"got {self.constraint_transform!r}")
+        if self.known_handling not in ("indicator", "hard"):
+            raise ValueError(f"known_handling must be 'indicator' or 'hard', got {self.known_handling!r}")
         if self.init_design not in INIT_DESIGNS:
             raise ValueError(f"init_design must be one of {INIT_DESIGNS}, got {self.init_design!r}")
         if self.n_init is not None and self.n_init < 1:
@@ -130,6 +160,10 @@ class BOConfig:
             raise ValueError(f"tr_restart must be 'reset' or 'hold', got {self.tr_restart!r}")
         if self.tr_local_points is not None and self.tr_local_points < 4:
             raise ValueError(f"tr_local_points must be >= 4 (or None), got {self.tr_local_points}")
+        if self.objective_tail is not None and not self.objective_tail >= 0:
+            raise ValueError(f"objective_tail must be >= 0 (or None), got {self.objective_tail}")
+        if self.warm_fit_ftol is not None and not self.warm_fit_ftol > 0:
+            raise ValueError(f"warm_fit_ftol must be > 0 (or None), got {self.warm_fit_ftol}")
         if self.fixed_noise is not None and not self.fixed_noise > 0:
             raise ValueError(f"fixed_noise must be > 0 (or None), got {self.fixed_noise}")
         if self.polish_after < 0 or self.polish_gap < 0 or self.tr_success_threshold < 0:

@@ -29,8 +29,8 @@ from torch import Tensor
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo.config import BOConfig
 
-__all__ = ["bilog", "TrainingData", "training_data", "fit_gp", "hyperparameters", "fit_errors",
-           "with_jitter_retries"]
+__all__ = ["bilog", "slack_scale", "total_violation", "TrainingData", "training_data", "fit_gp", "hyperparameters", "fit_errors",
+           "with_jitter_retries", "FastPosterior"]
 
 T = TypeVar("T")
 
@@ -38,6 +38,30 @@ T = TypeVar("T")
 def bilog(y: Tensor) -> Tensor:
     """sign(y) log(1 + |y|): keeps the sign (the feasible set), compresses large margins."""
     return torch.sign(y) * torch.log1p(y.abs())
+
+
+def slack_scale(s: Tensor) -> float:
+    """A slack's own unit: the median of ``|s|`` over the usable rows (1 while there are none;
+    at least 1e-12). ``bilog(s / slack_scale(s))`` is linear within about one such unit of the
+    boundary and logarithmic beyond, whatever units the slack comes in."""
+    a = s[torch.isfinite(s)].abs()
+    return float(a.median().clamp(min=1e-12)) if a.numel() else 1.0
+
+
+def total_violation(data: ObservedData, n_scale: int | None = None) -> Tensor:
+    """``n``: each told point's total constraint violation, sum_j max(-bilog(s_j / c_j), 0), with
+    ``c_j = slack_scale`` of slack j over the first ``n_scale`` rows (the initial design: fixed
+    units, so that violations stay comparable as the data grow; None: all rows). Failed or
+    non-finite rows: inf; no constraints: 0."""
+    n = len(data)
+    if not data.m:
+        return torch.zeros(n, dtype=torch.float64)
+    ok = ~data.failed & torch.isfinite(data.objective) & torch.isfinite(data.slacks).all(-1)
+    head = torch.zeros(n, dtype=torch.bool)
+    head[: n if n_scale is None else min(n_scale, n)] = True
+    scales = torch.tensor([slack_scale(data.slacks[ok & head, j]) for j in range(data.m)], dtype=torch.float64)
+    v = (-bilog(data.slacks / scales)).clamp(min=0).sum(-1)
+    return torch.where(ok & torch.isfinite(v), v, torch.full_like(v, float("inf")))
 
 
 @dataclass(frozen=True)
@@ -51,12 +75,37 @@ class TrainingData:
     log_objective: bool
 
 
+def compress_low_tail(y: Tensor, ok: Tensor, feasible: Tensor, margin: float) -> Tensor:
+    """The objective values far below the best feasible one, log-compressed: with ``t`` = (the
+    best feasible value, else the median) - ``margin`` robust standard deviations (1.4826 MAD
+    of the usable values), ``y < t`` becomes ``t - log(1 + (t - y) / r)`` r (r the robust std):
+    monotone, continuous, unchanged above ``t``. Points that are much better than anything
+    feasible are infeasible ones; their exact values (log P* = -100 at f = 0 on the hover
+    problem) would otherwise dominate the GP's standardisation and lengthscales."""
+    yo = y[ok]
+    if yo.numel() < 3:
+        return y
+    med = yo.median()
+    r = float(1.4826 * (yo - med).abs().median())
+    if not r > 0:
+        return y
+    fo = ok & feasible
+    t = float(y[fo].min()) if fo.any() else float(med)
+    t -= margin * r
+    low = ok & (y < t)
+    out = y.clone()
+    out[low] = t - r * torch.log1p((t - y[low]) / r)
+    return out
+
+
 def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bool,
-                  constraint_transform: str) -> TrainingData:
+                  constraint_transform: str, objective_tail: float | None = None) -> TrainingData:
     """``TrainingData`` of the told points: the objective (``log`` when ``log_objective``
     and every usable objective is > 0), the slack columns ``modelled`` (``bilog`` when
-    ``constraint_transform == "bilog"``); failed or non-finite rows get the worst usable
-    values (objective: max, slacks: min; zeros while no row is usable)."""
+    ``constraint_transform == "bilog"``, ``bilog(s / slack_scale(s))`` for ``"bilog-scaled"``),
+    with the objective's low tail compressed (``compress_low_tail``) when ``objective_tail`` is
+    given; failed or non-finite rows get the worst usable values (objective: max, slacks: min;
+    zeros while no row is usable)."""
     ok = ~data.failed & torch.isfinite(data.objective)
     if modelled:
         ok = ok & torch.isfinite(data.slacks[:, list(modelled)]).all(-1)
@@ -64,10 +113,17 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
     use_log = log_objective and bool((obj[ok] > 0).all())
     if use_log:
         obj = torch.log(obj.clamp(min=1e-300))
+    if objective_tail is not None:
+        obj = compress_low_tail(obj, ok, data.feasible, objective_tail)
     cols = [obj]
     for j in modelled:
         s = data.slacks[:, j]
-        cols.append(bilog(s) if constraint_transform == "bilog" else s.clone())
+        if constraint_transform == "bilog":
+            cols.append(bilog(s))
+        elif constraint_transform == "bilog-scaled":
+            cols.append(bilog(s / slack_scale(s[ok])))
+        else:
+            cols.append(s.clone())
     Y = torch.stack(cols, -1)
     if (~ok).any():
         worst = (torch.cat([Y[ok, :1].max(0).values, Y[ok, 1:].min(0).values]) if ok.any()
@@ -96,12 +152,14 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None =
         kw["train_Yvar"] = torch.full_like(Y, cfg.fixed_noise) * Y.var(0, keepdim=True).clamp(min=1e-12)
     model = SingleTaskGP(X, Y, input_transform=Normalize(X.shape[-1]),
                          outcome_transform=Standardize(Y.shape[-1]), **kw)
-    maxiter = cfg.fit_maxiter
+    options: dict[str, Any] = {"maxiter": cfg.fit_maxiter}
     if warm:
         own = model.state_dict()
         if all(k in own and own[k].shape == v.shape for k, v in warm.items()):
             model.load_state_dict(warm, strict=False)
-            maxiter = cfg.warm_fit_maxiter
+            options = {"maxiter": cfg.warm_fit_maxiter}
+            if cfg.warm_fit_ftol is not None:
+                options.update(ftol=cfg.warm_fit_ftol, factr=None)
         else:
             optimise = True
     else:
@@ -112,7 +170,7 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None =
             warnings.simplefilter("ignore")
             # warnings (e.g. ABNORMAL line search) keep the parameters reached instead of
             # triggering BoTorch's retries from prior samples (5 fits for one); exceptions still retry
-            fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"maxiter": maxiter}},
+            fit_gpytorch_mll(mll, optimizer_kwargs={"options": options},
                              warning_handler=lambda w: True)
     model.eval()
     return model
@@ -165,3 +223,84 @@ def with_jitter_retries(attempt: Callable[[int], T], jitters: Sequence[float], s
         except fit_errors() as exc:  # noqa: PERF203
             errors.append(f"{type(exc).__name__}: {str(exc)[:200]}")
     return None, errors
+
+
+class FastPosterior:
+    """The exact posterior mean and variance of a ``fit_gp`` model, in plain torch.
+
+    GPyTorch's posterior costs milliseconds per call whatever the batch (dispatch through its
+    lazy linear operators); an acquisition optimisation makes a hundred or more calls per
+    proposal. This class computes the same quantities from the fitted model once conditioned:
+    the Cholesky factor ``L`` of ``K + diag(noise)`` and ``alpha = (K + diag(noise))^-1 (y - c)``
+    per output, then, for test points, ``mean = c + k_x alpha`` and ``var = k(x, x) - |L^-1 k_x|^2``
+    (the latent function's posterior, as ``model.posterior(X)``), mapped back through the
+    ``Standardize`` outcome transform. Differentiable in ``X``.
+
+    Supports the model ``fit_gp`` builds (``SingleTaskGP``: ``Normalize`` inputs, ``Standardize``
+    outputs, ``ConstantMean``, ``RBFKernel`` (optionally inside a ``ScaleKernel``), Gaussian or
+    fixed-noise likelihood); ``supports(model)`` says whether a model is of that form (otherwise
+    use BoTorch's acquisition functions).
+    """
+
+    def __init__(self, model) -> None:
+        from gpytorch.kernels import ScaleKernel
+        from linear_operator.utils.cholesky import psd_safe_cholesky
+
+        X = model.train_inputs[0]
+        y = model.train_targets
+        if X.dim() == 2:
+            X, y = X.unsqueeze(0), y.unsqueeze(0)
+        k, n, d = X.shape
+        kern = model.covar_module
+        scale = torch.ones(k, dtype=X.dtype)
+        if isinstance(kern, ScaleKernel):
+            scale = kern.outputscale.detach().reshape(-1).expand(k).clone()
+            kern = kern.base_kernel
+        with torch.no_grad():
+            self.ls = kern.lengthscale.detach().reshape(-1, 1, d).expand(k, 1, d).clone()
+            self.scale = scale
+            self.Z = X.detach() / self.ls
+            noise = model.likelihood.noise.detach().reshape(-1, n).expand(k, n) if model.likelihood.noise.numel() > 1 \
+                else model.likelihood.noise.detach().reshape(1, 1).expand(k, n)
+            K = self._kernel(self.Z, self.Z) + torch.diag_embed(noise)
+            self.L = psd_safe_cholesky(K)
+            self.c = model.mean_module.constant.detach().reshape(-1, 1).expand(k, 1).clone()
+            self.alpha = torch.cholesky_solve((y.detach() - self.c).unsqueeze(-1), self.L)  # k x n x 1
+            tf = model.input_transform
+            self.offset, self.coef = tf.offset.detach().reshape(d), tf.coefficient.detach().reshape(d)
+            ot = model.outcome_transform
+            self.ymean, self.ystd = ot.means.detach().reshape(k), ot.stdvs.detach().reshape(k)
+
+    @staticmethod
+    def supports(model) -> bool:
+        """Whether ``model`` has the structure this class computes (see the class docstring)."""
+        try:
+            from botorch.models import SingleTaskGP
+            from botorch.models.transforms import Normalize, Standardize
+            from gpytorch.kernels import RBFKernel, ScaleKernel
+            from gpytorch.likelihoods import FixedNoiseGaussianLikelihood, GaussianLikelihood
+            from gpytorch.means import ConstantMean
+        except ImportError:  # pragma: no cover
+            return False
+        kern = model.covar_module.base_kernel if isinstance(model.covar_module, ScaleKernel) else model.covar_module
+        return (type(model) is SingleTaskGP and type(kern) is RBFKernel and type(model.mean_module) is ConstantMean
+                and type(model.likelihood) in (FixedNoiseGaussianLikelihood, GaussianLikelihood)
+                and type(getattr(model, "input_transform", None)) is Normalize
+                and type(getattr(model, "outcome_transform", None)) is Standardize
+                and kern.active_dims is None)
+
+    def _kernel(self, A: Tensor, B: Tensor) -> Tensor:
+        """RBF of lengthscale-divided points ``k x a x d``, ``k x b x d`` -> ``k x a x b``
+        (GPyTorch's squared distance: |a|^2 + |b|^2 - 2 a.b, clamped at 0)."""
+        sq = (A.pow(2).sum(-1, keepdim=True) + B.pow(2).sum(-1).unsqueeze(-2) - 2.0 * A @ B.transpose(-1, -2))
+        return self.scale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq.clamp_min(0.0))
+
+    def __call__(self, X: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean and variance, ``b x k`` each, at ``b x d`` points (unit cube, as the training data)."""
+        Zx = ((X - self.offset) / self.coef).unsqueeze(0) / self.ls  # k x b x d
+        Kx = self._kernel(Zx, self.Z)  # k x b x n
+        mean = self.c + (Kx @ self.alpha).squeeze(-1)  # k x b
+        v = torch.linalg.solve_triangular(self.L, Kx.transpose(-1, -2), upper=False)  # k x n x b
+        var = self.scale.reshape(-1, 1) - v.pow(2).sum(-2)
+        return (mean * self.ystd.unsqueeze(-1) + self.ymean.unsqueeze(-1)).transpose(0, 1), \
+            (var * self.ystd.pow(2).unsqueeze(-1)).transpose(0, 1)

@@ -43,7 +43,8 @@ from torch import Tensor
 from wingbo.optim.base import Optimizer
 from wingbo.optim.bo.acquisition import make_acquisition, optimize_acquisition, posterior_mean_optimum
 from wingbo.optim.bo.config import BOConfig
-from wingbo.optim.bo.model import fit_gp, hyperparameters, training_data, with_jitter_retries
+from wingbo.optim.bo.elimination import KnownElimination
+from wingbo.optim.bo.model import fit_gp, hyperparameters, total_violation, training_data, with_jitter_retries
 from wingbo.optim.bo.polish import Polish
 from wingbo.optim.bo.trust_region import TrustRegion
 from wingbo.optim.slsqp import kkt_check, point_key
@@ -91,6 +92,10 @@ class BayesianOptimizer(Optimizer):
         self._hypers: dict[str, Tensor] | None = None
         self._n_bo_asks = 0
         self._kkt: dict[str, Any] | None = None   # the KKT point a confirmation runs around
+        # BO's search cube (wingbo.optim.bo.elimination): one known constraint by construction
+        self._elim = (KnownElimination.detect(self._known, dim)
+                      if self.cfg.known_elimination and self._known else None)
+        self._search_known = tuple(kc for kc in self._known if self._elim is None or kc.index != self._elim.index)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -112,7 +117,9 @@ class BayesianOptimizer(Optimizer):
         cfg = asdict(self.cfg)
         cfg["fit_jitters"] = list(cfg["fit_jitters"])
         return {**super().config(), **cfg, "n_init_resolved": self.n_init,
-                "known_constraints_used": [kc.index for kc in self._known]}
+                "known_constraints_used": [kc.index for kc in self._known],
+                "known_eliminated": None if self._elim is None else {"constraint": self._elim.index,
+                                                                     "coordinate": self._elim.j}}
 
     # ------------------------------------------------------------------ ask
     def initial_design(self) -> Tensor:
@@ -126,6 +133,7 @@ class BayesianOptimizer(Optimizer):
                 self._init_design = slhd(max(n, 2 * (d + 1)), d, torch.Generator().manual_seed(self.seed))[:n]
             else:
                 self._init_design = sample_unit(kind, n, d, seed=self.seed)
+            self._init_design = self._to_problem(self._init_design)
         return self._init_design
 
     @property
@@ -139,6 +147,14 @@ class BayesianOptimizer(Optimizer):
                 f"{self.cfg.tr_length_min:g} without improvement")
 
     def _ask(self, n: int) -> Tensor:
+        # one BLAS thread: the fits, acquisition and SLSQP problems here are tiny, and
+        # OpenBLAS's threads on a busy machine made scipy's L-BFGS-B steps 100x slower (measured)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._ask_points(n)
+
+    def _ask_points(self, n: int) -> Tensor:
         self.trust_region.last_q = n
         self.trust_region.reopen(self.cfg)  # a run that goes on after convergence explores again
         points: list[Tensor] = []
@@ -180,15 +196,30 @@ class BayesianOptimizer(Optimizer):
             self.trust_region.confirm(self.cfg)
 
     def _sobol_point(self) -> Tensor:
-        x = sobol(1, self.dim, seed=self.seed, skip=self.n_init + self._n_fallback)[0]
+        x = self._to_problem(sobol(1, self.dim, seed=self.seed, skip=self.n_init + self._n_fallback))[0]
         self._n_fallback += 1
         return x
 
+    def _to_search(self, u: Tensor) -> Tensor:
+        """Problem-cube points ``... x d`` -> BO's search cube (the same without elimination)."""
+        return u if self._elim is None else self._elim.to_search(u)
+
+    def _to_problem(self, v: Tensor) -> Tensor:
+        """BO's search cube -> the problem's cube."""
+        return v if self._elim is None else self._elim.to_problem(v)
+
+    def _search_fns(self) -> list:
+        """The known constraints BO still handles, as functions of search-cube points."""
+        if self._elim is None:
+            return [kc.fn for kc in self._search_known]
+        return [(lambda v, fn=kc.fn: fn(self._elim.to_problem(v))) for kc in self._search_known]
+
     def _known_slacks(self, X: Tensor) -> Tensor:
-        """``... x k`` exact slacks of the known constraints."""
-        if not self._known:
+        """``... x k`` exact slacks of the known constraints BO handles, at search-cube points."""
+        fns = self._search_fns()
+        if not fns:
             return X.new_zeros(X.shape[:-1] + (0,))
-        return torch.stack([kc.fn(X) for kc in self._known], -1)
+        return torch.stack([fn(X) for fn in fns], -1)
 
     def _fit_model(self, X: Tensor, Y: Tensor, warm: dict[str, Tensor] | None = None, optimise: bool = True):
         """``wingbo.optim.bo.model.fit_gp`` with this optimiser's settings (a method, so that
@@ -218,12 +249,20 @@ class BayesianOptimizer(Optimizer):
         return pts, [{"phase": "fallback", "fallback": "sobol", "reason": reason, "fit_errors": errors,
                       "fit_attempts": len(errors)}] * k
 
+    def _violation(self) -> Tensor:
+        """``n``: each told point's total constraint violation (``model.total_violation``, in the
+        units of the initial design's slacks)."""
+        return total_violation(self.data, self.n_init)
+
     def _propose(self, k: int, pending: list[Tensor], seed: int,
                  warm: bool = True) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """``k`` BO points (fit, acquisition, its maximisation) and their ask infos."""
         cfg = self.cfg
-        train = training_data(self.data, self._modelled, cfg.log_objective, cfg.constraint_transform)
-        X_all, Y_all = train.X, train.Y
+        train = training_data(self.data, self._modelled, cfg.log_objective, cfg.constraint_transform,
+                              cfg.objective_tail)
+        X_all, Y_all = self._to_search(train.X), train.Y
+        observed = X_all
+        pending = [self._to_search(x) for x in pending]
         feas = self.data.feasible
         best = self.data.best_feasible()
         phase = "feasibility" if best is None else ("tr" if cfg.trust_region else "bo")
@@ -233,6 +272,11 @@ class BayesianOptimizer(Optimizer):
             center = X_all[best[0]]
             if phase == "tr" and cfg.tr_local_points is not None and X_all.shape[0] > cfg.tr_local_points:
                 idx = torch.argsort((X_all - center).norm(dim=-1))[: cfg.tr_local_points]
+        elif cfg.trust_region and cfg.tr_infeasible:
+            viol = self._violation()
+            if torch.isfinite(viol).any():
+                phase = "feasibility-tr"
+                center = X_all[int(torch.argmin(viol))]
         X, Y = X_all[idx], Y_all[idx]
         # ---- the GP
         t_fit = time.perf_counter()
@@ -244,49 +288,55 @@ class BayesianOptimizer(Optimizer):
         t_fit = time.perf_counter() - t_fit
         # ---- what the acquisition needs
         slack_scales = [float(Y_all[:, 1 + i].std().clamp(min=1e-12)) for i in range(len(self._modelled))]
-        known_fns = [kc.fn for kc in self._known]
+        search_fns = self._search_fns()
+        hard = search_fns if cfg.known_handling == "hard" else []
+        known_fns = [] if hard else search_fns
         known_scales = []
-        if self._known:
+        if known_fns:
             ks = self._known_slacks(X_all)
-            known_scales = [float(ks[:, i].std().clamp(min=1e-12)) for i in range(len(self._known))]
+            known_scales = [float(ks[:, i].std().clamp(min=1e-12)) for i in range(len(known_fns))]
         lb = torch.zeros(self.dim, dtype=torch.float64)
         ub = torch.ones(self.dim, dtype=torch.float64)
-        if phase == "tr":
+        if phase in ("tr", "feasibility-tr"):
             lb, ub = self.trust_region.bounds(model, center, cfg.tr_lengthscale_weights)
         starts = []
         if best is not None:
             order = torch.argsort(torch.where(feas, self.data.objective, torch.tensor(float("inf"), dtype=torch.float64)))
             starts = [X_all[i] for i in order[: min(5, int(feas.sum()))].tolist()]
+        elif center is not None:
+            starts = [center]
+        feasibility = phase.startswith("feasibility")
         best_f = X_baseline = None
-        if phase != "feasibility" and cfg.acquisition == "qlogei":
-            best_f = float(-Y_all[:, 0][feas].min())
-        elif phase != "feasibility":
+        if not feasibility and cfg.acquisition in ("qlogei", "logei"):
+            best_f = float(Y_all[:, 0][feas].min())
+        elif not feasibility:
             okb = ~self.data.failed[idx]
-            if self._known:
+            if search_fns:
                 okb = okb & (self._known_slacks(X) >= 0).all(-1)
             X_baseline = X[okb] if okb.any() else X
         tr_info = ({"tr_length": self.trust_region.length, "tr_restarts": self.trust_region.restarts}
-                   if phase == "tr" else {})
+                   if phase in ("tr", "feasibility-tr") else {})
         # ---- the points, one after the other
         out: list[Tensor] = []
         infos: list[dict[str, Any]] = []
-        exploit_now = (phase != "feasibility" and cfg.exploit_every > 0
+        exploit_now = (not feasibility and cfg.exploit_every > 0
                        and (self._n_bo_asks - 1) % cfg.exploit_every == cfg.exploit_every - 1)
         for j in range(k):
             t_acq = time.perf_counter()
             if j == 0 and exploit_now:
-                x = posterior_mean_optimum(model, lb, ub, starts, pending, self.data.u, known_fns, cfg.exploit_beta)
+                x = posterior_mean_optimum(model, lb, ub, starts, pending, observed, search_fns, cfg.exploit_beta)
                 if x is not None:
                     out.append(x)
                     infos.append({"phase": phase, "step": "exploit", "fit_seconds": t_fit,
                                   "acq_seconds": time.perf_counter() - t_acq, **tr_info})
                     continue
             X_pend = torch.stack(pending + out) if (pending or out) else None
-            acq = make_acquisition(model, cfg, phase == "feasibility", slack_scales, known_fns, known_scales,
+            acq = make_acquisition(model, cfg, feasibility, slack_scales, known_fns, known_scales,
                                    seed + j, X_pend, best_f, X_baseline)
-            x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, self.data.u, cfg)
+            x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed, cfg,
+                                          hard)
             if x is None:
-                x = self._sobol_point()
+                x = self._to_search(self._sobol_point())
                 info = {"phase": phase, "fallback": "sobol", "reason": "no distinct candidate"}
                 self._fallbacks += 1
             else:
@@ -298,15 +348,19 @@ class BayesianOptimizer(Optimizer):
                 info["log_objective"] = "off (non-positive objective values)"
             out.append(x)
             infos.append(info)
-        return out, infos
+        return [self._to_problem(x) for x in out], infos
 
     # ------------------------------------------------------------------ tell
     def _tell(self, u: Tensor, outcome: Outcome) -> None:
         phases = [self._pending.pop(point_key(row), None) for row in u.numpy()]
         self.polish.tell(u, outcome)
         best = self.data.best_feasible()
-        self.trust_region.update(None if best is None else best[1], any(p == "tr" for p in phases), self.cfg,
-                                 self.dim)
+        viol = None
+        if best is None and self.cfg.tr_infeasible:
+            v = self._violation()
+            viol = float(v.min()) if len(v) and torch.isfinite(v).any() else None
+        self.trust_region.update(None if best is None else best[1], any(p in ("tr", "feasibility-tr") for p in phases),
+                                 self.cfg, self.dim, viol)
 
     # ------------------------------------------------------------------ state
     def _extra_state(self) -> dict[str, Any]:
@@ -335,9 +389,10 @@ class GradientBayesianOptimizer(BayesianOptimizer):
                  known_constraints: tuple[KnownConstraint, ...] = (), config: BOConfig | None = None,
                  **options: Any) -> None:
         if config is None:
-            options = {**_GRAD_DEFAULTS, **options}
+            options = {**_GRAD_DEFAULTS, "n_init": dim + 2, **options}
         super().__init__(dim, n_constraints, seed, known_constraints, config, **options)
 
 
-#: defaults of the gradient-aware variant (on top of BOConfig's)
+#: defaults of the gradient-aware variant (on top of BOConfig's; and n_init = d + 2: the polish
+#: needs a start, not a global model, and every evaluation before it is one more to the optimum)
 _GRAD_DEFAULTS: dict[str, Any] = {"polish": True}

@@ -38,6 +38,15 @@ class PolishChain:
     end: int = -1
 
 
+def _least_violation(data: ObservedData) -> int | None:
+    """Index of the told point with the least total violation (``model.total_violation``; None
+    when no row is usable)."""
+    from wingbo.optim.bo.model import total_violation
+
+    v = total_violation(data)
+    return int(torch.argmin(v)) if torch.isfinite(v).any() else None
+
+
 class Polish:
     """The polish chains and the gradient memo they replay on.
 
@@ -77,11 +86,13 @@ class Polish:
             if not active:
                 best = data.best_feasible()
                 last_end = max((c.end for c in self.chains), default=None)
-                if best is None or n_told < cfg.polish_after:
+                start = best[0] if best is not None else (
+                    _least_violation(data) if cfg.polish_infeasible_start and not self.chains else None)
+                if start is None or n_told < cfg.polish_after:
                     break
                 if last_end is not None and n_told - last_end < cfg.polish_gap:
                     break
-                x0 = data.u[best[0]].numpy()
+                x0 = data.u[start].numpy()
                 if point_key(x0) in self.visited or any(point_key(np.asarray(c.x0)) == point_key(x0)
                                                         for c in self.chains):
                     break

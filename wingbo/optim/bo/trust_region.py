@@ -47,6 +47,7 @@ class TrustRegion:
     last_q: int = 1
     confirming: bool = False
     collapsed: bool = False
+    violation: float | None = None
 
     @classmethod
     def initial(cls, cfg: BOConfig) -> "TrustRegion":
@@ -81,13 +82,20 @@ class TrustRegion:
             self.confirming = self.collapsed = False
             self.restarts += 1
 
-    def update(self, new_best: float | None, told_tr_points: bool, cfg: BOConfig, dim: int) -> None:
+    def update(self, new_best: float | None, told_tr_points: bool, cfg: BOConfig, dim: int,
+               new_violation: float | None = None) -> None:
         """After a tell: ``new_best`` the best feasible objective now (None: none yet);
         ``told_tr_points``: the told batch holds points proposed in the region. Counts a
-        success or a failure, resizes or restarts the region, and remembers ``new_best``."""
+        success or a failure, resizes or restarts the region, and remembers ``new_best``.
+        While no point is feasible (``cfg.tr_infeasible``), ``new_violation``, the least total
+        violation now, plays the objective's part (SCBO)."""
+        improved = None
         if cfg.trust_region and new_best is not None and self.best is not None and told_tr_points:
-            thr = cfg.tr_success_threshold * abs(self.best)
-            improved = new_best < self.best - thr
+            improved = new_best < self.best - cfg.tr_success_threshold * abs(self.best)
+        elif (cfg.trust_region and new_best is None and new_violation is not None and self.violation is not None
+              and told_tr_points):
+            improved = new_violation < self.violation - cfg.tr_success_threshold * abs(self.violation)
+        if improved is not None:
             if improved:
                 self.success += 1
                 self.failure = 0
@@ -111,11 +119,12 @@ class TrustRegion:
                 else:
                     self.length = cfg.tr_length_min
         self.best = new_best
+        self.violation = new_violation
 
     def state_dict(self) -> dict[str, Any]:
         return {"length": self.length, "success": self.success, "failure": self.failure,
                 "restarts": self.restarts, "best": self.best, "last_q": self.last_q,
-                "confirming": self.confirming, "collapsed": self.collapsed}
+                "confirming": self.confirming, "collapsed": self.collapsed, "violation": self.violation}
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any], cfg: BOConfig) -> "TrustRegion":
@@ -123,4 +132,5 @@ class TrustRegion:
         return cls(length=float(state.get("length", cfg.tr_length_init)), success=int(state.get("success", 0)),
                    failure=int(state.get("failure", 0)), restarts=int(state.get("restarts", 0)),
                    best=state.get("best"), last_q=int(state.get("last_q", 1)),
-                   confirming=bool(state.get("confirming", False)), collapsed=bool(state.get("collapsed", False)))
+                   confirming=bool(state.get("confirming", False)), collapsed=bool(state.get("collapsed", False)),
+                   violation=state.get("violation"))

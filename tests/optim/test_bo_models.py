@@ -1,0 +1,104 @@
+"""BO's model side: the cached posterior and the analytic acquisition on it (the same numbers as
+BoTorch's), the scaled bilog of the modelled slacks, the acquisition under hard known
+constraints, the trust region while nothing is feasible."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from wingbo.optim.base import ObservedData
+from wingbo.optim.bo import BayesianOptimizer, BOConfig
+from wingbo.optim.bo.acquisition import HARD_MARGIN, botorch_constraint_bounds, make_acquisition
+from wingbo.optim.bo.model import FastPosterior, bilog, fit_gp, slack_scale, training_data
+from wingbo.problems.base import FunctionProblem, Outcome
+
+from tests.optim.test_bo import FAST, Toy, _run
+
+
+def _model(n: int = 30, k: int = 3, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    X = torch.rand(n, 4, dtype=torch.float64, generator=g) * 0.8 + 0.1
+    Y = torch.stack([X.sum(-1).sin(), X[:, 0] - X[:, 1] ** 2, X.prod(-1) - 0.01], -1)[:, :k]
+    return fit_gp(X, Y, BOConfig(fit_maxiter=30)), g
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_fast_posterior_matches_botorch(k):
+    model, g = _model(k=k)
+    assert FastPosterior.supports(model)
+    T = torch.rand(11, 4, dtype=torch.float64, generator=g)
+    post = model.posterior(T.unsqueeze(-2))
+    mean, var = FastPosterior(model)(T)
+    np.testing.assert_allclose(mean.numpy(), post.mean.detach().reshape(11, k).numpy(), rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(var.numpy(), post.variance.detach().reshape(11, k).numpy(), rtol=1e-6, atol=1e-12)
+
+
+@pytest.mark.parametrize("feasibility", [False, True])
+def test_fast_analytic_acquisition_matches_botorch(feasibility):
+    from botorch.acquisition.analytic import LogConstrainedExpectedImprovement, LogProbabilityOfFeasibility
+
+    model, g = _model(k=3)
+    T = torch.rand(9, 1, 4, dtype=torch.float64, generator=g)
+    ours = make_acquisition(model, BOConfig(acquisition="logei"), feasibility, [1.0, 1.0], [], [], 0, None,
+                            best_f=0.4)
+    bounds = botorch_constraint_bounds([1, 2])
+    ref = (LogProbabilityOfFeasibility(model, bounds) if feasibility else
+           LogConstrainedExpectedImprovement(model, 0.4, 0, bounds, maximize=False))
+    a, b = ours(T).detach(), ref(T).detach()
+    np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-6, atol=1e-8)
+    # and its gradient (what the optimiser of the acquisition follows)
+    X = T.clone().requires_grad_(True)
+    ours(X).sum().backward()
+    Xr = T.clone().requires_grad_(True)
+    ref(Xr).sum().backward()
+    np.testing.assert_allclose(X.grad.numpy(), Xr.grad.numpy(), rtol=1e-5, atol=1e-8)
+
+
+def test_scaled_bilog_is_unit_free_and_keeps_the_sign():
+    s = torch.tensor([-3e4, -10.0, 0.0, 5.0, 2e3], dtype=torch.float64)
+    d = ObservedData(1, 1)
+    d.add(torch.zeros(5, 1, dtype=torch.float64), Outcome(torch.ones(5, dtype=torch.float64), s.unsqueeze(-1),
+                                                          torch.zeros(5, dtype=torch.bool)))
+    y = training_data(d, (0,), False, "bilog-scaled").Y[:, 1]
+    assert torch.equal(torch.sign(y), torch.sign(s))
+    torch.testing.assert_close(y, bilog(s / slack_scale(s)))
+    d2 = ObservedData(1, 1)  # the same slack in other units: the same model targets
+    d2.add(torch.zeros(5, 1, dtype=torch.float64), Outcome(torch.ones(5, dtype=torch.float64), 1e-3 * s.unsqueeze(-1),
+                                                           torch.zeros(5, dtype=torch.bool)))
+    torch.testing.assert_close(training_data(d2, (0,), False, "bilog-scaled").Y[:, 1], y)
+
+
+@pytest.mark.slow  # about 10 s: one SLSQP acquisition optimisation per start
+def test_hard_known_constraint_proposals_satisfy_it():
+    """The Toy's known constraint x2 >= 0.2 made active: min (x2 - 0)^2 term pulls x2 below 0.2."""
+
+    class Pulled(Toy):
+        def _evaluate(self, u, with_gradients):
+            out = super()._evaluate(u, with_gradients)
+            return Outcome(out.objective + 2.0 * u[:, 2], out.slacks, out.failed)
+
+    p = Pulled()
+    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, known_handling="hard", **FAST), p, 16)
+    bo_rows = opt.data.u[6:]
+    assert bool((Toy.known(bo_rows) >= 0).all()), Toy.known(bo_rows)
+    assert float(Toy.known(bo_rows).min()) < 0.05  # they do go to the active constraint
+    assert HARD_MARGIN > 0
+
+
+def test_trust_region_while_nothing_is_feasible_is_centred_on_the_least_violation():
+    def fn(x):  # feasible only near (0.9, 0.9)
+        return x.sum(-1), torch.stack([0.04 - (x[:, 0] - 0.9).abs(), 0.04 - (x[:, 1] - 0.9).abs()], -1)
+
+    p = FunctionProblem(fn, [0, 0], [1, 1], constraint_names=["a", "b"])
+    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=5, tr_infeasible=True, **FAST), p, 5)
+    assert not opt.data.feasible.any()
+    v = opt._violation()
+    u = opt.ask(1)
+    info = opt.last_ask_info
+    assert info["phase"] == "feasibility-tr" and info["tr_length"] == opt.cfg.tr_length_init
+    center = opt.data.u[int(torch.argmin(v))]
+    assert float((u[0] - center).abs().max()) <= opt.cfg.tr_length_max  # inside a box around it
+    opt.tell(u, p.evaluate(u))
+    assert opt.trust_region.violation is not None

@@ -1,0 +1,123 @@
+"""Known-constraint elimination (``BOConfig.known_elimination``): BO searches a cube in which one
+known constraint holds by construction.
+
+A known constraint (``KnownConstraint``: an exact, cheap slack ``c(u)``, >= 0 feasible) that is
+monotone in one coordinate ``u_j`` over the whole cube defines, for the other coordinates, the
+feasible interval of ``u_j``: ``[0, r(u_-j)]`` when ``c`` decreases in ``u_j`` (``[r, 1]`` when it
+increases), ``r`` the root of ``c`` in ``u_j`` (1 or 0 when ``c`` keeps one sign). BO then models,
+proposes and keeps its trust region in the *search cube* of ``v``, with ``v_-j = u_-j`` and
+``v_j`` the position inside that interval: ``u_j = v_j r`` (or ``r + v_j (1 - r)``). Every point of
+the search cube satisfies the constraint, and an optimum on the constraint (the hover problem's
+Re = Re_max) lies on the face ``v_j = 1``, where a box search finds it as easily as a bound. The
+problem, the records and the optimiser's data stay in the problem's cube ``u``; only the BO
+proposals are mapped (``to_problem``), and the told points are mapped back (``to_search``) to fit
+the GP (a told point outside the interval, from a gradient chain or a run resumed with other
+settings, gets ``v_j > 1`` or ``< 0``: the GP takes it where it is; the initial design is mapped
+into the interval like every proposal).
+
+Detection (``KnownElimination.detect``): on 256 scrambled Sobol points and 9 values of each
+coordinate, the first known constraint that is monotone in some coordinate (every difference of
+one sign, within 1e-12) is eliminated in the coordinate where it changes most (the largest mean
+|c(u_j = 0) - c(u_j = 1)|; ties within 1 %: the lower index). The hover problem: Re
+(proportional to f phi_m R2 c_bar, with f and phi_m from 0: a tie), in the frequency f
+(``HoverSpec.reparametrise_re`` does the same as a problem option, for any optimiser).
+
+The root is found by bisection (60 halvings, vectorised over the points), returned on the
+feasible side, so that ``v_j = 1`` maps onto a feasible point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import torch
+from torch import Tensor
+
+from wingbo.problems.base import KnownConstraint
+
+__all__ = ["KnownElimination"]
+
+
+@dataclass(frozen=True)
+class KnownElimination:
+    """Known constraint ``fn`` (``... x d`` -> ``...``) solved for coordinate ``j``; ``decreasing``:
+    ``fn`` decreases in ``u_j`` (feasible ``u_j`` in ``[0, r]``), else increases (``[r, 1]``);
+    ``index``: the constraint's index among the problem's slacks."""
+
+    fn: Callable[[Tensor], Tensor]
+    j: int
+    decreasing: bool
+    index: int
+
+    @classmethod
+    def detect(cls, known: Sequence[KnownConstraint], dim: int, n: int = 256,
+               steps: int = 9) -> "KnownElimination | None":
+        """The elimination of the first known constraint that is monotone in a coordinate
+        (see the module docstring), or None."""
+        base = torch.quasirandom.SobolEngine(dim, scramble=True, seed=0).draw(n, dtype=torch.float64)
+        grid = torch.linspace(0.0, 1.0, steps, dtype=torch.float64)
+        for kc in known:
+            best: tuple[float, int, bool] | None = None
+            with torch.no_grad():
+                for j in range(dim):
+                    pts = base.unsqueeze(0).repeat(steps, 1, 1)
+                    pts[..., j] = grid.reshape(-1, 1)
+                    c = kc.fn(pts)  # steps x n
+                    if not bool(torch.isfinite(c).all()):
+                        continue
+                    dc = c[1:] - c[:-1]
+                    tol = 1e-12 * (1.0 + c.abs().max())
+                    for dec in (True, False):
+                        if bool((dc <= tol).all() if dec else (dc >= -tol).all()):
+                            effect = float((c[0] - c[-1]).abs().mean())
+                            if effect > 0 and (best is None or effect > best[0] * 1.01):
+                                best = (effect, j, dec)
+            if best is not None:
+                return cls(kc.fn, best[1], best[2], kc.index)
+        return None
+
+    def root(self, u: Tensor) -> Tensor:
+        """``...``: the end of the feasible interval of ``u_j`` for the other coordinates of ``u``
+        (``... x d``; its ``u_j`` is ignored), on the feasible side."""
+        def c_at(t: Tensor) -> Tensor:
+            x = u.clone()
+            x[..., self.j] = t
+            return self.fn(x)
+
+        shape = u.shape[:-1]
+        one, zero = torch.ones(shape, dtype=u.dtype), torch.zeros(shape, dtype=u.dtype)
+        # feasible end and infeasible end of the bracket
+        ok_end, bad_end = (zero, one) if self.decreasing else (one, zero)
+        with torch.no_grad():
+            c_bad, c_ok = c_at(bad_end), c_at(ok_end)
+            lo, hi = ok_end.clone(), bad_end.clone()
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                feas = c_at(mid) >= 0
+                lo = torch.where(feas, mid, lo)
+                hi = torch.where(feas, hi, mid)
+            r = torch.where(c_bad >= 0, bad_end, torch.where(c_ok < 0, ok_end, lo))
+        return r
+
+    def to_problem(self, v: Tensor) -> Tensor:
+        """Search-cube points ``... x d`` -> the problem's cube."""
+        r = self.root(v)
+        u = v.clone()
+        t = v[..., self.j]
+        u[..., self.j] = (t * r if self.decreasing else r + t * (1.0 - r)).clamp(0.0, 1.0)
+        return u
+
+    def to_search(self, u: Tensor) -> Tensor:
+        """The problem's points ``... x d`` -> the search cube (``v_j`` outside [0, 1] for a point
+        outside its feasible interval; 0 or 1 where the interval is empty)."""
+        r = self.root(u)
+        v = u.clone()
+        t = u[..., self.j]
+        if self.decreasing:
+            v[..., self.j] = torch.where(r > 0, t / torch.where(r > 0, r, torch.ones_like(r)), torch.ones_like(t))
+        else:
+            w = 1.0 - r
+            v[..., self.j] = torch.where(w > 0, (t - r) / torch.where(w > 0, w, torch.ones_like(w)),
+                                         torch.zeros_like(t))
+        return v
