@@ -23,7 +23,7 @@ import pandas as pd
 import pytest
 import torch
 
-from wingbo.optim.registry import METHODS, make_optimizer
+from wingbo.optim.registry import METHODS, PEERS, make_optimizer, missing_dependency
 from wingbo.problems.base import FunctionProblem, KnownConstraint, Outcome, Problem
 from wingbo.records import read_run
 from wingbo.runner import run
@@ -79,11 +79,25 @@ CHEAP: dict[str, dict[str, dict[str, Any]]] = {
     "cand": {"function": {"n_init": 6, "n_candidates_per_dim": 50},
              "hover": {"n_init": 16, "n_candidates_per_dim": 20}},
     "reference": {"function": {"n_init": 8, "n_starts": 2}, "hover": {"n_init": 8, "n_starts": 2}},
+    # peers: their model-based phase after 4 points; Optuna's GP sampler and Ax fit a GP per ask (seconds
+    # each), so their contract runs in the initialisation phase and tests/optim/test_peers.py runs their models
+    "optuna-tpe": {"function": {"n_startup_trials": 4}},
+    "optuna-gp": {"function": {"n_startup_trials": 12}},
+    "ax": {"function": {"initialization_budget": 12}},
+    "cma": {"function": {"popsize": 4}},
+    **{m: {"function": {"n_init": 3, "maxfev": 6}} for m in ("cobyqa", "cobyla")},
+    "de": {"function": {"popsize": 1}},
+    "egobox": {"function": {"n_doe": 4}},
 }
 #: points told before the checks: the initial design and one model-based batch
 WARM: dict[str, dict[str, int]] = {"bo": {"function": 6, "hover": 6}, "bo-grad": {"function": 6, "hover": 6},
                                    "cand": {"function": 8, "hover": 18},
-                                   "reference": {"function": 10, "hover": 10}}
+                                   "reference": {"function": 10, "hover": 10},
+                                   **{m: {"function": 5} for m in PEERS}}
+
+#: methods whose every case is in the full tier: the peers (the quick tier runs each once through
+#: tests/optim/test_peers.py)
+SLOW_METHODS = set(PEERS)
 
 #: budgets of the runner's resume check (at least ``WARM``)
 RUNNER_BUDGET: dict[str, int] = {"bo": 6, "bo-grad": 6}
@@ -120,17 +134,24 @@ def _case(method: str, problem: str, **extra: Any) -> Case:
                 WARM.get(method, {}).get(problem, 4), state_check=_has_hypers if method == "bo" else None)
 
 
-#: every registered method on every problem, and BO variants
-CASES = [_case(m, p) for m in METHODS for p in PROBLEMS]
+#: every registered method on every problem (the peers on the function problem only: they see nothing but
+#: the Problem protocol, and tests/optim/test_peers.py runs them on a suite problem), and BO variants
+CASES = [_case(m, p) for m in METHODS for p in PROBLEMS if m not in PEERS or p == "function"]
 CASES += [_case("bo", "function", trust_region=False), _case("bo", "function", acquisition="qlognei")]
 
 
-def params(cases: list[Case]) -> list:
-    """The cases as pytest params; the hover problem and the BO variants in the full tier only."""
+def params(cases: list[Case], also_slow: frozenset[str] = frozenset()) -> list:
+    """The cases as pytest params; the hover problem, the BO variants, ``SLOW_METHODS`` and
+    ``also_slow`` in the full tier only."""
     def slow(c: Case) -> bool:
-        return c.problem == "hover" or bool(set(c.options) - set(CHEAP.get(c.method, {}).get(c.problem, {})))
+        return (c.problem == "hover" or c.method in SLOW_METHODS or c.method in also_slow
+                or bool(set(c.options) - set(CHEAP.get(c.method, {}).get(c.problem, {}))))
 
-    return [pytest.param(c, id=c.id, marks=[pytest.mark.slow] if slow(c) else []) for c in cases]
+    def marks(c: Case) -> list:
+        why = missing_dependency(c.method)
+        return ([pytest.mark.slow] if slow(c) else []) + ([pytest.mark.skip(reason=why)] if why else [])
+
+    return [pytest.param(c, id=c.id, marks=marks(c)) for c in cases]
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -272,7 +293,8 @@ class TestOptimizerContract:
 
 
 # the function problem is enough for the runner's resume
-@pytest.mark.parametrize("case", params([c for c in CASES if c.problem == "function"]))
+# (bo's in the full tier: 5 s, and bo-grad's runs the same resume code in the quick tier)
+@pytest.mark.parametrize("case", params([c for c in CASES if c.problem == "function"], frozenset({"bo"})))
 def test_runner_resumes_exactly(case, tmp_path):
     """Through the runner: the same seed records the same samples, and so does a run
     interrupted in the middle of its last batch and resumed from its checkpoint."""

@@ -17,7 +17,7 @@ from wingbo.errors import MethodUnavailableError, OptionError, UnknownMethodErro
 from wingbo.optim.base import Optimizer
 from wingbo.optim.options import check_options
 
-__all__ = ["METHODS", "make_optimizer", "optimizer_class", "UnknownMethodError", "MethodUnavailableError",
+__all__ = ["METHODS", "REQUIRES", "PEERS", "make_optimizer", "optimizer_class", "missing_dependency", "UnknownMethodError", "MethodUnavailableError",
            "OptionError"]
 
 METHODS: dict[str, str] = {
@@ -27,7 +27,36 @@ METHODS: dict[str, str] = {
     "sobol": "wingbo.optim.baselines:SobolSearch",
     "random": "wingbo.optim.baselines:RandomSearch",
     "reference": "wingbo.optim.reference:ReferenceOptimizer",
+    # peers (the optional extra ``peers``): thin adapters over other libraries' ask/tell APIs
+    "optuna-tpe": "wingbo.optim.peers.optuna_samplers:OptunaTPE",
+    "optuna-gp": "wingbo.optim.peers.optuna_samplers:OptunaGP",
+    "ax": "wingbo.optim.peers.ax_client:AxOptimizer",
+    "cma": "wingbo.optim.peers.cma_es:CMAOptimizer",
+    "cobyqa": "wingbo.optim.peers.scipy_methods:COBYQAOptimizer",
+    "cobyla": "wingbo.optim.peers.scipy_methods:COBYLAOptimizer",
+    "de": "wingbo.optim.peers.scipy_methods:DEOptimizer",
+    "egobox": "wingbo.optim.peers.egobox_ego:EgoboxOptimizer",
 }
+
+#: the third-party module each peer needs (``missing_dependency`` checks it without importing it)
+REQUIRES: dict[str, str] = {"optuna-tpe": "optuna", "optuna-gp": "optuna", "ax": "ax", "cma": "cma",
+                            "egobox": "egobox"}
+
+
+#: the peer methods (adapters over other libraries), in registry order
+PEERS: tuple[str, ...] = ("optuna-tpe", "optuna-gp", "ax", "cma", "cobyqa", "cobyla", "de", "egobox")
+
+
+def missing_dependency(method: str) -> str | None:
+    """Why ``method`` cannot run here (its package is not installed), or None; imports nothing."""
+    import importlib.util
+
+    module = REQUIRES.get(method)
+    if module is None or importlib.util.find_spec(module) is not None:
+        return None
+    from wingbo.optim.peers.base import INSTALL_HINT
+
+    return f"method {method!r} needs the {'ax-platform' if module == 'ax' else module} package; {INSTALL_HINT}"
 
 
 def optimizer_class(method: str) -> type[Optimizer]:
@@ -56,6 +85,9 @@ def make_optimizer(method: str, problem: Problem, seed: int = 0, **options: Any)
     does not accept, or invalid option values reported by the method).
     """
     cls = optimizer_class(method)
+    why = missing_dependency(method)
+    if why is not None:
+        raise MethodUnavailableError(why)
     options = check_options(getattr(cls, "options_source", None) or cls, options, method)
     try:
         return cls.from_problem(problem, seed=seed, **options)

@@ -8,18 +8,19 @@ from typing import Any, Callable, Sequence
 
 from wingbo._util.pause import PAUSE_ENV_VARS
 from wingbo.errors import ConfigError
-from wingbo.jobs.compare.config import CompareConfig, config_from_dict, run_dir_for
-from wingbo.jobs.compare.runs import failed_result, progress_line, run_one
-from wingbo.jobs.compare.workers import SINGLE_THREAD_ENV
+from wingbo.jobs.compare.config import CompareConfig, run_dir_for
+from wingbo.jobs.compare.runs import failed_result, progress_line
+from wingbo.jobs.compare.workers import COMPARE_TARGET, SINGLE_THREAD_ENV, resolve_target
 from wingbo.records import is_run_dir
 
 __all__ = ["run_on_ray"]
 
 
-def _ray_run_task(config_doc: dict[str, Any], label: str, seed: int, out_dir: str, fsync: bool) -> dict[str, Any]:
-    """One Ray task: ``run_one`` with one torch thread (the same call as the local backend)."""
-    config = config_from_dict(config_doc)
-    return run_one(config, label, seed, out_dir, progress=False, fsync=fsync, threads=1)
+def _ray_run_task(target: str, config_doc: dict[str, Any], label: str, seed: int, out_dir: str,
+                  fsync: bool) -> dict[str, Any]:
+    """One Ray task: ``target`` (``run_one`` of the job) with one torch thread (the same call as the
+    local backend)."""
+    return resolve_target(target)(config_doc, label, seed, out_dir, progress=False, fsync=fsync, threads=1)
 
 
 def _task_env() -> dict[str, str]:
@@ -32,9 +33,10 @@ def _task_env() -> dict[str, str]:
 
 def run_on_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], address: str | None,
                workers: int | None, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
-               total: int) -> str:
+               total: int, target: str = COMPARE_TARGET) -> str:
     """Every (label, seed) of ``todo`` as one Ray task (at most ``workers`` in flight); a failed
-    run is recorded in ``done`` and the others go on."""
+    run is recorded in ``done`` and the others go on. ``config`` has ``to_dict()``, which
+    ``target`` (``"module:function"``, as for ``run_processes``) rebuilds in the task."""
     from wingbo.parallel.pool import cluster_cpus, describe_error, run_bounded
     from wingbo.parallel.ray import init_ray
 
@@ -60,7 +62,7 @@ def run_on_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]]
         # a worker killed by the OS is retried once (the retry resumes its run); an exception is not retried;
         # Ctrl-C cancels (kills) what still runs: every record is atomic, and a rerun resumes
         run_bounded(ray, _ray_run_task, todo, workers or cluster_cpus(ray), on_result, on_error,
-                    args=lambda item: (doc, *item, out_abs, fsync),
+                    args=lambda item: (target, doc, *item, out_abs, fsync),
                     options={"num_cpus": 1, "max_retries": 1, "retry_exceptions": False,
                              "runtime_env": {"env_vars": _task_env()}}, force_cancel=True)
         return "completed"

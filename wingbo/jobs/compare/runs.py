@@ -18,7 +18,7 @@ from wingbo.errors import RecordsError
 from wingbo.jobs.compare.config import CompareConfig, MethodSpec, run_dir_for
 from wingbo.records import is_run_dir, read_metadata
 
-__all__ = ["run_config", "run_state", "run_one", "failed_result", "progress_line"]
+__all__ = ["run_config", "run_state", "run_one", "run_task", "failed_result", "progress_line"]
 
 
 def run_config(config: CompareConfig, spec: MethodSpec) -> dict[str, Any]:
@@ -100,6 +100,15 @@ def run_one(config: CompareConfig, label: str, seed: int, out_dir: str | os.Path
     return {**base, "action": "resumed" if summary.resumed else "started", "status": summary.status,
             "n_evaluations": summary.n_evaluations, "n_new": summary.n_new,
             "best_objective": summary.best_objective, "seconds": time.perf_counter() - t0}
+
+
+def run_task(config_doc: Mapping[str, Any], label: str, seed: int, out_dir: str | os.PathLike,
+             **kw: Any) -> dict[str, Any]:
+    """``run_one`` of the comparison ``config_doc`` (``CompareConfig.to_dict()``): what a worker
+    process or a Ray task runs (``wingbo.jobs.compare.workers.COMPARE_TARGET``)."""
+    from wingbo.jobs.compare.config import config_from_dict
+
+    return run_one(config_from_dict(config_doc), label, seed, out_dir, **kw)
 
 
 def failed_result(out: Path, label: str, seed: int, error: str) -> dict[str, Any]:

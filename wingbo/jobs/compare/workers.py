@@ -10,10 +10,22 @@ from typing import Any, Callable, Sequence
 
 from wingbo._util.jsonio import jsonable
 from wingbo.errors import first_line
-from wingbo.jobs.compare.config import CompareConfig, config_from_dict
-from wingbo.jobs.compare.runs import failed_result, progress_line, run_one
+from wingbo.jobs.compare.config import CompareConfig
+from wingbo.jobs.compare.runs import failed_result, progress_line
 
-__all__ = ["SINGLE_THREAD_ENV", "WORKER_CODE", "run_processes", "worker_main"]
+__all__ = ["SINGLE_THREAD_ENV", "WORKER_CODE", "COMPARE_TARGET", "resolve_target", "run_processes", "worker_main"]
+
+#: the function a worker runs for a task, as "module:function" (the benchmark job passes its own):
+#: ``fn(config_doc, label, seed, out, progress=, fsync=, callback=, threads=) -> result dict``
+COMPARE_TARGET = "wingbo.jobs.compare.runs:run_task"
+
+
+def resolve_target(target: str):
+    """The function named by ``"module:function"``."""
+    import importlib
+
+    module, _, name = target.partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
 #: the thread environment of every run's process (a Ray worker with num_cpus=1 gets OMP_NUM_THREADS=1)
@@ -44,8 +56,9 @@ def worker_main() -> int:
         for line in sys.stdin:
             task = json.loads(line)
             try:
-                r = run_one(config_from_dict(task["config"]), task["label"], task["seed"], task["out"],
-                            progress=task["progress"], fsync=task["fsync"], callback=orphaned, threads=1)
+                fn = resolve_target(task.get("target", COMPARE_TARGET))
+                r = fn(task["config"], task["label"], task["seed"], task["out"],
+                       progress=task["progress"], fsync=task["fsync"], callback=orphaned, threads=1)
             except Exception as exc:  # reported by the driver; the worker goes on
                 r = failed_result(Path(task["out"]), task["label"], task["seed"],
                             f"{type(exc).__name__}: {first_line(exc)}")
@@ -91,8 +104,11 @@ class _Worker:
 
 def run_processes(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], workers: int,
                    progress: bool, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
-                   total: int) -> str:
+                   total: int, target: str = COMPARE_TARGET) -> str:
     """The local backend: the runs in ``workers`` fresh worker processes (one BLAS/OpenMP thread each).
+
+    ``config`` is anything with ``to_dict()`` that ``target`` (``"module:function"``, see
+    ``COMPARE_TARGET``) rebuilds; each task is ``target(config.to_dict(), label, seed, out, ...)``.
 
     Plain subprocesses (not multiprocessing), so that it works from any script or notebook.
     A worker that dies costs its own run (reported as failed; the next call resumes it).
@@ -110,7 +126,7 @@ def run_processes(config: CompareConfig, out: Path, todo: Sequence[tuple[str, in
     def dispatch(w: _Worker) -> None:
         label, seed = queue.pop(0)
         w.submit({"config": doc, "label": label, "seed": seed, "out": str(out.resolve()), "progress": bars,
-                  "fsync": fsync})
+                  "fsync": fsync, "target": target})
 
     try:
         for w in pool:

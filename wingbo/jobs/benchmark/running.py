@@ -1,0 +1,163 @@
+"""Running a benchmark: every (problem, method, seed) run through the runner, then the report.
+
+    >>> from wingbo.jobs.benchmark import load_benchmark_config, run_benchmark
+    >>> cfg = load_benchmark_config("experiments/configs/benchmark_tiny.toml")
+    >>> result = run_benchmark(cfg, "results/benchmark-tiny", progress=False)   # doctest: +SKIP
+    >>> result.leaderboard                                                       # doctest: +SKIP
+
+Layout of ``OUT``::
+
+    OUT/config.json                         the benchmark's settings (last call)
+    OUT/runs/<problem>/<label>-seed<k>/     one run directory per run (wingbo.runner.run)
+    OUT/report.md                           leaderboard + one table per problem + notes
+    OUT/leaderboard.md / .csv               the leaderboard alone
+    OUT/summary.csv                         one row per (problem, method)
+    OUT/runs.csv                            one row per run
+    OUT/data_profile.csv / .png / .svg      Moré–Wild data profiles (tau = the config's tolerances)
+    OUT/<problem>/convergence.png / .svg    median and IQR of the normalised regret vs evaluations
+    OUT/benchmark.json                      everything above as JSON, the references, the invocations
+
+The machinery is the comparison's (``wingbo.jobs.compare``): the same worker processes (one
+BLAS/OpenMP thread each) or Ray tasks, each running ``wingbo.jobs.benchmark.runs.run_task``,
+the same skip/resume rule (a completed run is skipped, any other is resumed exactly by the
+runner), one failed run reported without stopping the others, Ctrl-C stopping cleanly.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import pandas as pd
+
+from wingbo._util.atomic_files import make_writable_dir
+from wingbo._util.jsonio import write_json_atomic
+from wingbo._util.provenance import utc_now_iso
+from wingbo.errors import ConfigError, first_line
+from wingbo.jobs.benchmark.config import BenchmarkConfig, check_benchmark
+from wingbo.jobs.benchmark.report import write_benchmark_outputs
+from wingbo.jobs.benchmark.runs import BENCHMARK_TARGET, run_one, run_state
+from wingbo.jobs.compare.config import run_dir_for
+from wingbo.jobs.compare.runs import failed_result, progress_line
+
+__all__ = ["BenchmarkResult", "run_benchmark", "benchmark_report"]
+
+
+@dataclass
+class BenchmarkResult:
+    """What ``run_benchmark`` did and found: ``runs`` (one dict per run of this call), the tables
+    (``per_run``, ``per_problem``, ``profile``, ``leaderboard``), the written ``files`` and the
+    ``status`` (``completed``, ``incomplete`` when a run failed, ``interrupted``)."""
+
+    out_dir: Path
+    config: BenchmarkConfig
+    backend: str
+    runs: list[dict[str, Any]]
+    per_run: pd.DataFrame
+    per_problem: pd.DataFrame
+    profile: pd.DataFrame
+    leaderboard: pd.DataFrame
+    files: dict[str, Path]
+    status: str
+    seconds: float
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        return [r for r in self.runs if r.get("action") == "failed"]
+
+
+def run_benchmark(config: BenchmarkConfig, out_dir: str | os.PathLike, backend: str = "local",
+                  address: str | None = None, workers: int | None = None, progress: bool = True,
+                  fsync: bool = True, log: Callable[[str], None] | None = None,
+                  isolate: bool = True) -> BenchmarkResult:
+    """Run (or resume) every run of ``config`` into ``out_dir`` and write the report.
+
+    backend, address, workers, isolate: as ``wingbo.jobs.compare.run_comparison`` (``"local"``:
+    ``workers`` worker processes, or with ``isolate=False`` one run after the other in this
+    process; ``"ray"``: one Ray task per run). Every method is built once on every problem
+    before anything runs, so a missing package or a bad option fails at once (``ConfigError``).
+    """
+    from wingbo.jobs.compare.on_ray import run_on_ray
+    from wingbo.jobs.compare.workers import run_processes
+
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"unknown backend {backend!r}; use 'local' or 'ray'")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if backend == "local" and address:
+        raise ConfigError("--address is for --backend ray")
+    if backend == "local" and not isolate and (workers or 1) > 1:
+        raise ConfigError("several local workers need isolate=True (worker processes)")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: exists and is not a folder")
+    if log is None:
+        log = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else (lambda s: None)
+    check_benchmark(config)
+    make_writable_dir(out, ConfigError, "results folder")
+    make_writable_dir(out / "runs", ConfigError, "results folder")
+    write_json_atomic(out / "config.json", config.to_dict(), fsync=fsync)
+    t0, started = time.perf_counter(), utc_now_iso()
+    todo, done = [], []
+    for key, seed in config.keys:
+        if run_state(config, key, seed, out) == "completed":
+            done.append({"label": key, "seed": seed, "run_dir": str(run_dir_for(out, key, seed)),
+                         "action": "skipped", "status": "completed"})
+        else:
+            todo.append((key, seed))
+    total = len(config.keys)
+    log(f"wingbo benchmark: {total} runs ({len(config.problems)} problems x {len(config.methods)} methods x "
+        f"{len(config.seeds)} seeds, budget {config.budget}) in {out}; {len(done)} already complete, {len(todo)} to "
+        f"run on the {backend} backend")
+    status = "completed"
+    try:
+        if todo:
+            if backend == "local" and isolate:
+                status = run_processes(config, out, todo, workers or 1, progress, fsync, done, log, total,
+                                       target=BENCHMARK_TARGET)
+            elif backend == "local":
+                status = _run_here(config, out, todo, progress, fsync, done, log, total)
+            else:
+                status = run_on_ray(config, out, todo, address, workers, fsync, done, log, total,
+                                    target=BENCHMARK_TARGET)
+    except KeyboardInterrupt:
+        status = "interrupted"
+    if status == "completed" and any(r.get("action") == "failed" for r in done):
+        status = "incomplete"
+    seconds = time.perf_counter() - t0
+    invocation = {"started": started, "finished": utc_now_iso(), "backend": backend, "address": address,
+                  "workers": workers or 1, "seconds": round(seconds, 3), "status": status,
+                  "host": socket.gethostname(), "runs": done}
+    rep = write_benchmark_outputs(config, out, fsync=fsync, invocation=invocation)
+    log(f"wingbo benchmark: {status} in {seconds:.1f} s; report in {out / 'report.md'}")
+    return BenchmarkResult(out, config, backend, done, rep["per_run"], rep["per_problem"], rep["profile"],
+                           rep["leaderboard"], rep["files"], status, seconds)
+
+
+def benchmark_report(config: BenchmarkConfig, out_dir: str | os.PathLike) -> dict[str, Any]:
+    """Rewrite the report from the records in ``out_dir`` (runs nothing)."""
+    out = Path(out_dir)
+    if not (out / "runs").is_dir():
+        raise ConfigError(f"{out}: no runs/ folder (nothing to report)")
+    return write_benchmark_outputs(config, out)
+
+
+def _run_here(config: BenchmarkConfig, out: Path, todo: list, progress: bool, fsync: bool, done: list,
+              log: Callable[[str], None], total: int) -> str:
+    for key, seed in todo:
+        try:
+            r = run_one(config, key, seed, out, progress=progress, fsync=fsync)
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # one failed run does not stop the others
+            r = failed_result(out, key, seed, f"{type(exc).__name__}: {first_line(exc)}")
+        done.append(r)
+        log(progress_line(r, len(done), total))
+        if r.get("status") == "interrupted":
+            return "interrupted"
+    return "completed"
