@@ -201,7 +201,9 @@ class _BowlStub:
         self.centre = centre
 
     def predict(self, X):
-        return (X - self.centre).pow(2).sum(-1)
+        from wingbo.surrogates import Prediction
+
+        return Prediction((X - self.centre).pow(2).sum(-1, keepdim=True))  # the Surrogate interface: q x 1
 
 
 def test_candidates_at_evaluated_points_are_excluded():

@@ -235,11 +235,11 @@ def test_mixture_surrogate_fits_and_predicts():
     X = _rand(20, 2, seed=15) * torch.tensor([10.0, 2.0], dtype=torch.float64)
     y = _smooth(X / torch.tensor([10.0, 2.0], dtype=torch.float64))
     for name, k in (("MIX_RcKg", 2), ("MIX_RcKgM", 3)):
-        ms = MixtureSurrogate(name).fit(X, y)
+        ms = MixtureSurrogate(mixture=name).fit(X, y)
         assert ms.weights.shape == (k,) and math.isclose(float(ms.weights.sum()), 1.0)
         Xq = _rand(7, 2, seed=16) * torch.tensor([10.0, 2.0], dtype=torch.float64)
         each = ms.predict_each(Xq)
         assert each.shape == (7, k)
-        assert torch.allclose(ms.predict(Xq), each @ ms.weights)
+        assert torch.allclose(ms.predict(Xq).mean[:, 0], each @ ms.weights)
     with pytest.raises(ValueError):
-        MixtureSurrogate("MIX_bogus")
+        MixtureSurrogate(mixture="MIX_bogus")

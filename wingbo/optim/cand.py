@@ -62,7 +62,8 @@ from wingbo.problems.base import KnownConstraint, Outcome, Problem
 from wingbo.optim.base import Optimizer
 from wingbo.optim.design import slhd
 from wingbo._util.threads import torch_threads
-from wingbo.surrogates.mixture import EVIDENCE_MODES, MIXTURES, MixtureSurrogate
+from wingbo.surrogates.mixture import EVIDENCE_MODES, MIXTURES, MixtureConfig, MixtureSurrogate
+from wingbo.surrogates.registry import make_surrogate
 
 __all__ = ["CANDOptimizer", "WEIGHT_CYCLE", "perturbation_probability"]
 
@@ -271,8 +272,9 @@ class CANDOptimizer(Optimizer):
             F = self.penalized_values()
             med = torch.quantile(F, 0.5)
             y = torch.where(F > med, med, F)
-            self._fit = MixtureSurrogate(self.mixture, self.corrected_weights, self.evidence,
-                                         self.kriging_max_iter, self.threads).fit(X, y, self._cv_perm if m > 50 else None)
+            config = MixtureConfig(mixture=self.mixture, corrected=self.corrected_weights, evidence=self.evidence,
+                                   kriging_max_iter=self.kriging_max_iter, threads=self.threads)
+            self._fit = make_surrogate("mixture", config).fit(X, y, perm=self._cv_perm if m > 50 else None)
             self._fit_n = m
         return self._fit
 
@@ -306,7 +308,7 @@ class CANDOptimizer(Optimizer):
             ok = dist >= self.tolerance
             if not ok.any():
                 continue
-            s = surrogate.predict(cand)
+            s = surrogate.predict(cand).mean[:, 0]
             score = w * _scale(s) + (1.0 - w) * _scale_distance(dist)
             score = torch.where(ok, score, torch.full_like(score, math.inf))
             return cand[int(torch.argmin(score))]

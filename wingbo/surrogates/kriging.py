@@ -47,7 +47,7 @@ import torch
 from scipy.optimize import minimize
 from torch import Tensor
 
-__all__ = ["KrigingModel", "fit_kriging", "predict_kriging", "THETA_BOUNDS"]
+__all__ = ["KrigingModel", "fit_kriging", "predict_kriging", "THETA_BOUNDS", "kriging_state", "kriging_from_state"]
 
 _EPS = float(torch.finfo(torch.float64).eps)
 THETA_BOUNDS = (0.1, 20.0)
@@ -209,3 +209,13 @@ def predict_kriging(model: KrigingModel, Xq: Tensor) -> Tensor:
     trend = model.beta[:, :1] + (sq * model.beta[:, None, 1:]).sum(-1)
     sy = trend + (r @ model.gamma.unsqueeze(-1)).squeeze(-1)
     return model.y_mean[:, None] + model.y_std[:, None] * sy
+
+
+def kriging_state(model: KrigingModel) -> dict[str, Tensor]:
+    """The fitted model's tensors by field name (for ``Surrogate.state_dict``)."""
+    return {f: getattr(model, f).clone() for f in KrigingModel.__dataclass_fields__}
+
+
+def kriging_from_state(state: dict[str, Tensor]) -> KrigingModel:
+    """``kriging_state``'s output back to a ``KrigingModel``."""
+    return KrigingModel(**{f: state[f] for f in KrigingModel.__dataclass_fields__})

@@ -63,7 +63,7 @@ def _single_thread_blas():
         _CONTROLLER = _ThreadpoolController()
     return _CONTROLLER.limit(limits=1, user_api="blas")
 
-__all__ = ["AdditiveMARS", "hinge_cubic"]
+__all__ = ["AdditiveMARS", "hinge_cubic", "mars_state", "mars_from_state"]
 
 
 def _end_span(d: int) -> int:
@@ -339,3 +339,17 @@ def _backward(X: np.ndarray, y: np.ndarray, basis: list[tuple[int, float, int]],
         gcvs.append(_gcv(1 + len(cur), len(cur), float(trial[k]) / n, n, c_eff))
     best = min(range(len(gcvs)), key=lambda i: (gcvs[i], i))
     return [basis[i] for i in seq[best]]
+
+
+def mars_state(model: AdditiveMARS) -> dict:
+    """The fitted model as tensors and JSON values (for ``Surrogate.state_dict``)."""
+    return {"basis": [list(b) for b in model.basis], "coefs": model.coefs.clone(), "t1": list(model.t1),
+            "t2": list(model.t2), "x_min": model.x_min, "x_max": model.x_max, "gcv": model.gcv, "mse": model.mse,
+            "cubic": model.cubic}
+
+
+def mars_from_state(state: dict) -> AdditiveMARS:
+    """``mars_state``'s output back to an ``AdditiveMARS``."""
+    return AdditiveMARS([(int(j), float(t), int(s)) for j, t, s in state["basis"]], state["coefs"], list(state["t1"]),
+                        list(state["t2"]), state["x_min"], state["x_max"], float(state["gcv"]), float(state["mse"]),
+                        bool(state["cubic"]))

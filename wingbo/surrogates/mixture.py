@@ -53,18 +53,20 @@ by fold (its greedy passes do not batch across folds).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any, Sequence
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
 
 import torch
 from torch import Tensor
 
 from wingbo._util.threads import torch_threads  # noqa: F401 (re-exported: the surrogates use it)
-from wingbo.surrogates.kriging import KrigingModel, fit_kriging, predict_kriging
-from wingbo.surrogates.mars import AdditiveMARS
+from wingbo.errors import ConfigError
+from wingbo.surrogates.base import Prediction, Surrogate, SurrogateConfig, check_config_fields
+from wingbo.surrogates.kriging import fit_kriging, kriging_from_state, kriging_state, predict_kriging
+from wingbo.surrogates.mars import AdditiveMARS, mars_from_state, mars_state
 from wingbo.surrogates.rbf import fit_cubic_rbf, predict_cubic_rbf
 
-__all__ = ["MIXTURES", "MixtureSurrogate", "torch_threads", "cv_folds", "cv_predictions", "error_measures",
+__all__ = ["MIXTURES", "MixtureConfig", "MixtureSurrogate", "torch_threads", "cv_folds", "cv_predictions", "error_measures",
            "ds_weights", "dempster_rule", "belief_table"]
 
 MIXTURES: dict[str, tuple[str, ...]] = {
@@ -304,17 +306,16 @@ def ds_weights(y: Tensor, pred: Tensor, corrected: bool = False, evidence: str =
 
 
 # ---------------------------------------------------------------------- the surrogate
-@dataclass
-class MixtureSurrogate:
-    """Weighted mixture of cubic RBF, Kriging (and MARS), weights by Dempster-Shafer theory.
+@dataclass(frozen=True)
+class MixtureConfig(SurrogateConfig):
+    """Settings of ``MixtureSurrogate``.
 
-    Args:
-        mixture: ``'MIX_RcKg'`` or ``'MIX_RcKgM'``.
-        corrected: use the corrected weights instead of the toolbox quirks.
-        evidence: ``'all'`` or ``'toolbox'`` (see module docstring).
-        kriging_max_iter: L-BFGS-B iteration limit per batched Kriging fit.
-        threads: torch threads while fitting and predicting (``None``: leave the global
-            setting; default 1, see ``wingbo._util.threads.torch_threads``).
+    mixture: ``'MIX_RcKg'`` or ``'MIX_RcKgM'``; corrected: the corrected weights instead of
+    the toolbox quirks; evidence: ``'all'`` or ``'toolbox'`` (see the module docstring);
+    kriging_max_iter: L-BFGS-B iteration limit per batched Kriging fit; threads: torch
+    threads while fitting and predicting (``None``: leave the global setting; default 1, see
+    ``wingbo._util.threads.torch_threads``); seed: draws the validation-group permutation
+    when ``m > 50`` and ``fit`` is given none.
     """
 
     mixture: str = "MIX_RcKgM"
@@ -322,47 +323,100 @@ class MixtureSurrogate:
     evidence: str = "all"
     kriging_max_iter: int = 200
     threads: int | None = 1
-    weights: Tensor | None = field(default=None, init=False)
-    info: dict[str, Any] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.mixture not in MIXTURES:
-            raise ValueError(f"unknown mixture {self.mixture!r}; use one of {sorted(MIXTURES)}")
+            raise ConfigError(f"unknown mixture {self.mixture!r}; use one of {sorted(MIXTURES)}")
         if self.evidence not in EVIDENCE_MODES:
-            raise ValueError(f"evidence must be one of {EVIDENCE_MODES}, got {self.evidence!r}")
+            raise ConfigError(f"evidence must be one of {EVIDENCE_MODES}, got {self.evidence!r}")
+        check_config_fields(self, positive_ints=("kriging_max_iter",))
+        if self.threads is not None:
+            check_config_fields(self, positive_ints=("threads",))
+
+
+class MixtureSurrogate(Surrogate):
+    """Weighted mixture of cubic RBF, Kriging (and MARS), weights by Dempster-Shafer theory
+    (the CAND baseline's surrogate), one mixture per target column.
+
+    ``fit(X, Y, perm=...)``: ``perm`` (a permutation of ``0..m-1``) defines the validation
+    groups when ``m > 50`` (CAND passes its own, drawn from its generator); without it one is
+    drawn from ``config.seed``. Inputs are used as given (CAND fits on raw display units).
+    After a fit: ``weights`` (``K``, the first target's), ``named_weights``, ``info``.
+    """
+
+    name = "mixture"
+    config_class = MixtureConfig
+    max_n = 300  # m leave-one-out / grouped refits of three models per fit
+
+    def fit(self, X: Tensor, Y: Tensor, dY: Tensor | None = None, *, perm: Tensor | None = None) -> "MixtureSurrogate":
+        self._perm = perm
+        return super().fit(X, Y, dY)
 
     @property
     def models(self) -> tuple[str, ...]:
-        return MIXTURES[self.mixture]
+        return MIXTURES[self.config.mixture]
 
-    def fit(self, X: Tensor, y: Tensor, perm: Tensor | None = None) -> "MixtureSurrogate":
-        """Fit on ``m x d`` sites and ``m`` targets; ``perm`` (a permutation of ``0..m-1``)
-        defines the validation groups when ``m > 50``."""
-        X = torch.as_tensor(X, dtype=torch.float64)
-        y = torch.as_tensor(y, dtype=torch.float64)
-        with torch_threads(self.threads):
-            folds = cv_folds(X.shape[0], perm)
-            cv = cv_predictions(X, y, self.models, folds, self.kriging_max_iter)
-            self.weights, self.info = ds_weights(y, cv, self.corrected, self.evidence)
-            self._X = X
-            self._rbf = fit_cubic_rbf(X, y)
-            self._krig: KrigingModel = fit_kriging(X, y, max_iter=self.kriging_max_iter)
-            self._mars = AdditiveMARS.fit(X, y) if "mars" in self.models else None
-        return self
+    def _fit(self, X: Tensor, Y: Tensor, dY: Tensor | None) -> None:
+        c = self.config
+        X = X.to(torch.float64)
+        Y = Y.to(torch.float64)
+        m = X.shape[0]
+        perm = getattr(self, "_perm", None)
+        if m > 50 and perm is None:
+            perm = torch.randperm(m, generator=torch.Generator().manual_seed(int(c.seed)))
+        self._perm = None
+        self._X = X
+        self._fits = []
+        with torch_threads(c.threads):
+            folds = cv_folds(m, perm)
+            for j in range(Y.shape[1]):
+                y = Y[:, j]
+                cv = cv_predictions(X, y, self.models, folds, c.kriging_max_iter)
+                weights, info = ds_weights(y, cv, c.corrected, c.evidence)
+                rbf = fit_cubic_rbf(X, y)
+                krig = fit_kriging(X, y, max_iter=c.kriging_max_iter)
+                mars = AdditiveMARS.fit(X, y) if "mars" in self.models else None
+                self._fits.append((weights, info, rbf, krig, mars))
 
-    def predict_each(self, Xq: Tensor) -> Tensor:
-        """``q x d`` -> ``q x K`` predictions of the individual models."""
-        Xq = torch.as_tensor(Xq, dtype=torch.float64)
-        with torch_threads(self.threads):
-            cols = [predict_cubic_rbf(Xq, self._X, *self._rbf), predict_kriging(self._krig, Xq)[0]]
-            if self._mars is not None:
-                cols.append(self._mars.predict(Xq))
-            return torch.stack(cols, dim=1)
+    @property
+    def weights(self) -> Tensor:
+        return self._fits[0][0]
 
-    def predict(self, Xq: Tensor) -> Tensor:
-        """``q x d`` -> ``q`` mixture prediction ``sum_k w_k model_k(x)``."""
-        return self.predict_each(Xq) @ self.weights
+    @property
+    def info(self) -> dict[str, Any]:
+        return self._fits[0][1]
 
     @property
     def named_weights(self) -> dict[str, float]:
         return {name: float(w) for name, w in zip(self.models, self.weights)}
+
+    def _fit_info(self) -> dict[str, Any]:
+        return {"weights": [dict(zip(self.models, f[0].tolist())) for f in self._fits]}
+
+    def predict_each(self, Xq: Tensor, output: int = 0) -> Tensor:
+        """``q x d`` -> ``q x K`` predictions of the individual models (target ``output``)."""
+        Xq = torch.as_tensor(Xq, dtype=torch.float64)
+        _, _, rbf, krig, mars = self._fits[output]
+        with torch_threads(self.config.threads):
+            cols = [predict_cubic_rbf(Xq, self._X, *rbf), predict_kriging(krig, Xq)[0]]
+            if mars is not None:
+                cols.append(mars.predict(Xq))
+            return torch.stack(cols, dim=1)
+
+    def _predict(self, X: Tensor) -> Prediction:
+        """``sum_k w_k model_k(x)`` per target -> ``q x k``."""
+        X = X.to(torch.float64)
+        return Prediction(torch.stack([self.predict_each(X, j) @ f[0] for j, f in enumerate(self._fits)], dim=1))
+
+    def _model_state(self) -> dict[str, Any]:
+        fits = []
+        for weights, info, rbf, krig, mars in self._fits:
+            fits.append({"weights": weights, "info": info, "rbf": {"lam": rbf[0], "gamma": rbf[1]},
+                         "kriging": kriging_state(krig), "mars": None if mars is None else mars_state(mars)})
+        return {"X": self._X, "fits": fits}
+
+    def _load_model_state(self, state: Mapping[str, Any]) -> None:
+        self._X = state["X"]
+        self._fits = [(f["weights"], f["info"], (f["rbf"]["lam"], f["rbf"]["gamma"]), kriging_from_state(f["kriging"]),
+                       None if f["mars"] is None else mars_from_state(f["mars"])) for f in state["fits"]]

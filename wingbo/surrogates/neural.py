@@ -1,0 +1,328 @@
+"""Learned neural surrogates in torch: an MLP deep ensemble, and its gradient-enhanced
+(Sobolev-loss) variant that also fits the dataset's autograd gradients.
+
+Model. ``K`` independent MLPs ``u -> y`` (unit-cube inputs mapped to ``[-1, 1]``, SiLU
+activations: smooth, so the Sobolev loss and gradient-based optimisers of the surrogate see
+a continuous derivative), trained on standardised targets (``(y - mean) / std`` per column,
+the normalisation stored with the model). The ensemble's mean is the prediction, the spread
+of its members (standard deviation, ``correction=0``) the uncertainty (Lakshminarayanan et
+al. 2017, without the adversarial term and with a squared-error loss).
+
+Training. A seeded split holds ``val_fraction`` of the designs out for early stopping; each
+member sees its own random mini-batches (AdamW, ``lr`` with a cosine decay to ``lr *
+final_lr_factor`` over the planned steps, ``min(max_epochs * batches_per_epoch, max_steps)``);
+the validation loss is checked every ``eval_every`` steps (default: once an epoch), each
+member keeps its best parameters and stops after ``patience`` checks without improvement.
+``max_seconds`` caps the wall time: after 50 steps the planned steps are cut to what fits in
+90 % of it (so the learning-rate decay completes), and training stops at the cap in any case.
+Everything random draws from ``config.seed``: the same seed gives the same model, bit for bit,
+unless ``max_seconds`` is set (then the number of steps depends on the machine's speed).
+
+Sobolev loss (``SobolevMLPSurrogate``, Czarnecki et al. 2017): ``mean (y_hat - y)^2 +
+grad_weight * mean rho(d y_hat/du - dy/du)`` in standardised units, ``rho`` a Huber loss (or
+the square), the input gradient by
+``torch.autograd.grad(create_graph=True)``; one step costs about three plain steps. The
+validation loss is the value error alone.
+
+Why a hand-written ``EnsembleLinear``: torch has no batched ``nn.Linear``; one ``baddbmm``
+over ``K x in x out`` weights trains the ``K`` members in one pass instead of ``K`` Python
+loops (``torch.func.stack_module_state`` + ``vmap`` would do the same with more machinery).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import torch
+from torch import Tensor, nn
+
+from wingbo.errors import ConfigError
+from wingbo.surrogates.base import Prediction, Surrogate, SurrogateConfig, check_config_fields
+
+__all__ = ["MLPConfig", "MLPSurrogate", "SobolevConfig", "SobolevMLPSurrogate", "EnsembleMLP"]
+
+_ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "softplus": nn.Softplus}
+_DTYPES = {"float32": torch.float32, "float64": torch.float64}
+
+
+class EnsembleLinear(nn.Module):
+    """``K`` independent affine maps: ``K x B x in`` -> ``K x B x out``."""
+
+    def __init__(self, k: int, n_in: int, n_out: int, generator: torch.Generator, dtype: torch.dtype) -> None:
+        super().__init__()
+        bound = 1.0 / math.sqrt(n_in)  # nn.Linear's default (Kaiming uniform with a = sqrt(5))
+        self.weight = nn.Parameter((torch.rand(k, n_in, n_out, generator=generator, dtype=torch.float64) * 2 - 1)
+                                   .mul(bound).to(dtype))
+        self.bias = nn.Parameter((torch.rand(k, 1, n_out, generator=generator, dtype=torch.float64) * 2 - 1)
+                                 .mul(bound).to(dtype))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class EnsembleMLP(nn.Module):
+    """``K`` MLPs with hidden widths ``hidden``: ``K x B x d`` (unit cube) -> ``K x B x k``
+    (standardised targets)."""
+
+    def __init__(self, k: int, d: int, n_out: int, hidden: tuple[int, ...], activation: str,
+                 generator: torch.Generator, dtype: torch.dtype) -> None:
+        super().__init__()
+        widths = (d,) + tuple(hidden) + (n_out,)
+        layers: list[nn.Module] = []
+        for i in range(len(widths) - 1):
+            layers.append(EnsembleLinear(k, widths[i], widths[i + 1], generator, dtype))
+            if i < len(widths) - 2:
+                layers.append(_ACTIVATIONS[activation]())
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, u: Tensor) -> Tensor:
+        return self.net(2.0 * u - 1.0)
+
+
+@dataclass(frozen=True)
+class MLPConfig(SurrogateConfig):
+    """Settings of ``MLPSurrogate`` (see the module docstring).
+
+    hidden: hidden-layer widths; activation: ``silu``, ``tanh``, ``gelu`` or ``softplus``;
+    ensemble: members ``K``; lr, weight_decay: AdamW's; final_lr_factor: the cosine decay's
+    end; batch_size: designs per step and member; max_epochs, max_steps: the planned length;
+    eval_every: steps between validation checks (None: once an epoch); patience: checks
+    without improvement before a member stops; val_fraction: designs held out for early
+    stopping (none below 10 designs); max_seconds: wall-time cap (None: none); dtype:
+    training precision (``float32`` or ``float64``; predictions are float64);
+    threads: torch threads while training (None: leave the global setting).
+    """
+
+    hidden: tuple[int, ...] = (128, 128, 128)
+    activation: str = "silu"
+    ensemble: int = 4
+    lr: float = 3e-3
+    weight_decay: float = 0.0
+    final_lr_factor: float = 0.01
+    batch_size: int = 256
+    max_epochs: int = 3000
+    max_steps: int = 30_000
+    eval_every: int | None = None
+    patience: int = 1000
+    val_fraction: float = 0.1
+    max_seconds: float | None = None
+    dtype: str = "float32"
+    threads: int | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.hidden, tuple) or not self.hidden or not all(
+                isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in self.hidden):
+            raise ConfigError(f"{type(self).__name__}.hidden must be a non-empty tuple of widths >= 1, "
+                              f"got {self.hidden!r}")
+        if self.activation not in _ACTIVATIONS:
+            raise ConfigError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {self.activation!r}")
+        if self.dtype not in _DTYPES:
+            raise ConfigError(f"dtype must be one of {sorted(_DTYPES)}, got {self.dtype!r}")
+        check_config_fields(self, positive_ints=("ensemble", "batch_size", "max_epochs", "max_steps", "patience"),
+                            positive_floats=("lr", "final_lr_factor"), nonneg_floats=("weight_decay",))
+        if self.eval_every is not None:
+            check_config_fields(self, positive_ints=("eval_every",))
+        if self.max_seconds is not None:
+            check_config_fields(self, positive_floats=("max_seconds",))
+        if self.threads is not None:
+            check_config_fields(self, positive_ints=("threads",))
+        if not (isinstance(self.val_fraction, (int, float)) and 0 <= self.val_fraction < 1):
+            raise ConfigError(f"val_fraction must be in [0, 1), got {self.val_fraction!r}")
+
+
+class MLPSurrogate(Surrogate):
+    """MLP deep ensemble (mean and spread), early stopping on a validation split."""
+
+    name = "mlp"
+    config_class = MLPConfig
+    has_std = True
+    cuda = True
+    max_n = None
+
+    # ------------------------------------------------------------------ fitting
+    def _loss(self, net: EnsembleMLP, xb: Tensor, yb: Tensor, gb: Tensor | None) -> Tensor:
+        """Summed over members (they share no parameters, so each gets its own gradient)."""
+        return ((net(xb) - yb) ** 2).mean(dim=(1, 2)).sum()
+
+    def _fit(self, X: Tensor, Y: Tensor, dY: Tensor | None) -> None:
+        c = self.config
+        dev, dt = self.device, _DTYPES[c.dtype]
+        threads_before = torch.get_num_threads()
+        if c.threads is not None:
+            torch.set_num_threads(c.threads)
+        try:
+            self._train(X, Y, dY, dev, dt)
+        finally:
+            torch.set_num_threads(threads_before)
+
+    def _train(self, X: Tensor, Y: Tensor, dY: Tensor | None, dev: torch.device, dt: torch.dtype) -> None:
+        c = self.config
+        g = torch.Generator().manual_seed(int(c.seed))
+        n, d = X.shape
+        k = Y.shape[1]
+        perm = torch.randperm(n, generator=g)
+        n_val = int(round(c.val_fraction * n)) if n >= 10 else 0
+        val_idx, tr_idx = perm[:n_val], perm[n_val:]
+        y_mean = Y[tr_idx].double().mean(0)
+        y_std = Y[tr_idx].double().std(0, correction=0) if tr_idx.numel() > 1 else torch.ones(k, dtype=torch.float64)
+        y_std = torch.where(y_std > 0, y_std, torch.ones_like(y_std))
+        self._y_mean, self._y_std = y_mean, y_std
+        Xs = X.to(dev, dt)
+        Ys = ((Y.double() - y_mean) / y_std).to(dev, dt)
+        Gs = (dY.double() / y_std[None, :, None]).to(dev, dt) if dY is not None else None
+        net = EnsembleMLP(c.ensemble, d, k, c.hidden, c.activation, g, dt).to(dev)
+        opt = torch.optim.AdamW(net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
+        n_tr = tr_idx.numel()
+        bs = min(c.batch_size, n_tr)
+        per_epoch = max(1, n_tr // bs)
+        planned = min(c.max_epochs * per_epoch, c.max_steps)
+        eval_every = c.eval_every or per_epoch
+        lr_end = c.lr * c.final_lr_factor
+        K = c.ensemble
+        tr_dev = tr_idx.to(dev)
+        Xv, Yv = Xs[val_idx.to(dev)], Ys[val_idx.to(dev)]
+        best = [p.detach().clone() for p in net.parameters()]
+        best_loss = torch.full((K,), math.inf, dtype=torch.float64)
+        since = torch.zeros(K, dtype=torch.long)
+        active = torch.ones(K, dtype=torch.bool)
+        t0 = time.perf_counter()
+        order = torch.stack([torch.randperm(n_tr, generator=g) for _ in range(K)]).to(dev)  # K x n_tr
+        pos, step, stop_reason = 0, 0, "planned steps done"
+        while step < planned:
+            if pos + bs > n_tr:
+                order = torch.stack([torch.randperm(n_tr, generator=g) for _ in range(K)]).to(dev)
+                pos = 0
+            idx = tr_dev[order[:, pos:pos + bs]]  # K x bs
+            pos += bs
+            for group in opt.param_groups:
+                group["lr"] = lr_end + 0.5 * (c.lr - lr_end) * (1 + math.cos(math.pi * step / planned))
+            loss = self._loss(net, Xs[idx], Ys[idx], None if Gs is None else Gs[idx])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()  # a stopped member trains on, but its best parameters are what it keeps
+            step += 1
+            if c.max_seconds is not None and step == 50:
+                # re-plan within the time cap, so that the cosine decay completes (a schedule cut
+                # off at a high learning rate leaves a much worse model)
+                rate = step / max(time.perf_counter() - t0, 1e-9)
+                planned = max(step + 1, min(planned, int(0.9 * rate * c.max_seconds)))
+            last = step == planned
+            if n_val and (step % eval_every == 0 or last):
+                with torch.no_grad():
+                    vl = ((net(Xv.expand(K, -1, -1)) - Yv) ** 2).mean(dim=(1, 2)).double().cpu()
+                better = (vl < best_loss) & active
+                if bool(better.any()):
+                    mask = better.to(dev)
+                    for b, p in zip(best, net.parameters()):
+                        b[mask] = p.detach()[mask]
+                    best_loss = torch.where(better, vl, best_loss)
+                since = torch.where(better, torch.zeros_like(since), since + 1)
+                active = active & (since < c.patience)
+                if not bool(active.any()):
+                    stop_reason = "early stopping (every member)"
+                    break
+            if c.max_seconds is not None and time.perf_counter() - t0 > c.max_seconds:
+                stop_reason = "max_seconds"
+                break
+        if n_val:
+            with torch.no_grad():
+                for b, p in zip(best, net.parameters()):
+                    p.copy_(b)
+        else:
+            best_loss = torch.full((K,), math.nan, dtype=torch.float64)
+        self._net = net.eval()
+        self._info = {"steps": step, "planned_steps": planned, "epochs": step / per_epoch, "batch_size": bs,
+                      "n_train": n_tr, "n_val": n_val, "stop_reason": stop_reason,
+                      "val_mse_standardised": best_loss.tolist(), "train_seconds": time.perf_counter() - t0,
+                      "design_passes": step * bs / n_tr if n_tr else 0.0}
+        self._pred_net: EnsembleMLP | None = None
+
+    def _fit_info(self) -> dict[str, Any]:
+        return dict(self._info)
+
+    # ------------------------------------------------------------------ prediction
+    def _predict_net(self) -> EnsembleMLP:
+        """The trained members in float64 (on the training device): predictions are a smooth
+        float64 function of the inputs (the weights themselves keep the training precision)."""
+        if self._pred_net is None:
+            import copy
+
+            self._pred_net = copy.deepcopy(self._net).to(torch.float64).eval()
+            for p in self._pred_net.parameters():
+                p.requires_grad_(False)
+        return self._pred_net
+
+    def _predict(self, X: Tensor) -> Prediction:
+        net = self._predict_net()
+        dev = next(net.parameters()).device
+        out_dev = X.device
+        means, stds = [], []
+        chunk = 65536
+        for lo in range(0, X.shape[0], chunk):
+            xb = X[lo:lo + chunk].to(dev, torch.float64)
+            z = net(xb.expand(self.config.ensemble, -1, -1))  # K x q x k, standardised
+            mean = z.mean(0) * self._y_std.to(dev) + self._y_mean.to(dev)
+            std = z.std(0, correction=0) * self._y_std.to(dev) if self.config.ensemble > 1 else torch.zeros_like(mean)
+            means.append(mean.to(out_dev))
+            stds.append(std.to(out_dev))
+        return Prediction(torch.cat(means), torch.cat(stds))
+
+    # ------------------------------------------------------------------ state
+    def _model_state(self) -> dict[str, Any]:
+        return {"net": {k: v.detach().cpu() for k, v in self._net.state_dict().items()}, "y_mean": self._y_mean,
+                "y_std": self._y_std, "info": self._info}
+
+    def _load_model_state(self, state: Mapping[str, Any]) -> None:
+        c = self.config
+        net = EnsembleMLP(c.ensemble, self.dim, self.n_outputs, c.hidden, c.activation, torch.Generator(),
+                          _DTYPES[c.dtype])
+        net.load_state_dict(state["net"])
+        self._net = net.to(self.device).eval()
+        self._y_mean, self._y_std = state["y_mean"], state["y_std"]
+        self._info = dict(state.get("info") or {})
+        self._pred_net = None
+
+
+@dataclass(frozen=True)
+class SobolevConfig(MLPConfig):
+    """``MLPConfig`` plus the gradient term of the Sobolev loss: ``grad_weight``, and
+    ``grad_loss`` ``"huber"`` (default: twice the Huber loss with ``huber_delta``, standardised
+    units) or ``"mse"``. Why Huber: the hover data's gradients have heavy tails (near f = 0 the
+    scaled targets' frequency derivative reaches 10^3 standard deviations per unit, at the
+    99.9th percentile ~70), and a squared gradient error lets those few designs dominate the fit:
+    with ``"mse"`` the n = 10,000 model was worse than the n = 300 one."""
+
+    grad_weight: float = 1.0
+    grad_loss: str = "huber"
+    huber_delta: float = 1.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_config_fields(self, positive_floats=("grad_weight", "huber_delta"))
+        if self.grad_loss not in ("huber", "mse"):
+            raise ConfigError(f"SobolevConfig.grad_loss must be 'huber' or 'mse', got {self.grad_loss!r}")
+
+
+class SobolevMLPSurrogate(MLPSurrogate):
+    """Gradient-enhanced MLP ensemble: fitted on values and on ``dY`` (``n x k x d``)."""
+
+    name = "mlp-sobolev"
+    config_class = SobolevConfig
+    uses_gradients = True
+
+    def _loss(self, net: EnsembleMLP, xb: Tensor, yb: Tensor, gb: Tensor | None) -> Tensor:
+        xb = xb.detach().requires_grad_(True)
+        pred = net(xb)  # K x B x k
+        grads = torch.stack([torch.autograd.grad(pred[..., j].sum(), xb, create_graph=True)[0]
+                             for j in range(pred.shape[-1])], dim=2)  # K x B x k x d
+        value = ((pred - yb) ** 2).mean(dim=(1, 2))
+        if self.config.grad_loss == "huber":  # 2 x Huber: the squared error below delta, linear above
+            grad = 2.0 * torch.nn.functional.huber_loss(grads, gb, reduction="none",
+                                                        delta=self.config.huber_delta).mean(dim=(1, 2, 3))
+        else:
+            grad = ((grads - gb) ** 2).mean(dim=(1, 2, 3))
+        return (value + self.config.grad_weight * grad).sum()
