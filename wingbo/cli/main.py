@@ -15,7 +15,7 @@ from wingbo.errors import WingboError
 __all__ = ["main", "build_parser"]
 
 #: the commands, in --help order; command NAME lives in module wingbo.cli.NAME (its ``register``)
-COMMANDS = ("evaluate", "optimize", "runs", "reproduce", "compare", "dataset", "bench")
+COMMANDS = ("evaluate", "optimize", "runs", "reproduce", "compare", "benchmark", "dataset", "surrogates", "bench")
 
 
 class _OneLineParser(argparse.ArgumentParser):
