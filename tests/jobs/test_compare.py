@@ -254,7 +254,8 @@ def test_script_ctrl_c_and_rerun(tmp_path, pause_hook):
     import subprocess
 
     cfg_file = tmp_path / "c.toml"
-    cfg_file.write_text('name = "c"\nbudget = 150\nbatch_size = 2\nseeds = [0]\nreference = "none"\n'
+    # budget 24: the pause hook, not the run's length, makes the interrupt land mid-run
+    cfg_file.write_text('name = "c"\nbudget = 24\nbatch_size = 2\nseeds = [0]\nreference = "none"\n'
                         'methods = ["random"]\n[problem]\nmass_g = 10.0\nn_span = 4\nn_time = 8\n')
     out = tmp_path / "out"
     cmd = [sys.executable, str(ROOT / "experiments" / "compare_optimizers.py"), "--config", str(cfg_file),
@@ -273,7 +274,7 @@ def test_script_ctrl_c_and_rerun(tmp_path, pause_hook):
     assert p.returncode == 0, p.stderr
     assert "| random |" in p.stdout and "resumed" in p.stderr
     df = read_run(out / "runs" / "random-seed0")
-    assert df["eval_index"].tolist() == list(range(150))
+    assert df["eval_index"].tolist() == list(range(24))
     ref = tmp_path / "ref"
     run_comparison(load_config(cfg_file), ref, isolate=False, progress=False, fsync=False)
     pd.testing.assert_frame_equal(samples(df), samples(read_run(ref / "runs" / "random-seed0")))

@@ -141,8 +141,9 @@ def test_killing_the_driver_loses_nothing(cluster, tmp_path, pause_hook):
     # killed mid-run: "running" (the process died) or "failed" (Ray stopped the worker with an exception)
     assert statuses and set(statuses) <= {"running", "failed", "interrupted"}, statuses
 
-    # rerun the same command, this time starting its own local cluster (2 CPUs)
-    p = subprocess.run(cmd + ["--workers", "2"], capture_output=True, text=True, timeout=400)
+    # rerun the same command on the same cluster (starting a local cluster of its own costs 10-20 s
+    # here; tests/jobs/test_dataset_ray.py runs that path)
+    p = subprocess.run(cmd + ["--address", cluster, "--workers", "2"], capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stderr[-2000:]
     runs = json.loads((out / "comparison.json").read_text())["invocation"]["runs"]
     assert "resumed" in {r["action"] for r in runs} and {r["status"] for r in runs} == {"completed"}
