@@ -97,6 +97,25 @@ def test_tiny_sobol_run_resume_and_runs_table(tmp_path, capsys):
     assert rows[0]["method"] == "sobol" and rows[0]["evaluations"] == 10
 
 
+def test_runs_table_with_a_finished_and_an_interrupted_run(tmp_path, capsys):
+    """A run stopped by its budget next to one still going (no stop reason) lists both (the
+    column of reasons mixes text and None, which pandas turns into NaN)."""
+    from tests.helpers import InterruptAfter
+    from wingbo import HoverProblem, make_optimizer, run
+
+    problem = HoverProblem(n_span=4, n_time=8)
+    run(problem, make_optimizer("sobol", problem, seed=0), budget=3, run_dir=tmp_path / "done", progress=False)
+    summary = run(problem, make_optimizer("sobol", problem, seed=1), budget=6, run_dir=tmp_path / "cut",
+                  evaluator=InterruptAfter(3), progress=False)
+    assert summary.status == "interrupted"
+    assert main(["runs", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    done = next(ln for ln in lines if ln.strip().startswith("done"))
+    cut = next(ln for ln in lines if ln.strip().startswith("cut"))
+    assert done.split()[-1] == "budget" and done.split()[-2] == "completed"
+    assert cut.split()[-1] == "-" and cut.split()[-2] == "interrupted" and "2/6" in cut
+
+
 def test_runs_rejects_a_folder_without_runs(tmp_path, capsys):
     assert main(["runs", str(tmp_path)]) == 2
     assert "not a wingbo run directory" in _one_line(capsys.readouterr().err)

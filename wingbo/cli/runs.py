@@ -111,7 +111,8 @@ def _runs(args: argparse.Namespace) -> int:
     show["evaluations"] = [f"{n}/{b}" for n, b in zip(table["evaluations"], table["budget"])]
     show = show.drop(columns=["budget"])
     show["feasible_fraction"] = [f"{100 * v:.0f}%" if math.isfinite(v) else "-" for v in table["feasible_fraction"]]
-    show["stop_reason"] = [(r or "-").split(":")[0] for r in table["stop_reason"]]
+    # None (not stopped by a rule) may arrive as NaN once pandas has built the column
+    show["stop_reason"] = [r.split(":")[0] if isinstance(r, str) and r else "-" for r in table["stop_reason"]]
     show = show.rename(columns={"evaluations": "evals", "feasible_fraction": "feasible",
                                 "best": "best P* [W/g]" if hover else "best objective",
                                 "seconds_per_iteration": "s/iter", "stop_reason": "stopped by"})
