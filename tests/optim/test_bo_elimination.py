@@ -15,7 +15,7 @@ from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.problems.base import KnownConstraint, Outcome, Problem
 from wingbo.problems.hover import HoverProblem
 
-from tests.optim.test_bo import FAST, _run
+from tests.optim.test_bo import FAST
 
 F64 = torch.float64
 

@@ -59,14 +59,14 @@ from typing import Any, Mapping, Sequence
 import torch
 from torch import Tensor
 
-from wingbo._util.threads import torch_threads  # noqa: F401 (re-exported: the surrogates use it)
+from wingbo._util.threads import torch_threads
 from wingbo.errors import ConfigError
 from wingbo.surrogates.base import Prediction, Surrogate, SurrogateConfig, check_config_fields
 from wingbo.surrogates.kriging import fit_kriging, kriging_from_state, kriging_state, predict_kriging
 from wingbo.surrogates.mars import AdditiveMARS, mars_from_state, mars_state
 from wingbo.surrogates.rbf import fit_cubic_rbf, predict_cubic_rbf
 
-__all__ = ["MIXTURES", "MixtureConfig", "MixtureSurrogate", "torch_threads", "cv_folds", "cv_predictions", "error_measures",
+__all__ = ["MIXTURES", "MixtureConfig", "MixtureSurrogate", "cv_folds", "cv_predictions", "error_measures",
            "ds_weights", "dempster_rule", "belief_table"]
 
 MIXTURES: dict[str, tuple[str, ...]] = {

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from wingbo.errors import ConfigError
-from wingbo.jobs.compare.config import MethodSpec
+from wingbo.jobs.compare.config import MethodSpec, check_run_grid
 
 __all__ = ["BenchmarkConfig", "DEFAULT_PROBLEMS", "DEFAULT_METHODS", "benchmark_config_from_dict",
            "load_benchmark_config", "check_benchmark", "run_key", "split_key"]
@@ -67,24 +67,7 @@ class BenchmarkConfig:
         from wingbo.problems.registry import parse_problem_list
 
         object.__setattr__(self, "problems", parse_problem_list(list(self.problems)))
-        methods = tuple(m if isinstance(m, MethodSpec) else MethodSpec(**m) for m in self.methods)
-        if not methods:
-            raise ValueError("a benchmark needs at least one method")
-        labels = [m.label for m in methods]
-        dup = sorted({x for x in labels if labels.count(x) > 1})
-        if dup:
-            raise ValueError(f"method labels must be unique; repeated: {dup}")
-        object.__setattr__(self, "methods", methods)
-        seeds = tuple(self.seeds)
-        if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
-            raise ValueError(f"seeds must be a non-empty list of integers >= 0, got {list(seeds)}")
-        if len(set(seeds)) != len(seeds):
-            raise ValueError(f"seeds must be distinct, got {list(seeds)}")
-        object.__setattr__(self, "seeds", seeds)
-        for name in ("budget", "batch_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        check_run_grid(self, "benchmark")
         cps = tuple(self.checkpoints)
         if not cps or any(isinstance(c, bool) or not isinstance(c, int) or c < 1 for c in cps):
             raise ValueError(f"checkpoints must be positive integers, got {list(cps)}")

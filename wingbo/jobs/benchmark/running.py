@@ -43,6 +43,7 @@ from wingbo.jobs.benchmark.config import BenchmarkConfig, check_benchmark
 from wingbo.jobs.benchmark.report import write_benchmark_outputs
 from wingbo.jobs.benchmark.runs import BENCHMARK_TARGET, run_one, run_state
 from wingbo.jobs.compare.config import run_dir_for
+from wingbo.jobs.compare.running import check_execution
 from wingbo.jobs.compare.runs import failed_result, progress_line
 
 __all__ = ["BenchmarkResult", "run_benchmark", "benchmark_report"]
@@ -85,17 +86,7 @@ def run_benchmark(config: BenchmarkConfig, out_dir: str | os.PathLike, backend: 
     from wingbo.jobs.compare.on_ray import run_on_ray
     from wingbo.jobs.compare.workers import run_processes
 
-    if backend not in ("local", "ray"):
-        raise ConfigError(f"unknown backend {backend!r}; use 'local' or 'ray'")
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if backend == "local" and address:
-        raise ConfigError("--address is for --backend ray")
-    if backend == "local" and not isolate and (workers or 1) > 1:
-        raise ConfigError("several local workers need isolate=True (worker processes)")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"{out}: exists and is not a folder")
+    out = check_execution(out_dir, backend, address, workers, isolate)
     if log is None:
         log = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else (lambda s: None)
     check_benchmark(config)

@@ -54,6 +54,30 @@ class MethodSpec:
         return {"label": self.label, "method": self.method, "options": dict(self.options)}
 
 
+def check_run_grid(config: Any, what: str) -> None:
+    """Validate and normalise the fields a comparison and a benchmark share (``methods`` into
+    ``MethodSpec`` tuples with unique labels, ``seeds`` distinct integers >= 0, ``budget`` and
+    ``batch_size`` positive integers) on a frozen dataclass ``config``; ``ValueError``."""
+    methods = tuple(m if isinstance(m, MethodSpec) else MethodSpec(**m) for m in config.methods)
+    if not methods:
+        raise ValueError(f"a {what} needs at least one method")
+    labels = [m.label for m in methods]
+    dup = sorted({x for x in labels if labels.count(x) > 1})
+    if dup:
+        raise ValueError(f"method labels must be unique; repeated: {dup} (give each variant its own label)")
+    object.__setattr__(config, "methods", methods)
+    seeds = tuple(config.seeds)
+    if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
+        raise ValueError(f"seeds must be a non-empty list of integers >= 0, got {list(seeds)}")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct, got {list(seeds)}")
+    object.__setattr__(config, "seeds", seeds)
+    for name in ("budget", "batch_size"):
+        v = getattr(config, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+
+
 @dataclass(frozen=True)
 class CompareConfig:
     """A comparison: every method of ``methods`` with every seed of ``seeds``, ``budget``
@@ -74,24 +98,7 @@ class CompareConfig:
     name: str = "default"
 
     def __post_init__(self) -> None:
-        methods = tuple(m if isinstance(m, MethodSpec) else MethodSpec(**m) for m in self.methods)
-        if not methods:
-            raise ValueError("a comparison needs at least one method")
-        labels = [m.label for m in methods]
-        dup = sorted({x for x in labels if labels.count(x) > 1})
-        if dup:
-            raise ValueError(f"method labels must be unique; repeated: {dup} (give each variant its own label)")
-        object.__setattr__(self, "methods", methods)
-        seeds = tuple(self.seeds)
-        if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
-            raise ValueError(f"seeds must be a non-empty list of integers >= 0, got {list(seeds)}")
-        if len(set(seeds)) != len(seeds):
-            raise ValueError(f"seeds must be distinct, got {list(seeds)}")
-        object.__setattr__(self, "seeds", seeds)
-        for name in ("budget", "batch_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        check_run_grid(self, "comparison")
         if isinstance(self.problem, Mapping):
             object.__setattr__(self, "problem", HoverSpec.from_dict(self.problem))
         ref = self.reference

@@ -56,7 +56,7 @@ from wingbo.jobs.compare.report import load_reference, summarize, summarize_runs
 from wingbo.jobs.compare.runs import failed_result, progress_line, run_one, run_state
 from wingbo.jobs.compare.workers import run_processes
 
-__all__ = ["ComparisonResult", "run_comparison"]
+__all__ = ["ComparisonResult", "run_comparison", "check_execution"]
 
 
 
@@ -87,6 +87,24 @@ class ComparisonResult:
     @property
     def failed(self) -> list[dict[str, Any]]:
         return [r for r in self.runs if r.get("action") == "failed"]
+
+
+def check_execution(out_dir: str | os.PathLike, backend: str, address: str | None, workers: int | None,
+                    isolate: bool) -> Path:
+    """The results folder as a ``Path`` after checking the execution settings that a comparison
+    and a benchmark share (``ConfigError``, one line, before anything is written)."""
+    if backend not in ("local", "ray"):
+        raise ConfigError(f"unknown backend {backend!r}; use 'local' or 'ray'")
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if backend == "local" and address:
+        raise ConfigError("--address is for --backend ray")
+    if backend == "local" and not isolate and (workers or 1) > 1:
+        raise ConfigError("several local workers need isolate=True (worker processes)")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: exists and is not a folder")
+    return out
 
 
 def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: str = "local",
@@ -120,17 +138,7 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
     rerunning resumes it. Ctrl-C stops the comparison (status ``interrupted``); rerunning
     resumes. The report (tables, figures) is written in every case from what is on disk.
     """
-    if backend not in ("local", "ray"):
-        raise ConfigError(f"unknown backend {backend!r}; use 'local' or 'ray'")
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if backend == "local" and address:
-        raise ConfigError("--address is for --backend ray")
-    if backend == "local" and not isolate and (workers or 1) > 1:
-        raise ConfigError("several local workers need isolate=True (worker processes)")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"{out}: exists and is not a folder")
+    out = check_execution(out_dir, backend, address, workers, isolate)
     if log is None:
         log = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else (lambda s: None)
     check_methods(config)
