@@ -650,6 +650,7 @@ def _wingbo_script() -> str | None:
     return str(beside) if beside.exists() else shutil.which("wingbo")
 
 
+@pytest.mark.slow  # subprocesses of the installed script (a start-up each)
 @pytest.mark.skipif(_wingbo_script() is None, reason="the wingbo console script is not installed")
 def test_installed_script_bad_input_exit_status(tmp_path):
     src = tmp_path / "designs.csv"

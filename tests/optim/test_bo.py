@@ -139,6 +139,7 @@ def test_init_design_then_mixed_ask():
     assert [i["phase"] for i in opt.last_ask_info["points"]][0] == "init"
 
 
+@pytest.mark.slow  # about 5 s; the quick tier's bo-grad cases are in test_contract.py
 def test_gradient_variant_polishes_to_the_optimum_and_resumes():
     p = Toy()
     opt = GradientBayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST)
