@@ -1,6 +1,6 @@
 """Compute the reference optima of the benchmark suite and write ``wingbo/data/optimum_<name>.json``.
 
-    flock /tmp/wingbo-heavy.lock python experiments/find_suite_optima.py            # every problem but hover
+    python experiments/find_suite_optima.py            # every problem but hover
     python experiments/find_suite_optima.py --problems welded-beam,speed-reducer    # some of them
     python experiments/find_suite_optima.py --quick --problems welded-beam          # a smoke run, writes nothing
 

@@ -1,6 +1,6 @@
 """Surrogates in design: optimise a trained surrogate, verify and polish on the true model.
 
-    flock /tmp/wingbo-heavy.lock python experiments/surrogate_design.py --models mlp-sobolev --sizes 1000 10000
+    python experiments/surrogate_design.py --models mlp-sobolev --sizes 1000 10000
 
 For each (model, n): load the model the benchmark saved (``--save-models``), or fit on the first n designs of the training dataset (made by
 experiments/surrogate_learning_curves.py), run multi-start SLSQP on the surrogate (autograd

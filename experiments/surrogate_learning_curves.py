@@ -1,6 +1,6 @@
 """The surrogate benchmark of docs/surrogates.md: datasets, learning curves, report.
 
-    flock /tmp/wingbo-heavy.lock python experiments/surrogate_learning_curves.py            # everything
+    python experiments/surrogate_learning_curves.py                                        # everything
     python experiments/surrogate_learning_curves.py --models mlp gp --sizes 100 1000       # a subset
     python experiments/surrogate_learning_curves.py --datasets-only
 
