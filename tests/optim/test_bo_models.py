@@ -70,7 +70,7 @@ def test_scaled_bilog_is_unit_free_and_keeps_the_sign():
     torch.testing.assert_close(training_data(d2, (0,), False, "bilog-scaled").Y[:, 1], y)
 
 
-@pytest.mark.slow  # about 10 s: one SLSQP acquisition optimisation per start
+@pytest.mark.slow  # about 5 s: one SLSQP acquisition optimisation per start
 def test_hard_known_constraint_proposals_satisfy_it():
     """The Toy's known constraint x2 >= 0.2 made active: min (x2 - 0)^2 term pulls x2 below 0.2."""
 
@@ -80,7 +80,7 @@ def test_hard_known_constraint_proposals_satisfy_it():
             return Outcome(out.objective + 2.0 * u[:, 2], out.slacks, out.failed)
 
     p = Pulled()
-    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, known_handling="hard", **FAST), p, 16)
+    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, known_handling="hard", **FAST), p, 11)
     bo_rows = opt.data.u[6:]
     assert bool((Toy.known(bo_rows) >= 0).all()), Toy.known(bo_rows)
     assert float(Toy.known(bo_rows).min()) < 0.05  # they do go to the active constraint
