@@ -165,6 +165,7 @@ def test_a_corrupt_checkpoint_is_one_warning_line_and_the_run_resumes(tmp_path, 
     assert read_run(run_dir)["eval_index"].tolist() == list(range(5))
 
 
+@pytest.mark.slow  # about 2.5 s: several short runs through the CLI (termination tests are quick)
 def test_stop_rules_on_the_command_line(tmp_path, capsys):
     run_dir = tmp_path / "s"
     base = ["optimize", "--method", "random", "--run-dir", str(run_dir), "--no-progress", "--mass-g", "10",

@@ -118,6 +118,7 @@ def test_failed_gp_fit_falls_back_to_sobol_and_records_it(monkeypatch):
     assert "fallback" not in opt.last_ask_info
 
 
+@pytest.mark.slow  # about 3.5 s: a greedy batch of 3 (the contract tests ask batches in the quick tier)
 def test_q_points_are_distinct():
     p = Toy()
     opt = _run(BayesianOptimizer.from_problem(p, seed=1, n_init=6, **FAST), p, 6)
