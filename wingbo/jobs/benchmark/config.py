@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from wingbo.errors import ConfigError
-from wingbo.jobs.compare.config import MethodSpec, check_run_grid
+from wingbo.jobs.compare.config import MethodSpec, check_run_grid, methods_from_doc
 
 __all__ = ["BenchmarkConfig", "DEFAULT_PROBLEMS", "DEFAULT_METHODS", "benchmark_config_from_dict",
            "load_benchmark_config", "check_benchmark", "run_key", "split_key"]
@@ -162,24 +162,7 @@ def benchmark_config_from_dict(doc: Mapping[str, Any], source: str = "config") -
         kw["seeds"] = tuple(doc["seeds"])
     try:
         if "methods" in doc:
-            if not isinstance(doc["methods"], list):
-                raise ConfigError(f"{source}: methods must be a list of names or tables")
-            methods = []
-            for i, m in enumerate(doc["methods"]):
-                if isinstance(m, str):
-                    methods.append(MethodSpec(m))
-                    continue
-                if not isinstance(m, Mapping):
-                    raise ConfigError(f"{source}: methods[{i}] must be a table or a name, got {m!r}")
-                bad = sorted(set(m) - {"name", "label", "method", "options"})
-                if bad:
-                    raise ConfigError(f"{source}: methods[{i}]: unknown key(s) {bad}; allowed: name (or label), "
-                                      "method, options")
-                label = m.get("label", m.get("name"))
-                if label is None:
-                    raise ConfigError(f"{source}: methods[{i}] needs a name")
-                methods.append(MethodSpec(label, m.get("method", ""), m.get("options", {})))
-            kw["methods"] = tuple(methods)
+            kw["methods"] = methods_from_doc(doc["methods"], source)
         return BenchmarkConfig(**kw)
     except ConfigError as exc:
         msg = str(exc)

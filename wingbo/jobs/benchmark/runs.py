@@ -7,20 +7,17 @@ the problem's name and its settings, so a rerun knows whether the directory hold
 
 from __future__ import annotations
 
-import contextlib
 import json
-import math
 import os
 import socket
-import time
 from typing import Any, Callable, Mapping
 
 import pandas as pd
 
-from wingbo._util.threads import torch_threads
 from wingbo.errors import RecordsError
 from wingbo.jobs.benchmark.config import BenchmarkConfig, benchmark_config_from_dict, split_key
 from wingbo.jobs.compare.config import run_dir_for
+from wingbo.jobs.compare.runs import execute_run, skipped_result
 from wingbo.records import is_run_dir, read_metadata
 
 __all__ = ["BENCHMARK_TARGET", "run_config", "run_state", "run_one", "run_task"]
@@ -63,43 +60,17 @@ def run_one(config: BenchmarkConfig, key: str, seed: int, out_dir: str | os.Path
 
     Returns the same dict as ``wingbo.jobs.compare.run_one`` (label = the key). ``threads``: torch
     and BLAS threads while it runs (1 makes the floats independent of the machine)."""
-    from wingbo.errors import RunConfigError
-    from wingbo.optim.registry import make_optimizer
-    from wingbo.runner import RunOptions, run
-
     problem_name, label = split_key(key)
     spec = config.method(label)
     run_dir = run_dir_for(out_dir, key, seed)
     base = {"label": key, "problem": problem_name, "method_label": label, "seed": int(seed), "run_dir": str(run_dir),
             "host": socket.gethostname()}
-    t0 = time.perf_counter()
     if run_state(config, key, seed, out_dir) == "completed":
-        meta = read_metadata(run_dir)
-        return {**base, "action": "skipped", "status": "completed", "n_evaluations": int(meta["n_evaluations"]),
-                "n_new": 0, "best_objective": math.nan, "seconds": 0.0}
-    with contextlib.ExitStack() as stack:
-        if threads is not None:
-            stack.enter_context(torch_threads(threads))
-            from threadpoolctl import threadpool_limits  # a dependency of botorch
-
-            stack.enter_context(threadpool_limits(limits=threads))
-        problem = config.build_problem(problem_name)
-        optimizer = make_optimizer(spec.method, problem, seed=int(seed), **spec.options)
-        deadline = time.monotonic() + lock_wait
-        while True:
-            try:
-                summary = run(problem, optimizer, config.budget, run_dir, batch_size=config.batch_size,
-                              progress=progress, evaluator=evaluator, fsync=fsync, callback=callback,
-                              options=RunOptions(method=spec.method, config=run_config(config, problem_name, label),
-                                                 resume_hint="rerun the same benchmark command"))
-                break
-            except RunConfigError as exc:
-                if "in use by another process" not in str(exc) or time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
-    return {**base, "action": "resumed" if summary.resumed else "started", "status": summary.status,
-            "n_evaluations": summary.n_evaluations, "n_new": summary.n_new,
-            "best_objective": summary.best_objective, "seconds": time.perf_counter() - t0}
+        return skipped_result(base, run_dir)
+    return execute_run(base, lambda: config.build_problem(problem_name), spec, seed, config.budget,
+                       config.batch_size, run_dir, run_config(config, problem_name, label),
+                       "rerun the same benchmark command", progress=progress, evaluator=evaluator,
+                       callback=callback, fsync=fsync, threads=threads, lock_wait=lock_wait)
 
 
 def run_task(config_doc: Mapping[str, Any], key: str, seed: int, out_dir: str | os.PathLike,

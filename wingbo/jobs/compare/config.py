@@ -18,7 +18,7 @@ from wingbo.errors import ConfigError
 from wingbo.problems.hover_spec import HoverSpec
 
 __all__ = ["MethodSpec", "CompareConfig", "config_from_dict", "load_config",
-           "check_methods", "run_dir_for"]
+           "check_methods", "check_run_grid", "methods_from_doc", "run_dir_for"]
 
 _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -52,6 +52,29 @@ class MethodSpec:
 
     def to_dict(self) -> dict[str, Any]:
         return {"label": self.label, "method": self.method, "options": dict(self.options)}
+
+
+def methods_from_doc(items: Any, source: str) -> tuple[MethodSpec, ...]:
+    """The ``methods`` entry of a TOML/JSON config (names, or tables with ``name`` (or ``label``),
+    ``method``, ``options``) as ``MethodSpec``s; ``ConfigError`` naming ``source`` and the entry."""
+    if not isinstance(items, list):
+        raise ConfigError(f"{source}: methods must be a list of names or tables")
+    methods = []
+    for i, m in enumerate(items):
+        if isinstance(m, str):
+            methods.append(MethodSpec(m))
+            continue
+        if not isinstance(m, Mapping):
+            raise ConfigError(f"{source}: methods[{i}] must be a table or a name, got {m!r}")
+        bad = sorted(set(m) - {"name", "label", "method", "options"})
+        if bad:
+            raise ConfigError(f"{source}: methods[{i}]: unknown key(s) {bad}; allowed: name (or label), "
+                              "method, options")
+        label = m.get("label", m.get("name"))
+        if label is None:
+            raise ConfigError(f"{source}: methods[{i}] needs a name")
+        methods.append(MethodSpec(label, m.get("method", ""), m.get("options", {})))
+    return tuple(methods)
 
 
 def check_run_grid(config: Any, what: str) -> None:
@@ -156,22 +179,7 @@ def config_from_dict(doc: Mapping[str, Any], source: str = "config") -> CompareC
                 raise ConfigError(f"{source}: [problem] must be a table")
             kw["problem"] = HoverSpec.from_dict(p)
         if "methods" in doc:
-            methods = []
-            for i, m in enumerate(doc["methods"]):
-                if isinstance(m, str):
-                    methods.append(MethodSpec(m))
-                    continue
-                if not isinstance(m, Mapping):
-                    raise ConfigError(f"{source}: methods[{i}] must be a table or a name, got {m!r}")
-                bad = sorted(set(m) - {"name", "label", "method", "options"})
-                if bad:
-                    raise ConfigError(f"{source}: methods[{i}]: unknown key(s) {bad}; allowed: name (or label), "
-                                       "method, options")
-                label = m.get("label", m.get("name"))
-                if label is None:
-                    raise ConfigError(f"{source}: methods[{i}] needs a name")
-                methods.append(MethodSpec(label, m.get("method", ""), m.get("options", {})))
-            kw["methods"] = tuple(methods)
+            kw["methods"] = methods_from_doc(doc["methods"], source)
         return CompareConfig(**kw)
     except (ValueError, TypeError) as exc:
         raise ConfigError(f"{source}: {exc}") from None

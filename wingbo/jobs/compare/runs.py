@@ -18,7 +18,8 @@ from wingbo.errors import RecordsError
 from wingbo.jobs.compare.config import CompareConfig, MethodSpec, run_dir_for
 from wingbo.records import is_run_dir, read_metadata
 
-__all__ = ["run_config", "run_state", "run_one", "run_task", "failed_result", "progress_line"]
+__all__ = ["run_config", "run_state", "run_one", "run_task", "skipped_result", "execute_run", "failed_result",
+           "progress_line"]
 
 
 def run_config(config: CompareConfig, spec: MethodSpec) -> dict[str, Any]:
@@ -61,19 +62,37 @@ def run_one(config: CompareConfig, label: str, seed: int, out_dir: str | os.Path
     directory that another process still holds (e.g. a worker of a killed driver that has not
     died yet) before giving up. Raises what the runner raises.
     """
-    from wingbo.optim.registry import make_optimizer
-    from wingbo.errors import RunConfigError
-    from wingbo.runner import RunOptions, run
-
     spec = config.method(label)
     run_dir = run_dir_for(out_dir, label, seed)
-    state = run_state(config, label, seed, out_dir)
-    t0 = time.perf_counter()
     base = {"label": label, "seed": int(seed), "run_dir": str(run_dir), "host": socket.gethostname()}
-    if state == "completed":
-        meta = read_metadata(run_dir)
-        return {**base, "action": "skipped", "status": "completed", "n_evaluations": int(meta["n_evaluations"]),
-                "n_new": 0, "best_objective": math.nan, "seconds": 0.0}
+    if run_state(config, label, seed, out_dir) == "completed":
+        return skipped_result(base, run_dir)
+    return execute_run(base, config.problem.build, spec, seed, config.budget, config.batch_size, run_dir,
+                       run_config(config, spec), "rerun the same comparison command", progress=progress,
+                       evaluator=evaluator, callback=callback, fsync=fsync, threads=threads, lock_wait=lock_wait)
+
+
+def skipped_result(base: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """The result dict of a run found completed on disk (``base``: its identifying fields)."""
+    meta = read_metadata(run_dir)
+    return {**base, "action": "skipped", "status": "completed", "n_evaluations": int(meta["n_evaluations"]),
+            "n_new": 0, "best_objective": math.nan, "seconds": 0.0}
+
+
+def execute_run(base: dict[str, Any], build_problem: Callable[[], Any], spec: MethodSpec, seed: int, budget: int,
+                batch_size: int, run_dir: Path, stored_config: dict[str, Any], resume_hint: str, *,
+                progress: bool, evaluator: Any, callback: Callable[[pd.DataFrame], None] | None, fsync: bool,
+                threads: int | None, lock_wait: float) -> dict[str, Any]:
+    """Build the problem and ``spec``'s optimiser, run or resume the run (what a comparison's and a
+    benchmark's ``run_one`` share) and return ``base`` with what happened.
+
+    ``threads``: see ``run_one``; ``lock_wait``: seconds to wait for a run directory that another
+    process still holds (a worker of a killed driver may hold its lock for a moment)."""
+    from wingbo.errors import RunConfigError
+    from wingbo.optim.registry import make_optimizer
+    from wingbo.runner import RunOptions, run
+
+    t0 = time.perf_counter()
     with contextlib.ExitStack() as stack:
         if threads is not None:
             stack.enter_context(torch_threads(threads))
@@ -82,18 +101,16 @@ def run_one(config: CompareConfig, label: str, seed: int, out_dir: str | os.Path
             from threadpoolctl import threadpool_limits  # a dependency of botorch
 
             stack.enter_context(threadpool_limits(limits=threads))
-        problem = config.problem.build()
+        problem = build_problem()
         optimizer = make_optimizer(spec.method, problem, seed=int(seed), **spec.options)
         deadline = time.monotonic() + lock_wait
         while True:
             try:
-                summary = run(problem, optimizer, config.budget, run_dir, batch_size=config.batch_size,
+                summary = run(problem, optimizer, budget, run_dir, batch_size=batch_size,
                               progress=progress, evaluator=evaluator, fsync=fsync, callback=callback,
-                              options=RunOptions(method=spec.method, config=run_config(config, spec),
-                                                 resume_hint="rerun the same comparison command"))
+                              options=RunOptions(method=spec.method, config=stored_config, resume_hint=resume_hint))
                 break
             except RunConfigError as exc:
-                # a worker of a killed driver may still hold the run's lock for a moment
                 if "in use by another process" not in str(exc) or time.monotonic() > deadline:
                     raise
                 time.sleep(0.5)
