@@ -14,12 +14,13 @@ import pytest
 import torch
 
 from wingbo.errors import MethodUnavailableError, OptionError
-from wingbo.evaluators import LocalEvaluator
 from wingbo.optim import registry
 from wingbo.optim.registry import PEERS, make_optimizer, missing_dependency
 from wingbo.problems.registry import make_problem
 from wingbo.records import read_run, read_schema
 from wingbo.runner import run
+
+from tests.helpers import InterruptAfter
 
 #: cheap options per peer (its model-based phase within the tiny budgets)
 CHEAP = {"optuna-tpe": {"n_startup_trials": 4}, "optuna-gp": {"n_startup_trials": 4},
@@ -59,21 +60,6 @@ def problem():
     return make_problem("tension-compression-string")  # 3 variables, 4 constraints
 
 
-class _InterruptAt(LocalEvaluator):
-    """Ctrl-C (KeyboardInterrupt) on evaluation call ``k``."""
-
-    def __init__(self, k: int) -> None:
-        super().__init__(chunk_size=1)
-        self.k, self.calls = k, 0
-
-    def completions(self, problem, u, with_gradients=False):
-        for comp in super().completions(problem, u, with_gradients):
-            self.calls += 1
-            if self.calls == self.k:
-                raise KeyboardInterrupt
-            yield comp
-
-
 def _run(problem, method, path, evaluator=None, seed=0):
     return run(problem, make_optimizer(method, problem, seed=seed, **CHEAP[method]), BUDGETS.get(method, BUDGET),
                path, batch_size=BATCH.get(method, 2), progress=False, fsync=False, evaluator=evaluator)
@@ -102,11 +88,11 @@ def test_peer_runs_records_and_resumes(method, problem, tmp_path):
     meta = json.loads((tmp_path / "a" / "run.json").read_text())
     assert meta["optimizer"]["name"] == method and meta["optimizer"]["seed"] == 0
     # interrupted in the middle of a batch, resumed from the checkpoint: the same samples
-    assert _run(problem, method, tmp_path / "b", evaluator=_InterruptAt(budget - 1)).status == "interrupted"
+    assert _run(problem, method, tmp_path / "b", evaluator=InterruptAfter(budget - 1)).status == "interrupted"
     _run(problem, method, tmp_path / "b")
     pd.testing.assert_frame_equal(_samples(tmp_path / "a"), _samples(tmp_path / "b"), obj=f"{method}: resumed")
     # and from the records alone (checkpoint deleted): the runner replays them into a fresh optimiser
-    assert _run(problem, method, tmp_path / "c", evaluator=_InterruptAt(budget - 2)).status == "interrupted"
+    assert _run(problem, method, tmp_path / "c", evaluator=InterruptAfter(budget - 2)).status == "interrupted"
     (tmp_path / "c" / "checkpoint.pt").unlink()
     _run(problem, method, tmp_path / "c")
     pd.testing.assert_frame_equal(_samples(tmp_path / "a"), _samples(tmp_path / "c"),

@@ -12,7 +12,7 @@ import torch
 
 from wingbo.cli.common import add_model_options, problem_from_args
 from wingbo.cli.common import CommandError
-from wingbo.cli.tables import read_designs, write_table
+from wingbo.cli.tables import parse_design, read_designs, write_table
 from wingbo.problems.hover import HoverProblem, OUTPUT_COLUMNS
 from wingbo.space import COLUMNS, PAPER_OPTIMUM, DesignError
 
@@ -61,27 +61,6 @@ def evaluate_table(problem: HoverProblem, designs: pd.DataFrame) -> pd.DataFrame
     return out
 
 
-def _parse_design(text: str) -> pd.DataFrame:
-    parts = [s.strip() for s in text.split(",")]
-    if len(parts) != len(COLUMNS):
-        raise CommandError(f"--design needs {len(COLUMNS)} comma-separated numbers ({', '.join(COLUMNS)}), "
-                           f"got {len(parts)}")
-    try:
-        values = [float(s) for s in parts]
-    except ValueError:
-        bad = next(s for s in parts if not _is_float(s))
-        raise CommandError(f"--design: {bad!r} is not a number") from None
-    return pd.DataFrame([values], columns=list(COLUMNS))
-
-
-def _is_float(s: str) -> bool:
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
-
-
 def _warn_out_of_bounds(problem: HoverProblem, table: pd.DataFrame) -> None:
     outside = ~table["in_bounds"].to_numpy()
     if not outside.any():
@@ -101,7 +80,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.input:
         designs = read_designs(args.input, problem.space)
     elif args.design:
-        designs = _parse_design(args.design)
+        designs = parse_design(args.design)
     else:
         designs = pd.DataFrame([list(PAPER_OPTIMUM)], columns=list(COLUMNS))
     try:

@@ -148,7 +148,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     import pandas as pd
     import torch
 
-    from wingbo.cli.tables import read_designs, write_table
+    from wingbo.cli.tables import parse_design, read_designs, write_table
     from wingbo.space import COLUMNS, DesignError
     from wingbo.surrogates import HoverSurrogate
 
@@ -158,15 +158,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.input:
         designs = read_designs(args.input, space)
     else:
-        parts = [s.strip() for s in args.design.split(",")]
-        if len(parts) != len(COLUMNS):
-            raise CommandError(f"--design needs {len(COLUMNS)} comma-separated numbers ({', '.join(COLUMNS)}), "
-                               f"got {len(parts)}")
-        try:
-            designs = pd.DataFrame([[float(v) for v in parts]], columns=list(COLUMNS))
-        except ValueError:
-            bad = next(v for v in parts if not _is_float(v))
-            raise CommandError(f"--design: {bad!r} is not a number") from None
+        designs = parse_design(args.design)
     x = torch.tensor(designs[list(COLUMNS)].to_numpy(dtype=float), dtype=torch.float64)
     try:
         space.validate_physical(x)
@@ -193,14 +185,6 @@ def _evaluate(args: argparse.Namespace) -> int:
         with pd.option_context("display.max_columns", 30, "display.width", 180):
             print(table.to_string(index=False, float_format=lambda v: f"{v:.6g}"))
     return 0
-
-
-def _is_float(s: str) -> bool:
-    try:
-        float(s)
-        return True
-    except ValueError:
-        return False
 
 
 def _benchmark(args: argparse.Namespace) -> int:

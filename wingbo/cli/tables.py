@@ -20,9 +20,9 @@ import pandas as pd
 from wingbo._util.atomic_files import atomic_write
 from wingbo.cli.common import CommandError
 from wingbo.errors import first_line
-from wingbo.space import ParameterSpace
+from wingbo.space import COLUMNS, ParameterSpace
 
-__all__ = ["read_designs", "write_table", "TABLE_FORMATS"]
+__all__ = ["parse_design", "read_designs", "write_table", "TABLE_FORMATS"]
 
 TABLE_FORMATS = (".csv", ".parquet", ".json")
 
@@ -230,3 +230,25 @@ def _write_csv(df: pd.DataFrame, path: Path) -> None:
         csv.writer(buf, lineterminator="\n").writerow(table.column_names)  # arrow quotes every header name
         fh.write(buf.getvalue().encode())
         pacsv.write_csv(table, fh, write_options=pacsv.WriteOptions(include_header=False, quoting_style="needed"))
+
+
+def parse_design(text: str) -> pd.DataFrame:
+    """``--design V1,...,V8``: one design in display units, in column order, as a one-row table."""
+    parts = [s.strip() for s in text.split(",")]
+    if len(parts) != len(COLUMNS):
+        raise CommandError(f"--design needs {len(COLUMNS)} comma-separated numbers ({', '.join(COLUMNS)}), "
+                           f"got {len(parts)}")
+    try:
+        values = [float(s) for s in parts]
+    except ValueError:
+        bad = next(s for s in parts if not _is_float(s))
+        raise CommandError(f"--design: {bad!r} is not a number") from None
+    return pd.DataFrame([values], columns=list(COLUMNS))
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
