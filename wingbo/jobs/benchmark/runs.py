@@ -7,18 +7,15 @@ the problem's name and its settings, so a rerun knows whether the directory hold
 
 from __future__ import annotations
 
-import json
 import os
 import socket
 from typing import Any, Callable, Mapping
 
 import pandas as pd
 
-from wingbo.errors import RecordsError
 from wingbo.jobs.benchmark.config import BenchmarkConfig, benchmark_config_from_dict, split_key
 from wingbo.jobs.compare.config import run_dir_for
-from wingbo.jobs.compare.runs import execute_run, skipped_result
-from wingbo.records import is_run_dir, read_metadata
+from wingbo.jobs.compare.runs import execute_run, skipped_result, stored_run_state
 
 __all__ = ["BENCHMARK_TARGET", "run_config", "run_state", "run_one", "run_task"]
 
@@ -36,21 +33,8 @@ def run_state(config: BenchmarkConfig, key: str, seed: int, out_dir: str | os.Pa
     """``missing`` | ``completed`` (this run, finished with at least the budget's rows) |
     ``unfinished`` (anything else; the runner resumes it or says why it cannot)."""
     problem, label = split_key(key)
-    run_dir = run_dir_for(out_dir, key, seed)
-    if not is_run_dir(run_dir):
-        return "missing"
-    try:
-        meta = read_metadata(run_dir)
-    except RecordsError:
-        return "unfinished"
-    spec = config.method(label)
-    same = (meta.get("method") == spec.method and meta.get("seed") == seed
-            and meta.get("batch_size") == config.batch_size
-            and meta.get("config") == json.loads(json.dumps(run_config(config, problem, label))))
-    if same and meta.get("status") == "completed" and int(meta.get("n_evaluations") or 0) >= config.budget \
-            and int(meta.get("budget") or 0) >= config.budget:
-        return "completed"
-    return "unfinished"
+    return stored_run_state(run_dir_for(out_dir, key, seed), config.method(label), seed, config.batch_size,
+                            config.budget, run_config(config, problem, label))
 
 
 def run_one(config: BenchmarkConfig, key: str, seed: int, out_dir: str | os.PathLike, progress: bool = False,

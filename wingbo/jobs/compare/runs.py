@@ -18,7 +18,7 @@ from wingbo.errors import RecordsError
 from wingbo.jobs.compare.config import CompareConfig, MethodSpec, run_dir_for
 from wingbo.records import is_run_dir, read_metadata
 
-__all__ = ["run_config", "run_state", "run_one", "run_task", "skipped_result", "execute_run", "failed_result",
+__all__ = ["run_config", "run_state", "run_one", "run_task", "skipped_result", "execute_run", "stored_run_state", "failed_result",
            "progress_line"]
 
 
@@ -32,19 +32,26 @@ def run_state(config: CompareConfig, label: str, seed: int, out_dir: str | os.Pa
     """``missing`` | ``completed`` (this run, finished with >= budget rows) | ``unfinished``
     (anything else: interrupted, killed, failed, a smaller budget, or a run directory that holds
     another run, which the runner then refuses with a message naming the difference)."""
-    run_dir = run_dir_for(out_dir, label, seed)
+    spec = config.method(label)
+    return stored_run_state(run_dir_for(out_dir, label, seed), spec, seed, config.batch_size, config.budget,
+                            run_config(config, spec))
+
+
+def stored_run_state(run_dir: Path, spec: MethodSpec, seed: int, batch_size: int, budget: int,
+                     stored_config: dict[str, Any]) -> str:
+    """``run_state`` of the run directory ``run_dir`` against what a job would run there (the
+    comparison's and the benchmark's rule): ``missing`` | ``completed`` | ``unfinished``."""
     if not is_run_dir(run_dir):
         return "missing"
     try:
         meta = read_metadata(run_dir)
     except RecordsError:
         return "unfinished"
-    spec = config.method(label)
     same = (meta.get("method") == spec.method and meta.get("seed") == seed
-            and meta.get("batch_size") == config.batch_size
-            and meta.get("config") == json.loads(json.dumps(run_config(config, spec))))
-    if same and meta.get("status") == "completed" and int(meta.get("n_evaluations") or 0) >= config.budget \
-            and int(meta.get("budget") or 0) >= config.budget:
+            and meta.get("batch_size") == batch_size
+            and meta.get("config") == json.loads(json.dumps(stored_config)))
+    if same and meta.get("status") == "completed" and int(meta.get("n_evaluations") or 0) >= budget \
+            and int(meta.get("budget") or 0) >= budget:
         return "completed"
     return "unfinished"
 
