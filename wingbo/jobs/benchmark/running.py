@@ -38,13 +38,12 @@ import pandas as pd
 from wingbo._util.atomic_files import make_writable_dir
 from wingbo._util.jsonio import write_json_atomic
 from wingbo._util.provenance import utc_now_iso
-from wingbo.errors import ConfigError, first_line
+from wingbo.errors import ConfigError
 from wingbo.jobs.benchmark.config import BenchmarkConfig, check_benchmark
 from wingbo.jobs.benchmark.report import write_benchmark_outputs
 from wingbo.jobs.benchmark.runs import BENCHMARK_TARGET, run_one, run_state
 from wingbo.jobs.compare.config import run_dir_for
-from wingbo.jobs.compare.running import check_execution
-from wingbo.jobs.compare.runs import failed_result, progress_line
+from wingbo.jobs.compare.running import check_execution, run_in_process
 
 __all__ = ["BenchmarkResult", "run_benchmark", "benchmark_report"]
 
@@ -112,7 +111,7 @@ def run_benchmark(config: BenchmarkConfig, out_dir: str | os.PathLike, backend: 
                 status = run_processes(config, out, todo, workers or 1, progress, fsync, done, log, total,
                                        target=BENCHMARK_TARGET)
             elif backend == "local":
-                status = _run_here(config, out, todo, progress, fsync, done, log, total)
+                status = run_in_process(run_one, config, out, todo, progress, fsync, done, log, total)
             else:
                 status = run_on_ray(config, out, todo, address, workers, fsync, done, log, total,
                                     target=BENCHMARK_TARGET)
@@ -136,19 +135,3 @@ def benchmark_report(config: BenchmarkConfig, out_dir: str | os.PathLike) -> dic
     if not (out / "runs").is_dir():
         raise ConfigError(f"{out}: no runs/ folder (nothing to report)")
     return write_benchmark_outputs(config, out)
-
-
-def _run_here(config: BenchmarkConfig, out: Path, todo: list, progress: bool, fsync: bool, done: list,
-              log: Callable[[str], None], total: int) -> str:
-    for key, seed in todo:
-        try:
-            r = run_one(config, key, seed, out, progress=progress, fsync=fsync)
-        except KeyboardInterrupt:
-            raise
-        except Exception as exc:  # one failed run does not stop the others
-            r = failed_result(out, key, seed, f"{type(exc).__name__}: {first_line(exc)}")
-        done.append(r)
-        log(progress_line(r, len(done), total))
-        if r.get("status") == "interrupted":
-            return "interrupted"
-    return "completed"

@@ -56,7 +56,7 @@ from wingbo.jobs.compare.report import load_reference, summarize, summarize_runs
 from wingbo.jobs.compare.runs import failed_result, progress_line, run_one, run_state
 from wingbo.jobs.compare.workers import run_processes
 
-__all__ = ["ComparisonResult", "run_comparison", "check_execution"]
+__all__ = ["ComparisonResult", "run_comparison", "check_execution", "run_in_process"]
 
 
 
@@ -165,7 +165,7 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
                 if isolate:
                     status = run_processes(config, out, todo, workers or 1, progress, fsync, done, log, total)
                 else:
-                    status = _run_local(config, out, todo, progress, fsync, done, log, total)
+                    status = run_in_process(run_one, config, out, todo, progress, fsync, done, log, total)
             else:
                 status = run_on_ray(config, out, todo, address, workers, fsync, done, log, total)
     except KeyboardInterrupt:
@@ -184,11 +184,15 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
     return ComparisonResult(out, config, backend, done, summary, per_run, reference, note, files, status, seconds)
 
 
-def _run_local(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], progress: bool, fsync: bool,
-               done: list[dict[str, Any]], log: Callable[[str], None], total: int) -> str:
+def run_in_process(run_fn: Callable[..., dict[str, Any]], config: Any, out: Path, todo: Sequence[tuple[str, int]],
+                   progress: bool, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
+                   total: int) -> str:
+    """The runs ``todo`` one after the other in this process (``isolate=False``): ``run_fn`` is the
+    job's ``run_one(config, label, seed, out, progress=, fsync=)``; a failed run is recorded in
+    ``done`` and the others go on; ``"interrupted"`` or ``"completed"``."""
     for label, seed in todo:
         try:
-            r = run_one(config, label, seed, out, progress=progress, fsync=fsync)
+            r = run_fn(config, label, seed, out, progress=progress, fsync=fsync)
         except KeyboardInterrupt:
             raise
         except Exception as exc:  # one failed run does not stop the others
