@@ -141,7 +141,11 @@ class SLSQPChain:
     Objective ``f(x) / |f(x0)|`` (or ``log f`` with ``log_objective`` when ``f > 0``),
     constraints ``slack_j(x) - margin >= 0``, bounds ``[0, 1]^d``; ``maxiter`` and ``ftol``
     as scipy's; ``max_evals`` distinct points at most; ``patience``: stop when the last
-    this-many new points did not improve the chain's best feasible objective.
+    this-many new points did not improve the chain's best feasible objective; ``min_step``:
+    stop when SLSQP asks for a new point within this distance (max-norm, unit cube) of one
+    the chain has visited (None: never). Such steps come from a line search that has stalled,
+    e.g. on an infeasible linearisation: measured on PressureVessel, 30 evaluations at steps
+    of 1e-13 to 1e-16, none of them better.
     """
 
     x0: tuple[float, ...]
@@ -151,6 +155,7 @@ class SLSQPChain:
     max_evals: int = 500
     log_objective: bool = False
     patience: int | None = None
+    min_step: float | None = None
 
     def replay(self, memo: GradientMemo, pending: Callable[[np.ndarray], bool] = lambda x: False) -> ChainStep:
         """Run SLSQP on the memo until it needs an untold point (returned) or stops.
@@ -162,6 +167,7 @@ class SLSQPChain:
 
         x0 = np.clip(np.asarray(self.x0, dtype=np.float64), 0.0, 1.0)
         seen: dict[bytes, tuple[float, bool]] = {}
+        seen_points: list[np.ndarray] = []
         scale: list[float] = []
         stall = [math.inf, 0]  # best feasible so far, points since it improved
 
@@ -176,9 +182,13 @@ class SLSQPChain:
                     raise _ChainStop("max_evals")
                 if self.patience is not None and stall[1] >= self.patience:
                     raise _ChainStop("stalled")
+                if (self.min_step is not None and seen_points
+                        and float(np.abs(np.stack(seen_points) - x).max(axis=1).min()) < self.min_step):
+                    raise _ChainStop(f"step below {self.min_step:g}")
                 raise _NeedEvaluation(x.copy())
             obj, og, sl, sg, bad = rec
             if k not in seen:
+                seen_points.append(x)
                 ok = (not bad) and bool((sl >= 0).all())
                 seen[k] = (obj, ok)
                 if ok and obj < stall[0]:

@@ -17,12 +17,14 @@ INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 
 @dataclass(frozen=True)
 class BOConfig:
-    """Options of ``BayesianOptimizer`` (defaults: the best settings measured on the hover
-    benchmark; see the README's "Optimisers" section). The options added for the suite
-    (``logei``, ``objective_tail``, ``bilog-scaled``, ``known_handling``, ``known_elimination``,
-    ``tr_infeasible``, ``polish_infeasible_start``, ``warm_fit_ftol``) are off by default: they
-    are being screened on the benchmark suite (``experiments/bo_suite.py``) and become defaults
-    only when they help across problems.
+    """Options of ``BayesianOptimizer``. The defaults are the settings that did best across the
+    problem suite (hover, PressureVessel, WeldedBeamSO, TensionCompressionString, SpeedReducer;
+    screens ``experiments/configs/bo_screen1.toml`` and ``bo_screen2.toml``, 3 seeds x 100
+    evaluations, ``experiments/bo_suite.py``; the README's "Optimisers" section): the analytic
+    LogEI on the cached posterior, warm fits to ftol 1e-7, the scaled bilog of the modelled
+    slacks, the SCBO trust region while nothing is feasible, known-constraint elimination and
+    the compressed low tail of the objective. ``legacy_defaults()`` gives the defaults before
+    the screens (qLogEI, bilog, none of the others), to reproduce older runs.
 
     acquisition: 'qlogei', 'qlognei' or 'logei' (the analytic LogEI / LogCEI / log PoF for one
         point at a time, on ``model.FastPosterior``; qLogEI for greedy batches).
@@ -66,7 +68,9 @@ class BOConfig:
         between chains; polish_max_evals: points per chain; polish_ftol, polish_maxiter,
         polish_margin: SLSQP settings (margin: slack >= margin, so the end point is
         strictly feasible); polish_patience: end a chain after this many points without
-        a better feasible point; polish_infeasible_start: start the first chain from the
+        a better feasible point; polish_min_step: end a chain when SLSQP asks for a point
+        within this max-norm distance of one it visited (a stalled line search;
+        ``wingbo.optim.slsqp.SLSQPChain``); polish_infeasible_start: start the first chain from the
         least-violating point when no point is feasible yet.
     converge_*: when bo-grad declares convergence (``Optimizer.convergence``; the runner's
         ``Converged`` stop rule): a polish chain ended at the best feasible point and that point
@@ -85,13 +89,13 @@ class BOConfig:
         model optimum is already a sample. ``last_ask_info["step"]`` says which.
     """
 
-    acquisition: str = "qlogei"
+    acquisition: str = "logei"
     log_objective: bool = True
-    objective_tail: float | None = None
-    constraint_transform: str = "bilog"
+    objective_tail: float | None = 2.0
+    constraint_transform: str = "bilog-scaled"
     use_known_constraints: bool = True
     known_handling: str = "indicator"
-    known_elimination: bool = False
+    known_elimination: bool = True
     n_init: int | None = None
     init_design: str = "sobol"
     eta: float = 1e-3
@@ -106,7 +110,7 @@ class BOConfig:
     fit_maxiter: int = 200
     warm_start: bool = True
     warm_fit_maxiter: int = 30
-    warm_fit_ftol: float | None = None
+    warm_fit_ftol: float | None = 1e-7
     refit_every: int = 1
     trust_region: bool = True
     tr_length_init: float = 0.8
@@ -118,7 +122,7 @@ class BOConfig:
     tr_restart: str = "reset"
     tr_local_points: int | None = None
     tr_lengthscale_weights: bool = True
-    tr_infeasible: bool = False
+    tr_infeasible: bool = True
     polish: bool = False
     polish_after: int = 0
     polish_gap: int = 10
@@ -127,6 +131,7 @@ class BOConfig:
     polish_ftol: float = 1e-10
     polish_margin: float = 1e-9
     polish_patience: int | None = 30
+    polish_min_step: float | None = 1e-8
     polish_infeasible_start: bool = False
     converge_kkt_tol: float = 1e-4
     converge_active_tol: float = 1e-6
@@ -168,6 +173,8 @@ class BOConfig:
             raise ValueError(f"fixed_noise must be > 0 (or None), got {self.fixed_noise}")
         if self.polish_after < 0 or self.polish_gap < 0 or self.tr_success_threshold < 0:
             raise ValueError("polish_after, polish_gap and tr_success_threshold must be >= 0")
+        if self.polish_min_step is not None and not self.polish_min_step > 0:
+            raise ValueError(f"polish_min_step must be > 0 (or None), got {self.polish_min_step}")
         if not (self.polish_ftol > 0 and self.polish_margin >= 0):
             raise ValueError("need polish_ftol > 0 and polish_margin >= 0")
         if not (self.converge_kkt_tol > 0 and self.converge_active_tol >= 0):

@@ -66,7 +66,7 @@ class Polish:
         c = self.cfg
         # plain (scaled) objective: with log P* SLSQP heads for f -> 0 (P* -> 0) and stalls; measured
         return SLSQPChain(x0, c.polish_maxiter, c.polish_ftol, c.polish_margin, c.polish_max_evals, False,
-                          c.polish_patience)
+                          c.polish_patience, c.polish_min_step)
 
     def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
                     pending: Container[bytes]) -> tuple[list[Tensor], list[dict[str, Any]]]:
