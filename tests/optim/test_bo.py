@@ -80,18 +80,20 @@ def test_bo_beats_sobol_at_equal_budget_across_seeds():
     assert sorted(bo_regret)[1] < 0.5 * sorted(sobol_regret)[1]
 
 
-def test_all_infeasible_start_uses_the_feasibility_phase():
-    # feasible only in the box [0.86, 0.94]^2 (0.64 % of the square)
+@pytest.mark.parametrize("tr_infeasible, phase", [(True, "feasibility-tr"), (False, "feasibility")])
+def test_all_infeasible_start_uses_the_feasibility_phase(tr_infeasible, phase):
+    # feasible only in the box [0.86, 0.94]^2 (0.64 % of the square); by default (SCBO) the
+    # feasibility search keeps a trust region around the least-violating point
     def fn(x):
         return x.sum(-1), torch.stack([0.04 - (x[:, 0] - 0.9).abs(), 0.04 - (x[:, 1] - 0.9).abs()], -1)
 
     p = FunctionProblem(fn, [0, 0], [1, 1], constraint_names=["a", "b"])
-    opt = BayesianOptimizer.from_problem(p, seed=0, n_init=5, **FAST)
+    opt = BayesianOptimizer.from_problem(p, seed=0, n_init=5, tr_infeasible=tr_infeasible, **FAST)
     _run(opt, p, 5)
     assert not opt.data.feasible.any()
     u = opt.ask(1)
     assert u.shape == (1, 2) and bool(((u >= 0) & (u <= 1)).all())
-    assert opt.last_ask_info["phase"] == "feasibility"
+    assert opt.last_ask_info["phase"] == phase
     assert opt.last_ask_info["acq_value"] < 0.0  # log probability of feasibility
 
 

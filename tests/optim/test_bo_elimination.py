@@ -271,15 +271,18 @@ def test_bo_with_elimination_proposes_only_points_on_the_feasible_side(wedge_run
     assert opt.data.best_feasible() is not None
 
 
-def test_bo_elimination_is_off_by_default_and_needs_known_constraints():
+def test_bo_elimination_is_on_by_default_and_needs_known_constraints():
     p = Wedge()
-    assert BayesianOptimizer.from_problem(p, seed=0, n_init=5, **FAST).config()["known_eliminated"] is None
+    assert BayesianOptimizer.from_problem(p, seed=0, n_init=5, **FAST).config()["known_eliminated"] == {
+        "constraint": 1, "coordinate": 0}
+    assert BayesianOptimizer.from_problem(p, seed=0, n_init=5, known_elimination=False,
+                                          **FAST).config()["known_eliminated"] is None
     off = BayesianOptimizer.from_problem(p, seed=0, n_init=5, known_elimination=True, use_known_constraints=False,
                                          **FAST)
     assert off.config()["known_eliminated"] is None
     assert off.config()["known_constraints_used"] == []
     # the problem without elimination: the initial design is the plain Sobol design (not mapped)
-    plain = BayesianOptimizer.from_problem(p, seed=0, n_init=5, **FAST).initial_design()
+    plain = BayesianOptimizer.from_problem(p, seed=0, n_init=5, known_elimination=False, **FAST).initial_design()
     assert bool((_known(plain) < 0).any())
 
 

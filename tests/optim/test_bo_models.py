@@ -102,3 +102,34 @@ def test_trust_region_while_nothing_is_feasible_is_centred_on_the_least_violatio
     assert float((u[0] - center).abs().max()) <= opt.cfg.tr_length_max  # inside a box around it
     opt.tell(u, p.evaluate(u))
     assert opt.trust_region.violation is not None
+
+
+def test_trust_region_halves_at_once_after_a_non_improving_near_duplicate():
+    from wingbo.optim.bo.trust_region import TrustRegion
+
+    cfg = BOConfig(tr_duplicate_tol=1e-5)
+    tr = TrustRegion.initial(cfg)
+    tr.update(1.0, True, cfg, dim=4)  # the first best
+    tr.update(1.0, True, cfg, dim=4)  # a plain failure: 1 of ceil(max(4, d) / q) = 4
+    assert (tr.length, tr.failure) == (cfg.tr_length_init, 1)
+    tr.update(1.0, True, cfg, dim=4, near_duplicate=True)
+    assert (tr.length, tr.failure) == (cfg.tr_length_init / 2, 0)
+    tr.update(0.5, True, cfg, dim=4, near_duplicate=True)  # an improvement is a success all the same
+    assert (tr.length, tr.success) == (cfg.tr_length_init / 2, 1)
+
+
+def test_near_duplicate_is_measured_against_the_earlier_points():
+    p = Toy()
+    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, tr_duplicate_tol=1e-5, **FAST), p, 6)
+    last = opt.data.u[-1:]
+    opt.tell(last + 1e-7, p.evaluate(last + 1e-7))
+    assert opt._near_duplicate(opt.data.u[-1:], ["tr"])
+    assert not opt._near_duplicate(opt.data.u[-1:], ["init"])
+    far = torch.full((1, p.dim), 0.123456, dtype=torch.float64)
+    opt.tell(far, p.evaluate(far))
+    assert not opt._near_duplicate(far, ["tr"])
+    off = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST), p, 6)  # the default: no rule
+    off.tell(last + 1e-7, p.evaluate(last + 1e-7))
+    assert not off._near_duplicate(off.data.u[-1:], ["tr"])
+    with pytest.raises(ValueError, match="tr_duplicate_tol must be > 0"):
+        BOConfig(tr_duplicate_tol=0.0)

@@ -50,3 +50,42 @@ def test_the_cli_refuses_before_making_a_run_directory(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["wingbo optimize: error: method 'bo': option num_restarts=1.5: expected an integer"]
     assert not run_dir.exists()
+
+
+FAST = {"num_restarts": 2, "raw_samples": 32, "fit_maxiter": 30, "n_init": 4}
+
+
+def test_a_run_started_under_other_defaults_resumes_with_its_stored_settings(tmp_path):
+    # "acquisition='qlogei'" stands for a default of an older version: the run is started with
+    # it, but its recorded options ({}) do not say so; run.json's optimiser settings do
+    from wingbo.errors import RunConfigError
+    from wingbo.optim.registry import make_resumed_optimizer
+    from wingbo.records import read_metadata, read_run
+    from wingbo.runner import RunOptions, run
+
+    opts = RunOptions(method="bo", config={"options": {}})
+    old = make_optimizer("bo", PROBLEM, seed=0, acquisition="qlogei", **FAST)
+    run(PROBLEM, old, 6, tmp_path / "r", progress=False, fsync=False, options=opts)
+    stored = read_metadata(tmp_path / "r")["optimizer"]
+    with pytest.raises(RunConfigError, match="holds a different run"):
+        run(PROBLEM, make_optimizer("bo", PROBLEM, seed=0, **FAST), 8, tmp_path / "r", progress=False,
+            fsync=False, options=opts)
+    resumed, pinned = make_resumed_optimizer("bo", PROBLEM, 0, FAST, stored)
+    assert pinned == {"acquisition": "qlogei"}
+    run(PROBLEM, resumed, 8, tmp_path / "r", progress=False, fsync=False, options=opts)
+    whole = make_optimizer("bo", PROBLEM, seed=0, acquisition="qlogei", **FAST)
+    run(PROBLEM, whole, 8, tmp_path / "w", progress=False, fsync=False, options=opts)
+    cols = ["u0", "u1", "objective"]
+    assert read_run(tmp_path / "r")[cols].equals(read_run(tmp_path / "w")[cols])
+    # a new run, or settings that match, pin nothing
+    assert make_resumed_optimizer("bo", PROBLEM, 0, FAST, None)[1] == {}
+    assert make_resumed_optimizer("bo", PROBLEM, 0, {**FAST, "acquisition": "qlogei"}, stored)[1] == {}
+
+
+def test_legacy_defaults_are_the_changed_defaults():
+    from dataclasses import asdict
+
+    from wingbo.optim.bo.config import LEGACY_DEFAULTS
+
+    now, legacy = asdict(BOConfig()), asdict(BOConfig(**LEGACY_DEFAULTS))
+    assert {k for k in now if now[k] != legacy[k]} == set(LEGACY_DEFAULTS)

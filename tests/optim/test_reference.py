@@ -88,6 +88,34 @@ def test_chain_replay_asks_for_the_first_untold_point():
     assert step2.x is None and not step2.done and step2.reason == "pending"
 
 
+def _drive_chain(chain: SLSQPChain, p: Problem, limit: int = 200):
+    """Evaluate every point the chain asks for until it ends: (asked points, final step)."""
+    memo, asked = GradientMemo(p.dim, 1), []
+    for _ in range(limit):
+        step = chain.replay(memo)
+        if step.done:
+            return asked, step
+        u = torch.as_tensor(step.x, dtype=torch.float64).reshape(1, -1)
+        asked.append(step.x)
+        memo.add(u, p.evaluate(u, with_gradients=True))
+    raise AssertionError("the chain did not end")
+
+
+def test_chain_min_step_ends_a_chain_that_would_step_below_it():
+    p = SphereProblem()
+    x0 = (0.2, 0.3, 0.4)
+    asked, step = _drive_chain(SLSQPChain(x0), p)
+    assert step.reason.startswith("slsqp status")
+    gaps = [min(float(abs(a - b).max()) for b in asked[:i]) for i, a in enumerate(asked) if i]
+    assert min(gaps) < 1e-3  # SLSQP's last steps are small ...
+    short, step_short = _drive_chain(SLSQPChain(x0, min_step=1e-3), p)
+    assert step_short.reason == "step below 0.001"
+    # ... and with min_step the chain stops before the first of them, on the same path
+    assert len(short) < len(asked)
+    assert all((a == b).all() for a, b in zip(short, asked))
+    assert all(min(float(abs(a - b).max()) for b in short[:i]) >= 1e-3 for i, a in enumerate(short) if i)
+
+
 def test_select_starts_prefers_feasible_and_distinct():
     u = torch.tensor([[0.0, 0.0], [0.01, 0.0], [0.5, 0.5], [0.9, 0.9]], dtype=torch.float64)
     obj = torch.tensor([1.0, 0.5, 2.0, 0.1], dtype=torch.float64)

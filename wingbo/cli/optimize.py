@@ -176,7 +176,7 @@ def _stop_rules(args: argparse.Namespace, stored: dict[str, Any] | None) -> list
 
 
 def _optimize(args: argparse.Namespace) -> int:
-    from wingbo.optim.registry import METHODS, MethodUnavailableError, OptionError, UnknownMethodError, make_optimizer
+    from wingbo.optim.registry import METHODS, MethodUnavailableError, OptionError, UnknownMethodError, make_resumed_optimizer
     from wingbo.evaluators import LocalEvaluator
     from wingbo.runner import RunOptions, run
 
@@ -230,7 +230,8 @@ def _optimize(args: argparse.Namespace) -> int:
     problem_args = spec.identity()
     problem = spec.build()
     try:
-        optimizer = make_optimizer(method, problem, seed=seed, **options)
+        # a run started under other defaults resumes with the settings it was started with
+        optimizer, pinned = make_resumed_optimizer(method, problem, seed, options, (stored or {}).get("optimizer"))
     except (UnknownMethodError, MethodUnavailableError, OptionError) as exc:
         raise CommandError(str(exc)) from None
     except (TypeError, ValueError, RuntimeError) as exc:  # invalid option values
@@ -238,6 +239,9 @@ def _optimize(args: argparse.Namespace) -> int:
 
     if run_dir is None:
         run_dir = _new_run_dir(Path(args.runs_root), method, seed)
+    if pinned and not args.quiet:
+        print(f"wingbo optimize: {run_dir} was started with other defaults; resuming it with its stored "
+              f"settings {', '.join(f'{k}={v!r}' for k, v in sorted(pinned.items()))}", file=sys.stderr)
     if not args.quiet:
         verb = "resuming" if stored else "starting"
         print(f"wingbo optimize: {verb} {method} (seed {seed}, budget {budget}, batch size {batch_size}) "

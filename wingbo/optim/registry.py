@@ -10,14 +10,15 @@ keyword parameters, before the optimiser is made (``wingbo.optim.options``).
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import Any, Mapping
 
+from wingbo._util.jsonio import jsonable
 from wingbo.problems.base import Problem
 from wingbo.errors import MethodUnavailableError, OptionError, UnknownMethodError
 from wingbo.optim.base import Optimizer
-from wingbo.optim.options import check_options
+from wingbo.optim.options import check_options, option_types
 
-__all__ = ["METHODS", "REQUIRES", "PEERS", "make_optimizer", "optimizer_class", "missing_dependency", "UnknownMethodError", "MethodUnavailableError",
+__all__ = ["METHODS", "REQUIRES", "PEERS", "make_optimizer", "make_resumed_optimizer", "optimizer_class", "missing_dependency", "UnknownMethodError", "MethodUnavailableError",
            "OptionError"]
 
 METHODS: dict[str, str] = {
@@ -96,3 +97,26 @@ def make_optimizer(method: str, problem: Problem, seed: int = 0, **options: Any)
         if "unexpected" in text and ("keyword" in text or "option" in text):
             raise OptionError(f"method {method!r}: {text}") from None
         raise
+
+
+def make_resumed_optimizer(method: str, problem: Problem, seed: int, options: Mapping[str, Any],
+                           stored: Mapping[str, Any] | None) -> tuple[Optimizer, dict[str, Any]]:
+    """``make_optimizer``, for resuming a run whose stored optimiser settings (``run.json``'s
+    ``optimizer``: ``Optimizer.config()``) are ``stored`` (None: a new run).
+
+    Every option not in ``options`` whose stored value differs from the value this version
+    would use (its default changed since the run started) is pinned to the stored value, so
+    that the run resumes with the settings it was started with (and the runner's resume check
+    passes) instead of being refused. Returns the optimiser and the pinned ``{option: value}``.
+    """
+    opt = make_optimizer(method, problem, seed=seed, **options)
+    if not stored:
+        return opt, {}
+    cls = optimizer_class(method)
+    names = option_types(getattr(cls, "options_source", None) or cls)
+    now = jsonable(opt.config())
+    pinned = {k: stored[k] for k in names
+              if k not in options and k in stored and k in now and jsonable(stored[k]) != now[k]}
+    if pinned:
+        opt = make_optimizer(method, problem, seed=seed, **options, **pinned)
+    return opt, pinned

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["BOConfig", "ACQUISITIONS", "INIT_DESIGNS"]
+__all__ = ["BOConfig", "ACQUISITIONS", "INIT_DESIGNS", "LEGACY_DEFAULTS"]
 
 #: acquisition functions of the BO phase
 ACQUISITIONS = ("qlogei", "qlognei", "logei")
@@ -13,6 +13,12 @@ ACQUISITIONS = ("qlogei", "qlognei", "logei")
 CONSTRAINT_TRANSFORMS = ("bilog", "bilog-scaled", "none")
 #: kinds of initial design (``wingbo.sampling.sample_unit`` and ``wingbo.optim.design.slhd``)
 INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
+
+
+#: BOConfig's defaults before the suite screens (2026-12-16): ``BOConfig(**LEGACY_DEFAULTS)``
+LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "constraint_transform": "bilog",
+                         "known_elimination": False, "warm_fit_ftol": None, "tr_infeasible": False,
+                         "polish_min_step": None}
 
 
 @dataclass(frozen=True)
@@ -23,8 +29,10 @@ class BOConfig:
     evaluations, ``experiments/bo_suite.py``; the README's "Optimisers" section): the analytic
     LogEI on the cached posterior, warm fits to ftol 1e-7, the scaled bilog of the modelled
     slacks, the SCBO trust region while nothing is feasible, known-constraint elimination and
-    the compressed low tail of the objective. ``legacy_defaults()`` gives the defaults before
-    the screens (qLogEI, bilog, none of the others), to reproduce older runs.
+    the compressed low tail of the objective. ``LEGACY_DEFAULTS`` holds the defaults before
+    the screens (qLogEI, bilog, none of the others), to reproduce figures measured with them
+    (``--option`` each); a run started with them resumes with them by itself
+    (``wingbo.optim.registry.make_resumed_optimizer``).
 
     acquisition: 'qlogei', 'qlognei' or 'logei' (the analytic LogEI / LogCEI / log PoF for one
         point at a time, on ``model.FastPosterior``; qLogEI for greedy batches).
@@ -63,6 +71,9 @@ class BOConfig:
         False: a cube of side ``length``.
     tr_infeasible: while nothing is feasible, keep a trust region around the least-violating
         point and count its successes by the total violation (SCBO).
+    tr_duplicate_tol: None, or halve the trust region at once after a told batch that does
+        not improve and holds a region point within this max-norm distance (problem cube) of
+        an earlier point (``trust_region``).
     polish and polish_*: the gradient-aware local phase (see ``wingbo.optim.bo.polish``):
         polish_after: evaluations before the first chain; polish_gap: BO evaluations
         between chains; polish_max_evals: points per chain; polish_ftol, polish_maxiter,
@@ -123,6 +134,7 @@ class BOConfig:
     tr_local_points: int | None = None
     tr_lengthscale_weights: bool = True
     tr_infeasible: bool = True
+    tr_duplicate_tol: float | None = None
     polish: bool = False
     polish_after: int = 0
     polish_gap: int = 10
@@ -167,6 +179,8 @@ class BOConfig:
             raise ValueError(f"tr_local_points must be >= 4 (or None), got {self.tr_local_points}")
         if self.objective_tail is not None and not self.objective_tail >= 0:
             raise ValueError(f"objective_tail must be >= 0 (or None), got {self.objective_tail}")
+        if self.tr_duplicate_tol is not None and not self.tr_duplicate_tol > 0:
+            raise ValueError(f"tr_duplicate_tol must be > 0 (or None), got {self.tr_duplicate_tol}")
         if self.warm_fit_ftol is not None and not self.warm_fit_ftol > 0:
             raise ValueError(f"warm_fit_ftol must be > 0 (or None), got {self.warm_fit_ftol}")
         if self.fixed_noise is not None and not self.fixed_noise > 0:

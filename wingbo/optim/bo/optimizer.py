@@ -360,7 +360,17 @@ class BayesianOptimizer(Optimizer):
             v = self._violation()
             viol = float(v.min()) if len(v) and torch.isfinite(v).any() else None
         self.trust_region.update(None if best is None else best[1], any(p in ("tr", "feasibility-tr") for p in phases),
-                                 self.cfg, self.dim, viol)
+                                 self.cfg, self.dim, viol, self._near_duplicate(u, phases))
+
+    def _near_duplicate(self, u: Tensor, phases: list[str | None]) -> bool:
+        """Whether a told region point (``u``: the told batch, ``n x d``, the last rows of
+        ``self.data``) lies within ``cfg.tr_duplicate_tol`` (max-norm) of an earlier point."""
+        tol = self.cfg.tr_duplicate_tol
+        earlier = self.data.u[: len(self.data) - u.shape[0]]
+        if tol is None or len(earlier) == 0:
+            return False
+        return any(ph in ("tr", "feasibility-tr") and float((earlier - row).abs().max(-1).values.min()) < tol
+                   for row, ph in zip(u, phases))
 
     # ------------------------------------------------------------------ state
     def _extra_state(self) -> dict[str, Any]:

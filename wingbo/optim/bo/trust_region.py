@@ -7,7 +7,10 @@ feasible objective by more than ``tr_success_threshold`` (relative) is a success
 else a failure; ``tr_success_tol`` successes in a row double the length (up to
 ``tr_length_max``), ``tr_failure_tol`` failures in a row (default ``ceil(max(4, d) / q)``)
 halve it; below ``tr_length_min`` the region restarts at ``tr_length_init``
-(``tr_restart="reset"``, data kept) or stays at the minimum (``"hold"``).
+(``tr_restart="reset"``, data kept) or stays at the minimum (``"hold"``). With
+``tr_duplicate_tol``, a told batch that does not improve and holds a region point within
+that distance of an earlier point (the acquisition has collapsed onto the data: the region
+has nothing left to offer at this size) halves the length at once.
 
 Confirmation (bo-grad's convergence check, ``confirm``): the region is re-centred on a point
 that satisfies the KKT conditions, at side ``converge_tr_length``; every told batch of region
@@ -83,12 +86,13 @@ class TrustRegion:
             self.restarts += 1
 
     def update(self, new_best: float | None, told_tr_points: bool, cfg: BOConfig, dim: int,
-               new_violation: float | None = None) -> None:
+               new_violation: float | None = None, near_duplicate: bool = False) -> None:
         """After a tell: ``new_best`` the best feasible objective now (None: none yet);
         ``told_tr_points``: the told batch holds points proposed in the region. Counts a
         success or a failure, resizes or restarts the region, and remembers ``new_best``.
         While no point is feasible (``cfg.tr_infeasible``), ``new_violation``, the least total
-        violation now, plays the objective's part (SCBO)."""
+        violation now, plays the objective's part (SCBO). ``near_duplicate``: the batch holds a
+        region point within ``cfg.tr_duplicate_tol`` of an earlier point."""
         improved = None
         if cfg.trust_region and new_best is not None and self.best is not None and told_tr_points:
             improved = new_best < self.best - cfg.tr_success_threshold * abs(self.best)
@@ -104,6 +108,8 @@ class TrustRegion:
                 self.failure += 1
                 self.success = 0
             fail_tol = 1 if self.confirming else (cfg.tr_failure_tol or math.ceil(max(4.0, float(dim)) / self.last_q))
+            if not improved and near_duplicate:
+                self.failure = max(self.failure, fail_tol)
             if self.success >= cfg.tr_success_tol:
                 self.length = min(2.0 * self.length, cfg.tr_length_max)
                 self.success = 0
