@@ -120,15 +120,15 @@ def test_trust_region_halves_at_once_after_a_non_improving_near_duplicate():
 
 def test_near_duplicate_is_measured_against_the_earlier_points():
     p = Toy()
-    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, tr_duplicate_tol=1e-5, **FAST), p, 6)
+    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST), p, 6)  # default tol 1e-4
     last = opt.data.u[-1:]
-    opt.tell(last + 1e-7, p.evaluate(last + 1e-7))
+    opt.tell(last + 1e-5, p.evaluate(last + 1e-5))
     assert opt._near_duplicate(opt.data.u[-1:], ["tr"])
     assert not opt._near_duplicate(opt.data.u[-1:], ["init"])
     far = torch.full((1, p.dim), 0.123456, dtype=torch.float64)
     opt.tell(far, p.evaluate(far))
     assert not opt._near_duplicate(far, ["tr"])
-    off = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST), p, 6)  # the default: no rule
+    off = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, tr_duplicate_tol=None, **FAST), p, 6)
     off.tell(last + 1e-7, p.evaluate(last + 1e-7))
     assert not off._near_duplicate(off.data.u[-1:], ["tr"])
     with pytest.raises(ValueError, match="tr_duplicate_tol must be > 0"):

@@ -18,7 +18,7 @@ INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 #: BOConfig's defaults before the suite screens (2026-12-16): ``BOConfig(**LEGACY_DEFAULTS)``
 LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "constraint_transform": "bilog",
                          "known_elimination": False, "warm_fit_ftol": None, "tr_infeasible": False,
-                         "polish_min_step": None}
+                         "polish_min_step": None, "tr_duplicate_tol": None}
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,8 @@ class BOConfig:
     evaluations, ``experiments/bo_suite.py``; the README's "Optimisers" section): the analytic
     LogEI on the cached posterior, warm fits to ftol 1e-7, the scaled bilog of the modelled
     slacks, the SCBO trust region while nothing is feasible, known-constraint elimination and
-    the compressed low tail of the objective. ``LEGACY_DEFAULTS`` holds the defaults before
+    the compressed low tail of the objective; and (screen ``bo_screen4.toml``) the trust region
+    halved at once after a non-improving proposal within 1e-4 of an earlier point. ``LEGACY_DEFAULTS`` holds the defaults before
     the screens (qLogEI, bilog, none of the others), to reproduce figures measured with them
     (``--option`` each); a run started with them resumes with them by itself
     (``wingbo.optim.registry.make_resumed_optimizer``).
@@ -134,7 +135,7 @@ class BOConfig:
     tr_local_points: int | None = None
     tr_lengthscale_weights: bool = True
     tr_infeasible: bool = True
-    tr_duplicate_tol: float | None = None
+    tr_duplicate_tol: float | None = 1e-4
     polish: bool = False
     polish_after: int = 0
     polish_gap: int = 10
