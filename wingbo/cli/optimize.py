@@ -176,7 +176,8 @@ def _stop_rules(args: argparse.Namespace, stored: dict[str, Any] | None) -> list
 
 
 def _optimize(args: argparse.Namespace) -> int:
-    from wingbo.optim.registry import METHODS, MethodUnavailableError, OptionError, UnknownMethodError, make_resumed_optimizer
+    from wingbo.optim.registry import (METHODS, MethodUnavailableError, OptionError, UnknownMethodError,
+                                       make_resumed_optimizer)
     from wingbo.evaluators import LocalEvaluator
     from wingbo.runner import RunOptions, run
 

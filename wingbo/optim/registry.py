@@ -18,8 +18,8 @@ from wingbo.errors import MethodUnavailableError, OptionError, UnknownMethodErro
 from wingbo.optim.base import Optimizer
 from wingbo.optim.options import check_options, option_types
 
-__all__ = ["METHODS", "REQUIRES", "PEERS", "make_optimizer", "make_resumed_optimizer", "optimizer_class", "missing_dependency", "UnknownMethodError", "MethodUnavailableError",
-           "OptionError"]
+__all__ = ["METHODS", "REQUIRES", "PEERS", "make_optimizer", "make_resumed_optimizer", "optimizer_class",
+           "missing_dependency", "UnknownMethodError", "MethodUnavailableError", "OptionError"]
 
 METHODS: dict[str, str] = {
     "bo": "wingbo.optim.bo:BayesianOptimizer",

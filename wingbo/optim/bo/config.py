@@ -23,17 +23,17 @@ LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "const
 
 @dataclass(frozen=True)
 class BOConfig:
-    """Options of ``BayesianOptimizer``. The defaults are the settings that did best across the
-    problem suite (hover, PressureVessel, WeldedBeamSO, TensionCompressionString, SpeedReducer;
-    screens ``experiments/configs/bo_screen1.toml`` and ``bo_screen2.toml``, 3 seeds x 100
-    evaluations, ``experiments/bo_suite.py``; the README's "Optimisers" section): the analytic
-    LogEI on the cached posterior, warm fits to ftol 1e-7, the scaled bilog of the modelled
-    slacks, the SCBO trust region while nothing is feasible, known-constraint elimination and
-    the compressed low tail of the objective; and (screen ``bo_screen4.toml``) the trust region
-    halved at once after a non-improving proposal within 1e-4 of an earlier point. ``LEGACY_DEFAULTS`` holds the defaults before
-    the screens (qLogEI, bilog, none of the others), to reproduce figures measured with them
-    (``--option`` each); a run started with them resumes with them by itself
-    (``wingbo.optim.registry.make_resumed_optimizer``).
+    """Options of ``BayesianOptimizer``. The defaults are the settings that did best or level on
+    every problem of the suite (hover, PressureVessel, WeldedBeamSO, TensionCompressionString,
+    SpeedReducer, Ackley-10; screens ``experiments/configs/bo_screen1.toml`` to
+    ``bo_screen4.toml``, 3 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
+    "Optimisers" section): the analytic LogEI on the cached posterior, warm fits to ftol 1e-7,
+    the scaled bilog of the modelled slacks, the SCBO trust region while nothing is feasible,
+    known-constraint elimination, the compressed low tail of the objective, and the trust
+    region halved at once after a non-improving proposal within 1e-4 of an earlier point.
+    ``LEGACY_DEFAULTS`` holds the defaults before the screens (qLogEI, bilog, none of the
+    others), to reproduce figures measured with them (``--option`` each); a run started with
+    them resumes with them by itself (``wingbo.optim.registry.make_resumed_optimizer``).
 
     acquisition: 'qlogei', 'qlognei' or 'logei' (the analytic LogEI / LogCEI / log PoF for one
         point at a time, on ``model.FastPosterior``; qLogEI for greedy batches).
@@ -82,8 +82,8 @@ class BOConfig:
         strictly feasible); polish_patience: end a chain after this many points without
         a better feasible point; polish_min_step: end a chain when SLSQP asks for a point
         within this max-norm distance of one it visited (a stalled line search;
-        ``wingbo.optim.slsqp.SLSQPChain``); polish_infeasible_start: start the first chain from the
-        least-violating point when no point is feasible yet.
+        ``wingbo.optim.slsqp.SLSQPChain``); polish_infeasible_start: start the first chain
+        from the least-violating point when no point is feasible yet.
     converge_*: when bo-grad declares convergence (``Optimizer.convergence``; the runner's
         ``Converged`` stop rule): a polish chain ended at the best feasible point and that point
         satisfies the KKT conditions (stationarity residual, relative to the objective's
