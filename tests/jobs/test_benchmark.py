@@ -231,3 +231,10 @@ def test_cli_list(capsys):
     assert main(["benchmark", "--list"]) == 0
     out = capsys.readouterr().out
     assert "pressure-vessel" in out and "f* = 5633.95" in out and "optuna-tpe" in out
+
+
+def test_regret_cells_are_always_in_percent():
+    from wingbo.jobs.benchmark.report import _fmt_regret
+
+    assert [_fmt_regret(v) for v in (0.00247, 5.2e-5, 2.79e-9, 3.9, 12.0, -1.1e-7, math.inf, math.nan)] == [
+        "0.247 %", "0.0052 %", "2.79e-07 %", "390 %", "1.2e+03 %", "-1.1e-05 % (below f*)", "∞", "–"]

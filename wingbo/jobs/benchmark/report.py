@@ -249,8 +249,8 @@ def _fmt_regret(v: float) -> str:
     if math.isinf(v):
         return "∞"
     if v < 0:
-        return f"{v:.2g} (below f*)"
-    return f"{v:.2e}" if v < 1e-3 or v >= 10 else f"{100 * v:.3g} %"
+        return f"{100 * v:.2g} % (below f*)"
+    return f"{100 * v:.3g} %"  # always in %: a column that mixed % and plain fractions misled readers
 
 
 def _fmt_evals(m: float, k: int, n: int) -> str:
