@@ -133,3 +133,29 @@ def test_near_duplicate_is_measured_against_the_earlier_points():
     assert not off._near_duplicate(off.data.u[-1:], ["tr"])
     with pytest.raises(ValueError, match="tr_duplicate_tol must be > 0"):
         BOConfig(tr_duplicate_tol=0.0)
+
+
+def test_after_a_restart_the_next_asks_explore_the_whole_box():
+    from wingbo.optim.bo.trust_region import TrustRegion
+
+    cfg = BOConfig(tr_restart_explore=2, tr_failure_tol=1, tr_length_init=0.02, tr_length_min=0.01)
+    tr = TrustRegion.initial(cfg)
+    tr.update(1.0, True, cfg, dim=2)
+    tr.update(1.0, True, cfg, dim=2)  # 0.02 -> 0.01
+    assert (tr.length, tr.explore) == (0.01, 0)
+    tr.update(1.0, True, cfg, dim=2)  # below the minimum: restart
+    assert (tr.length, tr.restarts, tr.explore) == (0.02, 1, 2)
+    assert TrustRegion.from_state_dict(tr.state_dict(), cfg).explore == 2
+
+    p = Toy()
+    opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, tr_restart_explore=2, **FAST), p, 8)
+    opt.trust_region.explore = 2
+    phases = []
+    for _ in range(3):
+        u = opt.ask(1)
+        phases.append(opt.last_ask_info["phase"])
+        opt.tell(u, p.evaluate(u))
+    assert phases == ["explore", "explore", "tr"]
+    assert opt.trust_region.explore == 0
+    with pytest.raises(ValueError, match="tr_restart_explore must be >= 0"):
+        BOConfig(tr_restart_explore=-1)

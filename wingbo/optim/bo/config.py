@@ -75,6 +75,8 @@ class BOConfig:
     tr_duplicate_tol: None, or halve the trust region at once after a told batch that does
         not improve and holds a region point within this max-norm distance (problem cube) of
         an earlier point (``trust_region``).
+    tr_restart_explore: after each restart of the trust region, this many BO asks search the
+        whole box (``trust_region``; 0: none).
     polish and polish_*: the gradient-aware local phase (see ``wingbo.optim.bo.polish``):
         polish_after: evaluations before the first chain; polish_gap: BO evaluations
         between chains; polish_max_evals: points per chain; polish_ftol, polish_maxiter,
@@ -136,6 +138,7 @@ class BOConfig:
     tr_lengthscale_weights: bool = True
     tr_infeasible: bool = True
     tr_duplicate_tol: float | None = 1e-4
+    tr_restart_explore: int = 0
     polish: bool = False
     polish_after: int = 0
     polish_gap: int = 10
@@ -180,6 +183,8 @@ class BOConfig:
             raise ValueError(f"tr_local_points must be >= 4 (or None), got {self.tr_local_points}")
         if self.objective_tail is not None and not self.objective_tail >= 0:
             raise ValueError(f"objective_tail must be >= 0 (or None), got {self.objective_tail}")
+        if self.tr_restart_explore < 0:
+            raise ValueError(f"tr_restart_explore must be >= 0, got {self.tr_restart_explore}")
         if self.tr_duplicate_tol is not None and not self.tr_duplicate_tol > 0:
             raise ValueError(f"tr_duplicate_tol must be > 0 (or None), got {self.tr_duplicate_tol}")
         if self.warm_fit_ftol is not None and not self.warm_fit_ftol > 0:

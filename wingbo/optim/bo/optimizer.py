@@ -238,6 +238,8 @@ class BayesianOptimizer(Optimizer):
                                              self.cfg.fit_jitters, seed)
         if result is not None:
             pts, infos = result
+            if infos and infos[0]["phase"] == "explore":
+                self.trust_region.explore = max(0, self.trust_region.explore - k)
             for info in infos:
                 info["fit_attempts"] = len(errors) + 1
                 if errors:
@@ -266,6 +268,8 @@ class BayesianOptimizer(Optimizer):
         feas = self.data.feasible
         best = self.data.best_feasible()
         phase = "feasibility" if best is None else ("tr" if cfg.trust_region else "bo")
+        if phase == "tr" and self.trust_region.explore > 0:  # after a restart: the whole box
+            phase = "explore"
         idx = torch.arange(X_all.shape[0])
         center = None
         if best is not None:

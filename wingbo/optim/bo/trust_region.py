@@ -10,7 +10,10 @@ halve it; below ``tr_length_min`` the region restarts at ``tr_length_init``
 (``tr_restart="reset"``, data kept) or stays at the minimum (``"hold"``). With
 ``tr_duplicate_tol``, a told batch that does not improve and holds a region point within
 that distance of an earlier point (the acquisition has collapsed onto the data: the region
-has nothing left to offer at this size) halves the length at once.
+has nothing left to offer at this size) halves the length at once. With
+``tr_restart_explore = k``, the k BO asks after a restart search the whole box (phase
+``explore``; their points count neither as successes nor as failures), so that the region
+restarts around the best point they find rather than around the exhausted incumbent.
 
 Confirmation (bo-grad's convergence check, ``confirm``): the region is re-centred on a point
 that satisfies the KKT conditions, at side ``converge_tr_length``; every told batch of region
@@ -51,6 +54,7 @@ class TrustRegion:
     confirming: bool = False
     collapsed: bool = False
     violation: float | None = None
+    explore: int = 0
 
     @classmethod
     def initial(cls, cfg: BOConfig) -> "TrustRegion":
@@ -84,6 +88,7 @@ class TrustRegion:
             self.length, self.success, self.failure = cfg.tr_length_init, 0, 0
             self.confirming = self.collapsed = False
             self.restarts += 1
+            self.explore = cfg.tr_restart_explore
 
     def update(self, new_best: float | None, told_tr_points: bool, cfg: BOConfig, dim: int,
                new_violation: float | None = None, near_duplicate: bool = False) -> None:
@@ -122,6 +127,7 @@ class TrustRegion:
                 elif cfg.tr_restart == "reset":
                     self.length = cfg.tr_length_init
                     self.restarts += 1
+                    self.explore = cfg.tr_restart_explore
                 else:
                     self.length = cfg.tr_length_min
         self.best = new_best
@@ -130,7 +136,8 @@ class TrustRegion:
     def state_dict(self) -> dict[str, Any]:
         return {"length": self.length, "success": self.success, "failure": self.failure,
                 "restarts": self.restarts, "best": self.best, "last_q": self.last_q,
-                "confirming": self.confirming, "collapsed": self.collapsed, "violation": self.violation}
+                "confirming": self.confirming, "collapsed": self.collapsed, "violation": self.violation,
+                "explore": self.explore}
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any], cfg: BOConfig) -> "TrustRegion":
@@ -139,4 +146,4 @@ class TrustRegion:
                    failure=int(state.get("failure", 0)), restarts=int(state.get("restarts", 0)),
                    best=state.get("best"), last_q=int(state.get("last_q", 1)),
                    confirming=bool(state.get("confirming", False)), collapsed=bool(state.get("collapsed", False)),
-                   violation=state.get("violation"))
+                   violation=state.get("violation"), explore=int(state.get("explore", 0)))
