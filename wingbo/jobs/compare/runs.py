@@ -95,9 +95,8 @@ def execute_run(base: dict[str, Any], build_problem: Callable[[], Any], spec: Me
 
     ``threads``: see ``run_one``; ``lock_wait``: seconds to wait for a run directory that another
     process still holds (a worker of a killed driver may hold its lock for a moment)."""
-    from wingbo.errors import RecordsError, RunConfigError
+    from wingbo.errors import RunConfigError
     from wingbo.optim.registry import make_resumed_optimizer
-    from wingbo.records import is_run_dir, read_metadata
     from wingbo.runner import RunOptions, run
 
     t0 = time.perf_counter()
@@ -110,14 +109,14 @@ def execute_run(base: dict[str, Any], build_problem: Callable[[], Any], spec: Me
 
             stack.enter_context(threadpool_limits(limits=threads))
         problem = build_problem()
-        stored = None
+        stored_settings = None
         if is_run_dir(run_dir):
             try:
-                stored = read_metadata(run_dir).get("optimizer")
+                stored_settings = read_metadata(run_dir).get("optimizer")
             except RecordsError:
-                stored = None  # the runner reports the unreadable run
+                pass  # the runner reports the unreadable run
         # a run started under other defaults resumes with the settings it was started with
-        optimizer, _pinned = make_resumed_optimizer(spec.method, problem, int(seed), spec.options, stored)
+        optimizer, _pinned = make_resumed_optimizer(spec.method, problem, int(seed), spec.options, stored_settings)
         deadline = time.monotonic() + lock_wait
         while True:
             try:
