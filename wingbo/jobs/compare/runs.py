@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import socket
@@ -13,6 +12,7 @@ from typing import Any, Callable, Mapping
 
 import pandas as pd
 
+from wingbo._util.jsonio import jsonable
 from wingbo._util.threads import torch_threads
 from wingbo.errors import RecordsError
 from wingbo.jobs.compare.config import CompareConfig, MethodSpec, run_dir_for
@@ -49,7 +49,7 @@ def stored_run_state(run_dir: Path, spec: MethodSpec, seed: int, batch_size: int
         return "unfinished"
     same = (meta.get("method") == spec.method and meta.get("seed") == seed
             and meta.get("batch_size") == batch_size
-            and meta.get("config") == json.loads(json.dumps(stored_config)))
+            and meta.get("config") == jsonable(stored_config))
     if same and meta.get("status") == "completed" and int(meta.get("n_evaluations") or 0) >= budget \
             and int(meta.get("budget") or 0) >= budget:
         return "completed"
