@@ -70,6 +70,55 @@ def test_scaled_bilog_is_unit_free_and_keeps_the_sign():
     torch.testing.assert_close(training_data(d2, (0,), False, "bilog-scaled").Y[:, 1], y)
 
 
+def _data(objective, slack):
+    d = ObservedData(1, 1)
+    n = len(objective)
+    d.add(torch.zeros(n, 1, dtype=torch.float64),
+          Outcome(torch.tensor(objective, dtype=torch.float64), torch.tensor(slack, dtype=torch.float64)[:, None],
+                  torch.zeros(n, dtype=torch.bool)))
+    return d
+
+
+def test_log_floor_keeps_the_log_when_only_infeasible_values_are_not_positive():
+    # slack < 0: infeasible; the zero and the negative value are floored at 1e-3 x 0.5
+    d = _data([4.0, 0.0, 0.5, -2.0, 2.0], [1.0, -1.0, -1.0, -1.0, 1.0])
+    plain = training_data(d, (), True, "none")
+    assert not plain.log_objective and plain.n_floored == 0
+    torch.testing.assert_close(plain.Y[:, 0], d.objective)
+    t = training_data(d, (), True, "none", log_floor=True)
+    assert t.log_objective and t.n_floored == 2
+    expected = torch.log(torch.tensor([4.0, 5e-4, 0.5, 5e-4, 2.0], dtype=torch.float64))
+    torch.testing.assert_close(t.Y[:, 0], expected)
+    # a feasible value <= 0: the log would be wrong where it matters, so it stays off
+    f = training_data(_data([4.0, 0.0, 0.5], [1.0, 1.0, -1.0]), (), True, "none", log_floor=True)
+    assert not f.log_objective and f.n_floored == 0
+    # all positive: the plain log, nothing floored
+    a = training_data(_data([4.0, 0.5], [1.0, -1.0]), (), True, "none", log_floor=True)
+    assert a.log_objective and a.n_floored == 0
+    torch.testing.assert_close(a.Y[:, 0], torch.log(torch.tensor([4.0, 0.5], dtype=torch.float64)))
+
+
+def test_bo_reports_the_floored_log_in_its_ask_info():
+    class ZeroBelow(Toy):  # the objective is 0 wherever x0 < 0.3 (infeasible there, as on the wing at f = 0)
+        def _evaluate(self, u, with_gradients):
+            out = super()._evaluate(u, with_gradients)
+            zero = u[:, 0] < 0.3
+            slacks = out.slacks.clone()
+            slacks[zero, 0] = -1.0
+            return Outcome(torch.where(zero, torch.zeros_like(out.objective), out.objective.abs() + 0.1), slacks,
+                           out.failed)
+
+    problem = ZeroBelow()
+    infos = {}
+    for floor in (True, False):
+        opt = _run(BayesianOptimizer.from_problem(problem, seed=0, **FAST, log_objective_floor=floor), problem, 8)
+        assert bool((opt.data.objective == 0).any())
+        opt.ask(1)
+        infos[floor] = opt.last_ask_info.get("log_objective")
+    assert infos[False] == "off (non-positive objective values)"
+    assert infos[True].endswith("non-positive values floored")
+
+
 @pytest.mark.slow  # about 5 s: one SLSQP acquisition optimisation per start
 def test_hard_known_constraint_proposals_satisfy_it():
     """The Toy's known constraint x2 >= 0.2 made active: min (x2 - 0)^2 term pulls x2 below 0.2."""

@@ -18,7 +18,8 @@ INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 #: BOConfig's defaults before the suite screens (2026-12-16): ``BOConfig(**LEGACY_DEFAULTS)``
 LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "constraint_transform": "bilog",
                          "known_elimination": False, "warm_fit_ftol": None, "tr_infeasible": False,
-                         "polish_min_step": None, "tr_duplicate_tol": None}
+                         "polish_min_step": None, "tr_duplicate_tol": None,
+                         "log_objective_floor": False}
 
 
 @dataclass(frozen=True)
@@ -29,15 +30,22 @@ class BOConfig:
     ``bo_screen4.toml``, 3 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
     "Optimisers" section): the analytic LogEI on the cached posterior, warm fits to ftol 1e-7,
     the scaled bilog of the modelled slacks, the SCBO trust region while nothing is feasible,
-    known-constraint elimination, the compressed low tail of the objective, and the trust
-    region halved at once after a non-improving proposal within 1e-4 of an earlier point.
+    known-constraint elimination, the compressed low tail of the objective (with values <= 0
+    at infeasible points floored before the log; screen 7), and the trust region halved at
+    once after a non-improving proposal within 1e-4 of an earlier point.
     ``LEGACY_DEFAULTS`` holds the defaults before the screens (qLogEI, bilog, none of the
     others), to reproduce figures measured with them (``--option`` each); a run started with
     them resumes with them by itself (``wingbo.optim.registry.make_resumed_optimizer``).
 
     acquisition: 'qlogei', 'qlognei' or 'logei' (the analytic LogEI / LogCEI / log PoF for one
         point at a time, on ``model.FastPosterior``; qLogEI for greedy batches).
-    log_objective: model log(objective) (only while every observed objective is > 0).
+    log_objective: model log(objective) (only while every observed objective is > 0, unless
+        log_objective_floor).
+    log_objective_floor: keep the log when only infeasible points have objective values <= 0,
+        flooring those at 1e-3 x the smallest positive value (``model.training_data``). Without
+        it one such point turns the log off for the rest of the run: measured on the suite
+        (2026-12-16), Ts = 0 on pressure-vessel (cost 0) and f = 0 on hover (P* = 0) did so in
+        every bo-grad run on pressure-vessel and in 3 of 5 on hover.
     objective_tail: None, or log-compress the modelled objective's values more than this many
         robust standard deviations below the best feasible one (``model.compress_low_tail``:
         infeasible points far "better" than anything feasible, e.g. log P* at f = 0, would
@@ -105,6 +113,7 @@ class BOConfig:
 
     acquisition: str = "logei"
     log_objective: bool = True
+    log_objective_floor: bool = True
     objective_tail: float | None = 2.0
     constraint_transform: str = "bilog-scaled"
     use_known_constraints: bool = True

@@ -67,12 +67,13 @@ def total_violation(data: ObservedData, n_scale: int | None = None) -> Tensor:
 @dataclass(frozen=True)
 class TrainingData:
     """The GP's training data: ``X`` ``n x d`` (unit cube), ``Y`` ``n x (1 + k)`` (the
-    objective, then the ``k`` modelled slacks, transformed and imputed), and whether the
-    objective column is ``log``-transformed."""
+    objective, then the ``k`` modelled slacks, transformed and imputed), whether the
+    objective column is ``log``-transformed, and how many values <= 0 it floored first."""
 
     X: Tensor
     Y: Tensor
     log_objective: bool
+    n_floored: int = 0
 
 
 def compress_low_tail(y: Tensor, ok: Tensor, feasible: Tensor, margin: float) -> Tensor:
@@ -98,10 +99,18 @@ def compress_low_tail(y: Tensor, ok: Tensor, feasible: Tensor, margin: float) ->
     return out
 
 
+#: with ``log_floor``, objective values <= 0 become this fraction of the smallest positive one
+LOG_FLOOR_FRACTION = 1e-3
+
+
 def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bool,
-                  constraint_transform: str, objective_tail: float | None = None) -> TrainingData:
+                  constraint_transform: str, objective_tail: float | None = None,
+                  log_floor: bool = False) -> TrainingData:
     """``TrainingData`` of the told points: the objective (``log`` when ``log_objective``
-    and every usable objective is > 0), the slack columns ``modelled`` (``bilog`` when
+    and every usable objective is > 0; with ``log_floor`` also when only infeasible points
+    have values <= 0: those are floored at ``LOG_FLOOR_FRACTION`` x the smallest positive
+    value before the log, so they stay just below every positive value instead of turning the
+    log off for the rest of the run), the slack columns ``modelled`` (``bilog`` when
     ``constraint_transform == "bilog"``, ``bilog(s / slack_scale(s))`` for ``"bilog-scaled"``),
     with the objective's low tail compressed (``compress_low_tail``) when ``objective_tail`` is
     given; failed or non-finite rows get the worst usable values (objective: max, slacks: min;
@@ -110,9 +119,17 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
     if modelled:
         ok = ok & torch.isfinite(data.slacks[:, list(modelled)]).all(-1)
     obj = data.objective.clone()
-    use_log = log_objective and bool((obj[ok] > 0).all())
+    positive = ok & (obj > 0)
+    use_log = log_objective and bool(positive[ok].all())
+    floor = 1e-300
+    if log_objective and log_floor and not use_log and positive.any() and bool(positive[ok & data.feasible].all()):
+        # P* = 0 at f = 0 (hover), cost 0 at zero thickness (pressure-vessel): infeasible points
+        # whose raw values would otherwise make the GP model the plain objective for good
+        use_log, floor = True, LOG_FLOOR_FRACTION * float(obj[positive].min())
+    n_floored = 0
     if use_log:
-        obj = torch.log(obj.clamp(min=1e-300))
+        n_floored = int((ok & ~positive).sum())
+        obj = torch.log(obj.clamp(min=floor))
     if objective_tail is not None:
         obj = compress_low_tail(obj, ok, data.feasible, objective_tail)
     cols = [obj]
@@ -129,7 +146,7 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
         worst = (torch.cat([Y[ok, :1].max(0).values, Y[ok, 1:].min(0).values]) if ok.any()
                  else torch.zeros(Y.shape[1], dtype=Y.dtype))
         Y[~ok] = worst
-    return TrainingData(data.u.clone(), Y, use_log)
+    return TrainingData(data.u.clone(), Y, use_log, n_floored)
 
 
 def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None = None, optimise: bool = True):

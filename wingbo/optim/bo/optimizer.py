@@ -261,7 +261,7 @@ class BayesianOptimizer(Optimizer):
         """``k`` BO points (fit, acquisition, its maximisation) and their ask infos."""
         cfg = self.cfg
         train = training_data(self.data, self._modelled, cfg.log_objective, cfg.constraint_transform,
-                              cfg.objective_tail)
+                              cfg.objective_tail, cfg.log_objective_floor)
         X_all, Y_all = self._to_search(train.X), train.Y
         observed = X_all
         pending = [self._to_search(x) for x in pending]
@@ -350,6 +350,8 @@ class BayesianOptimizer(Optimizer):
             info.update(fit_seconds=t_fit if j == 0 else 0.0, acq_seconds=time.perf_counter() - t_acq, **tr_info)
             if not train.log_objective and cfg.log_objective:
                 info["log_objective"] = "off (non-positive objective values)"
+            elif train.n_floored:
+                info["log_objective"] = f"{train.n_floored} non-positive values floored"
             out.append(x)
             infos.append(info)
         return [self._to_problem(x) for x in out], infos
