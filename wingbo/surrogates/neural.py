@@ -18,6 +18,21 @@ member keeps its best parameters and stops after ``patience`` checks without imp
 Everything random draws from ``config.seed``: the same seed gives the same model, bit for bit,
 unless ``max_seconds`` is set (then the number of steps depends on the machine's speed).
 
+Finish (``lbfgs_steps > 0``, default 100). After AdamW, the members (their best parameters)
+are converted to float64 and trained further by full-batch L-BFGS (``torch.optim.LBFGS``,
+strong-Wolfe line search, up to 20 iterations per step) on the value loss alone, the
+validation loss checked after every step (each member keeps its best parameters; the finish
+ends after ``lbfgs_patience`` steps without improvement, after ``lbfgs_steps`` steps, or at
+the time cap). Why: mini-batch AdamW at batch 256 stalls at a gradient-noise floor; measured
+on the hover data (2026-12-16, one thread, Sobolev MLP, 3 x 128, one seed), 100 L-BFGS steps
+after 68 s of AdamW took the median test error at n = 10^4 from 0.52 % / 0.48 % (lift /
+power) to 0.23 % / 0.27 % (p95 1.9 % -> 1.0 %). Why the value loss alone: the Sobolev loss
+is dominated by its gradient term (about 0.05 against a value MSE of 3e-4, standardised), and
+L-BFGS on it lowered the gradient error while the value error doubled (0.45 % -> 1.06 %).
+The training set is passed in chunks of ``LBFGS_CHUNK`` designs (gradients accumulated), so
+memory stays bounded at any n. With ``max_seconds``, AdamW plans for half of it and the finish
+stops at the cap.
+
 Sobolev loss (``SobolevMLPSurrogate``, Czarnecki et al. 2017): ``mean (y_hat - y)^2 +
 grad_weight * mean rho(d y_hat/du - dy/du)`` in standardised units, ``rho`` a Huber loss (or
 the square), the input gradient by
@@ -45,6 +60,8 @@ from wingbo.surrogates.base import Prediction, Surrogate, SurrogateConfig, check
 __all__ = ["MLPConfig", "MLPSurrogate", "SobolevConfig", "SobolevMLPSurrogate", "EnsembleMLP"]
 
 _ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "softplus": nn.Softplus}
+#: designs per forward/backward pass of the L-BFGS finish (its loss is accumulated over chunks)
+LBFGS_CHUNK = 65536
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
@@ -92,8 +109,10 @@ class MLPConfig(SurrogateConfig):
     eval_every: steps between validation checks (None: once an epoch); patience: checks
     without improvement before a member stops; val_fraction: designs held out for early
     stopping (none below 10 designs); max_seconds: wall-time cap (None: none); dtype:
-    training precision (``float32`` or ``float64``; predictions are float64);
-    threads: torch threads while training (None: leave the global setting).
+    training precision of the AdamW phase (``float32`` or ``float64``; predictions are
+    float64); threads: torch threads while training (None: leave the global setting);
+    lbfgs_steps: steps of the float64 L-BFGS finish on the value loss (0: none);
+    lbfgs_patience: finish steps without a better validation loss before it ends.
     """
 
     hidden: tuple[int, ...] = (128, 128, 128)
@@ -111,6 +130,8 @@ class MLPConfig(SurrogateConfig):
     max_seconds: float | None = None
     dtype: str = "float32"
     threads: int | None = None
+    lbfgs_steps: int = 100
+    lbfgs_patience: int = 10
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -122,8 +143,11 @@ class MLPConfig(SurrogateConfig):
             raise ConfigError(f"activation must be one of {sorted(_ACTIVATIONS)}, got {self.activation!r}")
         if self.dtype not in _DTYPES:
             raise ConfigError(f"dtype must be one of {sorted(_DTYPES)}, got {self.dtype!r}")
-        check_config_fields(self, positive_ints=("ensemble", "batch_size", "max_epochs", "max_steps", "patience"),
+        check_config_fields(self, positive_ints=("ensemble", "batch_size", "max_epochs", "max_steps", "patience",
+                                                 "lbfgs_patience"),
                             positive_floats=("lr", "final_lr_factor"), nonneg_floats=("weight_decay",))
+        if isinstance(self.lbfgs_steps, bool) or not isinstance(self.lbfgs_steps, int) or self.lbfgs_steps < 0:
+            raise ConfigError(f"{type(self).__name__}.lbfgs_steps must be an integer >= 0, got {self.lbfgs_steps!r}")
         if self.eval_every is not None:
             check_config_fields(self, positive_ints=("eval_every",))
         if self.max_seconds is not None:
@@ -190,6 +214,8 @@ class MLPSurrogate(Surrogate):
         since = torch.zeros(K, dtype=torch.long)
         active = torch.ones(K, dtype=torch.bool)
         t0 = time.perf_counter()
+        # with a finish, AdamW plans for half the time cap (the finish runs until the cap)
+        adam_cap = None if c.max_seconds is None else (0.5 * c.max_seconds if c.lbfgs_steps else c.max_seconds)
         order = torch.stack([torch.randperm(n_tr, generator=g) for _ in range(K)]).to(dev)  # K x n_tr
         pos, step, stop_reason = 0, 0, "planned steps done"
         while step < planned:
@@ -205,11 +231,11 @@ class MLPSurrogate(Surrogate):
             loss.backward()
             opt.step()  # a stopped member trains on, but its best parameters are what it keeps
             step += 1
-            if c.max_seconds is not None and step == 50:
+            if adam_cap is not None and step == 50:
                 # re-plan within the time cap, so that the cosine decay completes (a schedule cut
                 # off at a high learning rate leaves a much worse model)
                 rate = step / max(time.perf_counter() - t0, 1e-9)
-                planned = max(step + 1, min(planned, int(0.9 * rate * c.max_seconds)))
+                planned = max(step + 1, min(planned, int(0.9 * rate * adam_cap)))
             last = step == planned
             if n_val and (step % eval_every == 0 or last):
                 with torch.no_grad():
@@ -225,7 +251,7 @@ class MLPSurrogate(Surrogate):
                 if not bool(active.any()):
                     stop_reason = "early stopping (every member)"
                     break
-            if c.max_seconds is not None and time.perf_counter() - t0 > c.max_seconds:
+            if adam_cap is not None and time.perf_counter() - t0 > adam_cap:
                 stop_reason = "max_seconds"
                 break
         if n_val:
@@ -234,12 +260,81 @@ class MLPSurrogate(Surrogate):
                     p.copy_(b)
         else:
             best_loss = torch.full((K,), math.nan, dtype=torch.float64)
-        self._net = net.eval()
+        adam_seconds = time.perf_counter() - t0
         self._info = {"steps": step, "planned_steps": planned, "epochs": step / per_epoch, "batch_size": bs,
                       "n_train": n_tr, "n_val": n_val, "stop_reason": stop_reason,
-                      "val_mse_standardised": best_loss.tolist(), "train_seconds": time.perf_counter() - t0,
+                      "val_mse_standardised": best_loss.tolist(), "adam_seconds": adam_seconds,
                       "design_passes": step * bs / n_tr if n_tr else 0.0}
+        if c.lbfgs_steps:
+            net = net.to(torch.float64)
+            Y64 = ((Y.double() - y_mean) / y_std).to(dev)
+            X64 = X.to(dev, torch.float64)
+            cap = None if c.max_seconds is None else max(0.0, c.max_seconds - adam_seconds)
+            self._info.update(self._lbfgs_finish(net, X64[tr_dev], Y64[tr_dev], X64[val_idx.to(dev)],
+                                                 Y64[val_idx.to(dev)], cap))
+        self._info["train_seconds"] = time.perf_counter() - t0
+        self._net = net.eval()
         self._pred_net: EnsembleMLP | None = None
+
+    def _lbfgs_finish(self, net: EnsembleMLP, Xt: Tensor, Yt: Tensor, Xv: Tensor, Yv: Tensor,
+                      max_seconds: float | None) -> dict[str, Any]:
+        """The float64 L-BFGS finish on the value loss (module docstring), in place on ``net``
+        (float64): training designs ``Xt`` ``n x d``, standardised targets ``Yt`` ``n x k``;
+        validation ``Xv``, ``Yv`` (may be empty: then no early stopping). Returns its fit info."""
+        c = self.config
+        K, n = c.ensemble, Xt.shape[0]
+        params = list(net.parameters())
+        opt = torch.optim.LBFGS(params, lr=1.0, max_iter=20, history_size=50, line_search_fn="strong_wolfe",
+                                tolerance_grad=1e-12, tolerance_change=1e-15)
+
+        def closure() -> Tensor:
+            opt.zero_grad(set_to_none=True)
+            total = torch.zeros((), dtype=torch.float64, device=Xt.device)
+            for lo in range(0, n, LBFGS_CHUNK):
+                xb, yb = Xt[lo:lo + LBFGS_CHUNK], Yt[lo:lo + LBFGS_CHUNK]
+                part = ((net(xb.expand(K, -1, -1)) - yb) ** 2).mean(dim=(1, 2)).sum() * (xb.shape[0] / n)
+                part.backward()
+                total = total + part.detach()
+            return total
+
+        def val_loss() -> Tensor:
+            with torch.no_grad():
+                return ((net(Xv.expand(K, -1, -1)) - Yv) ** 2).mean(dim=(1, 2)).cpu()
+
+        has_val = Xv.shape[0] > 0
+        best = [p.detach().clone() for p in params]
+        best_loss = val_loss() if has_val else torch.full((K,), math.nan, dtype=torch.float64)
+        since, t0, steps, reason = 0, time.perf_counter(), 0, "lbfgs_steps done"
+        while steps < c.lbfgs_steps:
+            if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
+                reason = "max_seconds"
+                break
+            loss = opt.step(closure)
+            steps += 1
+            if not torch.isfinite(loss):
+                reason = "non-finite loss"  # the best parameters are restored below
+                break
+            if has_val:
+                vl = val_loss()
+                better = vl < best_loss
+                if bool(better.any()):
+                    mask = better.to(Xt.device)
+                    for b, p in zip(best, params):
+                        b[mask] = p.detach()[mask]
+                    best_loss = torch.where(better, vl, best_loss)
+                    since = 0
+                else:
+                    since += 1
+                if since >= c.lbfgs_patience:
+                    reason = "early stopping"
+                    break
+        if has_val or reason == "non-finite loss":
+            with torch.no_grad():
+                for b, p in zip(best, params):
+                    p.copy_(b)
+        return {"lbfgs_steps": steps, "lbfgs_stop_reason": reason, "lbfgs_seconds": time.perf_counter() - t0,
+                "adam_val_mse_standardised": self._info["val_mse_standardised"],
+                "val_mse_standardised": best_loss.tolist() if has_val else self._info["val_mse_standardised"]}
 
     def _fit_info(self) -> dict[str, Any]:
         return dict(self._info)
@@ -279,7 +374,7 @@ class MLPSurrogate(Surrogate):
     def _load_model_state(self, state: Mapping[str, Any]) -> None:
         c = self.config
         net = EnsembleMLP(c.ensemble, self.dim, self.n_outputs, c.hidden, c.activation, torch.Generator(),
-                          _DTYPES[c.dtype])
+                          torch.float64 if c.lbfgs_steps else _DTYPES[c.dtype])  # the finish trains in float64
         net.load_state_dict(state["net"])
         self._net = net.to(self.device).eval()
         self._y_mean, self._y_std = state["y_mean"], state["y_std"]

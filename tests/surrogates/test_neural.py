@@ -1,0 +1,61 @@
+"""The MLP surrogates' training: the float64 L-BFGS finish after AdamW
+(``wingbo.surrogates.neural``, ``lbfgs_steps``)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from wingbo.errors import ConfigError
+from wingbo.surrogates import make_surrogate
+
+
+def _smooth(n: int, seed: int):
+    g = torch.Generator().manual_seed(seed)
+    X = torch.rand(n, 3, dtype=torch.float64, generator=g)
+    Y = torch.stack([torch.sin(3 * X[:, 0]) + X[:, 1] ** 2, torch.exp(0.5 * X[:, 2]) - X[:, 0] * X[:, 1]], -1)
+    return X, Y
+
+
+@pytest.mark.parametrize("name", ["mlp", "mlp-sobolev"])
+def test_lbfgs_finish_lowers_the_test_error(name):
+    X, Y = _smooth(200, 0)
+    Xq, Yq = _smooth(500, 1)
+    dY = None
+    if name == "mlp-sobolev":
+        Xr = X.clone().requires_grad_(True)
+        Yr = torch.stack([torch.sin(3 * Xr[:, 0]) + Xr[:, 1] ** 2, torch.exp(0.5 * Xr[:, 2]) - Xr[:, 0] * Xr[:, 1]], -1)
+        dY = torch.stack([torch.autograd.grad(Yr[:, j].sum(), Xr, retain_graph=True)[0] for j in range(2)], 1)
+    common = dict(hidden=(16, 16), ensemble=1, max_steps=300, batch_size=32, seed=0)
+    rmse = {}
+    for steps in (0, 30):
+        m = make_surrogate(name, lbfgs_steps=steps, **common).fit(X, Y, dY)
+        rmse[steps] = float(((m.predict(Xq).mean - Yq) ** 2).mean().sqrt())
+        info = m.card["fit_info"]
+        if steps:
+            assert 1 <= info["lbfgs_steps"] <= 30
+            assert all(p.dtype == torch.float64 for p in m._net.parameters())  # the finish trains in float64
+            # each member keeps its best validation parameters, so the finish never ends worse
+            assert all(b <= a for a, b in zip(info["adam_val_mse_standardised"], info["val_mse_standardised"]))
+        else:
+            assert "lbfgs_steps" not in info
+    assert rmse[30] < 0.5 * rmse[0], rmse
+
+
+def test_a_finished_model_saves_and_loads_in_float64(tmp_path):
+    X, Y = _smooth(60, 2)
+    m = make_surrogate("mlp", hidden=(8,), ensemble=2, max_steps=50, batch_size=16, lbfgs_steps=3, seed=4).fit(X, Y)
+    path = tmp_path / "m.pt"
+    m.save(path)
+    from wingbo.surrogates import load_surrogate
+
+    again = load_surrogate(path)
+    assert all(p.dtype == torch.float64 for p in again._net.parameters())
+    assert torch.equal(again.predict(X).mean, m.predict(X).mean)
+
+
+def test_lbfgs_settings_are_checked():
+    with pytest.raises(ConfigError, match=r"MLPConfig.lbfgs_steps must be an integer >= 0, got -1"):
+        make_surrogate("mlp", lbfgs_steps=-1)
+    with pytest.raises(ConfigError, match=r"SobolevConfig.lbfgs_patience must be an integer >= 1, got 0"):
+        make_surrogate("mlp-sobolev", lbfgs_patience=0)
