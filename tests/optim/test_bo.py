@@ -224,3 +224,34 @@ def test_kkt_check_on_known_points():
     c = kkt_check(np.array([0.5, 0.5]), np.array([1.0, -1.0]), np.array([0.0]), np.array([[1.0, 0.0]]))
     assert not c.satisfied(1e-3) and c.residual == pytest.approx(np.sqrt(0.5), rel=1e-9)
     assert c.describe().startswith("stationarity residual 7.1e-01; active: constraint 0")
+
+
+def test_bo_grad_runs_no_polish_on_a_piecewise_constant_objective():
+    """The objective rounds x0 (as BoTorch's PressureVessel rounds its thicknesses): its
+    autograd gradient in x0 is 0 everywhere, so no polish chain runs and the asks say why;
+    the same objective without the rounding is polished."""
+
+    def make(rounded: bool):
+        def fn(x):
+            x0 = torch.round(x[:, 0] * 8) / 8 if rounded else x[:, 0]
+            f = (x0 - 0.7) ** 2 + (x[:, 1] - 0.6) ** 2 + (x[:, 2] - 0.2) ** 2
+            return f, (1.0 - x[:, 0] - x[:, 1]).unsqueeze(-1)
+
+        return FunctionProblem(fn, lower=[0, 0, 0], upper=[1, 1, 1], constraint_names=["sum"])
+
+    phases = {}
+    for rounded in (True, False):
+        problem = make(rounded)
+        opt = make_optimizer("bo-grad", problem, seed=0, n_init=6, **FAST)
+        seen, infos = [], []
+        while opt.n_told < 14:
+            u = opt.ask(1)
+            seen.append(opt.last_ask_info["phase"])
+            infos.append(opt.last_ask_info)
+            opt.tell(u, problem.evaluate(u, with_gradients=True))
+        phases[rounded] = seen
+        if rounded:
+            assert opt.polish.memo.objective_zero_coordinates() == [0]
+            assert infos[-1]["polish"] == ("off: the objective's gradient is exactly 0 in coordinate(s) [0] at "
+                                           "every told point (piecewise constant there)")
+    assert "polish" not in phases[True] and "polish" in phases[False]

@@ -86,6 +86,15 @@ class GradientMemo:
     def __contains__(self, x: np.ndarray) -> bool:
         return point_key(x) in self._rows
 
+    def objective_zero_coordinates(self, min_points: int = 3) -> list[int]:
+        """The coordinates in which the objective's gradient is exactly 0 at every memoised
+        point with a finite gradient (at least ``min_points`` of them; else none): where the
+        objective is piecewise constant (e.g. rounded), so gradient steps cannot see it."""
+        grads = [og for _obj, og, _sl, _sg, bad in self._rows.values() if not bad and np.isfinite(og).all()]
+        if len(grads) < min_points:
+            return []
+        return np.flatnonzero((np.stack(grads) == 0).all(axis=0)).tolist()
+
     def gradient_state(self, data: ObservedData) -> dict[str, Tensor]:
         """The memo's gradients in the order of ``data``'s rows, for a checkpoint:
         ``objective_grad`` ``n x d`` and ``slack_grad`` ``n x m x d`` (NaN where unknown).

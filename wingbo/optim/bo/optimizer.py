@@ -174,6 +174,9 @@ class BayesianOptimizer(Optimizer):
                 self._check_convergence()
         if len(points) < n:
             p, i = self._bo_points(n - len(points), points)
+            off = self.polish.off_reason if self.cfg.polish else None
+            if off is not None:
+                i = [{**info, "polish": off} for info in i]
             points += p
             infos += i
         u = torch.stack(points).reshape(n, self.dim).clamp(0.0, 1.0)

@@ -9,6 +9,14 @@ ask, and the first untold point it needs becomes the ask. One forward+backward e
 is one evaluation and one recorded sample. When a chain ends, BO resumes; a new chain
 starts (after ``polish_gap`` more evaluations) only from a best feasible point that no
 chain has visited.
+
+No chain runs (``Polish.off_reason``) while the objective's gradient is exactly zero in some
+coordinate at every told point (``GradientMemo.objective_zero_coordinates``): the objective is
+piecewise constant there, so SLSQP cannot see its cost and the KKT check would pass at points
+that are not stationary. Measured: BoTorch's PressureVessel rounds the thicknesses in its
+objective, its autograd gradient in Ts and Th is 0 at every sample, and the chains converged
+to 5924-6200 (f* = 5634) while BO alone reaches 5645-5832. The check is a function of the told
+data, so resume needs no state for it.
 """
 
 from __future__ import annotations
@@ -62,6 +70,15 @@ class Polish:
         self.chains: list[PolishChain] = []
         self.visited: set[bytes] = set()  # every point a chain has asked for
 
+    @property
+    def off_reason(self) -> str | None:
+        """Why no chain may run (see the module docstring), or None."""
+        zero = self.memo.objective_zero_coordinates()
+        if not zero:
+            return None
+        return (f"off: the objective's gradient is exactly 0 in coordinate(s) {zero} at every told point "
+                f"(piecewise constant there)")
+
     def _slsqp(self, x0: tuple[float, ...]) -> SLSQPChain:
         c = self.cfg
         # plain (scaled) objective: with log P* SLSQP heads for f -> 0 (P* -> 0) and stalls; measured
@@ -79,6 +96,8 @@ class Polish:
         cfg = self.cfg
         out: list[Tensor] = []
         infos: list[dict[str, Any]] = []
+        if self.off_reason is not None:
+            return out, infos
         keys_already = {point_key(a.numpy()) for a in already}
         is_pending = lambda x: point_key(x) in pending or point_key(x) in keys_already  # noqa: E731
         for _ in range(k):
