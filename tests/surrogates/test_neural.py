@@ -35,8 +35,10 @@ def test_lbfgs_finish_lowers_the_test_error(name):
         if steps:
             assert 1 <= info["lbfgs_steps"] <= 30
             assert all(p.dtype == torch.float64 for p in m._net.parameters())  # the finish trains in float64
-            # each member keeps its best validation parameters, so the finish never ends worse
-            assert all(b <= a for a, b in zip(info["adam_val_mse_standardised"], info["val_mse_standardised"]))
+            # each member keeps its best parameters by the validation MAE: the finish never ends worse
+            assert all(b <= a for a, b in zip(info["lbfgs_start_val_mae_standardised"],
+                                              info["lbfgs_val_mae_standardised"]))
+            assert info["lbfgs_val_mae_standardised"] < info["lbfgs_start_val_mae_standardised"]
         else:
             assert "lbfgs_steps" not in info
     assert rmse[30] < 0.5 * rmse[0], rmse

@@ -20,15 +20,19 @@ unless ``max_seconds`` is set (then the number of steps depends on the machine's
 
 Finish (``lbfgs_steps > 0``, default 100). After AdamW, the members (their best parameters)
 are converted to float64 and trained further by full-batch L-BFGS (``torch.optim.LBFGS``,
-strong-Wolfe line search, up to 20 iterations per step) on the value loss alone, the
-validation loss checked after every step (each member keeps its best parameters; the finish
-ends after ``lbfgs_patience`` steps without improvement, after ``lbfgs_steps`` steps, or at
-the time cap). Why: mini-batch AdamW at batch 256 stalls at a gradient-noise floor; measured
-on the hover data (2026-12-16, one thread, Sobolev MLP, 3 x 128, one seed), 100 L-BFGS steps
-after 68 s of AdamW took the median test error at n = 10^4 from 0.52 % / 0.48 % (lift /
-power) to 0.23 % / 0.27 % (p95 1.9 % -> 1.0 %). Why the value loss alone: the Sobolev loss
-is dominated by its gradient term (about 0.05 against a value MSE of 3e-4, standardised), and
-L-BFGS on it lowered the gradient error while the value error doubled (0.45 % -> 1.06 %).
+strong-Wolfe line search, up to 20 iterations per step) on the value MSE alone, the mean
+absolute validation error checked after every step (each member keeps its best parameters;
+the finish ends after ``lbfgs_patience`` steps without improvement, after ``lbfgs_steps``
+steps, or at the time cap). Why: mini-batch AdamW at batch 256 stalls at a gradient-noise
+floor; measured on the hover data (2026-12-16, one thread, Sobolev MLP, 3 x 128, one seed),
+100 L-BFGS steps after 68 s of AdamW took the median test error at n = 10^4 from 0.52 % /
+0.48 % (lift / power) to 0.23 % / 0.27 % (p95 1.9 % -> 1.0 %). Why the value loss alone: the
+Sobolev loss is dominated by its gradient term (about 0.05 against a value MSE of 3e-4,
+standardised), and L-BFGS on it lowered the gradient error while the value error doubled
+(0.45 % -> 1.06 %). Why the mean absolute error and a long patience: the first steps trade
+the bulk for the few largest errors (at n = 10^4 the test median rose from 0.53 % to 0.74 %
+in 5 steps, fell back below the start by step 40 and reached 0.36 % at 60), and the validation
+MSE, which those few errors dominate, rose while the median fell.
 The training set is passed in chunks of ``LBFGS_CHUNK`` designs (gradients accumulated), so
 memory stays bounded at any n. With ``max_seconds``, AdamW plans for half of it and the finish
 stops at the cap.
@@ -131,7 +135,7 @@ class MLPConfig(SurrogateConfig):
     dtype: str = "float32"
     threads: int | None = None
     lbfgs_steps: int = 100
-    lbfgs_patience: int = 10
+    lbfgs_patience: int = 50
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -297,13 +301,14 @@ class MLPSurrogate(Surrogate):
                 total = total + part.detach()
             return total
 
-        def val_loss() -> Tensor:
+        def val_loss() -> Tensor:  # the mean absolute error (see the module docstring: why not the MSE)
             with torch.no_grad():
-                return ((net(Xv.expand(K, -1, -1)) - Yv) ** 2).mean(dim=(1, 2)).cpu()
+                return (net(Xv.expand(K, -1, -1)) - Yv).abs().mean(dim=(1, 2)).cpu()
 
         has_val = Xv.shape[0] > 0
         best = [p.detach().clone() for p in params]
         best_loss = val_loss() if has_val else torch.full((K,), math.nan, dtype=torch.float64)
+        start_mae = best_loss.clone()
         since, t0, steps, reason = 0, time.perf_counter(), 0, "lbfgs_steps done"
         while steps < c.lbfgs_steps:
             if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
@@ -332,9 +337,13 @@ class MLPSurrogate(Surrogate):
             with torch.no_grad():
                 for b, p in zip(best, params):
                     p.copy_(b)
+        with torch.no_grad():
+            val_mse = ((net(Xv.expand(K, -1, -1)) - Yv) ** 2).mean(dim=(1, 2)).cpu().tolist() if has_val else None
         return {"lbfgs_steps": steps, "lbfgs_stop_reason": reason, "lbfgs_seconds": time.perf_counter() - t0,
+                "lbfgs_start_val_mae_standardised": start_mae.tolist() if has_val else None,
+                "lbfgs_val_mae_standardised": best_loss.tolist() if has_val else None,
                 "adam_val_mse_standardised": self._info["val_mse_standardised"],
-                "val_mse_standardised": best_loss.tolist() if has_val else self._info["val_mse_standardised"]}
+                "val_mse_standardised": val_mse if has_val else self._info["val_mse_standardised"]}
 
     def _fit_info(self) -> dict[str, Any]:
         return dict(self._info)
