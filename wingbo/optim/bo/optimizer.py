@@ -165,7 +165,9 @@ class BayesianOptimizer(Optimizer):
             start = self.n_asked
             points += list(self.initial_design()[start:start + k])
             infos += [{"phase": "init"}] * k
-        if self.cfg.polish and len(points) < n:
+        # why no polish chain may run (read once per ask: it scans every told gradient)
+        polish_off = self.polish.off_reason if self.cfg.polish else None
+        if self.cfg.polish and polish_off is None and len(points) < n:
             done_before = sum(c.done for c in self.polish.chains)
             p, i = self.polish.next_points(n - len(points), points, self.data, self.n_told, self._pending)
             points += p
@@ -174,9 +176,8 @@ class BayesianOptimizer(Optimizer):
                 self._check_convergence()
         if len(points) < n:
             p, i = self._bo_points(n - len(points), points)
-            off = self.polish.off_reason if self.cfg.polish else None
-            if off is not None:
-                i = [{**info, "polish": off} for info in i]
+            if polish_off is not None:
+                i = [{**info, "polish": polish_off} for info in i]
             points += p
             infos += i
         u = torch.stack(points).reshape(n, self.dim).clamp(0.0, 1.0)

@@ -88,7 +88,8 @@ class Polish:
     def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
                     pending: Container[bytes]) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """Up to ``k`` points ``d`` from the chains (fewer, possibly none, when no chain may
-        run now or the active one waits on a pending point) and their ask infos.
+        run now or the active one waits on a pending point) and their ask infos. The caller
+        asks only while ``off_reason`` is None.
 
         already: points asked earlier in this batch; data, n_told: the optimiser's told
         data; pending: the keys (``point_key``) of the points asked but not told.
@@ -96,8 +97,6 @@ class Polish:
         cfg = self.cfg
         out: list[Tensor] = []
         infos: list[dict[str, Any]] = []
-        if self.off_reason is not None:
-            return out, infos
         keys_already = {point_key(a.numpy()) for a in already}
         is_pending = lambda x: point_key(x) in pending or point_key(x) in keys_already  # noqa: E731
         for _ in range(k):
