@@ -200,7 +200,8 @@ class MLPSurrogate(Surrogate):
         y_std = torch.where(y_std > 0, y_std, torch.ones_like(y_std))
         self._y_mean, self._y_std = y_mean, y_std
         Xs = X.to(dev, dt)
-        Ys = ((Y.double() - y_mean) / y_std).to(dev, dt)
+        Y_standard = ((Y.double() - y_mean) / y_std).to(dev)  # float64: the finish trains on it
+        Ys = Y_standard.to(dt)
         Gs = (dY.double() / y_std[None, :, None]).to(dev, dt) if dY is not None else None
         net = EnsembleMLP(c.ensemble, d, k, c.hidden, c.activation, g, dt).to(dev)
         opt = torch.optim.AdamW(net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
@@ -271,11 +272,10 @@ class MLPSurrogate(Surrogate):
                       "design_passes": step * bs / n_tr if n_tr else 0.0}
         if c.lbfgs_steps:
             net = net.to(torch.float64)
-            Y64 = ((Y.double() - y_mean) / y_std).to(dev)
-            X64 = X.to(dev, torch.float64)
+            X64, val_dev = X.to(dev, torch.float64), val_idx.to(dev)
             cap = None if c.max_seconds is None else max(0.0, c.max_seconds - adam_seconds)
-            self._info.update(self._lbfgs_finish(net, X64[tr_dev], Y64[tr_dev], X64[val_idx.to(dev)],
-                                                 Y64[val_idx.to(dev)], cap))
+            self._info.update(self._lbfgs_finish(net, X64[tr_dev], Y_standard[tr_dev], X64[val_dev],
+                                                 Y_standard[val_dev], cap))
         self._info["train_seconds"] = time.perf_counter() - t0
         self._net = net.eval()
         self._pred_net: EnsembleMLP | None = None
@@ -337,13 +337,15 @@ class MLPSurrogate(Surrogate):
             with torch.no_grad():
                 for b, p in zip(best, params):
                     p.copy_(b)
-        with torch.no_grad():
-            val_mse = ((net(Xv.expand(K, -1, -1)) - Yv) ** 2).mean(dim=(1, 2)).cpu().tolist() if has_val else None
+        val_mse = self._info["val_mse_standardised"]  # the AdamW phase's, without a validation split
+        if has_val:
+            with torch.no_grad():
+                val_mse = ((net(Xv.expand(K, -1, -1)) - Yv) ** 2).mean(dim=(1, 2)).cpu().tolist()
         return {"lbfgs_steps": steps, "lbfgs_stop_reason": reason, "lbfgs_seconds": time.perf_counter() - t0,
                 "lbfgs_start_val_mae_standardised": start_mae.tolist() if has_val else None,
                 "lbfgs_val_mae_standardised": best_loss.tolist() if has_val else None,
                 "adam_val_mse_standardised": self._info["val_mse_standardised"],
-                "val_mse_standardised": val_mse if has_val else self._info["val_mse_standardised"]}
+                "val_mse_standardised": val_mse}
 
     def _fit_info(self) -> dict[str, Any]:
         return dict(self._info)
