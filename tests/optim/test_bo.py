@@ -226,6 +226,64 @@ def test_kkt_check_on_known_points():
     assert c.describe().startswith("stationarity residual 7.1e-01; active: constraint 0")
 
 
+def _symmetric_toy() -> FunctionProblem:
+    """f = (x0 - 0.3)^2 + (x1 - 0.4)^2 + (x2^2 - 0.5)^2 subject to x0 + x1 <= 1: every output's
+    x2-partial is exactly 0 on the plane x2 = 0, a saddle (f* = 0 at x2 = 1/sqrt(2))."""
+
+    def fn(x):
+        f = (x[:, 0] - 0.3) ** 2 + (x[:, 1] - 0.4) ** 2 + (x[:, 2] ** 2 - 0.5) ** 2
+        return f, (1.0 - x[:, 0] - x[:, 1]).unsqueeze(-1)
+
+    return FunctionProblem(fn, lower=[0, 0, 0], upper=[1, 1, 1], constraint_names=["sum"])
+
+
+@pytest.mark.parametrize("nudge", [0.01, 0.0])
+def test_polish_chain_starts_off_a_symmetry_plane(nudge):
+    """A chain whose start lies on a plane where every partial in x2 is exactly 0 is moved
+    ``polish_nudge`` off it first (its first ask, with ``nudged`` in the ask info) and reaches
+    the optimum; without the nudge SLSQP never moves x2 and ends at the slice's saddle."""
+    from wingbo.optim.base import ObservedData
+    from wingbo.optim.bo.polish import Polish
+
+    problem = _symmetric_toy()
+    polish = Polish(3, 1, BOConfig(polish=True, polish_nudge=nudge))
+    data = ObservedData(3, 1)
+
+    def tell(u):
+        out = problem.evaluate(u, with_gradients=True)
+        data.add(u, out)
+        polish.tell(u, out)
+
+    tell(torch.tensor([[0.5, 0.5, 0.0], [0.9, 0.9, 0.5], [0.1, 0.2, 0.0]], dtype=torch.float64))
+    asked, infos = [], []
+    for _ in range(60):
+        points, info = polish.next_points(1, [], data, len(data), set())
+        if not points:
+            break
+        asked.append(points[0])
+        infos.append(info[0])
+        tell(points[0].reshape(1, 3))
+    chain = polish.chains[0]
+    assert chain.done and len(polish.chains) == 1
+    best = data.best_feasible()
+    if nudge:
+        assert chain.nudged == (2,) and chain.x0 == (0.5, 0.5, 0.01)
+        assert asked[0].tolist() == [0.5, 0.5, 0.01] and infos[0]["nudged"] == [2]
+        assert all("nudged" not in i for i in infos[1:])
+        assert best[1] == pytest.approx(0.0, abs=1e-7)
+        assert float(data.u[best[0], 2]) == pytest.approx(2 ** -0.5, abs=1e-3)
+        assert polish.next_points(1, [], data, len(data) + 50, set())[0] == []  # no chain from a visited point
+    else:
+        assert chain.nudged == () and chain.x0 == (0.5, 0.5, 0.0)
+        assert all(float(u[2]) == 0.0 for u in asked)  # the chain never left the plane
+        assert best[1] == pytest.approx(0.25, abs=1e-7)
+
+
+def test_polish_nudge_must_be_below_half():
+    with pytest.raises(ValueError, match=r"polish_nudge must be in \[0, 0.5\), got 0.5"):
+        BOConfig(polish_nudge=0.5)
+
+
 def test_bo_grad_runs_no_polish_on_a_piecewise_constant_objective():
     """The objective rounds x0 (as BoTorch's PressureVessel rounds its thicknesses): its
     autograd gradient in x0 is 0 everywhere, so no polish chain runs and the asks say why;

@@ -19,7 +19,7 @@ INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "constraint_transform": "bilog",
                          "known_elimination": False, "warm_fit_ftol": None, "tr_infeasible": False,
                          "polish_min_step": None, "tr_duplicate_tol": None,
-                         "log_objective_floor": False}
+                         "log_objective_floor": False, "polish_nudge": 0.0}
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,7 @@ class BOConfig:
     """Options of ``BayesianOptimizer``. The defaults are the settings that did best or level on
     every problem of the suite (hover, PressureVessel, WeldedBeamSO, TensionCompressionString,
     SpeedReducer, Ackley-10; screens ``experiments/configs/bo_screen1.toml`` to
-    ``bo_screen8.toml``, 3 or 5 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
+    ``bo_screen9.toml``, 3 or 5 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
     "Optimisers" section): the analytic LogEI on the cached posterior, warm fits to ftol 1e-7,
     the scaled bilog of the modelled slacks, the SCBO trust region while nothing is feasible,
     known-constraint elimination, the compressed low tail of the objective (with values <= 0
@@ -93,7 +93,10 @@ class BOConfig:
         a better feasible point; polish_min_step: end a chain when SLSQP asks for a point
         within this max-norm distance of one it visited (a stalled line search;
         ``wingbo.optim.slsqp.SLSQPChain``); polish_infeasible_start: start the first chain
-        from the least-violating point when no point is feasible yet.
+        from the least-violating point when no point is feasible yet; polish_nudge: move a
+        chain's start this far (unit cube, towards the centre) in each coordinate in which the
+        objective's and every slack's partial are exactly 0 there (a symmetry plane, e.g.
+        C_theta = 0 on the wing: SLSQP never leaves it; ``polish`` module; 0: never).
     converge_*: when bo-grad declares convergence (``Optimizer.convergence``; the runner's
         ``Converged`` stop rule): a polish chain ended at the best feasible point and that point
         satisfies the KKT conditions (stationarity residual, relative to the objective's
@@ -158,6 +161,7 @@ class BOConfig:
     polish_patience: int | None = 30
     polish_min_step: float | None = 1e-8
     polish_infeasible_start: bool = False
+    polish_nudge: float = 0.01
     converge_kkt_tol: float = 1e-4
     converge_active_tol: float = 1e-6
     converge_tr_length: float = 0.0625
@@ -204,6 +208,8 @@ class BOConfig:
             raise ValueError("polish_after, polish_gap and tr_success_threshold must be >= 0")
         if self.polish_min_step is not None and not self.polish_min_step > 0:
             raise ValueError(f"polish_min_step must be > 0 (or None), got {self.polish_min_step}")
+        if not 0 <= self.polish_nudge < 0.5:
+            raise ValueError(f"polish_nudge must be in [0, 0.5), got {self.polish_nudge}")
         if not (self.polish_ftol > 0 and self.polish_margin >= 0):
             raise ValueError("need polish_ftol > 0 and polish_margin >= 0")
         if not (self.converge_kkt_tol > 0 and self.converge_active_tol >= 0):

@@ -10,6 +10,17 @@ is one evaluation and one recorded sample. When a chain ends, BO resumes; a new 
 starts (after ``polish_gap`` more evaluations) only from a best feasible point that no
 chain has visited.
 
+A chain does not start on a symmetry plane: where the objective's and every slack's partial in
+a coordinate are exactly 0 at the start point, SLSQP (first order, its BFGS Hessian starts at
+the identity) never moves that coordinate, and a stationary point of the slice it then finds
+may be a saddle of the whole problem. Such coordinates are moved ``polish_nudge`` towards the
+centre of the box first (the chain's first ask is then that point; ``PolishChain.nudged``).
+Measured: on the wing, G(t) is even in C_theta, so every output's C_theta-partial is 0 at
+C_theta = 0 (its lower bound, where trust-region proposals often land). bo-grad's chain on
+hover seed 4 started there and ended at P* = 0.0300 W/g, 29 % above the optimum, with C_theta
+still exactly 0; from the same start with C_theta moved by 0.01 (of its range) the chain reaches
+P*_ref in 26 evaluations.
+
 No chain runs (``Polish.off_reason``) while the objective's gradient is exactly zero in some
 coordinate at every told point (``GradientMemo.objective_zero_coordinates``): the objective is
 piecewise constant there, so SLSQP cannot see its cost and the KKT check would pass at points
@@ -38,12 +49,17 @@ __all__ = ["PolishChain", "Polish"]
 
 @dataclass
 class PolishChain:
-    """One chain: its start ``x0`` (``d``), whether it ended, why, and ``n_told`` when it did."""
+    """One chain: its start ``x0`` (``d``), whether it ended, why, ``n_told`` when it did, and
+    the coordinates its start was nudged in."""
 
     x0: tuple[float, ...]
     done: bool = False
     reason: str = ""
     end: int = -1
+    nudged: tuple[int, ...] = ()  # coordinates moved off a symmetry plane (x0 is then untold)
+
+    def __post_init__(self) -> None:
+        self.nudged = tuple(int(i) for i in self.nudged)  # a checkpoint may give a list
 
 
 def _least_violation(data: ObservedData) -> int | None:
@@ -78,6 +94,22 @@ class Polish:
             return None
         return (f"off: the objective's gradient is exactly 0 in coordinate(s) {zero} at every told point "
                 f"(piecewise constant there)")
+
+    def _off_symmetry_planes(self, x0: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
+        """``x0`` (``d``, a told point) moved ``polish_nudge`` towards 0.5 in every coordinate in
+        which the objective's and every slack's partial are exactly 0 there, and those coordinates."""
+        rec = self.memo.get(x0)
+        if rec is None or self.cfg.polish_nudge <= 0:
+            return x0, ()
+        _obj, og, _sl, sg, bad = rec
+        if bad or not (np.isfinite(og).all() and np.isfinite(sg).all()):
+            return x0, ()
+        frozen = np.flatnonzero((og == 0) & (sg == 0).all(axis=0))
+        if frozen.size == 0:
+            return x0, ()
+        x = x0.copy()
+        x[frozen] += np.where(x[frozen] <= 0.5, self.cfg.polish_nudge, -self.cfg.polish_nudge)
+        return x, tuple(frozen.tolist())
 
     def _slsqp(self, x0: tuple[float, ...]) -> SLSQPChain:
         c = self.cfg
@@ -114,7 +146,11 @@ class Polish:
                 if point_key(x0) in self.visited or any(point_key(np.asarray(c.x0)) == point_key(x0)
                                                         for c in self.chains):
                     break
-                self.chains.append(PolishChain(tuple(x0.tolist())))
+                start_key = point_key(x0)
+                x0, nudged = self._off_symmetry_planes(x0)
+                if nudged:  # no second chain from the same told start
+                    self.visited.add(start_key)
+                self.chains.append(PolishChain(tuple(x0.tolist()), nudged=nudged))
                 active = [(len(self.chains) - 1, self.chains[-1])]
             index, chain = active[0]
             step = self._slsqp(chain.x0).replay(self.memo, is_pending)
@@ -127,7 +163,10 @@ class Polish:
             keys_already.add(point_key(step.x))
             self.visited.add(point_key(step.x))
             out.append(x)
-            infos.append({"phase": "polish", "chain": index, "chain_points": step.n_points, "chain_best": step.best})
+            info = {"phase": "polish", "chain": index, "chain_points": step.n_points, "chain_best": step.best}
+            if chain.nudged and step.n_points == 0:
+                info["nudged"] = list(chain.nudged)
+            infos.append(info)
         return out, infos
 
     def tell(self, u: Tensor, outcome: Outcome) -> None:
