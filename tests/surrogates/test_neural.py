@@ -61,3 +61,30 @@ def test_lbfgs_settings_are_checked():
         make_surrogate("mlp", lbfgs_steps=-1)
     with pytest.raises(ConfigError, match=r"SobolevConfig.lbfgs_patience must be an integer >= 1, got 0"):
         make_surrogate("mlp-sobolev", lbfgs_patience=0)
+
+
+def test_range_excess_measures_predictions_outside_the_training_range():
+    """``_range_excess``: a member whose output is a constant c above a training range [0, 2]
+    lies (c - 2) / 2 ranges outside it; one inside the range has excess 0."""
+    from wingbo.surrogates.neural import EnsembleMLP, _range_excess
+
+    net = EnsembleMLP(2, 3, 1, (4,), "silu", torch.Generator().manual_seed(0), torch.float64)
+    last = net.net[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias[0, 0, 0] = 5.0  # member 0: constant 5
+        last.bias[1, 0, 0] = 1.0  # member 1: constant 1, inside
+    Y_train = torch.tensor([[0.0], [2.0], [1.0]], dtype=torch.float64)
+    assert _range_excess(net, Y_train, seed=0) == pytest.approx([1.5, 0.0])
+
+
+def test_a_smooth_fit_reports_its_range_excess_without_a_warning():
+    import warnings
+
+    X, Y = _smooth(200, 0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = make_surrogate("mlp", hidden=(16, 16), ensemble=2, max_steps=300, batch_size=32, lbfgs_steps=5,
+                           seed=0).fit(X, Y)
+    excess = m.card["fit_info"]["range_excess"]
+    assert len(excess) == 2 and all(0.0 <= e < 1.0 for e in excess)

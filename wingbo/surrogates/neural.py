@@ -33,6 +33,15 @@ standardised), and L-BFGS on it lowered the gradient error while the value error
 the bulk for the few largest errors (at n = 10^4 the test median rose from 0.53 % to 0.74 %
 in 5 steps, fell back below the start by step 40 and reached 0.36 % at 60), and the validation
 MSE, which those few errors dominate, rose while the median fell.
+Range check. After training, the members predict a fixed Sobol probe of ``RANGE_PROBE_N``
+inputs over the whole box; ``fit_info["range_excess"]`` is, per member, how far the furthest
+prediction lies outside the training targets' range, in units of that range, and a fit whose
+excess exceeds ``RANGE_WARN`` warns. It needs no labels, only the box,
+and it catches what no validation design sees: a spike between the training designs.
+Measured (2026-12-16, hover data, Sobolev MLP at n = 3,000 with the Huber delta of 1 used
+before): predicted log(power / f^3) 15.7 standard units above the largest training value at a
+few box designs (true power 0.1 mW, predicted 3.6 W; R^2 of power -354) while the median error
+was 0.66 %; its excess is 2.2 ranges. With ``huber_delta = 0.1`` (n = 10^4): 0.03.
 The training set is passed in chunks of ``LBFGS_CHUNK`` designs (gradients accumulated), so
 memory stays bounded at any n. With ``max_seconds``, AdamW plans for half of it and the finish
 stops at the cap.
@@ -51,6 +60,7 @@ loops (``torch.func.stack_module_state`` + ``vmap`` would do the same with more 
 from __future__ import annotations
 
 import math
+import warnings
 import time
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -66,6 +76,10 @@ __all__ = ["MLPConfig", "MLPSurrogate", "SobolevConfig", "SobolevMLPSurrogate", 
 _ACTIVATIONS = {"silu": nn.SiLU, "tanh": nn.Tanh, "gelu": nn.GELU, "softplus": nn.Softplus}
 #: designs per forward/backward pass of the L-BFGS finish (its loss is accumulated over chunks)
 LBFGS_CHUNK = 65536
+#: inputs of the range check (a Sobol set of the unit cube, seeded by the config's seed)
+RANGE_PROBE_N = 16384
+#: a fitted model whose range excess exceeds this (fractions of the training targets' range) warns
+RANGE_WARN = 1.0
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
@@ -91,6 +105,7 @@ class EnsembleMLP(nn.Module):
     def __init__(self, k: int, d: int, n_out: int, hidden: tuple[int, ...], activation: str,
                  generator: torch.Generator, dtype: torch.dtype) -> None:
         super().__init__()
+        self.k, self.dim = k, d
         widths = (d,) + tuple(hidden) + (n_out,)
         layers: list[nn.Module] = []
         for i in range(len(widths) - 1):
@@ -101,6 +116,22 @@ class EnsembleMLP(nn.Module):
 
     def forward(self, u: Tensor) -> Tensor:
         return self.net(2.0 * u - 1.0)
+
+
+def _range_excess(net: EnsembleMLP, Y_train: Tensor, seed: int) -> list[float]:
+    """Per member: how far its furthest prediction on a Sobol probe of the box lies outside the
+    range of the standardised training targets ``Y_train`` (``n x k``), in units of that range
+    (the largest over the outputs; 0 inside it)."""
+    from wingbo.sampling import sobol  # lazily: scipy's qmc
+
+    p = next(net.parameters())
+    lo, hi = Y_train.min(0).values.to(p.device, p.dtype), Y_train.max(0).values.to(p.device, p.dtype)
+    span = torch.where(hi > lo, hi - lo, torch.ones_like(hi))
+    probe = sobol(RANGE_PROBE_N, net.dim, seed=seed).to(p.device, p.dtype)
+    with torch.no_grad():
+        z = net(probe.expand(net.k, -1, -1))  # K x P x k
+        excess = ((z - hi).clamp(min=0) + (lo - z).clamp(min=0)) / span
+    return excess.amax(dim=(1, 2)).double().cpu().tolist()
 
 
 @dataclass(frozen=True)
@@ -277,6 +308,12 @@ class MLPSurrogate(Surrogate):
             self._info.update(self._lbfgs_finish(net, X64[tr_dev], Y_standard[tr_dev], X64[val_dev],
                                                  Y_standard[val_dev], cap))
         self._info["train_seconds"] = time.perf_counter() - t0
+        self._info["range_excess"] = _range_excess(net, Y_standard[tr_dev], int(c.seed))
+        worst = max(self._info["range_excess"])
+        if worst > RANGE_WARN:
+            warnings.warn(f"{self.name}: on {RANGE_PROBE_N} box inputs a prediction lies {worst:.2g} x the training "
+                          f"targets' range outside that range: a spike between the training designs, or an extrapolation "
+                          f"to check (fit_info 'range_excess')", stacklevel=2)
         self._net = net.eval()
         self._pred_net: EnsembleMLP | None = None
 
@@ -309,6 +346,7 @@ class MLPSurrogate(Surrogate):
         best = [p.detach().clone() for p in params]
         best_loss = val_loss() if has_val else torch.full((K,), math.nan, dtype=torch.float64)
         start_mae = best_loss.clone()
+
         since, t0, steps, reason = 0, time.perf_counter(), 0, "lbfgs_steps done"
         while steps < c.lbfgs_steps:
             if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
@@ -400,11 +438,19 @@ class SobolevConfig(MLPConfig):
     units) or ``"mse"``. Why Huber: the hover data's gradients have heavy tails (near f = 0 the
     scaled targets' frequency derivative reaches 10^3 standard deviations per unit, at the
     99.9th percentile ~70), and a squared gradient error lets those few designs dominate the fit:
-    with ``"mse"`` the n = 10,000 model was worse than the n = 300 one."""
+    with ``"mse"`` the n = 10,000 model was worse than the n = 300 one. Why ``huber_delta = 0.1``
+    (1 before): beyond delta the loss is linear, and with delta = 1 the few designs at f -> 0
+    (a training gradient of 976 standard units per unit at f = 0.004 Hz) still pulled the
+    network into spikes between the designs: at n = 3,000, a predicted power 3.6 W for a true
+    0.1 mW, R^2 of power -354 and a median error of 0.66 %. Measured (2026-12-16, one seed, one
+    thread, 400 s): median lift / power error 0.12 % / 0.14 % at n = 3,000 and 0.10 % / 0.13 %
+    at 10^4 with delta = 0.1, against 0.32 % / 0.38 % and 0.20 % / 0.24 % with delta = 1.
+    Excluding the gradients above 30 standard units instead gave 0.17 % / 0.18 % at 3,000.
+    """
 
     grad_weight: float = 1.0
     grad_loss: str = "huber"
-    huber_delta: float = 1.0
+    huber_delta: float = 0.1
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -427,8 +473,8 @@ class SobolevMLPSurrogate(MLPSurrogate):
                              for j in range(pred.shape[-1])], dim=2)  # K x B x k x d
         value = ((pred - yb) ** 2).mean(dim=(1, 2))
         if self.config.grad_loss == "huber":  # 2 x Huber: the squared error below delta, linear above
-            grad = 2.0 * torch.nn.functional.huber_loss(grads, gb, reduction="none",
-                                                        delta=self.config.huber_delta).mean(dim=(1, 2, 3))
+            grad = 2.0 * torch.nn.functional.huber_loss(grads, gb, reduction="none", delta=self.config.huber_delta)
         else:
-            grad = ((grads - gb) ** 2).mean(dim=(1, 2, 3))
+            grad = ((grads - gb) ** 2)
+        grad = grad.mean(dim=(1, 2, 3))
         return (value + self.config.grad_weight * grad).sum()
