@@ -33,6 +33,10 @@ standardised), and L-BFGS on it lowered the gradient error while the value error
 the bulk for the few largest errors (at n = 10^4 the test median rose from 0.53 % to 0.74 %
 in 5 steps, fell back below the start by step 40 and reached 0.36 % at 60), and the validation
 MSE, which those few errors dominate, rose while the median fell.
+The training set is passed in chunks of ``LBFGS_CHUNK`` designs (gradients accumulated), so
+memory stays bounded at any n. With ``max_seconds``, AdamW plans for half of it and the finish
+stops at the cap.
+
 Range check. After training, the members predict a fixed Sobol probe of ``RANGE_PROBE_N``
 inputs over the whole box; ``fit_info["range_excess"]`` is, per member, how far the furthest
 prediction lies outside the training targets' range, in units of that range, and a fit whose
@@ -42,9 +46,6 @@ Measured (2026-12-16, hover data, Sobolev MLP at n = 3,000 with the Huber delta 
 before): predicted log(power / f^3) 15.7 standard units above the largest training value at a
 few box designs (true power 0.1 mW, predicted 3.6 W; R^2 of power -354) while the median error
 was 0.66 %; its excess is 2.2 ranges. With ``huber_delta = 0.1`` (n = 10^4): 0.03.
-The training set is passed in chunks of ``LBFGS_CHUNK`` designs (gradients accumulated), so
-memory stays bounded at any n. With ``max_seconds``, AdamW plans for half of it and the finish
-stops at the cap.
 
 Sobolev loss (``SobolevMLPSurrogate``, Czarnecki et al. 2017): ``mean (y_hat - y)^2 +
 grad_weight * mean rho(d y_hat/du - dy/du)`` in standardised units, ``rho`` a Huber loss (or
@@ -60,8 +61,8 @@ loops (``torch.func.stack_module_state`` + ``vmap`` would do the same with more 
 from __future__ import annotations
 
 import math
-import warnings
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any, Mapping
 
@@ -346,7 +347,6 @@ class MLPSurrogate(Surrogate):
         best = [p.detach().clone() for p in params]
         best_loss = val_loss() if has_val else torch.full((K,), math.nan, dtype=torch.float64)
         start_mae = best_loss.clone()
-
         since, t0, steps, reason = 0, time.perf_counter(), 0, "lbfgs_steps done"
         while steps < c.lbfgs_steps:
             if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
@@ -473,8 +473,8 @@ class SobolevMLPSurrogate(MLPSurrogate):
                              for j in range(pred.shape[-1])], dim=2)  # K x B x k x d
         value = ((pred - yb) ** 2).mean(dim=(1, 2))
         if self.config.grad_loss == "huber":  # 2 x Huber: the squared error below delta, linear above
-            grad = 2.0 * torch.nn.functional.huber_loss(grads, gb, reduction="none", delta=self.config.huber_delta)
+            grad = 2.0 * torch.nn.functional.huber_loss(grads, gb, reduction="none",
+                                                        delta=self.config.huber_delta).mean(dim=(1, 2, 3))
         else:
-            grad = ((grads - gb) ** 2)
-        grad = grad.mean(dim=(1, 2, 3))
+            grad = ((grads - gb) ** 2).mean(dim=(1, 2, 3))
         return (value + self.config.grad_weight * grad).sum()
