@@ -88,3 +88,15 @@ def test_a_smooth_fit_reports_its_range_excess_without_a_warning():
                            seed=0).fit(X, Y)
     excess = m.card["fit_info"]["range_excess"]
     assert len(excess) == 2 and all(0.0 <= e < 1.0 for e in excess)
+
+
+def test_a_fit_far_outside_its_training_range_warns(monkeypatch):
+    from wingbo.surrogates import neural
+
+    monkeypatch.setattr(neural, "_range_excess", lambda net, Y, seed: [0.2, 2.0])
+    X, Y = _smooth(60, 3)
+    with pytest.warns(UserWarning, match=r"mlp: on 16384 box inputs a prediction lies 2 x the training targets' "
+                                         r"range outside that range"):
+        m = make_surrogate("mlp", hidden=(8,), ensemble=2, max_steps=20, batch_size=16, lbfgs_steps=0,
+                           seed=0).fit(X, Y)
+    assert m.card["fit_info"]["range_excess"] == [0.2, 2.0]
