@@ -108,3 +108,21 @@ def test_command_errors_are_one_line(capsys, tmp_path, tiny_dataset, model_file)
 def test_list(capsys):
     rc, out, _ = run(capsys, "surrogates", "list")
     assert rc == 0 and "mlp-sobolev" in out and "gp-grad" in out and "smt-krg" in out
+
+
+@pytest.mark.parametrize("spike", [False, True])
+def test_fit_reports_the_range_excess_and_warns_in_one_line(capsys, tiny_dataset, tmp_path, monkeypatch, spike):
+    from wingbo.surrogates import neural
+
+    if spike:
+        monkeypatch.setattr(neural, "_range_excess", lambda net, Y, seed: [3.0])
+    rc, out, err = run(capsys, "surrogates", "fit", "--dataset", tiny_dataset, "--model", "mlp", "--n", "64",
+                       "--option", "max_steps=20", "ensemble=1", "lbfgs_steps=2", "--out", tmp_path / "m.pt")
+    assert rc == 0 and "range excess " in out
+    warning = ("wingbo surrogates: warning: mlp: on 16384 box inputs a prediction lies 3 x the training targets' "
+               "range outside that range")
+    if spike:
+        assert out.rstrip().endswith(", range excess 3")
+        assert err.startswith(warning) and len(err.strip().splitlines()) == 1
+    else:
+        assert "warning" not in err

@@ -134,10 +134,16 @@ def _fit(args: argparse.Namespace) -> int:
     options = {**parse_options(args.option), "seed": args.seed, "device": args.device}
     model = make_surrogate(args.model, **options)
     data = read_hover_data(args.dataset, n=args.n, gradients=model.uses_gradients)
-    hs = HoverSurrogate(model, data.spec).fit(data)
+    with warnings.catch_warnings(record=True) as caught:  # the library's warnings, as one-line messages
+        warnings.simplefilter("always", UserWarning)
+        hs = HoverSurrogate(model, data.spec).fit(data)
+    for w in caught:
+        print(f"wingbo surrogates: warning: {w.message}", file=sys.stderr)
     hs.save(out)
     info = model.card.get("fit_info") or {}
     extra = f", {info['stop_reason']}" if "stop_reason" in info else ""
+    if "range_excess" in info:
+        extra += f", range excess {max(info['range_excess']):.2g}"
     print(f"{out}: {model.name} fitted on {len(data)} designs of {args.dataset} in {model.card['fit_seconds']:.1f} s"
           f"{extra}")
     return 0
