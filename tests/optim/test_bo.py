@@ -313,3 +313,28 @@ def test_bo_grad_runs_no_polish_on_a_piecewise_constant_objective():
             assert infos[-1]["polish"] == ("off: the objective's gradient is exactly 0 in coordinate(s) [0] at "
                                            "every told point (piecewise constant there)")
     assert "polish" not in phases[True] and "polish" in phases[False]
+    # with no polish possible the initial design goes on to BO's 2 (d + 1) = 8 points
+    assert phases[True][:8] == ["init"] * 8 and phases[True].count("init") == 8
+    assert phases[False][:6] == ["init"] * 6 and phases[False].count("init") == 6
+
+
+def test_bo_grad_init_goes_on_to_bo_size_only_when_no_polish_can_run():
+    """``polish_off_init``: the 6 points asked first stay the first 6 of the extended design
+    (a Sobol prefix: the same as bo's 8-point design), and without the option it stays at 6."""
+
+    def fn(x):
+        return torch.round(x[:, 0] * 8) / 8 + x[:, 1], (1.0 - x[:, 0] - x[:, 1]).unsqueeze(-1)
+
+    problem = FunctionProblem(fn, lower=[0, 0, 0], upper=[1, 1, 1], constraint_names=["sum"])
+    for extend in (True, False):
+        opt = make_optimizer("bo-grad", problem, seed=3, n_init=6, polish_off_init=extend, **FAST)
+        first = opt.initial_design().clone()
+        while opt.n_told < 9:
+            u = opt.ask(1)
+            opt.tell(u, problem.evaluate(u, with_gradients=True))
+        assert opt.n_init == (8 if extend else 6) and opt.config()["n_init_resolved"] == 6
+        design = opt.initial_design()
+        assert torch.equal(design[:6], first) and torch.equal(opt.data.u[:opt.n_init], design)
+        if extend:
+            bo = make_optimizer("bo", problem, seed=3, **FAST)
+            assert torch.equal(design, bo.initial_design())

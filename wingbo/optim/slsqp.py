@@ -86,11 +86,14 @@ class GradientMemo:
     def __contains__(self, x: np.ndarray) -> bool:
         return point_key(x) in self._rows
 
-    def objective_zero_coordinates(self, min_points: int = 3) -> list[int]:
+    def objective_zero_coordinates(self, min_points: int = 3, points: np.ndarray | None = None) -> list[int]:
         """The coordinates in which the objective's gradient is exactly 0 at every memoised
         point with a finite gradient (at least ``min_points`` of them; else none): where the
-        objective is piecewise constant (e.g. rounded), so gradient steps cannot see it."""
-        grads = [og for _obj, og, _sl, _sg, bad in self._rows.values() if not bad and np.isfinite(og).all()]
+        objective is piecewise constant (e.g. rounded), so gradient steps cannot see it.
+        ``points`` (``n x d``): only these memoised points (default: all)."""
+        rows = (self._rows.values() if points is None
+                else [r for r in (self.get(x) for x in np.asarray(points)) if r is not None])
+        grads = [og for _obj, og, _sl, _sg, bad in rows if not bad and np.isfinite(og).all()]
         if len(grads) < min_points:
             return []
         return np.flatnonzero((np.stack(grads) == 0).all(axis=0)).tolist()

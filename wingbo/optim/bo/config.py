@@ -19,7 +19,8 @@ INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "constraint_transform": "bilog",
                          "known_elimination": False, "warm_fit_ftol": None, "tr_infeasible": False,
                          "polish_min_step": None, "tr_duplicate_tol": None,
-                         "log_objective_floor": False, "polish_nudge": 0.0}
+                         "log_objective_floor": False, "polish_nudge": 0.0,
+                         "polish_off_init": False}
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,10 @@ class BOConfig:
         from the least-violating point when no point is feasible yet; polish_nudge: move a
         chain's start this far (unit cube, towards the centre) in each coordinate in which the
         objective's and every slack's partial are exactly 0 there (a symmetry plane, e.g.
-        C_theta = 0 on the wing: SLSQP never leaves it; ``polish`` module; 0: never).
+        C_theta = 0 on the wing: SLSQP never leaves it; ``polish`` module; 0: never);
+        polish_off_init: when the first ``n_init`` told points show that no chain can run (the
+        objective's gradient exactly 0 in a coordinate at each), continue the initial design
+        to BO's 2 (d + 1) points (``BayesianOptimizer._resolve_n_init``).
     converge_*: when bo-grad declares convergence (``Optimizer.convergence``; the runner's
         ``Converged`` stop rule): a polish chain ended at the best feasible point and that point
         satisfies the KKT conditions (stationarity residual, relative to the objective's
@@ -162,6 +166,7 @@ class BOConfig:
     polish_min_step: float | None = 1e-8
     polish_infeasible_start: bool = False
     polish_nudge: float = 0.01
+    polish_off_init: bool = True
     converge_kkt_tol: float = 1e-4
     converge_active_tol: float = 1e-6
     converge_tr_length: float = 0.0625

@@ -83,6 +83,7 @@ class BayesianOptimizer(Optimizer):
         known_idx = {kc.index for kc in self._known}
         self._modelled = tuple(j for j in range(n_constraints) if j not in known_idx)
         self.n_init = self.cfg.n_init if self.cfg.n_init is not None else 2 * (dim + 1)
+        self._n_init_base = self.n_init  # n_init may grow once (``_resolve_n_init``), never shrink
         self._init_design: Tensor | None = None
         self.trust_region = TrustRegion.initial(self.cfg)
         self.polish = Polish(dim, n_constraints, self.cfg)
@@ -116,12 +117,29 @@ class BayesianOptimizer(Optimizer):
     def config(self) -> dict[str, Any]:
         cfg = asdict(self.cfg)
         cfg["fit_jitters"] = list(cfg["fit_jitters"])
-        return {**super().config(), **cfg, "n_init_resolved": self.n_init,
+        return {**super().config(), **cfg, "n_init_resolved": self._n_init_base,
                 "known_constraints_used": [kc.index for kc in self._known],
                 "known_eliminated": None if self._elim is None else {"constraint": self._elim.index,
                                                                      "coordinate": self._elim.j}}
 
     # ------------------------------------------------------------------ ask
+    def _resolve_n_init(self) -> None:
+        """bo-grad (``polish_off_init``): once the first ``n_init`` points are told, if the
+        objective's gradient is exactly 0 in some coordinate at each of them (no polish chain
+        will run: ``Polish.off_reason``), the initial design goes on to BO's 2 (d + 1) points.
+        Why: bo-grad's smaller design is for the polish, which needs a start, not a global model;
+        without the polish it is BO from too few points (PressureVessel, 2026-12-16: bo-grad
+        3.3 % at 100 against bo's 0.363 %). A function of the first told points only, so resume
+        recomputes it and it never changes back."""
+        n0, full = self._n_init_base, 2 * (self.dim + 1)
+        if (self.n_init != n0 or n0 >= full or not (self.cfg.polish and self.cfg.polish_off_init)
+                or len(self.data) < n0):
+            return
+        if self.polish.memo.objective_zero_coordinates(points=self.data.u[:n0].numpy()):
+            asked = self.initial_design()  # the n0 points already asked stay first
+            self.n_init, self._init_design = full, None
+            self._init_design = torch.cat([asked, self.initial_design()[n0:]])  # Sobol, SLHD: its prefix
+
     def initial_design(self) -> Tensor:
         """The ``n_init x d`` initial design (deterministic in ``seed``)."""
         if self._init_design is None:
@@ -159,6 +177,7 @@ class BayesianOptimizer(Optimizer):
         self.trust_region.reopen(self.cfg)  # a run that goes on after convergence explores again
         points: list[Tensor] = []
         infos: list[dict[str, Any]] = []
+        self._resolve_n_init()
         n_init_left = self.n_init - min(self.n_asked, self.n_init)
         if n_init_left > 0:
             k = min(n, n_init_left)
