@@ -284,10 +284,10 @@ def test_polish_nudge_must_be_below_half():
         BOConfig(polish_nudge=0.5)
 
 
-def test_bo_grad_runs_no_polish_on_a_piecewise_constant_objective():
+def test_bo_grad_runs_no_polish_on_a_piecewise_constant_objective_without_the_cell_search():
     """The objective rounds x0 (as BoTorch's PressureVessel rounds its thicknesses): its
-    autograd gradient in x0 is 0 everywhere, so no polish chain runs and the asks say why;
-    the same objective without the rounding is polished."""
+    autograd gradient in x0 is 0 everywhere, so with ``polish_quantised`` off no polish chain
+    runs and the asks say why; the same objective without the rounding is polished."""
 
     def make(rounded: bool):
         def fn(x):
@@ -300,7 +300,7 @@ def test_bo_grad_runs_no_polish_on_a_piecewise_constant_objective():
     phases = {}
     for rounded in (True, False):
         problem = make(rounded)
-        opt = make_optimizer("bo-grad", problem, seed=0, n_init=6, **FAST)
+        opt = make_optimizer("bo-grad", problem, seed=0, n_init=6, polish_quantised=False, **FAST)
         seen, infos = [], []
         while opt.n_told < 14:
             u = opt.ask(1)

@@ -144,6 +144,7 @@ class ChainStep:
     reason: str = ""
     n_points: int = 0          # distinct points the chain has visited so far
     best: float = math.nan     # best feasible objective among them
+    best_x: np.ndarray | None = None  # where (``d``; None while none is feasible)
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,8 @@ class SLSQPChain:
     stop when SLSQP asks for a new point within this distance (max-norm, unit cube) of one
     the chain has visited (None: never). Such steps come from a line search that has stalled,
     e.g. on an infeasible linearisation: measured on PressureVessel, 30 evaluations at steps
-    of 1e-13 to 1e-16, none of them better.
+    of 1e-13 to 1e-16, none of them better. ``fixed``: coordinates held at ``x0``'s values
+    (SLSQP runs in the others; the quantised-coordinate search of ``wingbo.optim.quantised``).
     """
 
     x0: tuple[float, ...]
@@ -168,6 +170,7 @@ class SLSQPChain:
     log_objective: bool = False
     patience: int | None = None
     min_step: float | None = None
+    fixed: tuple[int, ...] = ()
 
     def replay(self, memo: GradientMemo, pending: Callable[[np.ndarray], bool] = lambda x: False) -> ChainStep:
         """Run SLSQP on the memo until it needs an untold point (returned) or stops.
@@ -178,10 +181,18 @@ class SLSQPChain:
         from scipy.optimize import minimize
 
         x0 = np.clip(np.asarray(self.x0, dtype=np.float64), 0.0, 1.0)
+        free = np.setdiff1d(np.arange(x0.shape[0]), np.asarray(self.fixed, dtype=int))
+
+        def full(z: np.ndarray) -> np.ndarray:  # SLSQP's free coordinates -> the point (d)
+            x = x0.copy()
+            x[free] = z
+            return x
+
         seen: dict[bytes, tuple[float, bool]] = {}
         seen_points: list[np.ndarray] = []
         scale: list[float] = []
         stall = [math.inf, 0]  # best feasible so far, points since it improved
+        best_x: list[np.ndarray | None] = [None]
 
         def lookup(x: np.ndarray):
             x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
@@ -205,6 +216,7 @@ class SLSQPChain:
                 seen[k] = (obj, ok)
                 if ok and obj < stall[0]:
                     stall[0], stall[1] = obj, 0
+                    best_x[0] = x
                 else:
                     stall[1] += 1
             if bad or not np.isfinite(og).all() or not np.isfinite(sg).all():
@@ -213,31 +225,29 @@ class SLSQPChain:
                 scale.append(max(abs(obj), 1e-300))
             return obj, og, sl, sg
 
-        def fun(x):
-            obj, og, _, _ = lookup(x)
+        def fun(z):
+            obj, og, _, _ = lookup(full(z))
             if self.log_objective and obj > 0:
-                return math.log(obj), og / obj
-            return obj / scale[0], og / scale[0]
+                return math.log(obj), og[free] / obj
+            return obj / scale[0], og[free] / scale[0]
 
-        cons = {"type": "ineq", "fun": lambda x: lookup(x)[2] - self.margin, "jac": lambda x: lookup(x)[3]}
+        cons = {"type": "ineq", "fun": lambda z: lookup(full(z))[2] - self.margin,
+                "jac": lambda z: lookup(full(z))[3][:, free]}
 
-        def summary() -> tuple[int, float]:
+        def step(x: np.ndarray | None, done: bool, reason: str) -> ChainStep:
             feas = [v for v, ok in seen.values() if ok]
-            return len(seen), (min(feas) if feas else math.nan)
+            return ChainStep(x, done, reason, len(seen), min(feas) if feas else math.nan, best_x[0])
 
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res = minimize(fun, x0, jac=True, method="SLSQP", bounds=[(0.0, 1.0)] * x0.shape[0],
+                res = minimize(fun, x0[free], jac=True, method="SLSQP", bounds=[(0.0, 1.0)] * free.shape[0],
                                constraints=[cons], options={"maxiter": self.maxiter, "ftol": self.ftol})
         except _NeedEvaluation as need:
-            n, best = summary()
-            return ChainStep(need.x, False, "", n, best)
+            return step(need.x, False, "")
         except _ChainStop as stop:
-            n, best = summary()
-            return ChainStep(None, stop.reason != "pending", stop.reason, n, best)
-        n, best = summary()
-        return ChainStep(None, True, f"slsqp status {res.status}: {res.message}", n, best)
+            return step(None, stop.reason != "pending", stop.reason)
+        return step(None, True, f"slsqp status {res.status}: {res.message}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -20,7 +20,7 @@ LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "const
                          "known_elimination": False, "warm_fit_ftol": None, "tr_infeasible": False,
                          "polish_min_step": None, "tr_duplicate_tol": None,
                          "log_objective_floor": False, "polish_nudge": 0.0,
-                         "polish_off_init": False}
+                         "polish_off_init": False, "polish_quantised": False}
 
 
 @dataclass(frozen=True)
@@ -100,7 +100,10 @@ class BOConfig:
         C_theta = 0 on the wing: SLSQP never leaves it; ``polish`` module; 0: never);
         polish_off_init: when the first ``n_init`` told points show that no chain can run (the
         objective's gradient exactly 0 in a coordinate at each), continue the initial design
-        to BO's 2 (d + 1) points (``BayesianOptimizer._resolve_n_init``).
+        to BO's 2 (d + 1) points (``BayesianOptimizer._resolve_n_init``); polish_quantised:
+        where the objective's gradient is exactly 0 in some coordinates at every told point
+        (rounded there), run the cell search of ``wingbo.optim.quantised`` once BO's trust
+        region has restarted (False: no chain runs on such a problem).
     converge_*: when bo-grad declares convergence (``Optimizer.convergence``; the runner's
         ``Converged`` stop rule): a polish chain ended at the best feasible point and that point
         satisfies the KKT conditions (stationarity residual, relative to the objective's
@@ -167,6 +170,7 @@ class BOConfig:
     polish_infeasible_start: bool = False
     polish_nudge: float = 0.01
     polish_off_init: bool = True
+    polish_quantised: bool = True
     converge_kkt_tol: float = 1e-4
     converge_active_tol: float = 1e-6
     converge_tr_length: float = 0.0625

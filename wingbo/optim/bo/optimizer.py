@@ -125,11 +125,12 @@ class BayesianOptimizer(Optimizer):
     # ------------------------------------------------------------------ ask
     def _resolve_n_init(self) -> None:
         """bo-grad (``polish_off_init``): once the first ``n_init`` points are told, if the
-        objective's gradient is exactly 0 in some coordinate at each of them (no polish chain
-        will run: ``Polish.off_reason``), the initial design goes on to BO's 2 (d + 1) points.
-        Why: bo-grad's smaller design is for the polish, which needs a start, not a global model;
-        without the polish it is BO from too few points (PressureVessel, 2026-12-16: bo-grad
-        3.3 % at 100 against bo's 0.363 %). A function of the first told points only, so resume
+        objective's gradient is exactly 0 in some coordinate at each of them (no SLSQP chain
+        will run, and a cell search only after BO's trust region restarted: ``polish``), the
+        initial design goes on to BO's 2 (d + 1) points. Why: bo-grad's smaller design is for
+        the polish, which needs a start, not a global model; without the polish it is BO from
+        too few points (PressureVessel, 2026-12-16: bo-grad 3.3 % at 100 against bo's 0.363 %).
+        A function of the first told points only, so resume
         recomputes it and it never changes back."""
         n0, full = self._n_init_base, 2 * (self.dim + 1)
         if (self.n_init != n0 or n0 >= full or not (self.cfg.polish and self.cfg.polish_off_init)
@@ -185,13 +186,17 @@ class BayesianOptimizer(Optimizer):
             points += list(self.initial_design()[start:start + k])
             infos += [{"phase": "init"}] * k
         # why no polish chain may run (read once per ask: it scans every told gradient)
-        polish_off = self.polish.off_reason if self.cfg.polish else None
+        quantised = self.polish.quantised if self.cfg.polish else []
+        polish_off = self.polish.off_reason(quantised) if self.cfg.polish else None
         if self.cfg.polish and polish_off is None and len(points) < n:
             done_before = sum(c.done for c in self.polish.chains)
-            p, i = self.polish.next_points(n - len(points), points, self.data, self.n_told, self._pending)
+            bo_restarted = self.trust_region.restarts > 0 or not self.cfg.trust_region
+            p, i = self.polish.next_points(n - len(points), points, self.data, self.n_told, self._pending,
+                                           quantised, bo_restarted)
             points += p
             infos += i
-            if sum(c.done for c in self.polish.chains) > done_before:
+            # a cell search's end is no KKT point: the objective's cost in its cells is unseen
+            if sum(c.done for c in self.polish.chains) > done_before and not quantised:
                 self._check_convergence()
         if len(points) < n:
             p, i = self._bo_points(n - len(points), points)

@@ -21,13 +21,18 @@ hover seed 4 started there and ended at P* = 0.0300 W/g, 29 % above the optimum,
 still exactly 0; from the same start with C_theta moved by 0.01 (of its range) the chain reaches
 P*_ref in 26 evaluations.
 
-No chain runs (``Polish.off_reason``) while the objective's gradient is exactly zero in some
-coordinate at every told point (``GradientMemo.objective_zero_coordinates``): the objective is
-piecewise constant there, so SLSQP cannot see its cost and the KKT check would pass at points
-that are not stationary. Measured: BoTorch's PressureVessel rounds the thicknesses in its
-objective, its autograd gradient in Ts and Th is 0 at every sample, and the chains converged
-to 5924-6200 (f* = 5634) while BO alone reaches 5645-5832. The check is a function of the told
-data, so resume needs no state for it.
+Where the objective's gradient is exactly zero in some coordinate at every told point
+(``GradientMemo.objective_zero_coordinates``), the objective is piecewise constant there
+(quantised), so SLSQP cannot see its cost and the KKT check would pass at points that are not
+stationary. Measured: BoTorch's PressureVessel rounds the thicknesses in its objective, its
+autograd gradient in Ts and Th is 0 at every sample, and SLSQP chains on all coordinates
+converged to 5924-6200 (f* = 5634) while BO alone reaches 5645-5832. There a chain is the cell
+search of ``wingbo.optim.quantised`` (``CellChain``; ``polish_quantised``), and it starts only
+once BO's trust region has restarted: the search is local (its cost, 25-60 evaluations, pays
+only from the cell BO has converged to), and before that BO is still moving between cells.
+With ``polish_quantised`` off no chain runs there (``Polish.off_reason``). Both checks are
+functions of the told data, so resume needs no state for them; a chain keeps the coordinates
+it searches (``PolishChain.quantised``).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from torch import Tensor
 
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo.config import BOConfig
+from wingbo.optim.quantised import CellChain
 from wingbo.optim.slsqp import GradientMemo, SLSQPChain, point_key
 from wingbo.problems.base import Outcome
 
@@ -49,17 +55,20 @@ __all__ = ["PolishChain", "Polish"]
 
 @dataclass
 class PolishChain:
-    """One chain: its start ``x0`` (``d``), whether it ended, why, ``n_told`` when it did, and
-    the coordinates its start was nudged in."""
+    """One chain: its start ``x0`` (``d``), whether it ended, why, ``n_told`` when it did, the
+    coordinates its start was nudged in, and the quantised coordinates it searches (a
+    ``CellChain`` when there are any, else SLSQP)."""
 
     x0: tuple[float, ...]
     done: bool = False
     reason: str = ""
     end: int = -1
     nudged: tuple[int, ...] = ()  # coordinates moved off a symmetry plane (x0 is then untold)
+    quantised: tuple[int, ...] = ()
 
-    def __post_init__(self) -> None:
-        self.nudged = tuple(int(i) for i in self.nudged)  # a checkpoint may give a list
+    def __post_init__(self) -> None:  # a checkpoint may give lists
+        self.nudged = tuple(int(i) for i in self.nudged)
+        self.quantised = tuple(int(i) for i in self.quantised)
 
 
 def _least_violation(data: ObservedData) -> int | None:
@@ -87,12 +96,15 @@ class Polish:
         self.visited: set[bytes] = set()  # every point a chain has asked for
 
     @property
-    def off_reason(self) -> str | None:
-        """Why no chain may run (see the module docstring), or None."""
-        zero = self.memo.objective_zero_coordinates()
-        if not zero:
+    def quantised(self) -> list[int]:
+        """The coordinates in which the objective's gradient is exactly 0 at every told point."""
+        return self.memo.objective_zero_coordinates()
+
+    def off_reason(self, quantised: list[int]) -> str | None:
+        """Why no chain may run, given ``quantised`` (see the module docstring), or None."""
+        if not quantised or self.cfg.polish_quantised:
             return None
-        return (f"off: the objective's gradient is exactly 0 in coordinate(s) {zero} at every told point "
+        return (f"off: the objective's gradient is exactly 0 in coordinate(s) {quantised} at every told point "
                 f"(piecewise constant there)")
 
     def _off_symmetry_planes(self, x0: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -117,14 +129,22 @@ class Polish:
         return SLSQPChain(x0, c.polish_maxiter, c.polish_ftol, c.polish_margin, c.polish_max_evals, False,
                           c.polish_patience, c.polish_min_step)
 
+    def _chain(self, chain: PolishChain) -> SLSQPChain | CellChain:
+        if chain.quantised:
+            return CellChain(chain.x0, chain.quantised, self._slsqp(chain.x0))
+        return self._slsqp(chain.x0)
+
     def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
-                    pending: Container[bytes]) -> tuple[list[Tensor], list[dict[str, Any]]]:
+                    pending: Container[bytes], quantised: list[int] = (),
+                    bo_restarted: bool = False) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """Up to ``k`` points ``d`` from the chains (fewer, possibly none, when no chain may
         run now or the active one waits on a pending point) and their ask infos. The caller
-        asks only while ``off_reason`` is None.
+        asks only while ``off_reason(quantised)`` is None.
 
         already: points asked earlier in this batch; data, n_told: the optimiser's told
-        data; pending: the keys (``point_key``) of the points asked but not told.
+        data; pending: the keys (``point_key``) of the points asked but not told; quantised:
+        ``self.quantised`` (read once per ask); bo_restarted: whether BO's trust region has
+        restarted (a cell search starts only then).
         """
         cfg = self.cfg
         out: list[Tensor] = []
@@ -138,7 +158,7 @@ class Polish:
                 last_end = max((c.end for c in self.chains), default=None)
                 start = best[0] if best is not None else (
                     _least_violation(data) if cfg.polish_infeasible_start and not self.chains else None)
-                if start is None or n_told < cfg.polish_after:
+                if start is None or n_told < cfg.polish_after or (quantised and not bo_restarted):
                     break
                 if last_end is not None and n_told - last_end < cfg.polish_gap:
                     break
@@ -150,10 +170,10 @@ class Polish:
                 x0, nudged = self._off_symmetry_planes(x0)
                 if nudged:  # no second chain from the same told start
                     self.visited.add(start_key)
-                self.chains.append(PolishChain(tuple(x0.tolist()), nudged=nudged))
+                self.chains.append(PolishChain(tuple(x0.tolist()), nudged=nudged, quantised=tuple(quantised)))
                 active = [(len(self.chains) - 1, self.chains[-1])]
             index, chain = active[0]
-            step = self._slsqp(chain.x0).replay(self.memo, is_pending)
+            step = self._chain(chain).replay(self.memo, is_pending)
             if step.done:
                 chain.done, chain.reason, chain.end = True, step.reason, n_told
                 continue
@@ -166,6 +186,8 @@ class Polish:
             info = {"phase": "polish", "chain": index, "chain_points": step.n_points, "chain_best": step.best}
             if chain.nudged and step.n_points == 0:
                 info["nudged"] = list(chain.nudged)
+            if chain.quantised:
+                info["cell_step"] = step.reason
             infos.append(info)
         return out, infos
 
