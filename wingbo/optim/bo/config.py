@@ -171,6 +171,7 @@ class BOConfig:
     polish_nudge: float = 0.01
     polish_off_init: bool = True
     polish_quantised: bool = True
+    constraint_scale_init: bool = False
     converge_kkt_tol: float = 1e-4
     converge_active_tol: float = 1e-6
     converge_tr_length: float = 0.0625

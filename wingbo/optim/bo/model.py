@@ -105,13 +105,14 @@ LOG_FLOOR_FRACTION = 1e-3
 
 def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bool,
                   constraint_transform: str, objective_tail: float | None = None,
-                  log_floor: bool = False) -> TrainingData:
+                  log_floor: bool = False, scale_rows: int | None = None) -> TrainingData:
     """``TrainingData`` of the told points: the objective (``log`` when ``log_objective``
     and every usable objective is > 0; with ``log_floor`` also when only infeasible points
     have values <= 0: those are floored at ``LOG_FLOOR_FRACTION`` x the smallest positive
     value before the log, so they stay just below every positive value instead of turning the
     log off for the rest of the run), the slack columns ``modelled`` (``bilog`` when
-    ``constraint_transform == "bilog"``, ``bilog(s / slack_scale(s))`` for ``"bilog-scaled"``),
+    ``constraint_transform == "bilog"``, ``bilog(s / slack_scale(s))`` for ``"bilog-scaled"``,
+    the scale over the first ``scale_rows`` rows only when given),
     with the objective's low tail compressed (``compress_low_tail``) when ``objective_tail`` is
     given; failed or non-finite rows get the worst usable values (objective: max, slacks: min;
     zeros while no row is usable)."""
@@ -138,7 +139,10 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
         if constraint_transform == "bilog":
             cols.append(bilog(s))
         elif constraint_transform == "bilog-scaled":
-            cols.append(bilog(s / slack_scale(s[ok])))
+            head = ok.clone()
+            if scale_rows is not None:
+                head[scale_rows:] = False
+            cols.append(bilog(s / slack_scale(s[head])))
         else:
             cols.append(s.clone())
     Y = torch.stack(cols, -1)

@@ -289,7 +289,8 @@ class BayesianOptimizer(Optimizer):
         """``k`` BO points (fit, acquisition, its maximisation) and their ask infos."""
         cfg = self.cfg
         train = training_data(self.data, self._modelled, cfg.log_objective, cfg.constraint_transform,
-                              cfg.objective_tail, cfg.log_objective_floor)
+                              cfg.objective_tail, cfg.log_objective_floor,
+                              self.n_init if cfg.constraint_scale_init else None)
         X_all, Y_all = self._to_search(train.X), train.Y
         observed = X_all
         pending = [self._to_search(x) for x in pending]
