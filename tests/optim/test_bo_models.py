@@ -70,6 +70,20 @@ def test_scaled_bilog_is_unit_free_and_keeps_the_sign():
     torch.testing.assert_close(training_data(d2, (0,), False, "bilog-scaled").Y[:, 1], y)
 
 
+def test_scaled_bilog_units_from_the_initial_design_when_asked():
+    """``scale_rows``: the slack's unit is the median |s| of the first rows only (the initial
+    design), so points gathered at the boundary later do not shrink it."""
+    s = torch.tensor([-8.0, 4.0, -2.0, 1e-3, -1e-3, 2e-3], dtype=torch.float64)
+    d = ObservedData(1, 1)
+    d.add(torch.zeros(6, 1, dtype=torch.float64), Outcome(torch.ones(6, dtype=torch.float64), s.unsqueeze(-1),
+                                                          torch.zeros(6, dtype=torch.bool)))
+    head = training_data(d, (0,), False, "bilog-scaled", scale_rows=3).Y[:, 1]
+    torch.testing.assert_close(head, bilog(s / 4.0))  # median of |-8|, |4|, |-2|
+    every = training_data(d, (0,), False, "bilog-scaled").Y[:, 1]
+    torch.testing.assert_close(every, bilog(s / slack_scale(s)))
+    assert slack_scale(s) < 4.0 / 2
+
+
 def _data(objective, slack):
     d = ObservedData(1, 1)
     n = len(objective)

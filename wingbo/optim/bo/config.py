@@ -51,8 +51,13 @@ class BOConfig:
         robust standard deviations below the best feasible one (``model.compress_low_tail``:
         infeasible points far "better" than anything feasible, e.g. log P* at f = 0, would
         otherwise dominate the GP's standardisation and lengthscales).
-    constraint_transform: 'bilog', 'bilog-scaled' (bilog of each slack over its std in the
-        initial design: unit-free) or 'none' for the modelled slacks.
+    constraint_transform: 'bilog', 'bilog-scaled' (bilog of each slack over its median |slack|
+        over the usable told points, ``model.slack_scale``: unit-free) or 'none' for the
+        modelled slacks.
+    constraint_scale_init: with 'bilog-scaled', that median over the initial design's points
+        only (fixed units). Opt-in: screen 14 (2026-12-16) took bo on hover from 0.247 % to
+        0.0045 % at 100 but pressure-vessel from 0.363 % to 4.5 % and tension-compression-string
+        from 0.015 % to 0.066 % (README, Results).
     use_known_constraints: use the problem's closed-form constraints instead of GPs.
     known_handling: 'indicator' (a smoothed indicator weights the acquisition) or 'hard' (the
         acquisition is maximised subject to them by SLSQP, so proposals can lie on them).
