@@ -25,7 +25,8 @@ Measured (2026-12-16, from bo's incumbents on PressureVessel after 20-50 evaluat
 0-4): steps 1-2 reach 0.0002-0.001 % regret from the 0.36 % cell optimum BO stalls at, in 26-28
 evaluations (SLSQP on all coordinates from the same points: 0.003-0.36 %, the discontinuity
 breaks its line search); seeds 3 and 4 stall one cell higher in the shell thickness (2.9 %),
-which step 3 is for.
+which step 3 is for. In bo-grad (screen 11, 100 evaluations, 5 seeds): 0.0066 % median
+regret on PressureVessel (0.36 % before), every seed below 0.008 %.
 """
 
 from __future__ import annotations
@@ -153,14 +154,31 @@ class CellChain:
                 slsqp_bests.append((s.best, s.best_x))
             return s.best_x, s.best
 
+        def better_neighbour(best_x: np.ndarray, best_f: float, i: int, d: int) -> bool:
+            """Try the two cells next to ``best_x``'s in coordinate ``i`` (relaxing direction
+            ``d``): the tighter one from just across its edge, only where the objective is lower
+            there, and the looser one from its far edge (dearer at once, it frees the
+            constraints). True when SLSQP from one of them ends below ``best_f`` (that end is
+            then the last of ``slsqp_bests``)."""
+            _same, across = walk(best_x, i, -d)
+            if across is not None and value(across)[0] < best_f:
+                bx, bf = slsqp(across)
+                if bx is not None and bf < best_f:
+                    return True
+            _same, across = walk(best_x, i, d)
+            if across is not None:
+                bx, bf = slsqp(walk(across, i, d)[0])
+                if bx is not None and bf < best_f:
+                    return True
+            return False
+
         stage = "edge"
         try:
             x = np.asarray(self.x0, dtype=np.float64)
-            f0, ok0, sg0 = value(x)
+            f0, _ok, sg0 = value(x)
             if not math.isfinite(f0):
                 return step(None, True, "the start failed")
-            dirs = relax_directions(sg0, self.quantised)
-            moved = [(i, d) for i, d in zip(self.quantised, dirs) if d != 0]
+            moved = [(i, d) for i, d in zip(self.quantised, relax_directions(sg0, self.quantised)) if d != 0]
             for i, d in moved:
                 x = walk(x, i, d)[0]
             stage = "slsqp"
@@ -169,30 +187,11 @@ class CellChain:
                 return step(None, True, "slsqp: no feasible point")
             stage = "neighbours"
             for _ in range(self.moves):
-                if not any(self._better_neighbour(best_x, best_f, i, d, walk, value, slsqp)
-                           for i, d in moved):
+                if not any(better_neighbour(best_x, best_f, i, d) for i, d in moved):
                     return step(None, True, "neighbours: no better cell")
-                best_x, best_f = slsqp_bests[-1][1], slsqp_bests[-1][0]
+                best_f, best_x = slsqp_bests[-1]
             return step(None, True, f"neighbours: {self.moves} moves made")
         except _Need as need:
             return step(need.x, False, stage)
         except _Blocked:
             return step(None, False, "pending")
-
-    @staticmethod
-    def _better_neighbour(best_x, best_f, i, d, walk, value, slsqp) -> bool:
-        """Try the two cells next to ``best_x``'s in coordinate ``i`` (relaxing direction ``d``):
-        the tighter one from just across its edge, where the objective must be lower there, and
-        the looser one from its far edge (dearer at once, it frees the constraints). True when
-        SLSQP from one of them ends better than ``best_f`` (its end is the last SLSQP best)."""
-        _same, across = walk(best_x, i, -d)
-        if across is not None and value(across)[0] < best_f:
-            bx, bf = slsqp(across)
-            if bx is not None and bf < best_f:
-                return True
-        _same, across = walk(best_x, i, d)
-        if across is not None:
-            bx, bf = slsqp(walk(across, i, d)[0])
-            if bx is not None and bf < best_f:
-                return True
-        return False
