@@ -10,7 +10,7 @@ __all__ = ["BOConfig", "ACQUISITIONS", "INIT_DESIGNS", "LEGACY_DEFAULTS"]
 #: acquisition functions of the BO phase
 ACQUISITIONS = ("qlogei", "qlognei", "logei")
 #: transforms of the modelled slacks (``wingbo.optim.bo.model.training_data``)
-CONSTRAINT_TRANSFORMS = ("bilog", "bilog-scaled", "none", "auto")
+CONSTRAINT_TRANSFORMS = ("bilog", "bilog-scaled", "none")
 #: kinds of initial design (``wingbo.sampling.sample_unit`` and ``wingbo.optim.design.slhd``)
 INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 
@@ -53,9 +53,7 @@ class BOConfig:
         otherwise dominate the GP's standardisation and lengthscales).
     constraint_transform: 'bilog', 'bilog-scaled' (bilog of each slack over its median |slack|
         over the usable told points, ``model.slack_scale``: unit-free) or 'none' for the
-        modelled slacks, or 'auto': per slack, 'none' or 'bilog-scaled', whichever makes the
-        initial design's slacks more likely under a GP (``model.choose_slack_transforms``;
-        chosen once, when the initial design is told, and kept in the state).
+        modelled slacks.
     constraint_scale_init: with 'bilog-scaled', that median over the initial design's points
         only (fixed units). Opt-in: screen 14 (2026-12-16) took bo on hover from 0.247 % to
         0.0045 % at 100 but pressure-vessel from 0.363 % to 4.5 % and tension-compression-string

@@ -19,7 +19,6 @@ in the use of the model: ``fit_errors``) is retried with more jitter
 from __future__ import annotations
 
 import contextlib
-import math
 import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence, TypeVar
@@ -30,8 +29,8 @@ from torch import Tensor
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo.config import BOConfig
 
-__all__ = ["bilog", "slack_scale", "total_violation", "TrainingData", "training_data", "choose_slack_transforms",
-           "fit_gp", "hyperparameters", "fit_errors", "with_jitter_retries", "FastPosterior"]
+__all__ = ["bilog", "slack_scale", "total_violation", "TrainingData", "training_data", "fit_gp", "hyperparameters", "fit_errors",
+           "with_jitter_retries", "FastPosterior"]
 
 T = TypeVar("T")
 
@@ -104,54 +103,8 @@ def compress_low_tail(y: Tensor, ok: Tensor, feasible: Tensor, margin: float) ->
 LOG_FLOOR_FRACTION = 1e-3
 
 
-def choose_slack_transforms(X: Tensor, S: Tensor, fixed_noise: float | None = 1e-6) -> tuple[str, ...]:
-    """Per column of ``S`` (``n x k`` slacks at ``X`` ``n x d``, finite rows): ``"none"`` or
-    ``"bilog-scaled"``, whichever makes the data more likely under a GP fitted to it.
-
-    The likelihoods are of the slacks themselves, so they compare: a ``SingleTaskGP`` (BO's
-    settings: ``Normalize``, the fixed noise relative to the variance) is fitted to each
-    transformed, standardised column, and its exact marginal log likelihood gets the log
-    Jacobian of the transform and of the standardisation (Box-Cox style model selection):
-    ``log p(s) = log p(z) - n log(sigma) + sum log |T'(s)|``, with ``T'(s) = 1 / (c + |s|)``
-    for ``bilog(s / c)``. Measured (2026-12-16, bo's suite records after 30 and 60
-    evaluations): it picks the raw slack on hover, Ackley-10, PressureVessel and SpeedReducer,
-    and the bilog for the heavy-tailed slacks of WeldedBeamSO (shear, bending, deflection,
-    buckling) and TensionCompressionString (deflection, shear, surge).
-    """
-    from botorch.fit import fit_gpytorch_mll
-    from botorch.models import SingleTaskGP
-    from botorch.models.transforms import Normalize
-    from gpytorch.mlls import ExactMarginalLogLikelihood
-
-    def log_likelihood(y: Tensor) -> float:
-        sd = y.std()
-        if not torch.isfinite(sd) or float(sd) <= 0:
-            return -math.inf
-        z = ((y - y.mean()) / sd).unsqueeze(-1)
-        kw = {} if fixed_noise is None else {"train_Yvar": torch.full_like(z, fixed_noise)}
-        model = SingleTaskGP(X, z, input_transform=Normalize(X.shape[-1]), **kw)
-        mll = ExactMarginalLogLikelihood(model.likelihood, model)
-        try:
-            fit_gpytorch_mll(mll)
-        except Exception:  # noqa: BLE001 - a failed fit only loses the comparison
-            return -math.inf
-        model.train()
-        with torch.no_grad():
-            value = float(mll(model(*model.train_inputs), model.train_targets)) * y.shape[0]
-        return value - y.shape[0] * math.log(float(sd))
-
-    out = []
-    for j in range(S.shape[1]):
-        s = S[:, j]
-        c = slack_scale(s)
-        raw = log_likelihood(s)
-        scaled = log_likelihood(bilog(s / c)) - float(torch.log(c + s.abs()).sum())
-        out.append("bilog-scaled" if scaled > raw else "none")
-    return tuple(out)
-
-
 def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bool,
-                  constraint_transform: str | Sequence[str], objective_tail: float | None = None,
+                  constraint_transform: str, objective_tail: float | None = None,
                   log_floor: bool = False, scale_rows: int | None = None) -> TrainingData:
     """``TrainingData`` of the told points: the objective (``log`` when ``log_objective``
     and every usable objective is > 0; with ``log_floor`` also when only infeasible points
@@ -159,8 +112,7 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
     value before the log, so they stay just below every positive value instead of turning the
     log off for the rest of the run), the slack columns ``modelled`` (``bilog`` when
     ``constraint_transform == "bilog"``, ``bilog(s / slack_scale(s))`` for ``"bilog-scaled"``,
-    the scale over the first ``scale_rows`` rows only when given; a sequence: one transform
-    per modelled slack),
+    the scale over the first ``scale_rows`` rows only when given),
     with the objective's low tail compressed (``compress_low_tail``) when ``objective_tail`` is
     given; failed or non-finite rows get the worst usable values (objective: max, slacks: min;
     zeros while no row is usable)."""
@@ -182,13 +134,11 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
     if objective_tail is not None:
         obj = compress_low_tail(obj, ok, data.feasible, objective_tail)
     cols = [obj]
-    transforms = ([constraint_transform] * len(modelled) if isinstance(constraint_transform, str)
-                  else list(constraint_transform))
-    for j, transform in zip(modelled, transforms):
+    for j in modelled:
         s = data.slacks[:, j]
-        if transform == "bilog":
+        if constraint_transform == "bilog":
             cols.append(bilog(s))
-        elif transform == "bilog-scaled":
+        elif constraint_transform == "bilog-scaled":
             head = ok.clone()
             if scale_rows is not None:
                 head[scale_rows:] = False

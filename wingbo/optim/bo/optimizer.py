@@ -44,8 +44,7 @@ from wingbo.optim.base import Optimizer
 from wingbo.optim.bo.acquisition import make_acquisition, optimize_acquisition, posterior_mean_optimum
 from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.bo.elimination import KnownElimination
-from wingbo.optim.bo.model import (choose_slack_transforms, fit_gp, hyperparameters, total_violation, training_data,
-                                   with_jitter_retries)
+from wingbo.optim.bo.model import fit_gp, hyperparameters, total_violation, training_data, with_jitter_retries
 from wingbo.optim.bo.polish import Polish
 from wingbo.optim.bo.trust_region import TrustRegion
 from wingbo.optim.slsqp import kkt_check, point_key
@@ -85,7 +84,6 @@ class BayesianOptimizer(Optimizer):
         self._modelled = tuple(j for j in range(n_constraints) if j not in known_idx)
         self.n_init = self.cfg.n_init if self.cfg.n_init is not None else 2 * (dim + 1)
         self._n_init_base = self.n_init  # n_init may grow once (``_resolve_n_init``), never shrink
-        self._auto_transforms: tuple[str, ...] | None = None  # constraint_transform = "auto"
         self._init_design: Tensor | None = None
         self.trust_region = TrustRegion.initial(self.cfg)
         self.polish = Polish(dim, n_constraints, self.cfg)
@@ -290,7 +288,7 @@ class BayesianOptimizer(Optimizer):
                  warm: bool = True) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """``k`` BO points (fit, acquisition, its maximisation) and their ask infos."""
         cfg = self.cfg
-        train = training_data(self.data, self._modelled, cfg.log_objective, self._slack_transforms(),
+        train = training_data(self.data, self._modelled, cfg.log_objective, cfg.constraint_transform,
                               cfg.objective_tail, cfg.log_objective_floor,
                               self.n_init if cfg.constraint_scale_init else None)
         X_all, Y_all = self._to_search(train.X), train.Y
@@ -399,24 +397,6 @@ class BayesianOptimizer(Optimizer):
         self.trust_region.update(None if best is None else best[1], any(p in ("tr", "feasibility-tr") for p in phases),
                                  self.cfg, self.dim, viol, self._near_duplicate(u, phases))
 
-    def _slack_transforms(self) -> str | tuple[str, ...]:
-        """The modelled slacks' transform(s): ``cfg.constraint_transform``, or with ``"auto"``
-        the per-slack choice of ``choose_slack_transforms`` on the first ``n_init`` told points
-        (made once; the state keeps it, so resume does not refit it)."""
-        if self.cfg.constraint_transform != "auto":
-            return self.cfg.constraint_transform
-        if self._auto_transforms is None:
-            rows = torch.arange(min(len(self.data), self.n_init))
-            ok = ~self.data.failed[rows] & torch.isfinite(self.data.slacks[rows][:, list(self._modelled)]).all(-1)
-            X, S = self.data.u[rows][ok], self.data.slacks[rows][ok][:, list(self._modelled)]
-            if X.shape[0] < 3:  # too few to compare: the default
-                return "bilog-scaled"
-            chosen = choose_slack_transforms(X, S, self.cfg.fixed_noise)
-            if len(self.data) < self.n_init:  # asked before the design was all told: not final yet
-                return chosen
-            self._auto_transforms = chosen
-        return self._auto_transforms
-
     def _near_duplicate(self, u: Tensor, phases: list[str | None]) -> bool:
         """Whether a told region point (``u``: the told batch, ``n x d``, the last rows of
         ``self.data``) lies within ``cfg.tr_duplicate_tol`` (max-norm) of an earlier point."""
@@ -431,8 +411,7 @@ class BayesianOptimizer(Optimizer):
     def _extra_state(self) -> dict[str, Any]:
         return {"tr": self.trust_region.state_dict(), "pending": [(k, v) for k, v in self._pending.items()],
                 "n_fallback": self._n_fallback, "fallbacks": self._fallbacks, "hypers": self._hypers,
-                "n_bo_asks": self._n_bo_asks, "kkt": self._kkt, "auto_transforms": self._auto_transforms,
-                **self.polish.state_dict(self.data)}
+                "n_bo_asks": self._n_bo_asks, "kkt": self._kkt, **self.polish.state_dict(self.data)}
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         self.trust_region = TrustRegion.from_state_dict(state.get("tr", {}), self.cfg)
@@ -442,8 +421,6 @@ class BayesianOptimizer(Optimizer):
         self._hypers = state.get("hypers")
         self._n_bo_asks = int(state.get("n_bo_asks", 0))
         self._kkt = state.get("kkt")
-        auto = state.get("auto_transforms")
-        self._auto_transforms = None if auto is None else tuple(auto)
         self.polish.load_state_dict(state, self.data)
 
 
