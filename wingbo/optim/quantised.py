@@ -10,12 +10,14 @@ them by their cells instead (``CellChain``, in ask/tell form by replay, like ``S
 1. *Edge*: each quantised coordinate whose slack partials at the start all have one sign (moving
    it that way relaxes every constraint it enters) is moved that way to the edge of its cell,
    where the objective is still the same: doubling steps from ``h0`` until the objective
-   changes, then bisection down to ``tol`` (``walk_to_edge``). Free constraint room, at no cost.
+   changes (compared for exact equality: rounding gives exact plateaus), then bisection down to
+   ``tol``. Free constraint room, at no cost.
 2. *SLSQP* in the other coordinates, the quantised ones held (``SLSQPChain.fixed``).
-3. *Neighbours*: from the best point so far, each moved coordinate is walked the other way,
-   across the edge into the neighbouring cell (cheaper there, since the relaxing side cost more,
-   and tighter); where the objective is lower there, SLSQP runs again from that point. A better
-   end becomes the new best and the step repeats (``moves`` times at most).
+3. *Neighbours*: from the best point so far, the two cells next to it in each moved coordinate:
+   the tighter one, entered just across the edge and tried only where the objective is lower
+   there, and the looser one, entered at its far edge (dearer at once, it frees the
+   constraints); SLSQP runs from each. A better end becomes the new best and the step repeats
+   (``moves`` times at most).
 
 Why by hand: no library optimiser takes a black box with exactly-zero gradients in some
 coordinates and unrounded constraints in them; mixed-integer solvers need the cells declared,

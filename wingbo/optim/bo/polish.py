@@ -38,7 +38,7 @@ it searches (``PolishChain.quantised``).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, Container
+from typing import Any, Container, Sequence
 
 import numpy as np
 import torch
@@ -135,7 +135,7 @@ class Polish:
         return self._slsqp(chain.x0)
 
     def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
-                    pending: Container[bytes], quantised: list[int] = (),
+                    pending: Container[bytes], quantised: Sequence[int] = (),
                     bo_restarted: bool = False) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """Up to ``k`` points ``d`` from the chains (fewer, possibly none, when no chain may
         run now or the active one waits on a pending point) and their ask infos. The caller
