@@ -156,3 +156,24 @@ def test_bo_grad_starts_the_cell_search_only_after_the_trust_region_restarted():
 
 _FAST = dict(num_restarts=2, raw_samples=64, mc_samples=32, acq_maxiter=30, fit_maxiter=40, warm_fit_maxiter=10,
              known_eta=None)
+
+
+def test_scaled_slacks_change_nothing_but_the_units():
+    """``SLSQPChain(scale_slacks=True)`` on a constraint multiplied by 1e6 takes the same path
+    as the unscaled chain on the constraint of size 1 (the unit is the gradient's norm at x0)."""
+
+    def make(factor):
+        def fn(x):
+            return (x[:, 0] - 0.9) ** 2 + (x[:, 1] - 0.9) ** 2, (factor * (1.0 - x[:, 0] - x[:, 1])).unsqueeze(-1)
+
+        return FunctionProblem(fn, lower=[0, 0], upper=[1, 1], constraint_names=["sum"])
+
+    x0 = (0.2, 0.3)
+    paths = []
+    for factor, scaled in ((1.0 / math.sqrt(2.0), False), (1e6, True)):
+        problem = make(factor)
+        memo = _told_memo(problem, x0)
+        asked, step = _drive(SLSQPChain(x0, scale_slacks=scaled), problem, memo)
+        paths.append(np.array(asked))
+        assert step.best == pytest.approx(2 * 0.4 ** 2, rel=1e-6)  # at x = (0.5, 0.5)
+    np.testing.assert_allclose(paths[0], paths[1], rtol=0, atol=1e-9)

@@ -12,7 +12,9 @@ them by their cells instead (``CellChain``, in ask/tell form by replay, like ``S
    where the objective is still the same: doubling steps from ``h0`` until the objective
    changes (compared for exact equality: rounding gives exact plateaus), then bisection down to
    ``tol``. Free constraint room, at no cost.
-2. *SLSQP* in the other coordinates, the quantised ones held (``SLSQPChain.fixed``).
+2. *SLSQP* in the other coordinates, the quantised ones held (``SLSQPChain.fixed``), each
+   constraint in unit-cube distance (``SLSQPChain.scale_slacks``: PressureVessel's volume slack
+   is about 1e6, and unscaled SLSQP ended a hair outside it on one seed).
 3. *Neighbours*: from the best point so far, the two cells next to it in each moved coordinate:
    the tighter one, entered just across the edge and tried only where the objective is lower
    there, and the looser one, entered at its far edge (dearer at once, it frees the
@@ -145,7 +147,7 @@ class CellChain:
 
         def slsqp(x: np.ndarray) -> tuple[np.ndarray | None, float]:
             """SLSQP in the unquantised coordinates from ``x``: its best feasible point and value."""
-            chain = replace(self.slsqp, x0=tuple(x.tolist()), fixed=self.quantised)
+            chain = replace(self.slsqp, x0=tuple(x.tolist()), fixed=self.quantised, scale_slacks=True)
             s = chain.replay(memo, pending)
             if s.x is not None:
                 raise _Need(s.x)

@@ -160,6 +160,10 @@ class SLSQPChain:
     e.g. on an infeasible linearisation: measured on PressureVessel, 30 evaluations at steps
     of 1e-13 to 1e-16, none of them better. ``fixed``: coordinates held at ``x0``'s values
     (SLSQP runs in the others; the quantised-coordinate search of ``wingbo.optim.quantised``).
+    ``scale_slacks``: divide each slack by the norm of its gradient at ``x0`` (free
+    coordinates), so that SLSQP sees every constraint in unit-cube distance and ``margin`` is
+    a distance; slacks of very different sizes otherwise leave SLSQP's steps a hair outside
+    the largest one (PressureVessel's volume slack is about 1e6).
     """
 
     x0: tuple[float, ...]
@@ -171,6 +175,7 @@ class SLSQPChain:
     patience: int | None = None
     min_step: float | None = None
     fixed: tuple[int, ...] = ()
+    scale_slacks: bool = False
 
     def replay(self, memo: GradientMemo, pending: Callable[[np.ndarray], bool] = lambda x: False) -> ChainStep:
         """Run SLSQP on the memo until it needs an untold point (returned) or stops.
@@ -193,6 +198,7 @@ class SLSQPChain:
         scale: list[float] = []
         stall = [math.inf, 0]  # best feasible so far, points since it improved
         best_x: list[np.ndarray | None] = [None]
+        slack_unit: list[np.ndarray] = []  # per slack, set at x0 (``scale_slacks``; else ones)
 
         def lookup(x: np.ndarray):
             x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
@@ -223,6 +229,8 @@ class SLSQPChain:
                 raise _ChainStop("failed point" if bad else "no gradient")
             if not scale:
                 scale.append(max(abs(obj), 1e-300))
+                norms = np.linalg.norm(sg[:, free], axis=1) if self.scale_slacks else np.ones(sl.shape[0])
+                slack_unit.append(np.where(np.isfinite(norms) & (norms > 0), norms, 1.0))
             return obj, og, sl, sg
 
         def fun(z):
@@ -231,8 +239,8 @@ class SLSQPChain:
                 return math.log(obj), og[free] / obj
             return obj / scale[0], og[free] / scale[0]
 
-        cons = {"type": "ineq", "fun": lambda z: lookup(full(z))[2] - self.margin,
-                "jac": lambda z: lookup(full(z))[3][:, free]}
+        cons = {"type": "ineq", "fun": lambda z: lookup(full(z))[2] / slack_unit[0] - self.margin,
+                "jac": lambda z: lookup(full(z))[3][:, free] / slack_unit[0][:, None]}
 
         def step(x: np.ndarray | None, done: bool, reason: str) -> ChainStep:
             feas = [v for v, ok in seen.values() if ok]
