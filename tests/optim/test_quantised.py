@@ -20,6 +20,8 @@ from wingbo.optim.registry import make_optimizer
 from wingbo.optim.slsqp import GradientMemo, SLSQPChain
 from wingbo.problems.base import FunctionProblem
 
+from tests.optim.test_bo import FAST
+
 F_STAR = 0.75 + 4 * 0.0875 ** 2
 
 
@@ -116,7 +118,7 @@ def test_bo_grad_searches_the_cells_and_resumes_exactly():
     waits for the region's first restart); it reaches the optimum within 100 evaluations, its
     asks name the step, and a checkpoint taken mid-chain resumes to the same asks."""
     problem = _problem()
-    opt = make_optimizer("bo-grad", problem, seed=0, n_init=4, trust_region=False, **_FAST)
+    opt = make_optimizer("bo-grad", problem, seed=0, n_init=4, trust_region=False, **FAST)
     infos, best = [], math.inf
     state = None
     for i in range(100):
@@ -128,7 +130,7 @@ def test_bo_grad_searches_the_cells_and_resumes_exactly():
             best = min(best, float(out.objective[0]))
         if i == 30:
             state = opt.state_dict()
-            resumed = make_optimizer("bo-grad", problem, seed=0, n_init=4, trust_region=False, **_FAST)
+            resumed = make_optimizer("bo-grad", problem, seed=0, n_init=4, trust_region=False, **FAST)
             resumed.load_state_dict(state)
             assert torch.equal(resumed.ask(1), opt.ask(1))
             opt.load_state_dict(state)  # the ask above is pending in opt; go back to the checkpoint
@@ -142,7 +144,7 @@ def test_bo_grad_searches_the_cells_and_resumes_exactly():
 def test_bo_grad_starts_the_cell_search_only_after_the_trust_region_restarted():
     problem = _problem()
     opt = make_optimizer("bo-grad", problem, seed=1, n_init=4, tr_length_init=0.1, tr_length_min=0.05,
-                         tr_failure_tol=1, **_FAST)
+                         tr_failure_tol=1, **FAST)
     seen = []
     for _ in range(24):
         u = opt.ask(1)
@@ -153,9 +155,6 @@ def test_bo_grad_starts_the_cell_search_only_after_the_trust_region_restarted():
     assert all(r >= 1 for r in polish)
     assert any(phase == "tr" for phase, _ in seen)
 
-
-_FAST = dict(num_restarts=2, raw_samples=64, mc_samples=32, acq_maxiter=30, fit_maxiter=40, warm_fit_maxiter=10,
-             known_eta=None)
 
 
 def test_scaled_slacks_change_nothing_but_the_units():

@@ -41,21 +41,10 @@ from typing import Callable
 
 import numpy as np
 
-from wingbo.optim.slsqp import ChainStep, GradientMemo, SLSQPChain, point_key
+# the replay's two exits, shared with SLSQPChain: a point to evaluate, a stop (here: "pending")
+from wingbo.optim.slsqp import ChainStep, ChainStop, GradientMemo, NeedEvaluation, SLSQPChain, point_key
 
 __all__ = ["relax_directions", "CellChain"]
-
-
-class _Need(Exception):
-    """An untold point the replay needs (``x``, ``d``)."""
-
-    def __init__(self, x: np.ndarray) -> None:
-        super().__init__("need evaluation")
-        self.x = x
-
-
-class _Blocked(Exception):
-    """The replay needs a point that was asked but not told yet."""
 
 
 def relax_directions(slack_grad: np.ndarray, coords: tuple[int, ...]) -> tuple[int, ...]:
@@ -102,8 +91,8 @@ class CellChain:
             rec = memo.get(x)
             if rec is None:
                 if pending(x):
-                    raise _Blocked()
-                raise _Need(x.copy())
+                    raise ChainStop("pending")
+                raise NeedEvaluation(x.copy())
             obj, _og, sl, sg, bad = rec
             ok = (not bad) and bool((sl >= 0).all())
             seen.setdefault(point_key(x), (obj, ok))
@@ -150,9 +139,9 @@ class CellChain:
             chain = replace(self.slsqp, x0=tuple(x.tolist()), fixed=self.quantised, scale_slacks=True)
             s = chain.replay(memo, pending)
             if s.x is not None:
-                raise _Need(s.x)
+                raise NeedEvaluation(s.x)
             if not s.done:  # blocked by a pending point
-                raise _Blocked()
+                raise ChainStop("pending")
             slsqp_points[0] += s.n_points
             if s.best_x is not None:
                 slsqp_bests.append((s.best, s.best_x))
@@ -195,7 +184,7 @@ class CellChain:
                     return step(None, True, "neighbours: no better cell")
                 best_f, best_x = slsqp_bests[-1]
             return step(None, True, f"neighbours: {self.moves} moves made")
-        except _Need as need:
+        except NeedEvaluation as need:
             return step(need.x, False, stage)
-        except _Blocked:
+        except ChainStop:
             return step(None, False, "pending")

@@ -39,8 +39,8 @@ from wingbo.optim.base import ObservedData
 from wingbo.problems.base import Outcome, Problem
 from wingbo.sampling import sobol
 
-__all__ = ["point_key", "GradientMemo", "ChainStep", "SLSQPChain", "select_starts", "ChainResult", "direct_chain",
-           "multistart_slsqp", "KKTCheck", "kkt_check"]
+__all__ = ["point_key", "GradientMemo", "NeedEvaluation", "ChainStop", "ChainStep", "SLSQPChain", "select_starts",
+           "ChainResult", "direct_chain", "multistart_slsqp", "KKTCheck", "kkt_check"]
 
 
 # ---------------------------------------------------------------------------------------- memo
@@ -123,13 +123,17 @@ class GradientMemo:
 
 
 # ---------------------------------------------------------------------------------------- ask/tell chain
-class _NeedEvaluation(Exception):
+class NeedEvaluation(Exception):
+    """A replayed chain needs the untold point ``x`` (``d``): the replay ends, ``x`` is the ask."""
+
     def __init__(self, x: np.ndarray) -> None:
         super().__init__("need evaluation")
         self.x = x
 
 
-class _ChainStop(Exception):
+class ChainStop(Exception):
+    """A replayed chain stops for ``reason`` (``"pending"``: it waits on an asked, untold point)."""
+
     def __init__(self, reason: str) -> None:
         super().__init__(reason)
         self.reason = reason
@@ -206,15 +210,15 @@ class SLSQPChain:
             k = point_key(x)
             if rec is None:
                 if pending(x):
-                    raise _ChainStop("pending")
+                    raise ChainStop("pending")
                 if len(seen) >= self.max_evals:
-                    raise _ChainStop("max_evals")
+                    raise ChainStop("max_evals")
                 if self.patience is not None and stall[1] >= self.patience:
-                    raise _ChainStop("stalled")
+                    raise ChainStop("stalled")
                 if (self.min_step is not None and seen_points
                         and float(np.abs(np.stack(seen_points) - x).max(axis=1).min()) < self.min_step):
-                    raise _ChainStop(f"step below {self.min_step:g}")
-                raise _NeedEvaluation(x.copy())
+                    raise ChainStop(f"step below {self.min_step:g}")
+                raise NeedEvaluation(x.copy())
             obj, og, sl, sg, bad = rec
             if k not in seen:
                 seen_points.append(x)
@@ -226,7 +230,7 @@ class SLSQPChain:
                 else:
                     stall[1] += 1
             if bad or not np.isfinite(og).all() or not np.isfinite(sg).all():
-                raise _ChainStop("failed point" if bad else "no gradient")
+                raise ChainStop("failed point" if bad else "no gradient")
             if not scale:
                 scale.append(max(abs(obj), 1e-300))
                 norms = np.linalg.norm(sg[:, free], axis=1) if self.scale_slacks else np.ones(sl.shape[0])
@@ -251,9 +255,9 @@ class SLSQPChain:
                 warnings.simplefilter("ignore")
                 res = minimize(fun, x0[free], jac=True, method="SLSQP", bounds=[(0.0, 1.0)] * free.shape[0],
                                constraints=[cons], options={"maxiter": self.maxiter, "ftol": self.ftol})
-        except _NeedEvaluation as need:
+        except NeedEvaluation as need:
             return step(need.x, False, "")
-        except _ChainStop as stop:
+        except ChainStop as stop:
             return step(None, stop.reason != "pending", stop.reason)
         return step(None, True, f"slsqp status {res.status}: {res.message}")
 
@@ -334,7 +338,7 @@ def direct_chain(problem: Problem, x0: np.ndarray, maxiter: int = 200, ftol: flo
         k = point_key(x)
         if k not in cache:
             if len(cache) >= max_evals:
-                raise _ChainStop("max_evals")
+                raise ChainStop("max_evals")
             o = problem.evaluate(torch.as_tensor(x).reshape(1, -1), with_gradients=True)
             rec = (float(o.objective[0]), o.objective_grad[0].numpy().copy(), o.slacks[0].numpy().copy(),
                    o.slack_grad[0].numpy().copy(), bool(o.failed[0]))
@@ -342,7 +346,7 @@ def direct_chain(problem: Problem, x0: np.ndarray, maxiter: int = 200, ftol: flo
             if not rec[4] and (rec[2] >= 0).all() and rec[0] < (math.inf if best[0] is None else best[0][1]):
                 best[0] = (x.copy(), rec[0], rec[2].copy())
             if rec[4]:
-                raise _ChainStop("failed point")
+                raise ChainStop("failed point")
         return cache[k]
 
     msg = ""
@@ -357,7 +361,7 @@ def direct_chain(problem: Problem, x0: np.ndarray, maxiter: int = 200, ftol: flo
                            options={"maxiter": maxiter, "ftol": ftol})
         msg = f"status {res.status}: {res.message}"
         xf = np.clip(res.x, 0.0, 1.0)
-    except _ChainStop as stop:
+    except ChainStop as stop:
         msg = stop.reason
     if best[0] is None:
         rec = cache.get(point_key(np.clip(xf, 0, 1)))

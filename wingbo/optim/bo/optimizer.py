@@ -130,8 +130,8 @@ class BayesianOptimizer(Optimizer):
         initial design goes on to BO's 2 (d + 1) points. Why: bo-grad's smaller design is for
         the polish, which needs a start, not a global model; without the polish it is BO from
         too few points (PressureVessel, 2026-12-16: bo-grad 3.3 % at 100 against bo's 0.363 %).
-        A function of the first told points only, so resume
-        recomputes it and it never changes back."""
+        A function of the first told points only, so resume recomputes it and it never changes
+        back."""
         n0, full = self._n_init_base, 2 * (self.dim + 1)
         if (self.n_init != n0 or n0 >= full or not (self.cfg.polish and self.cfg.polish_off_init)
                 or len(self.data) < n0):
