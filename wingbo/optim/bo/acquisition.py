@@ -18,7 +18,8 @@ Optimisation (``optimize_acquisition``). Raw candidates from a scrambled Sobol d
 box plus the given starts, the best ``num_restarts`` of them improved by L-BFGS-B
 (``gen_candidates_scipy``); the best candidate that is not a told or pending point wins.
 ``posterior_mean_optimum`` is the exploitation step: the GP's own constrained optimum, by
-SLSQP on the posterior mean.
+SLSQP on the posterior mean; ``posterior_mean_most_feasible`` is its feasibility-phase twin:
+the point the GP's mean slacks predict most feasible (up to a margin).
 
 Every function here that may touch the global RNG is called by the optimiser inside
 ``botorch.utils.sampling.manual_seed``; the QMC samplers and raw candidates are seeded
@@ -37,7 +38,8 @@ from torch import Tensor
 from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.slsqp import point_key
 
-__all__ = ["botorch_constraints", "make_acquisition", "optimize_acquisition", "posterior_mean_optimum"]
+__all__ = ["botorch_constraints", "make_acquisition", "optimize_acquisition", "posterior_mean_most_feasible",
+           "posterior_mean_optimum"]
 
 
 def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list[Callable[[Tensor], Tensor]]:
@@ -259,6 +261,51 @@ def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], 
     return None, float("nan")
 
 
+class _MeanValues:
+    """The GP's posterior mean at one point and its gradient, cached by point: ``values(x)``
+    (``x`` a NumPy ``d``) -> ``(v, J)``: ``v`` ``m`` = [objective mean, modelled-slack means
+    (less ``beta`` std), known slacks - 1e-9], ``J`` ``m x d`` their gradients. Shared by the
+    model-based steps below, which hand it to SLSQP."""
+
+    def __init__(self, model, known_fns: Sequence[Callable[[Tensor], Tensor]], beta: float = 0.0) -> None:
+        from wingbo.optim.bo.model import FastPosterior
+
+        self.model, self.known_fns, self.beta = model, list(known_fns), beta
+        self.fast = FastPosterior(model) if FastPosterior.supports(model) else None
+        self.cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def _mean_var(self, x: Tensor) -> tuple[Tensor, Tensor]:  # x: 1 x d -> k, k
+        if self.fast is not None:
+            m, v = self.fast(x)
+            return m.reshape(-1), v.reshape(-1)
+        post = self.model.posterior(x.unsqueeze(0))
+        return post.mean.reshape(-1), post.variance.reshape(-1)
+
+    def __call__(self, x_np: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        kx = point_key(x_np)
+        if kx not in self.cache:
+            x = torch.as_tensor(np.array(x_np, dtype=np.float64)).reshape(1, -1).requires_grad_(True)
+            mean, var = self._mean_var(x)
+            outs = [mean[0]]
+            if mean.shape[0] > 1:
+                cons = mean[1:]
+                if self.beta:
+                    cons = cons - self.beta * var[1:].clamp(min=1e-30).sqrt()
+                outs += list(cons)
+            outs += [fn(x).reshape(()) - 1e-9 for fn in self.known_fns]  # exact: keep a hair inside
+            vals = torch.stack(outs)
+            grads = torch.stack([torch.autograd.grad(o, x, retain_graph=True)[0].reshape(-1) for o in outs])
+            self.cache[kx] = (vals.detach().numpy().astype(np.float64), grads.detach().numpy().astype(np.float64))
+        return self.cache[kx]
+
+
+def _is_new(x: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> bool:
+    """Whether ``x`` lies more than 1e-7 (inf-norm) from every point of ``avoid`` and row of
+    ``observed``."""
+    return all(float((x - a).abs().max()) > 1e-7 for a in avoid) and \
+        not bool((observed - x).abs().max(-1).values.le(1e-7).any())
+
+
 def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
                            observed: Tensor, known_fns: Sequence[Callable[[Tensor], Tensor]],
                            beta: float) -> Tensor | None:
@@ -268,35 +315,7 @@ def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tenso
     of ``avoid`` or a row of ``observed`` (``n x d``)."""
     from scipy.optimize import minimize
 
-    from wingbo.optim.bo.model import FastPosterior
-
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-    fast = FastPosterior(model) if FastPosterior.supports(model) else None
-
-    def mean_var(x: Tensor) -> tuple[Tensor, Tensor]:  # x: 1 x d -> k, k
-        if fast is not None:
-            m, v = fast(x)
-            return m.reshape(-1), v.reshape(-1)
-        post = model.posterior(x.unsqueeze(0))
-        return post.mean.reshape(-1), post.variance.reshape(-1)
-
-    def values(x_np: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        kx = point_key(x_np)
-        if kx not in cache:
-            x = torch.as_tensor(np.array(x_np, dtype=np.float64)).reshape(1, -1).requires_grad_(True)
-            mean, var = mean_var(x)
-            outs = [mean[0]]
-            if mean.shape[0] > 1:
-                cons = mean[1:]
-                if beta:
-                    cons = cons - beta * var[1:].clamp(min=1e-30).sqrt()
-                outs += list(cons)
-            outs += [fn(x).reshape(()) - 1e-9 for fn in known_fns]  # exact: keep a hair inside
-            vals = torch.stack(outs)
-            grads = torch.stack([torch.autograd.grad(o, x, retain_graph=True)[0].reshape(-1) for o in outs])
-            cache[kx] = (vals.detach().numpy().astype(np.float64), grads.detach().numpy().astype(np.float64))
-        return cache[kx]
-
+    values = _MeanValues(model, known_fns, beta)
     bounds = list(zip(lb.tolist(), ub.tolist()))
     cons = [{"type": "ineq", "fun": lambda x: values(x)[0][1:], "jac": lambda x: values(x)[1][1:]}]
     best: tuple[float, np.ndarray] | None = None
@@ -319,7 +338,62 @@ def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tenso
     if best is None:
         return None
     xt = torch.as_tensor(best[1], dtype=torch.float64)
-    if any(float((xt - a).abs().max()) <= 1e-7 for a in avoid) or \
-            bool((observed - xt).abs().max(-1).values.le(1e-7).any()):
+    return xt if _is_new(xt, avoid, observed) else None
+
+
+def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
+                                 observed: Tensor, known_fns: Sequence[Callable[[Tensor], Tensor]],
+                                 slack_scales: Sequence[float], margin: float) -> Tensor | None:
+    """The feasibility phase's model step: argmax ``d`` over ``[lb, ub]`` of the smallest
+    predicted modelled slack in units of its spread, ``min_i mean_i(x) / slack_scales[i]``,
+    capped at ``margin`` (enough predicted feasibility; beyond it no point is preferred), s.t.
+    the known constraints >= 1e-9; by SLSQP on ``(x, t)``: max ``t`` s.t. ``mean_i / scale_i >=
+    t``, ``t <= margin``, from the first three ``starts``. Unlike the probability of
+    feasibility, which a large posterior std raises, this walks the predicted violation down
+    from the least-violating points. None without modelled slacks, or when the point lies
+    within 1e-7 of a point of ``avoid`` or a row of ``observed`` (``n x d``)."""
+    from scipy.optimize import minimize
+
+    k = len(slack_scales)
+    if not k:
         return None
-    return xt
+    values = _MeanValues(model, known_fns)
+    inv = 1.0 / np.asarray(slack_scales, dtype=np.float64)
+    d = lb.shape[-1]
+
+    def cons_fun(z: np.ndarray) -> np.ndarray:
+        v, _ = values(z[:d])
+        return np.concatenate([v[1:1 + k] * inv - z[d], v[1 + k:]])
+
+    def cons_jac(z: np.ndarray) -> np.ndarray:
+        _, J = values(z[:d])
+        Jm = np.concatenate([J[1:1 + k] * inv[:, None], J[1 + k:]])
+        tcol = np.concatenate([-np.ones(k), np.zeros(Jm.shape[0] - k)])[:, None]
+        return np.hstack([Jm, tcol])
+
+    bounds = list(zip(lb.tolist(), ub.tolist())) + [(None, margin)]
+    objective = (lambda z: (-z[d], np.concatenate([np.zeros(d), [-1.0]])))
+    best: tuple[float, np.ndarray] | None = None
+    for s0 in list(starts)[:3]:
+        x0 = torch.minimum(torch.maximum(s0, lb), ub).numpy()
+        v0, _ = values(x0)
+        z0 = np.concatenate([x0, [min(margin, float((v0[1:1 + k] * inv).min()))]])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                res = minimize(objective, z0, jac=True, method="SLSQP", bounds=bounds,
+                               constraints=[{"type": "ineq", "fun": cons_fun, "jac": cons_jac}],
+                               options={"maxiter": 100, "ftol": 1e-12})
+            except (ValueError, RuntimeError, ArithmeticError):
+                continue
+        x = np.clip(res.x[:d], lb.numpy(), ub.numpy())
+        v, _ = values(x)
+        if len(v) > 1 + k and v[1 + k:].min() < -1e-9:
+            continue
+        t = float((v[1:1 + k] * inv).min())
+        if best is None or min(t, margin) > best[0]:
+            best = (min(t, margin), x)
+    if best is None:
+        return None
+    xt = torch.as_tensor(best[1], dtype=torch.float64)
+    return xt if _is_new(xt, avoid, observed) else None

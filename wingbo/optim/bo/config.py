@@ -146,6 +146,24 @@ class BOConfig:
     endgame_noise: None, or the GP's fixed noise (as ``fixed_noise``) on the asks in that
         end-game (trust-region side <= exploit_tr_length): a smaller noise there resolves the
         optimum more finely without making the early, global fits interpolate.
+    endgame_local_points: None, or on the asks in that end-game the GP is fitted on the nearest
+        this-many told points to the trust region's centre (as ``tr_local_points``, which
+        applies to every trust-region ask): the outputs are standardised over the neighbourhood,
+        so the fixed noise, relative to their variance, shrinks with their local spread and the
+        GP resolves the active constraints more finely near the incumbent.
+    feasibility_exploit_every: while no feasible point is known, every this-many BO asks (0:
+        never) the first point is the GP's most feasible point instead of the probability of
+        feasibility's maximiser: argmax of the smallest posterior-mean slack in units of its
+        spread, capped at feasibility_margin, in the (feasibility) trust region, by SLSQP
+        from the three least-violating points (``posterior_mean_most_feasible``).
+        ``last_ask_info["step"]`` says which ("feasibility-exploit"). The probability of
+        feasibility rewards a large posterior std, which in 10-D sends points to the region's
+        corners; the mean walks the violation down.
+    feasibility_step: what that step proposes: ``"most-feasible"`` (above) or ``"optimum"``:
+        the GP's constrained optimum as in the end-game (``posterior_mean_optimum`` from the
+        least-violating points), the most feasible point only when the posterior-mean
+        feasible set in the region is empty to SLSQP; the first feasible point then lies
+        where the model expects a good objective, not deep inside the region.
     """
 
     acquisition: str = "logei"
@@ -206,6 +224,10 @@ class BOConfig:
     exploit_beta: float = 0.0
     exploit_tr_length: float | None = 0.1
     endgame_noise: float | None = None
+    endgame_local_points: int | None = None
+    feasibility_exploit_every: int = 0
+    feasibility_margin: float = 0.1
+    feasibility_step: str = "most-feasible"
 
     def __post_init__(self) -> None:
         if self.acquisition not in ACQUISITIONS:
@@ -233,6 +255,14 @@ class BOConfig:
             raise ValueError(f"tr_restart must be 'reset' or 'hold', got {self.tr_restart!r}")
         if self.tr_local_points is not None and self.tr_local_points < 4:
             raise ValueError(f"tr_local_points must be >= 4 (or None), got {self.tr_local_points}")
+        if self.endgame_local_points is not None and self.endgame_local_points < 4:
+            raise ValueError(f"endgame_local_points must be >= 4 (or None), got {self.endgame_local_points}")
+        if self.feasibility_exploit_every < 0:
+            raise ValueError(f"feasibility_exploit_every must be >= 0, got {self.feasibility_exploit_every}")
+        if self.feasibility_step not in ("most-feasible", "optimum"):
+            raise ValueError(f"feasibility_step must be 'most-feasible' or 'optimum', got {self.feasibility_step!r}")
+        if not self.feasibility_margin > 0:
+            raise ValueError(f"feasibility_margin must be > 0, got {self.feasibility_margin}")
         if self.objective_tail is not None and not self.objective_tail >= 0:
             raise ValueError(f"objective_tail must be >= 0 (or None), got {self.objective_tail}")
         if self.exploit_tr_length is not None and not self.exploit_tr_length > 0:

@@ -41,7 +41,8 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.base import Optimizer
-from wingbo.optim.bo.acquisition import make_acquisition, optimize_acquisition, posterior_mean_optimum
+from wingbo.optim.bo.acquisition import (make_acquisition, optimize_acquisition, posterior_mean_most_feasible,
+                                         posterior_mean_optimum)
 from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import fit_gp, hyperparameters, total_violation, training_data, with_jitter_retries
@@ -305,10 +306,14 @@ class BayesianOptimizer(Optimizer):
             phase = "explore"
         idx = torch.arange(X_all.shape[0])
         center = None
+        endgame = (cfg.exploit_tr_length is not None and phase == "tr"
+                   and self.trust_region.length <= cfg.exploit_tr_length)
         if best is not None:
             center = X_all[best[0]]
-            if phase == "tr" and cfg.tr_local_points is not None and X_all.shape[0] > cfg.tr_local_points:
-                idx = torch.argsort((X_all - center).norm(dim=-1))[: cfg.tr_local_points]
+            local = cfg.endgame_local_points if endgame and cfg.endgame_local_points is not None \
+                else cfg.tr_local_points
+            if phase == "tr" and local is not None and X_all.shape[0] > local:
+                idx = torch.argsort((X_all - center).norm(dim=-1))[:local]
         elif cfg.trust_region and cfg.tr_infeasible:
             viol = self._violation()
             if torch.isfinite(viol).any():
@@ -318,8 +323,6 @@ class BayesianOptimizer(Optimizer):
         # ---- the GP
         t_fit = time.perf_counter()
         reuse = warm and self._hypers is not None and self._n_bo_asks % cfg.refit_every != 0
-        endgame = (cfg.exploit_tr_length is not None and phase == "tr"
-                   and self.trust_region.length <= cfg.exploit_tr_length)
         model = self._fit_model(X, Y, self._hypers if (warm and (cfg.warm_start or reuse)) else None,
                                 optimise=not reuse, endgame=endgame)
         self._hypers = hyperparameters(model)
@@ -362,15 +365,27 @@ class BayesianOptimizer(Optimizer):
                        and (self._n_bo_asks - 1) % cfg.exploit_every == cfg.exploit_every - 1)
         if cfg.exploit_tr_length is not None:
             exploit_now = exploit_now and endgame
+        feasibility_step = (feasibility and cfg.feasibility_exploit_every > 0 and (self._n_bo_asks - 1)
+                            % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1)
         for j in range(k):
             t_acq = time.perf_counter()
+            x = None
             if j == 0 and exploit_now:
-                x = posterior_mean_optimum(model, lb, ub, starts, pending, observed, search_fns, cfg.exploit_beta)
-                if x is not None:
-                    out.append(x)
-                    infos.append({"phase": phase, "step": "exploit", "fit_seconds": t_fit,
-                                  "acq_seconds": time.perf_counter() - t_acq, **tr_info})
-                    continue
+                x, step = posterior_mean_optimum(model, lb, ub, starts, pending, observed, search_fns,
+                                                 cfg.exploit_beta), "exploit"
+            elif j == 0 and feasibility_step:
+                least = [X_all[i] for i in torch.argsort(self._violation())[:3].tolist()]
+                step = "feasibility-exploit"
+                if cfg.feasibility_step == "optimum":
+                    x = posterior_mean_optimum(model, lb, ub, least, pending, observed, search_fns, 0.0)
+                if x is None:
+                    x = posterior_mean_most_feasible(model, lb, ub, least, pending, observed, search_fns,
+                                                     slack_scales, cfg.feasibility_margin)
+            if x is not None:
+                out.append(x)
+                infos.append({"phase": phase, "step": step, "fit_seconds": t_fit,
+                              "acq_seconds": time.perf_counter() - t_acq, **tr_info})
+                continue
             X_pend = torch.stack(pending + out) if (pending or out) else None
             acq = make_acquisition(model, cfg, feasibility, slack_scales, known_fns, known_scales,
                                    seed + j, X_pend, best_f, X_baseline)
@@ -382,7 +397,7 @@ class BayesianOptimizer(Optimizer):
                 self._fallbacks += 1
             else:
                 info = {"phase": phase, "acq_value": val}
-                if cfg.exploit_every:
+                if cfg.exploit_every or cfg.feasibility_exploit_every:
                     info["step"] = "acquisition"
             info.update(fit_seconds=t_fit if j == 0 else 0.0, acq_seconds=time.perf_counter() - t_acq, **tr_info)
             if not train.log_objective and cfg.log_objective:
