@@ -146,11 +146,12 @@ class BOConfig:
     endgame_noise: None, or the GP's fixed noise (as ``fixed_noise``) on the asks in that
         end-game (trust-region side <= exploit_tr_length): a smaller noise there resolves the
         optimum more finely without making the early, global fits interpolate.
-    endgame_local_points: None, or on the asks in that end-game the GP is fitted on the nearest
-        this-many told points to the trust region's centre (as ``tr_local_points``, which
-        applies to every trust-region ask): the outputs are standardised over the neighbourhood,
-        so the fixed noise, relative to their variance, shrinks with their local spread and the
-        GP resolves the active constraints more finely near the incumbent.
+    endgame_local_points: None, or on the asks in that end-game (none while exploit_tr_length
+        is None) the GP is fitted on the nearest this-many told points to the trust region's
+        centre (as ``tr_local_points``, which applies to every trust-region ask): the outputs
+        are standardised over the neighbourhood, so the fixed noise, relative to their
+        variance, shrinks with their local spread and the GP resolves the active constraints
+        more finely near the incumbent.
     feasibility_exploit_every: while no feasible point is known, every this-many BO asks (0:
         never) the first point is the GP's most feasible point instead of the probability of
         feasibility's maximiser: argmax of the smallest posterior-mean slack in units of its
