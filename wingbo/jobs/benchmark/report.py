@@ -34,6 +34,7 @@ from wingbo._util.jsonio import jsonable
 from wingbo._util.provenance import package_versions, utc_now_iso
 from wingbo.jobs.benchmark.config import BenchmarkConfig, run_key
 from wingbo.jobs.compare.config import run_dir_for
+from wingbo.problems.published import published_curves
 from wingbo.records import best_so_far, is_run_dir, read_metadata, read_run
 
 __all__ = ["regret_curve", "evals_to", "regret_at", "quantile_inf", "references", "run_frames",
@@ -325,8 +326,6 @@ def _published_rows(config: BenchmarkConfig, problem: str, ref: Any, width: int)
     """One table row per published curve of ``problem`` (``wingbo.problems.published``): its
     regret at the checkpoints (– past its run's end), evaluations to each tolerance within its
     run, the rest blank; with the curve, for the note below the table."""
-    from wingbo.problems.published import published_curves
-
     out = []
     for curve in published_curves(problem):
         regret = regret_curve(curve.curve(), ref.value, ref.scale)
@@ -437,8 +436,6 @@ def write_benchmark_outputs(config: BenchmarkConfig, out_dir: str | os.PathLike,
                 curves[spec.label] = np.stack(cols, axis=1)
         if curves:
             (out / problem).mkdir(parents=True, exist_ok=True)
-            from wingbo.problems.published import published_curves
-
             published = {f"{c.label}, published": regret_curve(c.curve()[: config.budget], ref.value, ref.scale)
                          for c in published_curves(problem)}  # to the suite's budget, like the runs
             fig = plot_regret(curves, title=f"{problem}: normalised regret, {len(config.seeds)} seeds",

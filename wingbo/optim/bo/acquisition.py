@@ -390,9 +390,9 @@ def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence
         v, _ = values(x)
         if len(v) > 1 + k and v[1 + k:].min() < -1e-9:
             continue
-        t = float((v[1:1 + k] * inv).min())
-        if best is None or min(t, margin) > best[0]:
-            best = (min(t, margin), x)
+        t = min(margin, float((v[1:1 + k] * inv).min()))
+        if best is None or t > best[0]:
+            best = (t, x)
     if best is None:
         return None
     xt = torch.as_tensor(best[1], dtype=torch.float64)

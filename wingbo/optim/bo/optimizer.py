@@ -308,6 +308,7 @@ class BayesianOptimizer(Optimizer):
         center = None
         endgame = (cfg.exploit_tr_length is not None and phase == "tr"
                    and self.trust_region.length <= cfg.exploit_tr_length)
+        viol = self._violation() if best is None else None  # the region's centre, the feasibility step's starts
         if best is not None:
             center = X_all[best[0]]
             local = cfg.endgame_local_points if endgame and cfg.endgame_local_points is not None \
@@ -315,7 +316,6 @@ class BayesianOptimizer(Optimizer):
             if phase == "tr" and local is not None and X_all.shape[0] > local:
                 idx = torch.argsort((X_all - center).norm(dim=-1))[:local]
         elif cfg.trust_region and cfg.tr_infeasible:
-            viol = self._violation()
             if torch.isfinite(viol).any():
                 phase = "feasibility-tr"
                 center = X_all[int(torch.argmin(viol))]
@@ -374,7 +374,7 @@ class BayesianOptimizer(Optimizer):
                 x, step = posterior_mean_optimum(model, lb, ub, starts, pending, observed, search_fns,
                                                  cfg.exploit_beta), "exploit"
             elif j == 0 and feasibility_step:
-                least = [X_all[i] for i in torch.argsort(self._violation())[:3].tolist()]
+                least = [X_all[i] for i in torch.argsort(viol)[:3].tolist()]
                 step = "feasibility-exploit"
                 if cfg.feasibility_step == "optimum":
                     x = posterior_mean_optimum(model, lb, ub, least, pending, observed, search_fns, 0.0)
