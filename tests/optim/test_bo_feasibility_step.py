@@ -11,6 +11,7 @@ import torch
 
 from tests.optim.test_bo import FAST
 from wingbo.optim.bo import BOConfig
+from wingbo.optim.bo.config import LEGACY_DEFAULTS
 from wingbo.optim.bo.acquisition import posterior_mean_most_feasible
 from wingbo.optim.bo.model import fit_gp
 from wingbo.optim.registry import make_optimizer
@@ -74,25 +75,39 @@ def test_without_modelled_slacks_there_is_no_step():
                                         [X[0]], [], X, [], [], margin=0.1) is None
 
 
-@pytest.mark.slow  # one short bo run
-def test_the_step_alternates_in_the_feasibility_phase_only(tmp_path):
+@pytest.mark.slow  # one short bo run each
+@pytest.mark.parametrize("seed,after", [(0, 0), (1, 1)])  # seed 1: a feasibility phase of 4 asks
+def test_the_step_alternates_in_the_feasibility_phase_only(tmp_path, seed, after):
     problem = _disk()
-    opt = make_optimizer("bo", problem, seed=0, n_init=4, **FAST, feasibility_exploit_every=2)
+    opt = make_optimizer("bo", problem, seed=seed, n_init=4, **FAST, feasibility_exploit_every=2,
+                         feasibility_exploit_after=after)
     run(problem, opt, 20, tmp_path / "r", progress=False, fsync=False)
     df = read_run(tmp_path / "r")
     rows = [(r.phase, json.loads(r.ask_info).get("step")) for r in df.itertuples() if r.phase != "init"]
     infeasible = [step for phase, step in rows if phase.startswith("feasibility")]
-    assert "feasibility-exploit" in infeasible  # every second ask, from the second on
-    assert infeasible == ["acquisition", "feasibility-exploit"] * (len(infeasible) // 2) + \
-        ["acquisition"] * (len(infeasible) % 2)
+    assert "feasibility-exploit" in infeasible
+    # the first `after` asks are the probability of feasibility's, then every second is the step
+    rest = len(infeasible) - after
+    assert infeasible == ["acquisition"] * after + ["acquisition", "feasibility-exploit"] * (rest // 2) + \
+        ["acquisition"] * (rest % 2)
     assert all(step != "feasibility-exploit" for phase, step in rows if not phase.startswith("feasibility"))
     assert df.feasible.astype(bool).any()
 
 
+def test_the_defaults_take_the_optimum_step_after_ten_failed_asks_in_bo_only():
+    cfg = BOConfig()
+    assert (cfg.feasibility_exploit_every, cfg.feasibility_step, cfg.feasibility_exploit_after) == (2, "optimum", 10)
+    assert BOConfig(**LEGACY_DEFAULTS).feasibility_exploit_every == 0
+    problem = _disk()
+    assert make_optimizer("bo", problem, seed=0).cfg.feasibility_exploit_every == 2
+    assert make_optimizer("bo-grad", problem, seed=0).cfg.feasibility_exploit_every == 0
+
+
 def test_feasibility_exploit_every_and_margin_are_checked():
-    assert BOConfig().feasibility_exploit_every == 0
     with pytest.raises(ValueError, match=r"feasibility_exploit_every must be >= 0, got -1"):
         BOConfig(feasibility_exploit_every=-1)
+    with pytest.raises(ValueError, match=r"feasibility_exploit_after must be >= 0, got -2"):
+        BOConfig(feasibility_exploit_after=-2)
     with pytest.raises(ValueError, match=r"feasibility_margin must be > 0, got 0"):
         BOConfig(feasibility_margin=0)
     with pytest.raises(ValueError, match=r"feasibility_step must be 'most-feasible' or 'optimum', got 'best'"):
@@ -116,7 +131,7 @@ def test_the_optimum_step_tries_the_constrained_mean_optimum_first(tmp_path, mon
     monkeypatch.setattr(bo_module, "posterior_mean_optimum", optimum)
     monkeypatch.setattr(bo_module, "posterior_mean_most_feasible", most_feasible)
     problem = _disk()
-    opt = make_optimizer("bo", problem, seed=0, n_init=4, **FAST, feasibility_exploit_every=1,
+    opt = make_optimizer("bo", problem, seed=0, n_init=4, **FAST, feasibility_exploit_every=1, feasibility_exploit_after=0,
                          feasibility_step="optimum", exploit_every=0)
     run(problem, opt, 6, tmp_path / "r", progress=False, fsync=False)
     assert calls[:2] == ["optimum", "most-feasible"]

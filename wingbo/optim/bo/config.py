@@ -21,7 +21,7 @@ LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "const
                          "polish_min_step": None, "tr_duplicate_tol": None,
                          "log_objective_floor": False, "polish_nudge": 0.0,
                          "polish_off_init": False, "polish_quantised": False, "exploit_every": 0,
-                         "exploit_tr_length": None}
+                         "exploit_tr_length": None, "feasibility_exploit_every": 0}
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,8 @@ class BOConfig:
     at infeasible points floored before the log; screen 7), the trust region halved at
     once after a non-improving proposal within 1e-4 of an earlier point, and (bo, not bo-grad)
     the GP's constrained mean optimum on every second ask once the trust region's side is <=
-    0.1 (screen 17).
+    0.1 (screen 17), and (bo, not bo-grad) the GP's constrained optimum on every second
+    feasibility ask after 10 that found nothing feasible (screen 28).
     ``LEGACY_DEFAULTS`` holds the defaults before the screens (qLogEI, bilog, none of the
     others), to reproduce figures measured with them (``--option`` each); a run started with
     them resumes with them by itself (``wingbo.optim.registry.make_resumed_optimizer``).
@@ -153,18 +154,32 @@ class BOConfig:
         variance, shrinks with their local spread and the GP resolves the active constraints
         more finely near the incumbent.
     feasibility_exploit_every: while no feasible point is known, every this-many BO asks (0:
-        never) the first point is the GP's most feasible point instead of the probability of
-        feasibility's maximiser: argmax of the smallest posterior-mean slack in units of its
-        spread, capped at feasibility_margin, in the (feasibility) trust region, by SLSQP
-        from the three least-violating points (``posterior_mean_most_feasible``).
-        ``last_ask_info["step"]`` says which ("feasibility-exploit"). The probability of
-        feasibility rewards a large posterior std, which in 10-D sends points to the region's
-        corners; the mean walks the violation down.
-    feasibility_step: what that step proposes: ``"most-feasible"`` (above) or ``"optimum"``:
-        the GP's constrained optimum as in the end-game (``posterior_mean_optimum`` from the
-        least-violating points), the most feasible point only when the posterior-mean
-        feasible set in the region is empty to SLSQP; the first feasible point then lies
-        where the model expects a good objective, not deep inside the region.
+        never; default 2, from ``feasibility_exploit_after`` on) the first point is a model step
+        instead of the probability of feasibility's maximiser (``last_ask_info["step"]`` says
+        which: "feasibility-exploit"). The probability of feasibility rewards a large
+        posterior std, which in 10-D sends points to the region's corners; the mean walks the
+        violation down.
+    feasibility_step: what that step proposes. ``"optimum"`` (the default): the GP's
+        constrained optimum as in the end-game (``posterior_mean_optimum`` from the three
+        least-violating points), so the first feasible point lies where the model expects a
+        good objective; the most feasible point only when the posterior-mean feasible set in
+        the region is empty to SLSQP. ``"most-feasible"``: always the most feasible point,
+        argmax of the smallest posterior-mean slack in units of its spread, capped at
+        feasibility_margin, in the (feasibility) trust region, by SLSQP from the three
+        least-violating points (``posterior_mean_most_feasible``).
+    feasibility_exploit_after: the step joins only after this many BO asks have found no
+        feasible point (0: from the first; default 10), then every
+        feasibility_exploit_every-th ask. The probability of feasibility keeps the short
+        feasibility phases to itself (on the defaults 0-9 asks on hover, welded-beam,
+        pressure-vessel and speed-reducer, 0-14 on the string), and the step helps where it
+        fails long (Ackley-10: 29-46 asks). Screens 26-28 (5 seeds x 100, the six problems):
+        from the first ask the step took Ackley from 3.59 to 2.66 at 100, but welded-beam's
+        seed 0 from 0.0053 % to 6.0 % and the share within 1 % at 50 from 0.57 to 0.43; after
+        10 asks Ackley goes to 3.00 (first feasible point at 34-53 against 51-68) and every
+        other run of the suite is unchanged but the string's seed 4, level at 100. 10 sits
+        just above welded-beam's longest feasibility phase (9), where the early step did harm:
+        it is chosen on this suite. bo-grad has the step off (``_GRAD_DEFAULTS``; screen 29:
+        Ackley 3.05 against 2.61 at 100).
     """
 
     acquisition: str = "logei"
@@ -226,9 +241,10 @@ class BOConfig:
     exploit_tr_length: float | None = 0.1
     endgame_noise: float | None = None
     endgame_local_points: int | None = None
-    feasibility_exploit_every: int = 0
+    feasibility_exploit_every: int = 2
     feasibility_margin: float = 0.1
-    feasibility_step: str = "most-feasible"
+    feasibility_step: str = "optimum"
+    feasibility_exploit_after: int = 10
 
     def __post_init__(self) -> None:
         if self.acquisition not in ACQUISITIONS:
@@ -260,6 +276,8 @@ class BOConfig:
             raise ValueError(f"endgame_local_points must be >= 4 (or None), got {self.endgame_local_points}")
         if self.feasibility_exploit_every < 0:
             raise ValueError(f"feasibility_exploit_every must be >= 0, got {self.feasibility_exploit_every}")
+        if self.feasibility_exploit_after < 0:
+            raise ValueError(f"feasibility_exploit_after must be >= 0, got {self.feasibility_exploit_after}")
         if self.feasibility_step not in ("most-feasible", "optimum"):
             raise ValueError(f"feasibility_step must be 'most-feasible' or 'optimum', got {self.feasibility_step!r}")
         if not self.feasibility_margin > 0:

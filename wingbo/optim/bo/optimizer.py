@@ -365,8 +365,11 @@ class BayesianOptimizer(Optimizer):
                        and (self._n_bo_asks - 1) % cfg.exploit_every == cfg.exploit_every - 1)
         if cfg.exploit_tr_length is not None:
             exploit_now = exploit_now and endgame
-        feasibility_step = (feasibility and cfg.feasibility_exploit_every > 0 and (self._n_bo_asks - 1)
-                            % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1)
+        # every BO ask before the first feasible point is a feasibility ask, so the count of
+        # failed ones is the count of asks so far
+        failed_asks = self._n_bo_asks - 1 - cfg.feasibility_exploit_after
+        feasibility_step = (feasibility and cfg.feasibility_exploit_every > 0 and failed_asks >= 0
+                            and failed_asks % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1)
         for j in range(k):
             t_acq = time.perf_counter()
             x = None
@@ -464,5 +467,6 @@ class GradientBayesianOptimizer(BayesianOptimizer):
 #: defaults of the gradient-aware variant (on top of BOConfig's; and n_init = d + 2: the polish
 #: needs a start, not a global model, and every evaluation before it is one more to the optimum;
 #: no exploitation step: its chains do the local work, and with bo's step one welded-beam seed
-#: ended at 29 %, screen 19 in the README)
-_GRAD_DEFAULTS: dict[str, Any] = {"polish": True, "exploit_every": 0}
+#: ended at 29 %, screen 19 in the README; no feasibility step: on Ackley-10 it found the first
+#: feasible point sooner but ended at 3.05 against 2.61 at 100, screen 29)
+_GRAD_DEFAULTS: dict[str, Any] = {"polish": True, "exploit_every": 0, "feasibility_exploit_every": 0}
