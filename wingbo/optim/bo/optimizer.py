@@ -365,11 +365,11 @@ class BayesianOptimizer(Optimizer):
                        and (self._n_bo_asks - 1) % cfg.exploit_every == cfg.exploit_every - 1)
         if cfg.exploit_tr_length is not None:
             exploit_now = exploit_now and endgame
-        # every BO ask before the first feasible point is a feasibility ask, so the count of
-        # failed ones is the count of asks so far
-        failed_asks = self._n_bo_asks - 1 - cfg.feasibility_exploit_after
-        feasibility_step = (feasibility and cfg.feasibility_exploit_every > 0 and failed_asks >= 0
-                            and failed_asks % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1)
+        # every BO ask before the first feasible point is a feasibility ask, so the asks that
+        # found nothing feasible before this one number n_bo_asks - 1
+        past_delay = self._n_bo_asks - 1 - cfg.feasibility_exploit_after
+        feasibility_step = (feasibility and cfg.feasibility_exploit_every > 0 and past_delay >= 0
+                            and past_delay % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1)
         for j in range(k):
             t_acq = time.perf_counter()
             x = None
