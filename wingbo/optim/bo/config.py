@@ -29,15 +29,15 @@ class BOConfig:
     """Options of ``BayesianOptimizer``. The defaults are the settings that did best or level on
     every problem of the suite (hover, PressureVessel, WeldedBeamSO, TensionCompressionString,
     SpeedReducer, Ackley-10; screens ``experiments/configs/bo_screen1.toml`` to
-    ``bo_screen9.toml``, 3 or 5 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
+    ``bo_screen29.toml``, 3 or 5 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
     "Optimisers" section): the analytic LogEI on the cached posterior, warm fits to ftol 1e-7,
     the scaled bilog of the modelled slacks, the SCBO trust region while nothing is feasible,
     known-constraint elimination, the compressed low tail of the objective (with values <= 0
     at infeasible points floored before the log; screen 7), the trust region halved at
-    once after a non-improving proposal within 1e-4 of an earlier point, and (bo, not bo-grad)
-    the GP's constrained mean optimum on every second ask once the trust region's side is <=
-    0.1 (screen 17), and (bo, not bo-grad) the GP's constrained optimum on every second
-    feasibility ask after 10 that found nothing feasible (screen 28).
+    once after a non-improving proposal within 1e-4 of an earlier point, and, in bo only (not
+    bo-grad), the GP's constrained mean optimum on every second ask once the trust region's
+    side is <= 0.1 (screen 17) and on every second feasibility ask after 10 that found nothing
+    feasible (screen 28).
     ``LEGACY_DEFAULTS`` holds the defaults before the screens (qLogEI, bilog, none of the
     others), to reproduce figures measured with them (``--option`` each); a run started with
     them resumes with them by itself (``wingbo.optim.registry.make_resumed_optimizer``).
