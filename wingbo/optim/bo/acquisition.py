@@ -313,32 +313,18 @@ def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tenso
     >= 0 and the known constraints >= 1e-9, in ``[lb, ub]``, by SLSQP from the first three
     ``starts``. None when no start ends feasible or the optimum lies within 1e-7 of a point
     of ``avoid`` or a row of ``observed`` (``n x d``)."""
-    from scipy.optimize import minimize
-
     values = _MeanValues(model, known_fns, beta)
     bounds = list(zip(lb.tolist(), ub.tolist()))
     cons = [{"type": "ineq", "fun": lambda x: values(x)[0][1:], "jac": lambda x: values(x)[1][1:]}]
-    best: tuple[float, np.ndarray] | None = None
-    for s0 in list(starts)[:3]:
-        x0 = torch.minimum(torch.maximum(s0, lb), ub).numpy()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                res = minimize(lambda x: (values(x)[0][0], values(x)[1][0]), x0, jac=True, method="SLSQP",
-                               bounds=bounds, constraints=cons if len(values(x0)[0]) > 1 else [],
-                               options={"maxiter": 100, "ftol": 1e-12})
-            except (ValueError, RuntimeError, ArithmeticError):
-                continue
-        x = np.clip(res.x, lb.numpy(), ub.numpy())
+    x0s = [torch.minimum(torch.maximum(s0, lb), ub).numpy() for s0 in list(starts)[:3]]
+
+    def end(x_end: np.ndarray) -> tuple[float, np.ndarray] | None:
+        x = np.clip(x_end, lb.numpy(), ub.numpy())
         v, _ = values(x)
-        if len(v) > 1 and v[1:].min() < -1e-9:
-            continue
-        if best is None or v[0] < best[0]:
-            best = (float(v[0]), x)
-    if best is None:
-        return None
-    xt = torch.as_tensor(best[1], dtype=torch.float64)
-    return xt if _is_new(xt, avoid, observed) else None
+        return None if len(v) > 1 and v[1:].min() < -1e-9 else (float(v[0]), x)
+
+    return _multistart_slsqp(lambda x: (values(x)[0][0], values(x)[1][0]), x0s, bounds,
+                             lambda x0: cons if len(values(x0)[0]) > 1 else [], end, avoid, observed)
 
 
 def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
@@ -352,8 +338,6 @@ def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence
     feasibility, which a large posterior std raises, this walks the predicted violation down
     from the least-violating points. None without modelled slacks, or when the point lies
     within 1e-7 of a point of ``avoid`` or a row of ``observed`` (``n x d``)."""
-    from scipy.optimize import minimize
-
     k = len(slack_scales)
     if not k:
         return None
@@ -372,27 +356,46 @@ def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence
         return np.hstack([Jm, tcol])
 
     bounds = list(zip(lb.tolist(), ub.tolist())) + [(None, margin)]
-    objective = (lambda z: (-z[d], np.concatenate([np.zeros(d), [-1.0]])))
-    best: tuple[float, np.ndarray] | None = None
+    cons = [{"type": "ineq", "fun": cons_fun, "jac": cons_jac}]
+    z0s = []
     for s0 in list(starts)[:3]:
         x0 = torch.minimum(torch.maximum(s0, lb), ub).numpy()
         v0, _ = values(x0)
-        z0 = np.concatenate([x0, [min(margin, float((v0[1:1 + k] * inv).min()))]])
+        z0s.append(np.concatenate([x0, [min(margin, float((v0[1:1 + k] * inv).min()))]]))
+
+    def end(z_end: np.ndarray) -> tuple[float, np.ndarray] | None:
+        x = np.clip(z_end[:d], lb.numpy(), ub.numpy())
+        v, _ = values(x)
+        if len(v) > 1 + k and v[1 + k:].min() < -1e-9:
+            return None
+        return -min(margin, float((v[1:1 + k] * inv).min())), x  # the largest t wins
+
+    return _multistart_slsqp(lambda z: (-z[d], np.concatenate([np.zeros(d), [-1.0]])), z0s, bounds,
+                             lambda z0: cons, end, avoid, observed)
+
+
+def _multistart_slsqp(objective, z0s: Sequence[np.ndarray], bounds, constraints,
+                      end: Callable[[np.ndarray], tuple[float, np.ndarray] | None], avoid: Sequence[Tensor],
+                      observed: Tensor) -> Tensor | None:
+    """SLSQP (``objective`` -> value and gradient; ``constraints(z0)`` the constraint list) from
+    each start of ``z0s``; ``end(z)`` turns an end point into ``(score, x)`` (None: rejected),
+    and the lowest score wins (the first of equals). The winner ``x`` (``d``), or None when no
+    start ends accepted or it lies within 1e-7 of a point of ``avoid`` or a row of
+    ``observed``. Shared by the two posterior-mean steps above."""
+    from scipy.optimize import minimize
+
+    best: tuple[float, np.ndarray] | None = None
+    for z0 in z0s:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
-                res = minimize(objective, z0, jac=True, method="SLSQP", bounds=bounds,
-                               constraints=[{"type": "ineq", "fun": cons_fun, "jac": cons_jac}],
+                res = minimize(objective, z0, jac=True, method="SLSQP", bounds=bounds, constraints=constraints(z0),
                                options={"maxiter": 100, "ftol": 1e-12})
             except (ValueError, RuntimeError, ArithmeticError):
                 continue
-        x = np.clip(res.x[:d], lb.numpy(), ub.numpy())
-        v, _ = values(x)
-        if len(v) > 1 + k and v[1 + k:].min() < -1e-9:
-            continue
-        t = min(margin, float((v[1:1 + k] * inv).min()))
-        if best is None or t > best[0]:
-            best = (t, x)
+        scored = end(res.x)
+        if scored is not None and (best is None or scored[0] < best[0]):
+            best = scored
     if best is None:
         return None
     xt = torch.as_tensor(best[1], dtype=torch.float64)
