@@ -4,6 +4,7 @@ Every registered method through the runner: ``tests/optim/test_contract.py``."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -21,7 +22,7 @@ from wingbo.optim.base import Optimizer
 from wingbo.optim.baselines import RandomSearch, SobolSearch
 from wingbo.optim.registry import OptionError, make_optimizer
 from wingbo.problems.base import FunctionProblem, Outcome
-from wingbo.records import CHECKPOINT_FILE, PARTS_DIR, read_metadata, read_run
+from wingbo.records import CHECKPOINT_FILE, PARTS_DIR, RUN_FILE, read_metadata, read_run
 from wingbo.errors import RunConfigError
 from wingbo.runner import run
 
@@ -195,6 +196,56 @@ def test_resume_refuses_a_different_run_and_extends_the_budget(tmp_path):
     assert s.n_evaluations == 15 and s.n_new == 6
     assert read_metadata(tmp_path / "x")["budget"] == 15
     assert read_run(tmp_path / "x")["eval_index"].tolist() == list(range(15))
+
+
+class LocalSearchWithStep0(LocalSearch):
+    """LocalSearch as a later version: with an option added since, ``step0`` (the first step
+    length), whose value before it existed was 0.3."""
+
+    options_before_added = {"step0": 0.3}
+
+    def __init__(self, dim, n_constraints=0, seed=0, known_constraints=(), n_init=4, step0=0.3):
+        super().__init__(dim, n_constraints, seed, known_constraints, n_init)
+        self.step = self.step0 = step0
+
+    def config(self):
+        return {**super().config(), "step0": self.step0}
+
+
+class LocalSearchWithStep0NoTable(LocalSearchWithStep0):
+    options_before_added = {}
+
+
+def test_resume_accepts_an_option_added_since_at_its_before_value_only(tmp_path):
+    problem = toy_problem()
+    _run(tmp_path, "x", budget=9)  # the older version: its run.json has no step0
+    stored = read_metadata(tmp_path / "x")["optimizer"]
+    assert "step0" not in stored
+    # another value than the one before the option existed, or no such value known: refused,
+    # with the message of any other difference
+    for opt in (LocalSearchWithStep0.from_problem(problem, seed=0, step0=0.5),
+                LocalSearchWithStep0NoTable.from_problem(problem, seed=0)):
+        with pytest.raises(RunConfigError) as info:
+            run(problem, opt, 15, tmp_path / "x", batch_size=3, progress=False, fsync=False)
+        assert str(info.value) == (f"{tmp_path / 'x'} holds a different run (optimizer: stored {stored!r}, "
+                                   f"now {opt.config()!r}); use another run directory")
+    # the before value excuses a missing entry only: a stored step0 of 0.5 is a difference
+    run_json = tmp_path / "x" / RUN_FILE
+    text = run_json.read_text()
+    meta = json.loads(text)
+    meta["optimizer"]["step0"] = 0.5
+    run_json.write_text(json.dumps(meta))
+    with pytest.raises(RunConfigError, match=r"optimizer: stored .*'step0': 0\.5.*now .*'step0': 0\.3"):
+        run(problem, LocalSearchWithStep0.from_problem(problem, seed=0), 15, tmp_path / "x", batch_size=3,
+            progress=False, fsync=False)
+    run_json.write_text(text)
+    # at that value: resumed, exactly as an uninterrupted run
+    s = run(problem, LocalSearchWithStep0.from_problem(problem, seed=0), 15, tmp_path / "x", batch_size=3,
+            progress=False, fsync=False)
+    assert s.n_evaluations == 15 and s.n_new == 6
+    assert read_metadata(tmp_path / "x")["optimizer"] == stored
+    _run(tmp_path, "w", budget=15)
+    assert _samples(tmp_path / "x").equals(_samples(tmp_path / "w"))
 
 
 def _child(run_dir: str, budget: int, batch_size: int, delay: float) -> None:  # pragma: no cover - subprocess

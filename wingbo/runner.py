@@ -169,12 +169,20 @@ def _load_checkpoint(path: Path) -> dict[str, Any] | None:
     return torch.load(path, map_location="cpu", weights_only=False)
 
 
-def _check_resume(meta: Mapping[str, Any], expected: Mapping[str, Any], budget: int, run_dir: Path) -> None:
+def _check_resume(meta: Mapping[str, Any], expected: Mapping[str, Any], budget: int, run_dir: Path,
+                  before_added: Mapping[str, Any] | None = None) -> None:
+    """Refuse to resume ``run_dir`` unless ``expected`` matches the stored ``meta``. An
+    ``optimizer`` entry the stored settings lack (added since the run started) is no difference
+    when its value now is the optimiser's ``options_before_added`` value for it."""
     diffs = []
     for key, value in expected.items():
-        stored = jsonable(meta.get(key))
-        if stored != jsonable(value):
-            diffs.append(f"{key}: stored {_short(stored)}, now {_short(jsonable(value))}")
+        stored, now = jsonable(meta.get(key)), jsonable(value)
+        same = stored == now
+        if not same and key == "optimizer" and before_added and isinstance(stored, dict) and isinstance(now, dict):
+            same = stored == {k: v for k, v in now.items()
+                              if k in stored or k not in before_added or v != jsonable(before_added[k])}
+        if not same:
+            diffs.append(f"{key}: stored {_short(stored)}, now {_short(now)}")
     if diffs:
         raise RunConfigError(f"{run_dir} holds a different run ({'; '.join(diffs)}); use another run directory")
     if budget < int(meta.get("budget", 0)):
@@ -252,7 +260,8 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
     with run_dir_lock(run_dir):
         if existing:
             meta = read_metadata(run_dir)
-            _check_resume(meta, expected, budget, run_dir)
+            _check_resume(meta, expected, budget, run_dir,
+                          getattr(optimizer, "options_before_added", None) or {})
             run_id = meta["run_id"]
         else:
             run_id = opts.run_id or new_run_id(method, optimizer.seed)

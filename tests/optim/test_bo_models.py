@@ -234,3 +234,67 @@ def test_a_fixed_noise_below_gpytorchs_floor_takes_effect(fixed_noise):
     model = fit_gp(X, Y, BOConfig(fixed_noise=fixed_noise, fit_maxiter=5))
     noise = model.likelihood.noise.reshape(2, -1)
     assert torch.allclose(noise, torch.full_like(noise, fixed_noise), rtol=1e-9, atol=0)
+
+
+def _smooth_and_noisy(n: int = 100):
+    """``n x 2`` points; outputs: a smooth function, and x0 plus Gaussian noise of std 0.1."""
+    g = torch.Generator().manual_seed(0)
+    X = torch.rand(n, 2, dtype=torch.float64, generator=g)
+    noisy = X[:, 0] + 0.1 * torch.randn(n, dtype=torch.float64, generator=g)
+    return X, torch.stack([X.sum(-1).sin(), noisy], -1)
+
+
+def test_inferred_noise_is_the_floor_for_a_smooth_output_and_the_noise_for_a_noisy_one():
+    """``infer_noise="always"``: each output's noise (standardised) is fitted, bounded below by the
+    floor. The smooth output is interpolated (its noise at the floor); the noisy one's noise is
+    the noise's share of its variance (0.01 / 0.093 ~ 0.11 here), and its lengthscale in x1, a
+    coordinate it does not depend on, is long: the cold start at 1e-2 does not end in the
+    short-lengthscale fit that interpolates the noise (a cold start at 1e-6 did: x1's
+    lengthscale at its lower bound, 0.025)."""
+    X, Y = _smooth_and_noisy()
+    model = fit_gp(X, Y, BOConfig(infer_noise="always"))
+    noise = model.likelihood.noise.detach().reshape(-1)
+    assert noise[0] < 1e-8
+    share = 0.01 / Y[:, 1].var()
+    assert 0.5 * share < noise[1] < 2.0 * share
+    ls = model.covar_module.lengthscale.detach().reshape(2, -1)
+    assert ls[1, 1] > 1.0
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_fast_posterior_matches_botorch_with_inferred_noise(k):
+    """The cached posterior reads one noise per output (inferred) as well as one per point (fixed)."""
+    X, Y = _smooth_and_noisy(40)
+    model = fit_gp(X, Y[:, :k] if k == 1 else Y, BOConfig(infer_noise="always", fit_maxiter=30))
+    assert FastPosterior.supports(model)
+    T = torch.rand(7, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    post = model.posterior(T.unsqueeze(-2))
+    mean, var = FastPosterior(model)(T)
+    np.testing.assert_allclose(mean.numpy(), post.mean.detach().reshape(7, k).numpy(), rtol=1e-9, atol=1e-10)
+    # GPyTorch clamps a variance below gpytorch.settings.min_variance (1e-10 in float64) up to
+    # it: the interpolated smooth output's variance is below that
+    np.testing.assert_allclose(var.numpy(), post.variance.detach().reshape(7, k).numpy(), rtol=1e-6, atol=1.01e-10)
+
+
+def test_inferred_noise_min_is_checked():
+    with pytest.raises(ValueError, match=r"inferred_noise_min must be > 0, got 0"):
+        BOConfig(inferred_noise_min=0)
+    with pytest.raises(ValueError, match=r"infer_noise must be one of \('never', 'always', 'endgame', 'slacks'\), got 'yes'"):
+        BOConfig(infer_noise="yes")
+    with pytest.raises(ValueError, match="endgame_noise fixes the noise that infer_noise infers: give one of them"):
+        BOConfig(infer_noise="endgame", endgame_noise=1e-8)
+
+
+def test_slacks_mode_infers_the_slacks_noise_and_keeps_the_objectives_fixed():
+    """``infer_noise="slacks"``: the objective (column 0) keeps ``fixed_noise`` even where it is
+    noisy; each slack's noise is fitted as with "always". One output only: a fixed-noise GP."""
+    X, Y = _smooth_and_noisy()
+    Y3 = torch.stack([Y[:, 1], Y[:, 1], Y[:, 0]], -1)
+    model = fit_gp(X, Y3, BOConfig(infer_noise="slacks", fixed_noise=1e-6))
+    noise = model.likelihood.noise.detach().reshape(-1)
+    assert noise[0] == pytest.approx(1e-6, rel=1e-6)
+    share = 0.01 / Y[:, 1].var()
+    assert 0.5 * share < noise[1] < 2.0 * share
+    assert noise[2] < 1e-8
+    from gpytorch.likelihoods import FixedNoiseGaussianLikelihood
+    assert isinstance(fit_gp(X, Y[:, :1], BOConfig(infer_noise="slacks")).likelihood, FixedNoiseGaussianLikelihood)

@@ -17,7 +17,8 @@ Contract (see the README, "Optimisers"):
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 import torch
 from torch import Tensor
@@ -94,6 +95,13 @@ class Optimizer(ABC):
     name: str = "optimizer"
     #: whether the runner should evaluate with ``with_gradients=True`` for this optimiser
     wants_gradients: bool = False
+    #: ``config()`` entries added since this optimiser's runs were first recorded, each with the
+    #: value under which it behaves as before the entry existed: a resumed run whose stored
+    #: settings (``run.json``'s ``optimizer``) lack one is pinned to it
+    #: (``wingbo.optim.registry.make_resumed_optimizer``), and the runner's resume check accepts
+    #: the missing key when the value now equals it. An entry with no such value is left out, so
+    #: that such a run is refused. Empty: every missing entry is a difference.
+    options_before_added: Mapping[str, Any] = MappingProxyType({})
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,
                  known_constraints: tuple[KnownConstraint, ...] = ()) -> None:

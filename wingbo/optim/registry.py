@@ -105,18 +105,27 @@ def make_resumed_optimizer(method: str, problem: Problem, seed: int, options: Ma
     ``optimizer``: ``Optimizer.config()``) are ``stored`` (None: a new run).
 
     Every option not in ``options`` whose stored value differs from the value this version
-    would use (its default changed since the run started) is pinned to the stored value, so
-    that the run resumes with the settings it was started with (and the runner's resume check
-    passes) instead of being refused. Returns the optimiser and the pinned ``{option: value}``.
+    would use (its default changed since the run started) is pinned to the stored value; every
+    option not in ``options`` that ``stored`` lacks (it did not exist when the run started) and
+    that the class's ``options_before_added`` holds is pinned to that value (the one that
+    reproduces the behaviour from before the option existed), where this version's differs.
+    So the run resumes with the settings it was started with (and the runner's resume check
+    passes) instead of being refused; a missing option with no "before" value stays a
+    difference, and the runner refuses the run. Returns the optimiser and the pinned
+    ``{option: value}``.
     """
     opt = make_optimizer(method, problem, seed=seed, **options)
     if not stored:
         return opt, {}
     cls = optimizer_class(method)
     names = option_types(getattr(cls, "options_source", None) or cls)
+    before = getattr(cls, "options_before_added", None) or {}
     now = jsonable(opt.config())
     pinned = {k: stored[k] for k in names
               if k not in options and k in stored and k in now and jsonable(stored[k]) != now[k]}
+    pinned.update({k: before[k] for k in names
+                   if k not in options and k not in stored and k in before and k in now
+                   and jsonable(before[k]) != now[k]})
     if pinned:
         opt = make_optimizer(method, problem, seed=seed, **options, **pinned)
     return opt, pinned

@@ -4,8 +4,9 @@ in ``__post_init__`` (see ``wingbo.optim.bo.optimizer`` for what each phase does
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
-__all__ = ["BOConfig", "ACQUISITIONS", "INIT_DESIGNS", "LEGACY_DEFAULTS"]
+__all__ = ["BOConfig", "ACQUISITIONS", "INIT_DESIGNS", "LEGACY_DEFAULTS", "OPTIONS_BEFORE_ADDED"]
 
 #: acquisition functions of the BO phase
 ACQUISITIONS = ("qlogei", "qlognei", "logei")
@@ -13,6 +14,8 @@ ACQUISITIONS = ("qlogei", "qlognei", "logei")
 CONSTRAINT_TRANSFORMS = ("bilog", "bilog-scaled", "none")
 #: kinds of initial design (``wingbo.sampling.sample_unit`` and ``wingbo.optim.design.slhd``)
 INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
+#: when BO's GPs infer their noise instead of using ``fixed_noise`` (``BOConfig.infer_noise``)
+NOISE_INFERENCE = ("never", "always", "endgame", "slacks")
 
 
 #: BOConfig's defaults before the suite screens (2026-12-16): ``BOConfig(**LEGACY_DEFAULTS)``
@@ -23,13 +26,44 @@ LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "const
                          "polish_off_init": False, "polish_quantised": False, "exploit_every": 0,
                          "exploit_tr_length": None, "feasibility_exploit_every": 0}
 
+#: For resuming a run started before an option existed (its ``run.json`` ``optimizer`` lacks the
+#: key): the value of each option, added since BO's runs were first recorded, under which the
+#: code does what it did before the option was added (the option's "off"). Resume pins it
+#: (``wingbo.optim.registry.make_resumed_optimizer``) and the runner accepts the missing key when
+#: the value now equals it (``Optimizer.options_before_added``). An option with no such value is
+#: left out, so that such a run is refused: converge_kkt_tol, converge_active_tol and
+#: converge_tr_length (2026-12-16, 6075bc6: with the polish on, no value turns the confirmation
+#: of a KKT point off). Options older than BO's first version (c61511b) are never missing.
+#: Each entry: the commit that added the option (``git log -S``).
+OPTIONS_BEFORE_ADDED: dict[str, Any] = {
+    # a86c408 (2026-12-16): the suite options, each added off
+    "objective_tail": None, "known_handling": "indicator", "known_elimination": False,
+    "warm_fit_ftol": None, "tr_infeasible": False, "polish_infeasible_start": False,
+    "polish_min_step": None,            # 47ea1a8: no chain ended on a small step before
+    "tr_duplicate_tol": None,           # 39f8e2c
+    "tr_restart_explore": 0,            # 8659fa9
+    "log_objective_floor": False,       # 08b33cb: a value <= 0 turned the log off
+    "polish_nudge": 0.0,                # 19ee850: no chain start was moved
+    "polish_off_init": False,           # 3f99147: bo-grad's design never grew
+    "polish_quantised": False,          # 13fc244: no chain ran on a quantised objective
+    "constraint_scale_init": False,     # 9888286
+    "exploit_tr_length": None,          # 50e9b5a: the exploitation step on every exploit_every-th ask
+    "endgame_noise": None,              # 9718feb
+    "infer_noise": "never",             # 2026-12-17: the noise was fixed_noise
+    "inferred_noise_min": 1e-10,        # (used only with infer_noise)
+    # 0203347 (2026-12-17): no feasibility step before (the step and margin then do nothing)
+    "endgame_local_points": None, "feasibility_exploit_every": 0, "feasibility_step": "most-feasible",
+    "feasibility_margin": 0.1,
+    "feasibility_exploit_after": 0,     # 631f93f: the step, when on, ran from the first BO ask
+}
+
 
 @dataclass(frozen=True)
 class BOConfig:
     """Options of ``BayesianOptimizer``. The defaults are the settings that did best or level on
     every problem of the suite (hover, PressureVessel, WeldedBeamSO, TensionCompressionString,
     SpeedReducer, Ackley-10; screens ``experiments/configs/bo_screen1.toml`` to
-    ``bo_screen29.toml``, 3 or 5 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
+    ``bo_screen33.toml``, 3 or 5 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
     "Optimisers" section): the analytic LogEI on the cached posterior, warm fits to ftol 1e-7,
     the scaled bilog of the modelled slacks, the SCBO trust region while nothing is feasible,
     known-constraint elimination, the compressed low tail of the objective (with values <= 0
@@ -89,7 +123,11 @@ class BOConfig:
     warm_start: start each fit from the previous fit's hyperparameters (kept in the state,
         so resume stays exact); the first fit and the retries start from the defaults.
     trust_region and tr_*: the trust region (``wingbo.optim.bo.trust_region``); tr_failure_tol
-        None: ceil(max(4, d) / q).
+        None: ceil(max(4, d) / q). The region's restarts pay (screen 30, 5 seeds x 100): once
+        the regret is below 0.1 % every ask is a failure and it restarts every 10-15
+        evaluations on speed-reducer, but staying at the minimum (``tr_restart = "hold"``)
+        left the string at 0.031 % and speed-reducer at 1e-4 % (0.0086 %, 3.4e-5 %), and
+        counting every improvement a success (``tr_success_threshold = 0``) was worse on both.
     tr_local_points: fit the GP on the nearest this-many points to the TR centre (None: all).
     tr_lengthscale_weights: scale the TR's sides by the objective GP's lengthscales (TuRBO);
         False: a cube of side ``length``.
@@ -147,6 +185,20 @@ class BOConfig:
     endgame_noise: None, or the GP's fixed noise (as ``fixed_noise``) on the asks in that
         end-game (trust-region side <= exploit_tr_length): a smaller noise there resolves the
         optimum more finely without making the early, global fits interpolate.
+    infer_noise: "never" (the noise is ``fixed_noise``), "always", or "endgame" (on the asks of
+        the end-game only, trust-region side <= exploit_tr_length, as endgame_noise): each GP
+        output's noise variance (standardised units) is then fitted by the marginal likelihood
+        with the other hyperparameters, bounded below by ``inferred_noise_min`` and with no
+        prior (BoTorch's own default bounds it at 1e-4). A deterministic smooth output takes
+        the floor and is interpolated (the precision a fixed 1e-8 gave speed-reducer), a rough
+        one (Ackley's ripples, a rounded objective) a larger noise and a smoother fit.
+        "slacks": on every ask, the modelled slacks' noise only; the objective's stays
+        ``fixed_noise``. Opt-in, a trade (screens 31-33, 5 seeds x 100, the six problems;
+        median regret at 100): "always" with the floor 1e-10 took hover from 0.068 % to
+        0.00044 %, the string from 0.0086 % to 0.00037 % and speed-reducer from 3.4e-5 % to
+        1.1e-6 %, but pressure-vessel from 0.363 % to 4.0 %, welded-beam from 0.0053 % to
+        0.015 % and Ackley from 3.00 to 3.23; no form (floor 1e-8 or 1e-6, the end-game only,
+        the slacks only) was level on every problem.
     endgame_local_points: None, or on the asks in that end-game (none while exploit_tr_length
         is None) the GP is fitted on the nearest this-many told points to the trust region's
         centre (as ``tr_local_points``, which applies to every trust-region ask): the outputs
@@ -240,6 +292,8 @@ class BOConfig:
     exploit_beta: float = 0.0
     exploit_tr_length: float | None = 0.1
     endgame_noise: float | None = None
+    infer_noise: str = "never"
+    inferred_noise_min: float = 1e-10
     endgame_local_points: int | None = None
     feasibility_exploit_every: int = 2
     feasibility_margin: float = 0.1
@@ -288,6 +342,12 @@ class BOConfig:
             raise ValueError(f"exploit_tr_length must be > 0 (or None), got {self.exploit_tr_length}")
         if self.endgame_noise is not None and not self.endgame_noise > 0:
             raise ValueError(f"endgame_noise must be > 0 (or None), got {self.endgame_noise}")
+        if self.infer_noise not in NOISE_INFERENCE:
+            raise ValueError(f"infer_noise must be one of {NOISE_INFERENCE}, got {self.infer_noise!r}")
+        if not self.inferred_noise_min > 0:
+            raise ValueError(f"inferred_noise_min must be > 0, got {self.inferred_noise_min}")
+        if self.infer_noise != "never" and self.endgame_noise is not None:
+            raise ValueError("endgame_noise fixes the noise that infer_noise infers: give one of them")
         if self.tr_restart_explore < 0:
             raise ValueError(f"tr_restart_explore must be >= 0, got {self.tr_restart_explore}")
         if self.tr_duplicate_tol is not None and not self.tr_duplicate_tol > 0:

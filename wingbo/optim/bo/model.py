@@ -171,6 +171,9 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None =
     sees, ``cfg.fixed_noise`` itself). GPyTorch rounds a fixed noise below
     ``gpytorch.settings.min_fixed_noise`` (1e-6 in float64) up to it, with a warning; the model is
     built with that floor lowered to ``cfg.fixed_noise``, so that a smaller value takes effect.
+    ``cfg.infer_noise == "always"``: instead, each output's noise variance (standardised units)
+    is a hyperparameter, >= ``cfg.inferred_noise_min``, fitted with the others (cold start: 1e-2);
+    ``"slacks"``: only the slacks' (columns 1:), the objective's fixed at ``cfg.fixed_noise``.
     """
     import gpytorch
     from botorch.fit import fit_gpytorch_mll
@@ -180,13 +183,42 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None =
 
     kw: dict[str, Any] = {}
     floor = gpytorch.settings.min_fixed_noise.value(Y.dtype)
-    if cfg.fixed_noise is not None:
+    m = Y.shape[-1]
+    infer = cfg.infer_noise == "always" or (cfg.infer_noise == "slacks" and m > 1)
+    if infer:
+        from gpytorch.constraints import GreaterThan, Interval
+        from gpytorch.likelihoods import GaussianLikelihood
+
+        # no prior: the marginal likelihood alone sets each output's noise above the floor
+        # (BoTorch's default likelihood bounds it below at 1e-4 with a LogNormal prior)
+        if cfg.infer_noise == "always":
+            # noise = floor + exp(raw), not GPyTorch's softplus, whose gradient vanishes at small noises
+            bound = GreaterThan(cfg.inferred_noise_min, transform=torch.exp, inv_transform=torch.log)
+        else:
+            # the objective's noise pinned at fixed_noise (a width-1e-6 interval), the slacks' in
+            # [floor, 1]; the sigmoid's gradient at small noises is the noise, as exp's
+            fixed = cfg.fixed_noise if cfg.fixed_noise is not None else 1e-6
+            lo = torch.full((m, 1), cfg.inferred_noise_min, dtype=Y.dtype)
+            hi = torch.ones(m, 1, dtype=Y.dtype)
+            lo[0], hi[0] = fixed, fixed * (1.0 + 1e-6)
+            bound = Interval(lo, hi)
+        kw["likelihood"] = GaussianLikelihood(batch_shape=torch.Size([m]) if m > 1 else torch.Size(),
+                                              noise_constraint=bound)
+    elif cfg.fixed_noise is not None:
         kw["train_Yvar"] = torch.full_like(Y, cfg.fixed_noise) * Y.var(0, keepdim=True).clamp(min=1e-12)
         # at most fixed_noise: a value at or above GPyTorch's floor is rounded as it always was
         floor = min(floor, cfg.fixed_noise)
     with gpytorch.settings.min_fixed_noise(float_value=floor, double_value=floor, half_value=floor):
         model = SingleTaskGP(X, Y, input_transform=Normalize(X.shape[-1]),
                              outcome_transform=Standardize(Y.shape[-1]), **kw)
+    if infer:
+        # cold start at 1e-2: from a small noise, L-BFGS-B ends a noisy output at a short
+        # lengthscale that interpolates the noise (a worse local optimum of the likelihood;
+        # tests/optim/test_bo_models.py); a smooth output still falls to the floor from there
+        start = torch.full_like(model.likelihood.noise, max(1e-2, 10.0 * cfg.inferred_noise_min))
+        if cfg.infer_noise == "slacks":
+            start[0] = fixed * (1.0 + 5e-7)
+        model.likelihood.noise = start
     options: dict[str, Any] = {"maxiter": cfg.fit_maxiter}
     if warm:
         own = model.state_dict()
@@ -205,8 +237,12 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None =
             warnings.simplefilter("ignore")
             # warnings (e.g. ABNORMAL line search) keep the parameters reached instead of
             # triggering BoTorch's retries from prior samples (5 fits for one); exceptions still retry
-            fit_gpytorch_mll(mll, optimizer_kwargs={"options": options},
-                             warning_handler=lambda w: True)
+            kwargs: dict[str, Any] = {"options": options}
+            if infer and cfg.infer_noise == "slacks":
+                # the sigmoid enforces the per-output interval; BoTorch's per-element fit cannot
+                # take a tensor of raw bounds (the interval's, inverse-transformed: +-inf anyway)
+                kwargs["bounds"] = {"likelihood.noise_covar.raw_noise": (None, None)}
+            fit_gpytorch_mll(mll, optimizer_kwargs=kwargs, warning_handler=lambda w: True)
     model.eval()
     return model
 
@@ -295,8 +331,9 @@ class FastPosterior:
             self.ls = kern.lengthscale.detach().reshape(-1, 1, d).expand(k, 1, d).clone()
             self.scale = scale
             self.Z = X.detach() / self.ls
-            noise = model.likelihood.noise.detach().reshape(-1, n).expand(k, n) if model.likelihood.noise.numel() > 1 \
-                else model.likelihood.noise.detach().reshape(1, 1).expand(k, n)
+            noise = model.likelihood.noise.detach()
+            # one value per training point and output (fixed noise), or one per output (inferred)
+            noise = noise.reshape(k, n) if noise.numel() == k * n else noise.reshape(-1, 1).expand(k, n)
             K = self._kernel(self.Z, self.Z) + torch.diag_embed(noise)
             self.L = psd_safe_cholesky(K)
             self.c = model.mean_module.constant.detach().reshape(-1, 1).expand(k, 1).clone()

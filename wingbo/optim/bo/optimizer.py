@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, replace
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -43,7 +44,7 @@ from torch import Tensor
 from wingbo.optim.base import Optimizer
 from wingbo.optim.bo.acquisition import (make_acquisition, optimize_acquisition, posterior_mean_most_feasible,
                                          posterior_mean_optimum)
-from wingbo.optim.bo.config import BOConfig
+from wingbo.optim.bo.config import OPTIONS_BEFORE_ADDED, BOConfig
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import fit_gp, hyperparameters, total_violation, training_data, with_jitter_retries
 from wingbo.optim.bo.polish import Polish
@@ -69,6 +70,11 @@ class BayesianOptimizer(Optimizer):
 
     name = "bo"
     options_source = BOConfig  # the options a user may give (type-checked by the registry)
+    #: BOConfig's options added since BO's first version at their "before" value
+    #: (``config.OPTIONS_BEFORE_ADDED``), and the one ``config()`` entry added with one of them:
+    #: ``known_eliminated`` (with known_elimination, a86c408; None: no elimination). bo-grad
+    #: inherits them: its own defaults (``_GRAD_DEFAULTS``) do not change what the code did before.
+    options_before_added = MappingProxyType({**OPTIONS_BEFORE_ADDED, "known_eliminated": None})
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,
                  known_constraints: tuple[KnownConstraint, ...] = (), config: BOConfig | None = None,
@@ -253,10 +259,13 @@ class BayesianOptimizer(Optimizer):
     def _fit_model(self, X: Tensor, Y: Tensor, warm: dict[str, Tensor] | None = None, optimise: bool = True,
                    endgame: bool = False):
         """``wingbo.optim.bo.model.fit_gp`` with this optimiser's settings (a method, so that
-        tests can force failures here); ``endgame``: with ``cfg.endgame_noise`` as the noise."""
+        tests can force failures here); ``endgame``: with ``cfg.endgame_noise`` as the noise, or
+        with the noise inferred (``cfg.infer_noise == "endgame"``)."""
         cfg = self.cfg
         if endgame and cfg.endgame_noise is not None:
             cfg = replace(cfg, fixed_noise=cfg.endgame_noise)
+        if endgame and cfg.infer_noise == "endgame":
+            cfg = replace(cfg, infer_noise="always")
         return fit_gp(X, Y, cfg, warm, optimise)
 
     # ------------------------------------------------------------------ BO proposals
