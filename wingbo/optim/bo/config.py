@@ -49,7 +49,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "constraint_scale_init": False,     # 9888286
     "exploit_tr_length": None,          # 50e9b5a: the exploitation step on every exploit_every-th ask
     "endgame_noise": None,              # 9718feb
-    "infer_noise": "never",             # 2026-12-17: the noise was fixed_noise
+    "infer_noise": "never",             # 91311ed: the noise was fixed_noise
     "inferred_noise_min": 1e-10,        # (used only with infer_noise)
     # 0203347 (2026-12-17): no feasibility step before (the step and margin then do nothing)
     "endgame_local_points": None, "feasibility_exploit_every": 0, "feasibility_step": "most-feasible",
