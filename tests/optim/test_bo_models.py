@@ -224,6 +224,76 @@ def test_after_a_restart_the_next_asks_explore_the_whole_box():
         BOConfig(tr_restart_explore=-1)
 
 
+def test_a_stalled_epoch_relocates_and_an_improving_one_resets():
+    """``tr_restart="relocate"``: a restart after an epoch that improved the run's best resets
+    around the incumbent; after one that did not, the centre goes tabu and the region relocates.
+    ``"relocate-always"`` relocates after every epoch; ``"reset"`` never does."""
+    from wingbo.optim.bo.trust_region import TrustRegion
+
+    def collapse(tr, cfg, best, center):  # tr_failure_tol 1: 0.02 -> 0.01 -> restart
+        for _ in range(2):
+            tr.update(best, True, cfg, dim=2, center=center)
+
+    cfg = BOConfig(tr_restart="relocate", tr_failure_tol=1, tr_length_init=0.02, tr_length_min=0.01)
+    tr = TrustRegion.initial(cfg)
+    tr.update(1.0, True, cfg, dim=2, center=[0.1, 0.1])  # the first epoch begins at 1.0
+    tr.update(0.5, True, cfg, dim=2, center=[0.2, 0.2])  # a success
+    collapse(tr, cfg, 0.5, [0.2, 0.2])
+    assert (tr.restarts, tr.relocate, tr.tabu, tr.epoch_best0) == (1, False, [], 0.5)
+    collapse(tr, cfg, 0.5, [0.2, 0.2])  # this epoch did not improve 0.5
+    assert (tr.restarts, tr.relocate, tr.tabu) == (2, True, [[0.2, 0.2]])
+    tr.begin_epoch(7, 0.5)
+    assert (tr.epoch_start, tr.epoch_best0, tr.best, tr.relocate) == (7, 0.5, None, False)
+    back = TrustRegion.from_state_dict(tr.state_dict(), cfg)
+    assert (back.epoch_start, back.epoch_best0, back.tabu, back.relocate) == (7, 0.5, [[0.2, 0.2]], False)
+
+    always = BOConfig(tr_restart="relocate-always", tr_failure_tol=1, tr_length_init=0.02, tr_length_min=0.01)
+    tr = TrustRegion.initial(always)
+    tr.update(1.0, True, always, dim=2, center=[0.1, 0.1])
+    tr.update(0.5, True, always, dim=2, center=[0.2, 0.2])
+    collapse(tr, always, 0.5, [0.2, 0.2])
+    assert (tr.relocate, tr.tabu) == (True, [[0.2, 0.2]])
+    reset = BOConfig(tr_failure_tol=1, tr_length_init=0.02, tr_length_min=0.01)
+    tr = TrustRegion.initial(reset)
+    for _ in range(3):
+        tr.update(1.0, True, reset, dim=2, center=[0.1, 0.1])
+    assert (tr.restarts, tr.relocate, tr.tabu) == (1, False, [])
+    with pytest.raises(ValueError, match=r"tr_restart must be one of \('reset', 'hold', 'relocate', "
+                                         r"'relocate-always'\), got 'jump'"):
+        BOConfig(tr_restart="jump")
+    with pytest.raises(ValueError, match=r"tr_tabu_radius must be in \(0, 1\), got 0.0"):
+        BOConfig(tr_tabu_radius=0.0)
+
+
+def test_a_relocated_region_leaves_the_tabu_ball_and_centres_on_its_own_best():
+    """After a relocating restart: one ask in phase ``relocate`` outside every tabu ball (max-norm
+    radius ``tr_tabu_radius``), then region asks around the epoch's own best point (not the
+    run's incumbent); a state round trip mid-epoch gives the same next asks."""
+    p = Toy()
+    opt = BayesianOptimizer.from_problem(p, seed=0, n_init=6, tr_restart="relocate-always", tr_failure_tol=1,
+                                         tr_length_init=0.1, tr_length_min=0.05, **FAST)
+    _run(opt, p, 6)
+    while not opt.trust_region.relocate:
+        _run(opt, p, opt.n_told + 1)
+    incumbent = opt.data.best_feasible()
+    u = opt.ask(1)
+    assert opt.last_ask_info["phase"] == "relocate"
+    tabu = torch.tensor(opt.trust_region.tabu, dtype=torch.float64)
+    assert float((u - tabu).abs().amax(-1).min()) >= opt.cfg.tr_tabu_radius - 1e-6
+    opt.tell(u, p.evaluate(u))
+    assert opt.trust_region.epoch_start == len(opt.data) - 1
+    for _ in range(3):
+        _run(opt, p, opt.n_told + 1)
+        assert opt.last_ask_info["phase"] == "tr"
+    row = opt._region_center()[0]
+    assert row >= opt.trust_region.epoch_start and row != incumbent[0]
+    twin = BayesianOptimizer.from_problem(p, seed=0, n_init=6, tr_restart="relocate-always", tr_failure_tol=1,
+                                          tr_length_init=0.1, tr_length_min=0.05, **FAST)
+    twin.load_state_dict(opt.state_dict())
+    a, b = opt.ask(1), twin.ask(1)
+    assert torch.equal(a, b)
+
+
 @pytest.mark.parametrize("fixed_noise", [1e-4, 1e-6, 1e-8, 1e-10])
 def test_a_fixed_noise_below_gpytorchs_floor_takes_effect(fixed_noise):
     """GPyTorch rounds a fixed noise below 1e-6 (float64) up to 1e-6; ``fit_gp`` lowers that floor

@@ -16,6 +16,8 @@ CONSTRAINT_TRANSFORMS = ("bilog", "bilog-scaled", "none")
 INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 #: when BO's GPs infer their noise instead of using ``fixed_noise`` (``BOConfig.infer_noise``)
 NOISE_INFERENCE = ("never", "always", "endgame", "slacks")
+#: what the trust region does when its side falls below ``tr_length_min`` (``trust_region``)
+TR_RESTARTS = ("reset", "hold", "relocate", "relocate-always")
 
 
 #: BOConfig's defaults before the suite screens (2026-12-16): ``BOConfig(**LEGACY_DEFAULTS)``
@@ -42,6 +44,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "polish_min_step": None,            # 47ea1a8: no chain ended on a small step before
     "tr_duplicate_tol": None,           # 39f8e2c
     "tr_restart_explore": 0,            # 8659fa9
+    "tr_tabu_radius": 0.2,              # (used only with tr_restart = "relocate...")
     "log_objective_floor": False,       # 08b33cb: a value <= 0 turned the log off
     "polish_nudge": 0.0,                # 19ee850: no chain start was moved
     "polish_off_init": False,           # 3f99147: bo-grad's design never grew
@@ -138,6 +141,11 @@ class BOConfig:
         an earlier point (``trust_region``).
     tr_restart_explore: after each restart of the trust region, this many BO asks search the
         whole box (``trust_region``; 0: none).
+    tr_restart: at a restart, "reset" the region around the incumbent, "hold" it at its
+        minimum, or "relocate" it (after an epoch that did not improve the run's best;
+        "relocate-always": after every epoch) to the acquisition's maximiser outside the
+        exhausted centres' max-norm balls of radius ``tr_tabu_radius`` (unit search cube),
+        with its own best (``trust_region``).
     polish and polish_*: the gradient-aware local phase (see ``wingbo.optim.bo.polish``):
         polish_after: evaluations before the first chain; polish_gap: BO evaluations
         between chains; polish_max_evals: points per chain; polish_ftol, polish_maxiter,
@@ -271,6 +279,7 @@ class BOConfig:
     tr_infeasible: bool = True
     tr_duplicate_tol: float | None = 1e-4
     tr_restart_explore: int = 0
+    tr_tabu_radius: float = 0.2
     polish: bool = False
     polish_after: int = 0
     polish_gap: int = 10
@@ -322,8 +331,10 @@ class BOConfig:
             raise ValueError(f"tr_failure_tol must be >= 1 (or None), got {self.tr_failure_tol}")
         if not (0 < self.tr_length_min <= self.tr_length_init <= self.tr_length_max):
             raise ValueError("need 0 < tr_length_min <= tr_length_init <= tr_length_max")
-        if self.tr_restart not in ("reset", "hold"):
-            raise ValueError(f"tr_restart must be 'reset' or 'hold', got {self.tr_restart!r}")
+        if self.tr_restart not in TR_RESTARTS:
+            raise ValueError(f"tr_restart must be one of {TR_RESTARTS}, got {self.tr_restart!r}")
+        if not 0 < self.tr_tabu_radius < 1:
+            raise ValueError(f"tr_tabu_radius must be in (0, 1), got {self.tr_tabu_radius}")
         if self.tr_local_points is not None and self.tr_local_points < 4:
             raise ValueError(f"tr_local_points must be >= 4 (or None), got {self.tr_local_points}")
         if self.endgame_local_points is not None and self.endgame_local_points < 4:

@@ -282,6 +282,9 @@ class BayesianOptimizer(Optimizer):
             pts, infos = result
             if infos and infos[0]["phase"] == "explore":
                 self.trust_region.explore = max(0, self.trust_region.explore - k)
+            elif infos and infos[0]["phase"] == "relocate":
+                best = self.data.best_feasible()
+                self.trust_region.begin_epoch(len(self.data), None if best is None else best[1])
             for info in infos:
                 info["fit_attempts"] = len(errors) + 1
                 if errors:
@@ -313,13 +316,16 @@ class BayesianOptimizer(Optimizer):
         phase = "feasibility" if best is None else ("tr" if cfg.trust_region else "bo")
         if phase == "tr" and self.trust_region.explore > 0:  # after a restart: the whole box
             phase = "explore"
+        elif phase == "tr" and self.trust_region.relocate:  # the whole box but the tabu balls
+            phase = "relocate"
         idx = torch.arange(X_all.shape[0])
         center = None
         endgame = (cfg.exploit_tr_length is not None and phase == "tr"
                    and self.trust_region.length <= cfg.exploit_tr_length)
         viol = self._violation() if best is None else None  # the region's centre, the feasibility step's starts
         if best is not None:
-            center = X_all[best[0]]
+            center_row = self._region_center()[0]
+            center = X_all[best[0] if center_row is None else center_row]
             local = cfg.endgame_local_points if endgame and cfg.endgame_local_points is not None \
                 else cfg.tr_local_points
             if phase == "tr" and local is not None and X_all.shape[0] > local:
@@ -351,7 +357,14 @@ class BayesianOptimizer(Optimizer):
         if phase in ("tr", "feasibility-tr"):
             lb, ub = self.trust_region.bounds(model, center, cfg.tr_lengthscale_weights)
         starts = []
-        if best is not None:
+        if phase == "relocate":  # the acquisition's optimum outside the exhausted centres' balls
+            if cfg.known_handling == "hard":
+                hard = hard + [self._tabu_slack]
+            else:
+                known_fns, known_scales = known_fns + [self._tabu_slack], known_scales + [cfg.tr_tabu_radius]
+        elif phase == "tr" and self.trust_region.epoch_start > 0:
+            starts = [center]  # a relocated region: its own centre, not the run's best points
+        elif best is not None:
             order = torch.argsort(torch.where(feas, self.data.objective, torch.tensor(float("inf"), dtype=torch.float64)))
             starts = [X_all[i] for i in order[: min(5, int(feas.sum()))].tolist()]
         elif center is not None:
@@ -374,6 +387,7 @@ class BayesianOptimizer(Optimizer):
                        and (self._n_bo_asks - 1) % cfg.exploit_every == cfg.exploit_every - 1)
         if cfg.exploit_tr_length is not None:
             exploit_now = exploit_now and endgame
+        exploit_now = exploit_now and phase != "relocate"  # the GP's optimum ignores the tabu
         # every BO ask before the first feasible point is a feasibility ask, so the asks that
         # found nothing feasible before this one number n_bo_asks - 1
         past_delay = self._n_bo_asks - 1 - cfg.feasibility_exploit_after
@@ -421,16 +435,53 @@ class BayesianOptimizer(Optimizer):
         return [self._to_problem(x) for x in out], infos
 
     # ------------------------------------------------------------------ tell
+    def _region_center(self) -> tuple[int | None, float | None, float | None]:
+        """The trust region's centre row, its epoch's best feasible objective (None: none
+        feasible) and, while none is, the epoch's least total violation (``trust_region``'s
+        relocation). Outside a relocated epoch (``epoch_start`` 0): the run's best feasible
+        point (None: none feasible) and its objective, violation None."""
+        tr = self.trust_region
+        best = self.data.best_feasible()
+        n = len(self.data)
+        if tr.epoch_start == 0 or tr.epoch_start >= n:
+            return (None, None, None) if best is None else (best[0], best[1], None)
+        rows = torch.arange(tr.epoch_start, n)
+        feas = self.data.feasible[rows]
+        if feas.any():
+            obj = torch.where(feas, self.data.objective[rows], torch.tensor(float("inf"), dtype=torch.float64))
+            i = int(rows[torch.argmin(obj)])
+            return i, float(self.data.objective[i]), None
+        v = self._violation()[rows]
+        if torch.isfinite(v).any():
+            j = int(torch.argmin(v))
+            return int(rows[j]), None, float(v[j])
+        return (None, None, None) if best is None else (best[0], best[1], None)
+
+    def _tabu_slack(self, X: Tensor) -> Tensor:
+        """``...``: the max-norm distance of search-cube points ``X`` (``... x d``) to the nearest
+        tabu centre less ``cfg.tr_tabu_radius`` (>= 0: outside every ball)."""
+        centres = torch.tensor(self.trust_region.tabu, dtype=X.dtype, device=X.device)
+        return (X.unsqueeze(-2) - centres).abs().amax(-1).amin(-1) - self.cfg.tr_tabu_radius
+
     def _tell(self, u: Tensor, outcome: Outcome) -> None:
         phases = [self._pending.pop(point_key(row), None) for row in u.numpy()]
         self.polish.tell(u, outcome)
         best = self.data.best_feasible()
+        tr = self.trust_region
+        told_tr = any(p in ("tr", "feasibility-tr") for p in phases)
+        near = self._near_duplicate(u, phases)
+        if tr.epoch_start > 0:  # a relocated region: its epoch's own best and centre
+            row, region_best, viol = self._region_center()
+            center = None if row is None else self._to_search(self.data.u[row]).tolist()
+            tr.update(region_best, told_tr, self.cfg, self.dim, viol if self.cfg.tr_infeasible else None, near,
+                      run_best=None if best is None else best[1], center=center)
+            return
         viol = None
         if best is None and self.cfg.tr_infeasible:
             v = self._violation()
             viol = float(v.min()) if len(v) and torch.isfinite(v).any() else None
-        self.trust_region.update(None if best is None else best[1], any(p in ("tr", "feasibility-tr") for p in phases),
-                                 self.cfg, self.dim, viol, self._near_duplicate(u, phases))
+        center = None if best is None else self._to_search(self.data.u[best[0]]).tolist()
+        tr.update(None if best is None else best[1], told_tr, self.cfg, self.dim, viol, near, center=center)
 
     def _near_duplicate(self, u: Tensor, phases: list[str | None]) -> bool:
         """Whether a told region point (``u``: the told batch, ``n x d``, the last rows of

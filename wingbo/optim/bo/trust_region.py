@@ -15,6 +15,20 @@ has nothing left to offer at this size) halves the length at once. With
 ``explore``; their points count neither as successes nor as failures), so that the region
 restarts around the best point they find rather than around the exhausted incumbent.
 
+Relocation (``tr_restart = "relocate"`` or ``"relocate-always"``; TuRBO's restart with the data
+kept). The region's history is an *epoch*: the told rows from ``epoch_start`` on (0: all of
+them). A restart after an epoch that did not improve the best feasible objective of the whole
+run (relative ``tr_success_threshold``; ``"relocate-always"``: after every epoch) marks the
+epoch's centre tabu and relocates: the next BO ask maximises the acquisition over the whole box
+outside every tabu centre's max-norm ball of radius ``tr_tabu_radius`` (phase ``relocate``), and
+a new epoch begins with that point. Its region is centred on the epoch's own best point (the
+least-violating one while none of its points is feasible) and counts its successes against the
+epoch's own best, so that it can descend into another basin while the incumbent is better. An
+epoch that did improve the run's best restarts around the run's incumbent as ``"reset"`` does.
+Why: on hover-60g, bo's restarts around the same incumbent never left a local basin (24 % above
+the optimum, screens 37 and 38), where the optimum lies at the opposite corner in three
+coordinates.
+
 Confirmation (bo-grad's convergence check, ``confirm``): the region is re-centred on a point
 that satisfies the KKT conditions, at side ``converge_tr_length``; every told batch of region
 points that does not improve halves it (failure tolerance 1); below ``tr_length_min`` it is
@@ -24,7 +38,7 @@ points that does not improve halves it (failure tolerance 1); below ``tr_length_
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -41,8 +55,11 @@ class TrustRegion:
 
     length: side in the unit cube (before the lengthscale weights); success, failure: the
     current run of successes / failures; restarts: how often the length was reset; best: the
-    best feasible objective after the last tell (None while there is none); last_q: the
-    batch size of the last ask (for the default failure tolerance).
+    best feasible objective of the epoch after the last tell (None while there is none);
+    last_q: the batch size of the last ask (for the default failure tolerance). Relocation:
+    epoch_start: the first told row of the epoch; epoch_best0: the run's best feasible
+    objective when the epoch began; relocate: the next BO ask relocates the region; tabu: the
+    centres (search cube, ``d`` each) of the epochs that ended without improving the run's best.
     """
 
     length: float
@@ -55,6 +72,10 @@ class TrustRegion:
     collapsed: bool = False
     violation: float | None = None
     explore: int = 0
+    epoch_start: int = 0
+    epoch_best0: float | None = None
+    relocate: bool = False
+    tabu: list[list[float]] = field(default_factory=list)
 
     @classmethod
     def initial(cls, cfg: BOConfig) -> "TrustRegion":
@@ -78,9 +99,32 @@ class TrustRegion:
         return (center - half).clamp(0.0, 1.0), (center + half).clamp(0.0, 1.0)
 
     def confirm(self, cfg: BOConfig) -> None:
-        """Start a confirmation around the current centre (see the module docstring)."""
+        """Start a confirmation around the run's best feasible point (see the module docstring)."""
         self.length, self.success, self.failure = cfg.converge_tr_length, 0, 0
         self.confirming, self.collapsed = True, False
+        self.epoch_start, self.relocate = 0, False
+
+    def begin_epoch(self, first_row: int, run_best: float | None) -> None:
+        """After a relocating ask: the epoch starts at told row ``first_row`` (the relocation
+        point's), with ``run_best`` the run's best feasible objective now."""
+        self.relocate, self.epoch_start, self.epoch_best0 = False, first_row, run_best
+        self.best = self.violation = None  # the epoch's own best is not known before its first tell
+        self.success = self.failure = 0
+
+    def _restart(self, cfg: BOConfig, run_best: float | None, center: list[float] | None) -> None:
+        """The length fell below ``tr_length_min`` outside a confirmation: reset (or relocate)."""
+        self.length = cfg.tr_length_init
+        self.restarts += 1
+        self.explore = cfg.tr_restart_explore
+        if not cfg.tr_restart.startswith("relocate") or run_best is None:
+            return
+        b0 = self.epoch_best0
+        stalled = b0 is not None and not run_best < b0 - cfg.tr_success_threshold * abs(b0)
+        if (stalled or cfg.tr_restart == "relocate-always") and center is not None:
+            self.tabu.append([float(c) for c in center])
+            self.relocate = True
+        else:  # the epoch paid: the next one is around the run's incumbent, as "reset"
+            self.epoch_start, self.epoch_best0 = 0, run_best
 
     def reopen(self, cfg: BOConfig) -> None:
         """Before an ask: a collapsed region restarts at ``tr_length_init`` (the run went on)."""
@@ -91,13 +135,19 @@ class TrustRegion:
             self.explore = cfg.tr_restart_explore
 
     def update(self, new_best: float | None, told_tr_points: bool, cfg: BOConfig, dim: int,
-               new_violation: float | None = None, near_duplicate: bool = False) -> None:
-        """After a tell: ``new_best`` the best feasible objective now (None: none yet);
+               new_violation: float | None = None, near_duplicate: bool = False,
+               run_best: float | None = None, center: list[float] | None = None) -> None:
+        """After a tell: ``new_best`` the epoch's best feasible objective now (None: none yet);
         ``told_tr_points``: the told batch holds points proposed in the region. Counts a
         success or a failure, resizes or restarts the region, and remembers ``new_best``.
-        While no point is feasible (``cfg.tr_infeasible``), ``new_violation``, the least total
-        violation now, plays the objective's part (SCBO). ``near_duplicate``: the batch holds a
-        region point within ``cfg.tr_duplicate_tol`` of an earlier point."""
+        While no point of the epoch is feasible (``cfg.tr_infeasible``), ``new_violation``, the
+        epoch's least total violation now, plays the objective's part (SCBO).
+        ``near_duplicate``: the batch holds a region point within ``cfg.tr_duplicate_tol`` of an
+        earlier point. Relocation only: ``run_best``, the run's best feasible objective now
+        (None: ``new_best``), and ``center``, the region's centre (search cube)."""
+        run_best = new_best if run_best is None else run_best
+        if self.epoch_best0 is None and self.epoch_start == 0:
+            self.epoch_best0 = run_best  # the first epoch begins with the first feasible point
         improved = None
         if cfg.trust_region and new_best is not None and self.best is not None and told_tr_points:
             improved = new_best < self.best - cfg.tr_success_threshold * abs(self.best)
@@ -124,10 +174,8 @@ class TrustRegion:
             if self.length < cfg.tr_length_min:
                 if self.confirming:
                     self.collapsed = True
-                elif cfg.tr_restart == "reset":
-                    self.length = cfg.tr_length_init
-                    self.restarts += 1
-                    self.explore = cfg.tr_restart_explore
+                elif cfg.tr_restart != "hold":
+                    self._restart(cfg, run_best, center)
                 else:
                     self.length = cfg.tr_length_min
         self.best = new_best
@@ -137,7 +185,8 @@ class TrustRegion:
         return {"length": self.length, "success": self.success, "failure": self.failure,
                 "restarts": self.restarts, "best": self.best, "last_q": self.last_q,
                 "confirming": self.confirming, "collapsed": self.collapsed, "violation": self.violation,
-                "explore": self.explore}
+                "explore": self.explore, "epoch_start": self.epoch_start, "epoch_best0": self.epoch_best0,
+                "relocate": self.relocate, "tabu": [list(c) for c in self.tabu]}
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any], cfg: BOConfig) -> "TrustRegion":
@@ -146,4 +195,7 @@ class TrustRegion:
                    failure=int(state.get("failure", 0)), restarts=int(state.get("restarts", 0)),
                    best=state.get("best"), last_q=int(state.get("last_q", 1)),
                    confirming=bool(state.get("confirming", False)), collapsed=bool(state.get("collapsed", False)),
-                   violation=state.get("violation"), explore=int(state.get("explore", 0)))
+                   violation=state.get("violation"), explore=int(state.get("explore", 0)),
+                   epoch_start=int(state.get("epoch_start", 0)), epoch_best0=state.get("epoch_best0"),
+                   relocate=bool(state.get("relocate", False)),
+                   tabu=[[float(c) for c in row] for row in state.get("tabu", [])])
