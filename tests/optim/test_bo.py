@@ -338,3 +338,43 @@ def test_bo_grad_init_goes_on_to_bo_size_only_when_no_polish_can_run():
         if extend:
             bo = make_optimizer("bo", problem, seed=3, **FAST)
             assert torch.equal(design, bo.initial_design())
+
+
+def test_restoration_step_makes_a_nearly_feasible_chain_point_feasible():
+    """``Polish.restoration_point``: from the chains' best point below the best feasible one
+    whose violations are within ``RESTORE_TOL`` of the slack's spread, the least-norm Newton step
+    onto the violated constraint (here linear: x0 + x1 >= 1.2, exact) lands as far inside as the
+    point was outside, plus the margin; a bound the step would cross is held; no such point:
+    None."""
+    from wingbo.optim.base import ObservedData
+    from wingbo.optim.bo.polish import RESTORE_TOL, Polish
+    from wingbo.optim.slsqp import point_key
+
+    def outcome(u):  # min x0 + 2 x1 s.t. x0 + x1 - 1.2 >= 0
+        u = torch.as_tensor(u, dtype=torch.float64).reshape(-1, 2)
+        n = u.shape[0]
+        return Outcome(objective=u[:, 0] + 2 * u[:, 1], slacks=(u.sum(-1) - 1.2).reshape(n, 1),
+                       failed=torch.zeros(n, dtype=torch.bool),
+                       objective_grad=torch.tensor([[1.0, 2.0]], dtype=torch.float64).expand(n, 2),
+                       slack_grad=torch.ones(n, 1, 2, dtype=torch.float64))
+
+    cfg = BOConfig(polish=True, polish_restore=True)
+    polish, data = Polish(2, 1, cfg), ObservedData(2, 1)
+    told = torch.tensor([[0.9, 0.9], [0.2, 0.2], [0.7, 0.5 - 2e-4], [0.3, 0.3]], dtype=torch.float64)
+    out = outcome(told)
+    data.add(told, out)
+    polish.tell(told, out)
+    assert polish.restoration_point(data) is None  # no chain point yet
+    polish.visited |= {point_key(told[i].numpy()) for i in (1, 2)}  # (0.2, 0.2): too infeasible
+    assert 2e-4 / float(data.slacks.std()) <= RESTORE_TOL < 0.8 / float(data.slacks.std())
+    x = polish.restoration_point(data)
+    assert float(x.sum() - 1.2) == pytest.approx(2e-4 + cfg.polish_margin, rel=1e-9)
+    half = (4e-4 + cfg.polish_margin) / 2  # along the gradient (1, 1)
+    assert x.tolist() == pytest.approx([0.7 + half, 0.5 - 2e-4 + half], abs=1e-12)
+    edge = torch.tensor([[1.0, 0.2 - 2e-4]], dtype=torch.float64)  # x0 at its bound: x1 moves alone
+    data.add(edge, outcome(edge))
+    polish.tell(edge, outcome(edge))
+    polish.visited.add(point_key(edge[0].numpy()))
+    polish.visited.discard(point_key(told[2].numpy()))
+    x = polish.restoration_point(data)
+    assert x.tolist() == pytest.approx([1.0, 0.2 + 2e-4 + cfg.polish_margin], abs=1e-12)

@@ -242,7 +242,7 @@ def test_a_stalled_epoch_relocates_and_an_improving_one_resets():
     assert (tr.restarts, tr.relocate, tr.tabu, tr.epoch_best0) == (1, False, [], 0.5)
     collapse(tr, cfg, 0.5, [0.2, 0.2])  # this epoch did not improve 0.5
     assert (tr.restarts, tr.relocate, tr.tabu) == (2, True, [[0.2, 0.2]])
-    tr.begin_epoch(7, 0.5)
+    tr.begin_epoch(cfg, 7, 0.5)
     assert (tr.epoch_start, tr.epoch_best0, tr.best, tr.relocate) == (7, 0.5, None, False)
     back = TrustRegion.from_state_dict(tr.state_dict(), cfg)
     assert (back.epoch_start, back.epoch_best0, back.tabu, back.relocate) == (7, 0.5, [[0.2, 0.2]], False)
@@ -292,6 +292,38 @@ def test_a_relocated_region_leaves_the_tabu_ball_and_centres_on_its_own_best():
     twin.load_state_dict(opt.state_dict())
     a, b = opt.ask(1), twin.ask(1)
     assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("restart", ["reset", "relocate"])
+def test_a_run_that_goes_on_after_convergence_relocates_when_asked(restart):
+    """bo-grad, ``converge_restart``: once convergence is declared (a KKT point, its region
+    collapsed), "reset" reopens the region around the KKT point; "relocate" makes the KKT point
+    tabu and relocates, and the relocated epoch's next chain starts from the epoch's best point."""
+    from wingbo.optim.registry import make_optimizer
+
+    p = Toy()
+    opt = make_optimizer("bo-grad", p, seed=0, converge_restart=restart, **FAST)
+    while opt.convergence is None and opt.n_told < 40:
+        _run(opt, p, opt.n_told + 1)
+    assert opt.convergence is not None
+    kkt = opt.data.u[opt._kkt["eval_index"]]
+    u = opt.ask(1)
+    opt.tell(u, p.evaluate(u, with_gradients=True))
+    tr = opt.trust_region
+    if restart == "reset":
+        assert (opt.last_ask_info["phase"], tr.tabu, tr.epoch_start) == ("tr", [], 0)
+        return
+    assert opt.last_ask_info["phase"] == "relocate"
+    assert tr.tabu == [opt._to_search(kkt).tolist()] and tr.epoch_start == len(opt.data) - 1  # search cube
+    n_chains = len(opt.polish.chains)
+    while len(opt.polish.chains) == n_chains and opt.n_told < 80:
+        row, value, _ = opt._region_center()  # before the ask that may start a chain
+        _run(opt, p, opt.n_told + 1)
+    assert len(opt.polish.chains) == n_chains + 1
+    assert value is not None and row >= tr.epoch_start and row != opt._kkt["eval_index"]
+    assert opt.polish.chains[-1].x0 == tuple(opt.data.u[row].tolist())
+    with pytest.raises(ValueError, match="converge_restart must be 'reset' or 'relocate', got 'jump'"):
+        BOConfig(converge_restart="jump")
 
 
 @pytest.mark.parametrize("fixed_noise", [1e-4, 1e-6, 1e-8, 1e-10])

@@ -44,7 +44,9 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "polish_min_step": None,            # 47ea1a8: no chain ended on a small step before
     "tr_duplicate_tol": None,           # 39f8e2c
     "tr_restart_explore": 0,            # 8659fa9
-    "tr_tabu_radius": 0.2,              # (used only with tr_restart = "relocate...")
+    "tr_tabu_radius": 0.2,              # 41324d0 (used only with tr_restart = "relocate...")
+    "converge_restart": "reset",        # the region reopened around the KKT point
+    "polish_restore": False,            # no restoration step
     "log_objective_floor": False,       # 08b33cb: a value <= 0 turned the log off
     "polish_nudge": 0.0,                # 19ee850: no chain start was moved
     "polish_off_init": False,           # 3f99147: bo-grad's design never grew
@@ -151,7 +153,9 @@ class BOConfig:
         between chains; polish_max_evals: points per chain; polish_ftol, polish_maxiter,
         polish_margin: SLSQP settings (margin: slack >= margin, so the end point is
         strictly feasible); polish_patience: end a chain after this many points without
-        a better feasible point; polish_min_step: end a chain when SLSQP asks for a point
+        a better feasible point; polish_restore: when a chain ends, one more point, the
+        Newton step onto the violated constraints from the chains' best nearly feasible point
+        (``Polish.restoration_point``); polish_min_step: end a chain when SLSQP asks for a point
         within this max-norm distance of one it visited (a stalled line search;
         ``wingbo.optim.slsqp.SLSQPChain``); polish_infeasible_start: start the first chain
         from the least-violating point when no point is feasible yet; polish_nudge: move a
@@ -173,6 +177,12 @@ class BOConfig:
         not improve the best feasible objective; when it falls below tr_length_min without an
         improvement, the optimiser is converged. A local optimum, verified; not a proof that no
         better basin exists.
+    converge_restart: what the region does when a run goes on after convergence (bo-grad,
+        ``--stop budget``): "reset" it around the KKT point, or "relocate" it (the KKT point
+        goes tabu, as ``tr_restart = "relocate"``); in a relocated epoch the polish chains start
+        from the epoch's best point, and a chain that ends there at a KKT point relocates again
+        (a multi-start on the gradients, each start chosen by the acquisition away from the
+        local optima found).
     exploit_every: every this-many BO asks (0: never) the first point is the GP's own
         constrained optimum instead of an acquisition maximiser: argmin of the posterior mean
         of the objective subject to mean - exploit_beta * std >= 0 for the modelled slacks and
@@ -288,6 +298,7 @@ class BOConfig:
     polish_ftol: float = 1e-10
     polish_margin: float = 1e-9
     polish_patience: int | None = 30
+    polish_restore: bool = False
     polish_min_step: float | None = 1e-8
     polish_infeasible_start: bool = False
     polish_nudge: float = 0.01
@@ -297,6 +308,7 @@ class BOConfig:
     converge_kkt_tol: float = 1e-4
     converge_active_tol: float = 1e-6
     converge_tr_length: float = 0.0625
+    converge_restart: str = "reset"
     exploit_every: int = 2
     exploit_beta: float = 0.0
     exploit_tr_length: float | None = 0.1
@@ -377,6 +389,8 @@ class BOConfig:
             raise ValueError("need polish_ftol > 0 and polish_margin >= 0")
         if not (self.converge_kkt_tol > 0 and self.converge_active_tol >= 0):
             raise ValueError("need converge_kkt_tol > 0 and converge_active_tol >= 0")
+        if self.converge_restart not in ("reset", "relocate"):
+            raise ValueError(f"converge_restart must be 'reset' or 'relocate', got {self.converge_restart!r}")
         if not (self.tr_length_min < self.converge_tr_length <= self.tr_length_max):
             raise ValueError("need tr_length_min < converge_tr_length <= tr_length_max")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

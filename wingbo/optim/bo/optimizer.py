@@ -182,7 +182,8 @@ class BayesianOptimizer(Optimizer):
 
     def _ask_points(self, n: int) -> Tensor:
         self.trust_region.last_q = n
-        self.trust_region.reopen(self.cfg)  # a run that goes on after convergence explores again
+        kkt = None if self._kkt is None else self._to_search(self.data.u[self._kkt["eval_index"]]).tolist()
+        self.trust_region.reopen(self.cfg, kkt)  # a run that goes on after convergence explores again
         points: list[Tensor] = []
         infos: list[dict[str, Any]] = []
         self._resolve_n_init()
@@ -198,8 +199,10 @@ class BayesianOptimizer(Optimizer):
         if self.cfg.polish and polish_off is None and len(points) < n:
             done_before = sum(c.done for c in self.polish.chains)
             bo_restarted = self.trust_region.restarts > 0 or not self.cfg.trust_region
+            row, epoch_best, _ = self._region_center()
+            start_row = row if self.trust_region.epoch_start > 0 and epoch_best is not None else None
             p, i = self.polish.next_points(n - len(points), points, self.data, self.n_told, self._pending,
-                                           quantised, bo_restarted)
+                                           quantised, bo_restarted, start_row)
             points += p
             infos += i
             # a cell search's end is no KKT point: the objective's cost in its cells is unseen
@@ -219,16 +222,27 @@ class BayesianOptimizer(Optimizer):
 
     def _check_convergence(self) -> None:
         """After a polish chain ended: if the best feasible point satisfies the KKT conditions,
-        re-centre the trust region on it for the confirmation (``TrustRegion.confirm``)."""
-        best = self.data.best_feasible()
+        re-centre the trust region on it for the confirmation (``TrustRegion.confirm``). In a
+        relocated epoch (``converge_restart = "relocate"``): if the epoch's best point does, it
+        goes tabu and the region relocates again (the run's convergence was declared before)."""
+        relocated = self.trust_region.epoch_start > 0 and self.cfg.converge_restart == "relocate"
+        if relocated:
+            row, value, _ = self._region_center()
+            best = None if value is None else (row, value)
+        else:
+            best = self.data.best_feasible()
         rec = None if best is None else self.polish.memo.get(self.data.u[best[0]].numpy())
         if rec is None or not self.cfg.trust_region:
             return
         _obj, og, sl, sg, bad = rec
         check = kkt_check(self.data.u[best[0]].numpy(), og, sl, sg, self.cfg.converge_active_tol)
-        if not bad and check.satisfied(self.cfg.converge_kkt_tol):
-            self._kkt = {"eval_index": int(best[0]), "check": check.describe()}
-            self.trust_region.confirm(self.cfg)
+        if bad or not check.satisfied(self.cfg.converge_kkt_tol):
+            return
+        if relocated:
+            self.trust_region.exhausted(self._to_search(self.data.u[best[0]]).tolist())
+            return
+        self._kkt = {"eval_index": int(best[0]), "check": check.describe()}
+        self.trust_region.confirm(self.cfg)
 
     def _sobol_point(self) -> Tensor:
         x = self._to_problem(sobol(1, self.dim, seed=self.seed, skip=self.n_init + self._n_fallback))[0]
@@ -284,7 +298,7 @@ class BayesianOptimizer(Optimizer):
                 self.trust_region.explore = max(0, self.trust_region.explore - k)
             elif infos and infos[0]["phase"] == "relocate":
                 best = self.data.best_feasible()
-                self.trust_region.begin_epoch(len(self.data), None if best is None else best[1])
+                self.trust_region.begin_epoch(self.cfg, len(self.data), None if best is None else best[1])
             for info in infos:
                 info["fit_attempts"] = len(errors) + 1
                 if errors:

@@ -37,6 +37,7 @@ it searches (``PolishChain.quantised``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any, Container, Sequence
 
@@ -50,7 +51,10 @@ from wingbo.optim.quantised import CellChain
 from wingbo.optim.slsqp import GradientMemo, SLSQPChain, point_key
 from wingbo.problems.base import Outcome
 
-__all__ = ["PolishChain", "Polish"]
+__all__ = ["PolishChain", "Polish", "RESTORE_TOL"]
+
+#: the restoration step's largest violation, in units of the slack's spread over the told points
+RESTORE_TOL = 1e-3
 
 
 @dataclass
@@ -65,6 +69,7 @@ class PolishChain:
     end: int = -1
     nudged: tuple[int, ...] = ()  # coordinates moved off a symmetry plane (x0 is then untold)
     quantised: tuple[int, ...] = ()
+    restored: bool = False  # its restoration step was asked (``polish_restore``)
 
     def __post_init__(self) -> None:  # a checkpoint may give lists
         self.nudged = tuple(int(i) for i in self.nudged)
@@ -136,7 +141,8 @@ class Polish:
 
     def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
                     pending: Container[bytes], quantised: Sequence[int] = (),
-                    bo_restarted: bool = False) -> tuple[list[Tensor], list[dict[str, Any]]]:
+                    bo_restarted: bool = False, start_row: int | None = None
+                    ) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """Up to ``k`` points ``d`` from the chains (fewer, possibly none, when no chain may
         run now or the active one waits on a pending point) and their ask infos. The caller
         asks only while ``off_reason(quantised)`` is None.
@@ -144,7 +150,8 @@ class Polish:
         already: points asked earlier in this batch; data, n_told: the optimiser's told
         data; pending: the keys (``point_key``) of the points asked but not told; quantised:
         ``self.quantised`` (read once per ask); bo_restarted: whether BO's trust region has
-        restarted (a cell search starts only then).
+        restarted (a cell search starts only then); start_row: the told row a new chain starts
+        from (None: the best feasible one; a relocated trust region's epoch gives its own best).
         """
         cfg = self.cfg
         out: list[Tensor] = []
@@ -156,7 +163,7 @@ class Polish:
             if not active:
                 best = data.best_feasible()
                 last_end = max((c.end for c in self.chains), default=None)
-                start = best[0] if best is not None else (
+                start = start_row if start_row is not None else best[0] if best is not None else (
                     _least_violation(data) if cfg.polish_infeasible_start and not self.chains else None)
                 if start is None or n_told < cfg.polish_after or (quantised and not bo_restarted):
                     break
@@ -174,6 +181,16 @@ class Polish:
                 active = [(len(self.chains) - 1, self.chains[-1])]
             index, chain = active[0]
             step = self._chain(chain).replay(self.memo, is_pending)
+            if step.done and cfg.polish_restore and not chain.restored and not chain.quantised:
+                chain.restored = True
+                x_r = self.restoration_point(data)
+                if x_r is not None and not is_pending(x_r) and point_key(x_r) not in self.visited:
+                    keys_already.add(point_key(x_r))
+                    self.visited.add(point_key(x_r))
+                    out.append(torch.as_tensor(x_r, dtype=torch.float64))
+                    infos.append({"phase": "polish", "chain": index, "chain_points": step.n_points,
+                                  "chain_best": step.best, "restore": True})
+                    continue  # the chain ends at the next ask
             if step.done:
                 chain.done, chain.reason, chain.end = True, step.reason, n_told
                 continue
@@ -190,6 +207,60 @@ class Polish:
                 info["cell_step"] = step.reason
             infos.append(info)
         return out, infos
+
+    def restoration_point(self, data: ObservedData) -> np.ndarray | None:
+        """The restoration step (``polish_restore``) when a chain ends: the chains' point of least
+        objective below the best feasible one whose violations are all within
+        ``RESTORE_TOL`` of the slack's spread (its std over the told points), moved onto its
+        violated constraints' linearisation, as far inside as it was outside, and along its
+        nearly active ones (slack within ``RESTORE_TOL`` of the spread): the least-norm
+        ``delta`` with ``G delta = 2 |s| + margin`` for the violated rows and 0 for the nearly
+        active ones, the coordinates at a bound that it would push out held. None when there
+        is no such point. Why: SLSQP approaches an active constraint from outside and its
+        iterates may stay a hair infeasible; measured on hover-60g, bo-grad seed 2: a chain's
+        last points were 2 % above the optimum with the Re slack at -1e-9 to -2e-8, none
+        counted feasible, and the run ended at 192 %. One evaluation tries the Newton step
+        that makes such a point feasible."""
+        if len(data) == 0 or not data.m:
+            return None
+        ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
+        if not ok.any():
+            return None
+        spread = data.slacks[ok].std(0).clamp(min=1e-12).numpy() if int(ok.sum()) > 1 else np.ones(data.m)
+        best = data.best_feasible()
+        bound = math.inf if best is None else best[1]
+        pick = None
+        for row in range(len(data)):
+            x = data.u[row].numpy()
+            if point_key(x) not in self.visited or not bool(ok[row]):
+                continue
+            rec = self.memo.get(x)
+            if rec is None or rec[4] or not np.isfinite(rec[3]).all():
+                continue
+            obj, _og, sl, sg, _bad = rec
+            viol = np.maximum(-sl, 0.0) / spread
+            if obj < bound and viol.max() > 0 and viol.max() <= RESTORE_TOL and (pick is None or obj < pick[0]):
+                pick = (obj, x, sl, sg, (sl >= 0) & (sl / spread <= RESTORE_TOL))
+        if pick is None:
+            return None
+        _obj, x, sl, sg, near = pick
+        bad = sl < 0
+        act = bad | near  # the violated constraints move inside, the nearly active ones stay put
+        G = sg[act]
+        r = np.where(bad[act], 2.0 * np.abs(sl[act]) + self.cfg.polish_margin, 0.0)
+        free = np.ones(x.shape[0], dtype=bool)
+        for _ in range(2):  # hold the coordinates the step would push out of the cube
+            step = np.linalg.lstsq(G[:, free], r, rcond=None)[0]  # the least-norm solution
+            delta = np.zeros_like(x)
+            delta[free] = step
+            out = ((x + delta < 0.0) | (x + delta > 1.0)) & free
+            if not out.any():
+                break
+            free &= ~out
+            if not free.any():
+                return None
+        x_new = np.clip(x + delta, 0.0, 1.0)
+        return None if np.array_equal(x_new, x) else x_new
 
     def tell(self, u: Tensor, outcome: Outcome) -> None:
         """Memoise told points ``n x d`` with their gradients (only with ``cfg.polish``)."""

@@ -27,7 +27,10 @@ epoch's own best, so that it can descend into another basin while the incumbent 
 epoch that did improve the run's best restarts around the run's incumbent as ``"reset"`` does.
 Why: on hover-60g, bo's restarts around the same incumbent never left a local basin (24 % above
 the optimum, screens 37 and 38), where the optimum lies at the opposite corner in three
-coordinates.
+coordinates. bo-grad (``converge_restart = "relocate"``): a run that goes on after convergence
+relocates away from the KKT point instead of reopening around it, its polish chains start from
+the epoch's best point, and a chain that ends at a KKT point there relocates again
+(``BayesianOptimizer._check_convergence``).
 
 Confirmation (bo-grad's convergence check, ``confirm``): the region is re-centred on a point
 that satisfies the KKT conditions, at side ``converge_tr_length``; every told batch of region
@@ -104,10 +107,12 @@ class TrustRegion:
         self.confirming, self.collapsed = True, False
         self.epoch_start, self.relocate = 0, False
 
-    def begin_epoch(self, first_row: int, run_best: float | None) -> None:
+    def begin_epoch(self, cfg: BOConfig, first_row: int, run_best: float | None) -> None:
         """After a relocating ask: the epoch starts at told row ``first_row`` (the relocation
-        point's), with ``run_best`` the run's best feasible objective now."""
+        point's), with ``run_best`` the run's best feasible objective now, at side
+        ``tr_length_init``."""
         self.relocate, self.epoch_start, self.epoch_best0 = False, first_row, run_best
+        self.length = cfg.tr_length_init
         self.best = self.violation = None  # the epoch's own best is not known before its first tell
         self.success = self.failure = 0
 
@@ -121,18 +126,26 @@ class TrustRegion:
         b0 = self.epoch_best0
         stalled = b0 is not None and not run_best < b0 - cfg.tr_success_threshold * abs(b0)
         if (stalled or cfg.tr_restart == "relocate-always") and center is not None:
-            self.tabu.append([float(c) for c in center])
-            self.relocate = True
+            self.exhausted(center)
         else:  # the epoch paid: the next one is around the run's incumbent, as "reset"
             self.epoch_start, self.epoch_best0 = 0, run_best
 
-    def reopen(self, cfg: BOConfig) -> None:
-        """Before an ask: a collapsed region restarts at ``tr_length_init`` (the run went on)."""
+    def reopen(self, cfg: BOConfig, center: list[float] | None = None) -> None:
+        """Before an ask: a collapsed region restarts at ``tr_length_init`` (the run went on);
+        with ``cfg.converge_restart = "relocate"`` it relocates, ``center`` (the KKT point, search
+        cube) going tabu."""
         if self.collapsed:
             self.length, self.success, self.failure = cfg.tr_length_init, 0, 0
             self.confirming = self.collapsed = False
             self.restarts += 1
             self.explore = cfg.tr_restart_explore
+            if cfg.converge_restart == "relocate" and center is not None:
+                self.exhausted(center)
+
+    def exhausted(self, center: list[float]) -> None:
+        """``center`` (search cube) is a local optimum: it goes tabu and the next BO ask relocates."""
+        self.tabu.append([float(c) for c in center])
+        self.relocate = True
 
     def update(self, new_best: float | None, told_tr_points: bool, cfg: BOConfig, dim: int,
                new_violation: float | None = None, near_duplicate: bool = False,
