@@ -45,8 +45,8 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "tr_duplicate_tol": None,           # 39f8e2c
     "tr_restart_explore": 0,            # 8659fa9
     "tr_tabu_radius": 0.2,              # 41324d0 (used only with tr_restart = "relocate...")
-    "converge_restart": "reset",        # the region reopened around the KKT point
-    "polish_restore": False,            # no restoration step
+    "converge_restart": "reset",        # f74c00c: the region reopened around the KKT point
+    "polish_restore": False,            # f74c00c: no restoration step
     "log_objective_floor": False,       # 08b33cb: a value <= 0 turned the log off
     "polish_nudge": 0.0,                # 19ee850: no chain start was moved
     "polish_off_init": False,           # 3f99147: bo-grad's design never grew
