@@ -278,8 +278,8 @@ def test_a_relocated_region_leaves_the_tabu_ball_and_centres_on_its_own_best():
     incumbent = opt.data.best_feasible()
     u = opt.ask(1)
     assert opt.last_ask_info["phase"] == "relocate"
-    tabu = torch.tensor(opt.trust_region.tabu, dtype=torch.float64)
-    assert float((u - tabu).abs().amax(-1).min()) >= opt.cfg.tr_tabu_radius - 1e-6
+    tabu = torch.tensor(opt.trust_region.tabu, dtype=torch.float64)  # search cube (x2 eliminated)
+    assert float((opt._to_search(u) - tabu).abs().amax(-1).min()) >= opt.cfg.tr_tabu_radius - 1e-6
     opt.tell(u, p.evaluate(u))
     assert opt.trust_region.epoch_start == len(opt.data) - 1
     for _ in range(3):
