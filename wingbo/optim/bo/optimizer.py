@@ -73,7 +73,8 @@ class BayesianOptimizer(Optimizer):
     #: BOConfig's options added since BO's first version at their "before" value
     #: (``config.OPTIONS_BEFORE_ADDED``), and the one ``config()`` entry added with one of them:
     #: ``known_eliminated`` (with known_elimination, a86c408; None: no elimination). bo-grad
-    #: inherits them: its own defaults (``_GRAD_DEFAULTS``) do not change what the code did before.
+    #: inherits them: a bo-grad run that lacks an option resumes with the option's "before" value,
+    #: whatever bo-grad's own default now (``_GRAD_DEFAULTS``, e.g. converge_restart).
     options_before_added = MappingProxyType({**OPTIONS_BEFORE_ADDED, "known_eliminated": None})
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,
@@ -542,5 +543,9 @@ class GradientBayesianOptimizer(BayesianOptimizer):
 #: needs a start, not a global model, and every evaluation before it is one more to the optimum;
 #: no exploitation step: its chains do the local work, and with bo's step one welded-beam seed
 #: ended at 29 %, screen 19 in the README; no feasibility step: on Ackley-10 it found the first
-#: feasible point sooner but ended at 3.05 against 2.61 at 100, screen 29)
-_GRAD_DEFAULTS: dict[str, Any] = {"polish": True, "exploit_every": 0, "feasibility_exploit_every": 0}
+#: feasible point sooner but ended at 3.05 against 2.61 at 100, screen 29; after convergence the
+#: run goes on away from the KKT point, converge_restart = "relocate": level with "reset" on
+#: every problem at 100, screen 41, and on hover-60g to 200 with polish_restore it took the seed
+#: converged in the 24 % basin to the optimum, screen 43)
+_GRAD_DEFAULTS: dict[str, Any] = {"polish": True, "exploit_every": 0, "feasibility_exploit_every": 0,
+                                  "converge_restart": "relocate"}
