@@ -178,7 +178,8 @@ class BOConfig:
         improvement, the optimiser is converged. A local optimum, verified; not a proof that no
         better basin exists.
     converge_restart: what the region does when a run goes on after convergence (bo-grad,
-        ``--stop budget``): "reset" it around the KKT point, or "relocate" it (the KKT point
+        ``--stop budget``; bo-grad's default "relocate", screens 41 and 43): "reset" it around
+        the KKT point, or "relocate" it (the KKT point
         goes tabu, as ``tr_restart = "relocate"``); in a relocated epoch the polish chains start
         from the epoch's best point, and a chain that ends there at a KKT point relocates again
         (a multi-start on the gradients, each start chosen by the acquisition away from the
