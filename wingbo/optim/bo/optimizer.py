@@ -183,7 +183,8 @@ class BayesianOptimizer(Optimizer):
 
     def _ask_points(self, n: int) -> Tensor:
         self.trust_region.last_q = n
-        kkt = None if self._kkt is None else self._to_search(self.data.u[self._kkt["eval_index"]]).tolist()
+        kkt = (self._to_search(self.data.u[self._kkt["eval_index"]]).tolist()
+               if self.trust_region.collapsed and self._kkt is not None else None)
         self.trust_region.reopen(self.cfg, kkt)  # a run that goes on after convergence explores again
         points: list[Tensor] = []
         infos: list[dict[str, Any]] = []
@@ -339,8 +340,7 @@ class BayesianOptimizer(Optimizer):
                    and self.trust_region.length <= cfg.exploit_tr_length)
         viol = self._violation() if best is None else None  # the region's centre, the feasibility step's starts
         if best is not None:
-            center_row = self._region_center()[0]
-            center = X_all[best[0] if center_row is None else center_row]
+            center = X_all[self._region_center()[0]]  # the run's best outside a relocated epoch
             local = cfg.endgame_local_points if endgame and cfg.endgame_local_points is not None \
                 else cfg.tr_local_points
             if phase == "tr" and local is not None and X_all.shape[0] > local:
@@ -451,16 +451,14 @@ class BayesianOptimizer(Optimizer):
 
     # ------------------------------------------------------------------ tell
     def _region_center(self) -> tuple[int | None, float | None, float | None]:
-        """The trust region's centre row, its epoch's best feasible objective (None: none
-        feasible) and, while none is, the epoch's least total violation (``trust_region``'s
-        relocation). Outside a relocated epoch (``epoch_start`` 0): the run's best feasible
-        point (None: none feasible) and its objective, violation None."""
-        tr = self.trust_region
-        best = self.data.best_feasible()
+        """The trust region's centre row, the best feasible objective of its epoch (None: none
+        feasible) and, while none is, the epoch's least total violation (else None); the
+        epoch: the told rows from ``epoch_start`` on (``trust_region``'s relocation; all rows
+        outside a relocated epoch, or while its first point is untold). (None, None, None)
+        while no row is usable; a relocated epoch with no usable row: the run's best."""
         n = len(self.data)
-        if tr.epoch_start == 0 or tr.epoch_start >= n:
-            return (None, None, None) if best is None else (best[0], best[1], None)
-        rows = torch.arange(tr.epoch_start, n)
+        start = self.trust_region.epoch_start if self.trust_region.epoch_start < n else 0
+        rows = torch.arange(start, n)
         feas = self.data.feasible[rows]
         if feas.any():
             obj = torch.where(feas, self.data.objective[rows], torch.tensor(float("inf"), dtype=torch.float64))
@@ -470,6 +468,7 @@ class BayesianOptimizer(Optimizer):
         if torch.isfinite(v).any():
             j = int(torch.argmin(v))
             return int(rows[j]), None, float(v[j])
+        best = self.data.best_feasible()
         return (None, None, None) if best is None else (best[0], best[1], None)
 
     def _tabu_slack(self, X: Tensor) -> Tensor:
@@ -482,21 +481,11 @@ class BayesianOptimizer(Optimizer):
         phases = [self._pending.pop(point_key(row), None) for row in u.numpy()]
         self.polish.tell(u, outcome)
         best = self.data.best_feasible()
-        tr = self.trust_region
-        told_tr = any(p in ("tr", "feasibility-tr") for p in phases)
-        near = self._near_duplicate(u, phases)
-        if tr.epoch_start > 0:  # a relocated region: its epoch's own best and centre
-            row, region_best, viol = self._region_center()
-            center = None if row is None else self._to_search(self.data.u[row]).tolist()
-            tr.update(region_best, told_tr, self.cfg, self.dim, viol if self.cfg.tr_infeasible else None, near,
-                      run_best=None if best is None else best[1], center=center)
-            return
-        viol = None
-        if best is None and self.cfg.tr_infeasible:
-            v = self._violation()
-            viol = float(v.min()) if len(v) and torch.isfinite(v).any() else None
-        center = None if best is None else self._to_search(self.data.u[best[0]]).tolist()
-        tr.update(None if best is None else best[1], told_tr, self.cfg, self.dim, viol, near, center=center)
+        row, region_best, viol = self._region_center()  # the epoch's (the run's outside a relocation)
+        center = None if row is None else self._to_search(self.data.u[row]).tolist()
+        self.trust_region.update(region_best, any(p in ("tr", "feasibility-tr") for p in phases), self.cfg,
+                                 self.dim, viol if self.cfg.tr_infeasible else None, self._near_duplicate(u, phases),
+                                 run_best=None if best is None else best[1], center=center)
 
     def _near_duplicate(self, u: Tensor, phases: list[str | None]) -> bool:
         """Whether a told region point (``u``: the told batch, ``n x d``, the last rows of

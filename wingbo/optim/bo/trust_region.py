@@ -118,9 +118,7 @@ class TrustRegion:
 
     def _restart(self, cfg: BOConfig, run_best: float | None, center: list[float] | None) -> None:
         """The length fell below ``tr_length_min`` outside a confirmation: reset (or relocate)."""
-        self.length = cfg.tr_length_init
-        self.restarts += 1
-        self.explore = cfg.tr_restart_explore
+        self._reset(cfg)
         if not cfg.tr_restart.startswith("relocate") or run_best is None:
             return
         b0 = self.epoch_best0
@@ -135,12 +133,17 @@ class TrustRegion:
         with ``cfg.converge_restart = "relocate"`` it relocates, ``center`` (the KKT point, search
         cube) going tabu."""
         if self.collapsed:
-            self.length, self.success, self.failure = cfg.tr_length_init, 0, 0
+            self.success, self.failure = 0, 0
             self.confirming = self.collapsed = False
-            self.restarts += 1
-            self.explore = cfg.tr_restart_explore
+            self._reset(cfg)
             if cfg.converge_restart == "relocate" and center is not None:
                 self.exhausted(center)
+
+    def _reset(self, cfg: BOConfig) -> None:
+        """A restart: the side back to ``tr_length_init``, counted, the explore asks queued."""
+        self.length = cfg.tr_length_init
+        self.restarts += 1
+        self.explore = cfg.tr_restart_explore
 
     def exhausted(self, center: list[float]) -> None:
         """``center`` (search cube) is a local optimum: it goes tabu and the next BO ask relocates."""
