@@ -12,6 +12,7 @@ from wingbo.optim.base import ObservedData
 from wingbo.optim.bo import BayesianOptimizer, BOConfig
 from wingbo.optim.bo.acquisition import HARD_MARGIN, botorch_constraint_bounds, make_acquisition
 from wingbo.optim.bo.model import FastPosterior, bilog, fit_gp, slack_scale, training_data
+from wingbo.optim.registry import make_optimizer
 from wingbo.problems.base import FunctionProblem, Outcome
 
 from tests.optim.test_bo import FAST, Toy, _run
@@ -400,3 +401,53 @@ def test_slacks_mode_infers_the_slacks_noise_and_keeps_the_objectives_fixed():
     assert noise[2] < 1e-8
     from gpytorch.likelihoods import FixedNoiseGaussianLikelihood
     assert isinstance(fit_gp(X, Y[:, :1], BOConfig(infer_noise="slacks")).likelihood, FixedNoiseGaussianLikelihood)
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_fast_posterior_matches_botorch_with_a_linear_mean(k):
+    """``gp_mean="linear"``: the cached posterior adds the trend ``c + x w`` (on the normalised
+    inputs) at the training and the test points, as GPyTorch's ``LinearMean``."""
+    g = torch.Generator().manual_seed(0)
+    X = torch.rand(30, 4, dtype=torch.float64, generator=g) * 0.8 + 0.1
+    Y = torch.stack([X.sum(-1).sin(), X[:, 0] - X[:, 1] ** 2, X.prod(-1) - 0.01], -1)[:, :k]
+    model = fit_gp(X, Y, BOConfig(fit_maxiter=30, gp_mean="linear"))
+    assert type(model.mean_module).__name__ == "LinearMean" and FastPosterior.supports(model)
+    assert model.mean_module.weights.abs().max() > 0  # fitted, not left at the start
+    T = torch.rand(11, 4, dtype=torch.float64, generator=g) * 1.4 - 0.2  # inside and outside the data
+    post = model.posterior(T.unsqueeze(-2))
+    mean, var = FastPosterior(model)(T)
+    np.testing.assert_allclose(mean.numpy(), post.mean.detach().reshape(11, k).numpy(), rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(var.numpy(), post.variance.detach().reshape(11, k).numpy(), rtol=1e-6, atol=1e-12)
+
+
+def test_a_linear_mean_extrapolates_a_linear_slack_and_the_constant_mean_reverts():
+    """Far from the data (a corner of the cube the data never came near) the linear-mean GP
+    follows a linear output; the constant-mean GP falls back towards its constant."""
+    g = torch.Generator().manual_seed(3)
+    X = torch.rand(25, 3, dtype=torch.float64, generator=g) * 0.4  # the data in [0, 0.4]^3
+    w = torch.tensor([1.0, -2.0, 0.5], dtype=torch.float64)
+    Y = (X @ w - 0.3).unsqueeze(-1)
+    far = torch.tensor([[1.0, 0.0, 1.0]], dtype=torch.float64)
+    truth = float(far @ w - 0.3)  # 1.2, far above anything seen (at most 0.2 + 0.0 + 0.2 - 0.3)
+    lin = FastPosterior(fit_gp(X, Y, BOConfig(gp_mean="linear")))(far)[0].item()
+    const = FastPosterior(fit_gp(X, Y, BOConfig()))(far)[0].item()
+    assert abs(lin - truth) < 1e-3 * abs(truth)
+    assert abs(const - truth) > 0.1
+
+
+def test_a_linear_mean_bo_run_depends_on_its_seed_alone():
+    """Another global RNG state, the same asks: the linear mean's fits, like every fit, run
+    under the optimiser's own seed."""
+    problem = Toy()
+    asks = []
+    for global_seed in (0, 1):
+        torch.manual_seed(global_seed)
+        opt = make_optimizer("bo", problem, seed=4, n_init=6, gp_mean="linear", **FAST)
+        _run(opt, problem, 12)
+        asks.append(opt.ask(1))
+    assert torch.equal(asks[0], asks[1])
+
+
+def test_gp_mean_is_checked():
+    with pytest.raises(ValueError, match=r"gp_mean must be one of \('constant', 'linear'\), got 'quadratic'"):
+        BOConfig(gp_mean="quadratic")

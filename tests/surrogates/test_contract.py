@@ -20,8 +20,9 @@ from wingbo.surrogates.base import FILE_FORMAT, Prediction
 
 #: cheap settings per model (the contract, not accuracy)
 CHEAP = {
-    "mlp": {"hidden": (16, 16), "ensemble": 2, "max_steps": 60, "batch_size": 16},
-    "mlp-sobolev": {"hidden": (16, 16), "ensemble": 2, "max_steps": 40, "batch_size": 16},
+    # a few L-BFGS finish steps exercise that path; the default 100 took 5-9 s per fit here
+    "mlp": {"hidden": (16, 16), "ensemble": 2, "max_steps": 60, "batch_size": 16, "lbfgs_steps": 3},
+    "mlp-sobolev": {"hidden": (16, 16), "ensemble": 2, "max_steps": 40, "batch_size": 16, "lbfgs_steps": 3},
     "gp": {"fit_maxiter": 15},
     "gp-grad": {"fit_maxiter": 5},
     "kriging": {"max_iter": 20},

@@ -15,7 +15,7 @@ from wingbo.surrogates.problem import SurrogateProblem
 
 def _problem(tiny_dataset, name="mlp"):
     data = read_hover_data(tiny_dataset)
-    opts = {"hidden": (16, 16), "ensemble": 2, "max_steps": 50} if name == "mlp" else {}
+    opts = {"hidden": (16, 16), "ensemble": 2, "max_steps": 50, "lbfgs_steps": 3} if name == "mlp" else {}
     return SurrogateProblem(HoverSurrogate(make_surrogate(name, **opts), data.spec).fit(data))
 
 

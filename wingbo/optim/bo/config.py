@@ -16,6 +16,8 @@ CONSTRAINT_TRANSFORMS = ("bilog", "bilog-scaled", "none")
 INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 #: when BO's GPs infer their noise instead of using ``fixed_noise`` (``BOConfig.infer_noise``)
 NOISE_INFERENCE = ("never", "always", "endgame", "slacks")
+#: the GPs' prior mean (``BOConfig.gp_mean``)
+GP_MEANS = ("constant", "linear")
 #: what the trust region does when its side falls below ``tr_length_min`` (``trust_region``)
 TR_RESTARTS = ("reset", "hold", "relocate", "relocate-always")
 
@@ -60,6 +62,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "endgame_local_points": None, "feasibility_exploit_every": 0, "feasibility_step": "most-feasible",
     "feasibility_margin": 0.1,
     "feasibility_exploit_after": 0,     # 631f93f: the step, when on, ran from the first BO ask
+    "gp_mean": "constant",              # (2026-12-17): BoTorch's ConstantMean
 }
 
 
@@ -218,6 +221,16 @@ class BOConfig:
         1.1e-6 %, but pressure-vessel from 0.363 % to 4.0 %, welded-beam from 0.0053 % to
         0.015 % and Ackley from 3.00 to 3.23; no form (floor 1e-8 or 1e-6, the end-game only,
         the slacks only) was level on every problem.
+    gp_mean: the GPs' prior mean: "constant" (BoTorch's default) or "linear" (GPyTorch's
+        ``LinearMean``, weights fitted by the marginal likelihood with the other
+        hyperparameters, started at 0; universal Kriging with a linear trend, as DACE).
+        A linear trend extrapolates a slack beyond the data along its gradient instead of
+        reverting to the constant, so the model's constrained optimum can step further along
+        an active constraint. Opt-in, worse on the suite (screen 44, 5 seeds x 100, median
+        regret at 100): hover 0.031 % against 0.068 % and hover-60g 40 % against 54 % (per
+        seed 2 better, 3 worse), but welded-beam 0.010 % against 0.0053 %, the string 0.045 %
+        against 0.0086 %, speed-reducer 5.2e-5 % against 3.4e-5 %, Ackley 4.59 against 3.00
+        (one seed never feasible), the share of pairs within 1 % at 100 0.67 against 0.77.
     endgame_local_points: None, or on the asks in that end-game (none while exploit_tr_length
         is None) the GP is fitted on the nearest this-many told points to the trust region's
         centre (as ``tr_local_points``, which applies to every trust-region ask): the outputs
@@ -317,6 +330,7 @@ class BOConfig:
     infer_noise: str = "never"
     inferred_noise_min: float = 1e-10
     endgame_local_points: int | None = None
+    gp_mean: str = "constant"
     feasibility_exploit_every: int = 2
     feasibility_margin: float = 0.1
     feasibility_step: str = "optimum"
@@ -366,6 +380,8 @@ class BOConfig:
             raise ValueError(f"exploit_tr_length must be > 0 (or None), got {self.exploit_tr_length}")
         if self.endgame_noise is not None and not self.endgame_noise > 0:
             raise ValueError(f"endgame_noise must be > 0 (or None), got {self.endgame_noise}")
+        if self.gp_mean not in GP_MEANS:
+            raise ValueError(f"gp_mean must be one of {GP_MEANS}, got {self.gp_mean!r}")
         if self.infer_noise not in NOISE_INFERENCE:
             raise ValueError(f"infer_noise must be one of {NOISE_INFERENCE}, got {self.infer_noise!r}")
         if not self.inferred_noise_min > 0:

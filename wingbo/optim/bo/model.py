@@ -208,6 +208,16 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None =
         kw["train_Yvar"] = torch.full_like(Y, cfg.fixed_noise) * Y.var(0, keepdim=True).clamp(min=1e-12)
         # at most fixed_noise: a value at or above GPyTorch's floor is rounded as it always was
         floor = min(floor, cfg.fixed_noise)
+    if cfg.gp_mean == "linear":
+        from gpytorch.means import LinearMean
+
+        mean = LinearMean(X.shape[-1], batch_shape=torch.Size([m]) if m > 1 else torch.Size())
+        # GPyTorch starts the trend at a standard normal draw; a cold fit starts at 0 instead,
+        # as the constant mean does (a random slope of 1 in standardised units can end the fit
+        # in a steeper local optimum of the likelihood)
+        mean.weights.data.zero_()
+        mean.bias.data.zero_()
+        kw["mean_module"] = mean.to(X)
     with gpytorch.settings.min_fixed_noise(float_value=floor, double_value=floor, half_value=floor):
         model = SingleTaskGP(X, Y, input_transform=Normalize(X.shape[-1]),
                              outcome_transform=Standardize(Y.shape[-1]), **kw)
@@ -308,7 +318,7 @@ class FastPosterior:
     ``Standardize`` outcome transform. Differentiable in ``X``.
 
     Supports the model ``fit_gp`` builds (``SingleTaskGP``: ``Normalize`` inputs, ``Standardize``
-    outputs, ``ConstantMean``, ``RBFKernel`` (optionally inside a ``ScaleKernel``), Gaussian or
+    outputs, ``ConstantMean`` or ``LinearMean``, ``RBFKernel`` (optionally inside a ``ScaleKernel``), Gaussian or
     fixed-noise likelihood); ``supports(model)`` says whether a model is of that form (otherwise
     use BoTorch's acquisition functions).
     """
@@ -336,8 +346,16 @@ class FastPosterior:
             noise = noise.reshape(k, n) if noise.numel() == k * n else noise.reshape(-1, 1).expand(k, n)
             K = self._kernel(self.Z, self.Z) + torch.diag_embed(noise)
             self.L = psd_safe_cholesky(K)
-            self.c = model.mean_module.constant.detach().reshape(-1, 1).expand(k, 1).clone()
-            self.alpha = torch.cholesky_solve((y.detach() - self.c).unsqueeze(-1), self.L)  # k x n x 1
+            mean = model.mean_module
+            if hasattr(mean, "weights"):  # LinearMean on the normalised inputs: c + x w
+                self.w = mean.weights.detach().reshape(k, d, 1).clone()
+                self.c = mean.bias.detach().reshape(k, 1).clone()
+                prior = self.c + (X.detach() @ self.w).squeeze(-1)  # k x n
+            else:
+                self.w = None
+                self.c = mean.constant.detach().reshape(-1, 1).expand(k, 1).clone()
+                prior = self.c
+            self.alpha = torch.cholesky_solve((y.detach() - prior).unsqueeze(-1), self.L)  # k x n x 1
             tf = model.input_transform
             self.offset, self.coef = tf.offset.detach().reshape(d), tf.coefficient.detach().reshape(d)
             ot = model.outcome_transform
@@ -351,11 +369,13 @@ class FastPosterior:
             from botorch.models.transforms import Normalize, Standardize
             from gpytorch.kernels import RBFKernel, ScaleKernel
             from gpytorch.likelihoods import FixedNoiseGaussianLikelihood, GaussianLikelihood
-            from gpytorch.means import ConstantMean
+            from gpytorch.means import ConstantMean, LinearMean
         except ImportError:  # pragma: no cover
             return False
         kern = model.covar_module.base_kernel if isinstance(model.covar_module, ScaleKernel) else model.covar_module
-        return (type(model) is SingleTaskGP and type(kern) is RBFKernel and type(model.mean_module) is ConstantMean
+        mean = model.mean_module
+        return (type(model) is SingleTaskGP and type(kern) is RBFKernel
+                and (type(mean) is ConstantMean or (type(mean) is LinearMean and mean.bias is not None))
                 and type(model.likelihood) in (FixedNoiseGaussianLikelihood, GaussianLikelihood)
                 and type(getattr(model, "input_transform", None)) is Normalize
                 and type(getattr(model, "outcome_transform", None)) is Standardize
@@ -369,9 +389,10 @@ class FastPosterior:
 
     def __call__(self, X: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and variance, ``b x k`` each, at ``b x d`` points (unit cube, as the training data)."""
-        Zx = ((X - self.offset) / self.coef).unsqueeze(0) / self.ls  # k x b x d
-        Kx = self._kernel(Zx, self.Z)  # k x b x n
-        mean = self.c + (Kx @ self.alpha).squeeze(-1)  # k x b
+        Xn = ((X - self.offset) / self.coef).unsqueeze(0)  # 1 x b x d
+        Kx = self._kernel(Xn / self.ls, self.Z)  # k x b x n
+        prior = self.c if self.w is None else self.c + (Xn @ self.w).squeeze(-1)  # k x 1 or k x b
+        mean = prior + (Kx @ self.alpha).squeeze(-1)  # k x b
         v = torch.linalg.solve_triangular(self.L, Kx.transpose(-1, -2), upper=False)  # k x n x b
         var = self.scale.reshape(-1, 1) - v.pow(2).sum(-2)
         return (mean * self.ystd.unsqueeze(-1) + self.ymean.unsqueeze(-1)).transpose(0, 1), \
