@@ -62,7 +62,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "endgame_local_points": None, "feasibility_exploit_every": 0, "feasibility_step": "most-feasible",
     "feasibility_margin": 0.1,
     "feasibility_exploit_after": 0,     # 631f93f: the step, when on, ran from the first BO ask
-    "gp_mean": "constant",              # (2026-12-17): BoTorch's ConstantMean
+    "gp_mean": "constant",              # 7907684: BoTorch's ConstantMean
 }
 
 

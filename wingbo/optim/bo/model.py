@@ -213,8 +213,8 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None =
 
         mean = LinearMean(X.shape[-1], batch_shape=torch.Size([m]) if m > 1 else torch.Size())
         # GPyTorch starts the trend at a standard normal draw; a cold fit starts at 0 instead,
-        # as the constant mean does (a random slope of 1 in standardised units can end the fit
-        # in a steeper local optimum of the likelihood)
+        # so that it begins from the constant-mean model (the constant mean's start) and not
+        # from an arbitrary slope
         mean.weights.data.zero_()
         mean.bias.data.zero_()
         kw["mean_module"] = mean.to(X)
@@ -318,8 +318,8 @@ class FastPosterior:
     ``Standardize`` outcome transform. Differentiable in ``X``.
 
     Supports the model ``fit_gp`` builds (``SingleTaskGP``: ``Normalize`` inputs, ``Standardize``
-    outputs, ``ConstantMean`` or ``LinearMean``, ``RBFKernel`` (optionally inside a ``ScaleKernel``), Gaussian or
-    fixed-noise likelihood); ``supports(model)`` says whether a model is of that form (otherwise
+    outputs, ``ConstantMean`` or ``LinearMean``, ``RBFKernel`` (optionally inside a
+    ``ScaleKernel``), Gaussian or fixed-noise likelihood); ``supports(model)`` says whether a model is of that form (otherwise
     use BoTorch's acquisition functions).
     """
 
