@@ -18,11 +18,11 @@ from wingbo.problems.base import FunctionProblem, Outcome
 from tests.optim.test_bo import FAST, Toy, _run
 
 
-def _model(n: int = 30, k: int = 3, seed: int = 0):
+def _model(n: int = 30, k: int = 3, seed: int = 0, **options):
     g = torch.Generator().manual_seed(seed)
     X = torch.rand(n, 4, dtype=torch.float64, generator=g) * 0.8 + 0.1
     Y = torch.stack([X.sum(-1).sin(), X[:, 0] - X[:, 1] ** 2, X.prod(-1) - 0.01], -1)[:, :k]
-    return fit_gp(X, Y, BOConfig(fit_maxiter=30)), g
+    return fit_gp(X, Y, BOConfig(fit_maxiter=30, **options)), g
 
 
 @pytest.mark.parametrize("k", [1, 3])
@@ -407,10 +407,7 @@ def test_slacks_mode_infers_the_slacks_noise_and_keeps_the_objectives_fixed():
 def test_fast_posterior_matches_botorch_with_a_linear_mean(k):
     """``gp_mean="linear"``: the cached posterior adds the trend ``c + x w`` (on the normalised
     inputs) at the training and the test points, as GPyTorch's ``LinearMean``."""
-    g = torch.Generator().manual_seed(0)
-    X = torch.rand(30, 4, dtype=torch.float64, generator=g) * 0.8 + 0.1
-    Y = torch.stack([X.sum(-1).sin(), X[:, 0] - X[:, 1] ** 2, X.prod(-1) - 0.01], -1)[:, :k]
-    model = fit_gp(X, Y, BOConfig(fit_maxiter=30, gp_mean="linear"))
+    model, g = _model(k=k, gp_mean="linear")
     assert type(model.mean_module).__name__ == "LinearMean" and FastPosterior.supports(model)
     assert model.mean_module.weights.abs().max() > 0  # fitted, not left at the start
     T = torch.rand(11, 4, dtype=torch.float64, generator=g) * 1.4 - 0.2  # inside and outside the data

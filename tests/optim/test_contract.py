@@ -137,7 +137,8 @@ def _case(method: str, problem: str, **extra: Any) -> Case:
 #: every registered method on every problem (the peers on the function problem only: they see nothing but
 #: the Problem protocol, and tests/optim/test_peers.py runs them on a suite problem), and BO variants
 CASES = [_case(m, p) for m in METHODS for p in PROBLEMS if m not in PEERS or p == "function"]
-CASES += [_case("bo", "function", trust_region=False), _case("bo", "function", acquisition="qlognei")]
+CASES += [_case("bo", "function", trust_region=False), _case("bo", "function", acquisition="qlognei"),
+          _case("bo", "function", gp_mean="linear")]
 
 
 def params(cases: list[Case], also_slow: frozenset[str] = frozenset()) -> list:
