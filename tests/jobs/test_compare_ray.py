@@ -60,7 +60,8 @@ def _assert_same_samples(cfg, out_a: Path, out_b: Path) -> None:
 
 def test_ray_comparison_equals_local(cluster, tmp_path):
     cfg = config_from_dict(DOC)
-    local = run_comparison(cfg, tmp_path / "local", progress=False, fsync=False)
+    # in this process (isolate=False: the same samples for sobol and random, without 4 worker starts)
+    local = run_comparison(cfg, tmp_path / "local", isolate=False, progress=False, fsync=False)
     remote = run_comparison(cfg, tmp_path / "ray", backend="ray", workers=2, progress=False, fsync=False)
     assert local.status == remote.status == "completed"
     assert {r["action"] for r in remote.runs} == {"started"}

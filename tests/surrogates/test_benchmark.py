@@ -11,7 +11,8 @@ from wingbo.errors import ConfigError
 from wingbo.jobs.surrogate_benchmark import (SurrogateBenchmarkConfig, cell_path, collect, planned_cells,
                                              run_benchmark, write_report)
 
-OPTIONS = {"mlp": {"hidden": (16, 16), "ensemble": 2, "max_steps": 50}, "kriging": {"max_iter": 20}}
+# lbfgs_steps 3: the finish is tested in test_neural.py; here it would be most of the time
+OPTIONS = {"mlp": {"hidden": (16, 16), "ensemble": 2, "max_steps": 50, "lbfgs_steps": 3}, "kriging": {"max_iter": 20}}
 
 
 def _cfg(train, test, **kw):

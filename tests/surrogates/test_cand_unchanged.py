@@ -30,14 +30,17 @@ def test_mixture_weights_and_predictions_are_bit_identical():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["hover", "function"])
-def test_cand_run_records_the_same_samples(case):
+# the first 36 / 40 of the recorded 56 / 60 samples (20 CAND steps each): a CAND step does not
+# depend on the budget, and the later steps, with the most data, were most of the test's time
+@pytest.mark.parametrize("case, budget", [("hover", 36), ("function", 40)])
+def test_cand_run_records_the_same_samples(case, budget):
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("record_cand", DATA / "record_cand.py")
     rec = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(rec)
     ref = json.loads((DATA / "cand_reference.json").read_text())[case]
-    got = rec.record_case(case)
-    assert got["u"] == ref["u"]
-    assert got["objective"] == ref["objective"]
+    got = rec.record_case(case, budget)
+    assert len(got["u"]) == budget
+    assert got["u"] == ref["u"][:budget]
+    assert got["objective"] == ref["objective"][:budget]

@@ -28,8 +28,11 @@ CASES = {
 }
 
 
-def record_case(name: str) -> dict:
-    make, opts, budget = CASES[name]
+def record_case(name: str, budget: int | None = None) -> dict:
+    """The case's run; ``budget`` (None: the case's) shorter gives a prefix of it (CAND's steps do
+    not depend on the budget)."""
+    make, opts, full = CASES[name]
+    budget = full if budget is None else budget
     old = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
