@@ -63,6 +63,8 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "feasibility_margin": 0.1,
     "feasibility_exploit_after": 0,     # 631f93f: the step, when on, ran from the first BO ask
     "gp_mean": "constant",              # 7907684: BoTorch's ConstantMean
+    "global_exploit_every": 0,          # (2026-12-17 afternoon): no whole-box model step
+    "global_exploit_after_restarts": 1, # (used only with global_exploit_every)
 }
 
 
@@ -231,6 +233,20 @@ class BOConfig:
         seed 2 better, 3 worse), but welded-beam 0.010 % against 0.0053 %, the string 0.045 %
         against 0.0086 %, speed-reducer 5.2e-5 % against 3.4e-5 %, Ackley 4.59 against 3.00
         (one seed never feasible), the share of pairs within 1 % at 100 0.67 against 0.77.
+    global_exploit_every: every this-many BO asks of the trust-region phase (0: never) the first
+        point is the GP's constrained mean optimum over the whole search cube, not the region
+        (``last_ask_info["step"]``: "global-exploit"; an ask that takes exploit_every's step does
+        not take this one). SLSQP starts from the incumbent and the two lowest-mean points of
+        ``raw_samples`` Sobol points over the box whose predicted slacks are >= 0; falls back to
+        the acquisition when the optimum is already a sample. The trust region finds the optimum
+        of the basin it starts in; a model of the whole box that predicts a better, feasible
+        point elsewhere (pressure-vessel's rounded cost: its runs stop at other rounding cells'
+        local optima while the GP, fitted on all points, predicts the optimum's cell lower) is
+        the way out that its restarts around the same incumbent do not give.
+    global_exploit_after_restarts: that step only once the trust region has restarted this many
+        times (its local search has converged where it started); 0: from the first
+        trust-region ask (screen 46b: then it took pressure-vessel's runs out of the optimum's
+        cell early, 3 of 15 seeds within 1 % at 100 against the defaults' 7).
     endgame_local_points: None, or on the asks in that end-game (none while exploit_tr_length
         is None) the GP is fitted on the nearest this-many told points to the trust region's
         centre (as ``tr_local_points``, which applies to every trust-region ask): the outputs
@@ -331,6 +347,8 @@ class BOConfig:
     inferred_noise_min: float = 1e-10
     endgame_local_points: int | None = None
     gp_mean: str = "constant"
+    global_exploit_every: int = 0
+    global_exploit_after_restarts: int = 1
     feasibility_exploit_every: int = 2
     feasibility_margin: float = 0.1
     feasibility_step: str = "optimum"
@@ -368,6 +386,9 @@ class BOConfig:
             raise ValueError(f"endgame_local_points must be >= 4 (or None), got {self.endgame_local_points}")
         if self.feasibility_exploit_every < 0:
             raise ValueError(f"feasibility_exploit_every must be >= 0, got {self.feasibility_exploit_every}")
+        if self.global_exploit_every < 0 or self.global_exploit_after_restarts < 0:
+            raise ValueError("global_exploit_every and global_exploit_after_restarts must be >= 0, got "
+                             f"{self.global_exploit_every}, {self.global_exploit_after_restarts}")
         if self.feasibility_exploit_after < 0:
             raise ValueError(f"feasibility_exploit_after must be >= 0, got {self.feasibility_exploit_after}")
         if self.feasibility_step not in ("most-feasible", "optimum"):

@@ -403,6 +403,9 @@ class BayesianOptimizer(Optimizer):
         if cfg.exploit_tr_length is not None:
             exploit_now = exploit_now and endgame
         exploit_now = exploit_now and phase != "relocate"  # the GP's optimum ignores the tabu
+        global_now = (phase == "tr" and not exploit_now and cfg.global_exploit_every > 0
+                      and self.trust_region.restarts >= cfg.global_exploit_after_restarts
+                      and self._n_bo_asks % cfg.global_exploit_every == 0)
         # every BO ask before the first feasible point is a feasibility ask, so the asks that
         # found nothing feasible before this one number n_bo_asks - 1
         past_delay = self._n_bo_asks - 1 - cfg.feasibility_exploit_after
@@ -414,6 +417,11 @@ class BayesianOptimizer(Optimizer):
             if j == 0 and exploit_now:
                 x, step = posterior_mean_optimum(model, lb, ub, starts, pending, observed, search_fns,
                                                  cfg.exploit_beta), "exploit"
+            elif j == 0 and global_now:
+                box_lo, box_hi = torch.zeros(self.dim, dtype=torch.float64), torch.ones(self.dim, dtype=torch.float64)
+                box_starts = [center] + self._mean_feasible_lowest(model, search_fns, 2, seed)
+                x, step = posterior_mean_optimum(model, box_lo, box_hi, box_starts, pending, observed, search_fns,
+                                                 cfg.exploit_beta), "global-exploit"
             elif j == 0 and feasibility_step:
                 least = [X_all[i] for i in torch.argsort(viol)[:3].tolist()]
                 step = "feasibility-exploit"
@@ -438,7 +446,7 @@ class BayesianOptimizer(Optimizer):
                 self._fallbacks += 1
             else:
                 info = {"phase": phase, "acq_value": val}
-                if cfg.exploit_every or cfg.feasibility_exploit_every:
+                if cfg.exploit_every or cfg.feasibility_exploit_every or cfg.global_exploit_every:
                     info["step"] = "acquisition"
             info.update(fit_seconds=t_fit if j == 0 else 0.0, acq_seconds=time.perf_counter() - t_acq, **tr_info)
             if not train.log_objective and cfg.log_objective:
@@ -448,6 +456,20 @@ class BayesianOptimizer(Optimizer):
             out.append(x)
             infos.append(info)
         return [self._to_problem(x) for x in out], infos
+
+    def _mean_feasible_lowest(self, model, known_fns, n: int, seed: int) -> list[Tensor]:
+        """The ``n`` points (search cube, ``d`` each) of lowest posterior-mean objective among
+        ``raw_samples`` scrambled Sobol points over the search cube whose predicted modelled
+        slacks and known slacks are >= 0 (fewer when fewer are)."""
+        pts = torch.quasirandom.SobolEngine(self.dim, scramble=True, seed=seed).draw(
+            self.cfg.raw_samples, dtype=torch.float64)
+        with torch.no_grad():
+            mean = model.posterior(pts).mean.reshape(pts.shape[0], -1)
+        ok = (mean[:, 1:] >= 0).all(-1) if mean.shape[1] > 1 else torch.ones(pts.shape[0], dtype=torch.bool)
+        for fn in known_fns:
+            ok &= fn(pts).reshape(-1) >= 0
+        order = torch.argsort(torch.where(ok, mean[:, 0], torch.tensor(float("inf"), dtype=torch.float64)))
+        return [pts[i] for i in order[: min(n, int(ok.sum()))].tolist()]
 
     # ------------------------------------------------------------------ tell
     def _region_center(self) -> tuple[int | None, float | None, float | None]:
