@@ -63,8 +63,8 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "feasibility_margin": 0.1,
     "feasibility_exploit_after": 0,     # 631f93f: the step, when on, ran from the first BO ask
     "gp_mean": "constant",              # 7907684: BoTorch's ConstantMean
-    "global_exploit_every": 0,          # (2026-12-17 afternoon): no whole-box model step
-    "global_exploit_after_restarts": 1, # (used only with global_exploit_every)
+    "global_exploit_every": 0,          # 02ca43f: no whole-box model step
+    "global_exploit_after_restarts": 1, # 02ca43f (used only with global_exploit_every)
 }
 
 
@@ -242,7 +242,9 @@ class BOConfig:
         of the basin it starts in; a model of the whole box that predicts a better, feasible
         point elsewhere (pressure-vessel's rounded cost: its runs stop at other rounding cells'
         local optima while the GP, fitted on all points, predicts the optimum's cell lower) is
-        the way out that its restarts around the same incumbent do not give.
+        the way out that its restarts around the same incumbent do not give. Opt-in: it did not
+        give it (pressure-vessel, 20 seeds x 100, seeds within 1 % at 100: 10 of 20 with the
+        step after the first restart, screen 47, as with the defaults; egobox 19 of 20).
     global_exploit_after_restarts: that step only once the trust region has restarted this many
         times (its local search has converged where it started); 0: from the first
         trust-region ask (screen 46b: then it took pressure-vessel's runs out of the optimum's
