@@ -42,8 +42,8 @@ def _recorded_run(tmp_path, monkeypatch, n: int, **options):
 
     monkeypatch.setattr(bo_module, "posterior_mean_optimum", recording)
     run(problem, opt, n, tmp_path / "r", progress=False, fsync=False)
-    infos = [json.loads(a) for a, phase in zip(read_run(tmp_path / "r")["ask_info"], read_run(tmp_path / "r")["phase"])
-             if phase != "init"]
+    df = read_run(tmp_path / "r")
+    infos = [json.loads(a) for a, phase in zip(df["ask_info"], df["phase"]) if phase != "init"]
     return opt, calls, infos
 
 
