@@ -114,3 +114,34 @@ def test_the_starts_are_the_lowest_mean_predicted_feasible_sobol_points(tmp_path
     assert [p.tolist() for p in got] == [pts[i].tolist() for i in lowest]
     # a known constraint that no point satisfies leaves no start
     assert opt._mean_feasible_lowest(model, [lambda X: -torch.ones(X.shape[:-1], dtype=X.dtype)], 2, seed=5) == []
+
+
+# ---------------------------------------------------------------------------------------- explore_every
+def test_explore_every_must_be_non_negative():
+    with pytest.raises(ValueError, match=r"explore_every must be >= 0, got -2"):
+        BOConfig(explore_every=-2)
+    assert BOConfig().explore_every == 0
+
+
+@pytest.mark.slow
+def test_every_third_region_ask_explores_the_box_and_is_not_counted(tmp_path, monkeypatch):
+    from wingbo.optim.bo.trust_region import TrustRegion
+
+    real, counted = TrustRegion.update, []
+
+    def recording(self, new_best, told_tr_points, *args, **kwargs):
+        counted.append(told_tr_points)
+        return real(self, new_best, told_tr_points, *args, **kwargs)
+
+    monkeypatch.setattr(TrustRegion, "update", recording)
+    _, calls, infos = _recorded_run(tmp_path, monkeypatch, 26, explore_every=3, exploit_every=0)
+    phases = {k + 1: info["phase"] for k, info in enumerate(infos)}
+    explored = [k for k, ph in phases.items() if ph == "explore"]
+    assert len(explored) >= 3 and all(k % 3 == 0 for k in explored)
+    # every third ask after the first feasible point explores; the rest stay in the region
+    assert all(ph == "tr" for k, ph in phases.items() if k > explored[0] and k % 3)
+    # the tells of the explored points (one point per ask) count neither way
+    n_init = 8
+    told = counted[n_init:]  # the design's tells come first, one per point
+    assert [told[k - 1] for k in explored] == [False] * len(explored)
+    assert all(told[k - 1] for k, ph in phases.items() if ph == "tr")

@@ -65,6 +65,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "gp_mean": "constant",              # 7907684: BoTorch's ConstantMean
     "global_exploit_every": 0,          # 02ca43f: no whole-box model step
     "global_exploit_after_restarts": 1, # 02ca43f (used only with global_exploit_every)
+    "explore_every": 0,                 # (2026-12-17 afternoon): every trust-region ask in the region
 }
 
 
@@ -249,6 +250,13 @@ class BOConfig:
         times (its local search has converged where it started); 0: from the first
         trust-region ask (screen 46b: then it took pressure-vessel's runs out of the optimum's
         cell early, 3 of 15 seeds within 1 % at 100 against the defaults' 7).
+    explore_every: every this-many BO asks of the trust-region phase (0: never) search the whole
+        box (phase "explore", as the asks after a restart with ``tr_restart_explore``: the
+        acquisition maximised over the box, its points counting neither as the region's
+        successes nor as its failures; a better point becomes the region's centre). EGO's
+        global search alternating with the region's local one. Opt-in: with k = 3 worse on
+        pressure-vessel (screen 48, 20 seeds x 100: 6 of 20 within 1 % at 100 against the
+        defaults' 10).
     endgame_local_points: None, or on the asks in that end-game (none while exploit_tr_length
         is None) the GP is fitted on the nearest this-many told points to the trust region's
         centre (as ``tr_local_points``, which applies to every trust-region ask): the outputs
@@ -351,6 +359,7 @@ class BOConfig:
     gp_mean: str = "constant"
     global_exploit_every: int = 0
     global_exploit_after_restarts: int = 1
+    explore_every: int = 0
     feasibility_exploit_every: int = 2
     feasibility_margin: float = 0.1
     feasibility_step: str = "optimum"
@@ -391,6 +400,8 @@ class BOConfig:
         if self.global_exploit_every < 0 or self.global_exploit_after_restarts < 0:
             raise ValueError("global_exploit_every and global_exploit_after_restarts must be >= 0, got "
                              f"{self.global_exploit_every}, {self.global_exploit_after_restarts}")
+        if self.explore_every < 0:
+            raise ValueError(f"explore_every must be >= 0, got {self.explore_every}")
         if self.feasibility_exploit_after < 0:
             raise ValueError(f"feasibility_exploit_after must be >= 0, got {self.feasibility_exploit_after}")
         if self.feasibility_step not in ("most-feasible", "optimum"):

@@ -332,6 +332,8 @@ class BayesianOptimizer(Optimizer):
         phase = "feasibility" if best is None else ("tr" if cfg.trust_region else "bo")
         if phase == "tr" and self.trust_region.explore > 0:  # after a restart: the whole box
             phase = "explore"
+        elif phase == "tr" and cfg.explore_every > 0 and (self._n_bo_asks + 1) % cfg.explore_every == 0:
+            phase = "explore"  # this ask's number is n_bo_asks + 1 (counted at the fit below)
         elif phase == "tr" and self.trust_region.relocate:  # the whole box but the tabu balls
             phase = "relocate"
         idx = torch.arange(X_all.shape[0])
