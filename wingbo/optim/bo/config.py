@@ -65,7 +65,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "gp_mean": "constant",              # 7907684: BoTorch's ConstantMean
     "global_exploit_every": 0,          # 02ca43f: no whole-box model step
     "global_exploit_after_restarts": 1, # 02ca43f (used only with global_exploit_every)
-    "explore_every": 0,                 # (2026-12-17 afternoon): every trust-region ask in the region
+    "explore_every": 0,                 # b4076d3: every trust-region ask in the region
 }
 
 
