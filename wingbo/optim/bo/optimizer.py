@@ -369,8 +369,9 @@ class BayesianOptimizer(Optimizer):
         if known_fns:
             ks = self._known_slacks(X_all)
             known_scales = [float(ks[:, i].std().clamp(min=1e-12)) for i in range(len(known_fns))]
-        lb = torch.zeros(self.dim, dtype=torch.float64)
-        ub = torch.ones(self.dim, dtype=torch.float64)
+        box_lo = torch.zeros(self.dim, dtype=torch.float64)  # the whole search cube
+        box_hi = torch.ones(self.dim, dtype=torch.float64)
+        lb, ub = box_lo, box_hi
         if phase in ("tr", "feasibility-tr"):
             lb, ub = self.trust_region.bounds(model, center, cfg.tr_lengthscale_weights)
         starts = []
@@ -420,7 +421,6 @@ class BayesianOptimizer(Optimizer):
                 x, step = posterior_mean_optimum(model, lb, ub, starts, pending, observed, search_fns,
                                                  cfg.exploit_beta), "exploit"
             elif j == 0 and global_now:
-                box_lo, box_hi = torch.zeros(self.dim, dtype=torch.float64), torch.ones(self.dim, dtype=torch.float64)
                 box_starts = [center] + self._mean_feasible_lowest(model, search_fns, 2, seed)
                 x, step = posterior_mean_optimum(model, box_lo, box_hi, box_starts, pending, observed, search_fns,
                                                  cfg.exploit_beta), "global-exploit"
