@@ -39,7 +39,7 @@ from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.slsqp import point_key
 
 __all__ = ["botorch_constraints", "make_acquisition", "optimize_acquisition", "posterior_mean_most_feasible",
-           "posterior_mean_optimum"]
+           "posterior_mean_optimum", "posterior_mean_slacks"]
 
 
 def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list[Callable[[Tensor], Tensor]]:
@@ -72,6 +72,24 @@ def hard_constraints(fns: Sequence[Callable[[Tensor], Tensor]]) -> list[tuple[Ca
     with ``fn(x) = slack(x) - HARD_MARGIN >= 0`` feasible (scipy's ``ineq`` sign is ours) for a
     ``d`` point ``x`` (intra-point)."""
     return [(lambda x, fn=fn: fn(x) - HARD_MARGIN, True) for fn in fns]
+
+
+def posterior_mean_slacks(model, n_slacks: int) -> list[Callable[[Tensor], Tensor]]:
+    """The GP's posterior means of the modelled slacks (outputs ``1..n_slacks``) as exact-slack
+    callables (``... x d`` -> ``...``, >= 0 predicted feasible; differentiable), for
+    ``optimize_acquisition``'s ``hard`` (``BOConfig.constraint_infill == "mean"``). The
+    transforms of the slacks keep their sign, so >= 0 on the model's scale is >= 0 on the
+    problem's. One posterior per call and slack (a handful of slacks: no cache needed)."""
+    from wingbo.optim.bo.model import FastPosterior
+
+    fast = FastPosterior(model) if FastPosterior.supports(model) else None
+
+    def mean(X: Tensor, j: int) -> Tensor:
+        flat = X.reshape(-1, X.shape[-1])
+        m = fast(flat)[0] if fast is not None else model.posterior(flat.unsqueeze(-2)).mean.reshape(flat.shape[0], -1)
+        return m[:, j].reshape(X.shape[:-1])
+
+    return [(lambda X, j=j: mean(X, j)) for j in range(1, 1 + n_slacks)]
 
 
 def _known_indicator(X: Tensor, fns: Sequence[Callable[[Tensor], Tensor]], scales: Sequence[float],

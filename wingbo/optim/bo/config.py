@@ -18,6 +18,8 @@ INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 NOISE_INFERENCE = ("never", "always", "endgame", "slacks")
 #: the GPs' prior mean (``BOConfig.gp_mean``)
 GP_MEANS = ("constant", "linear")
+#: how the modelled constraints enter the BO phase's acquisition (``BOConfig.constraint_infill``)
+CONSTRAINT_INFILLS = ("probability", "mean")
 #: what the trust region does when its side falls below ``tr_length_min`` (``trust_region``)
 TR_RESTARTS = ("reset", "hold", "relocate", "relocate-always")
 
@@ -66,6 +68,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "global_exploit_every": 0,          # 02ca43f: no whole-box model step
     "global_exploit_after_restarts": 1, # 02ca43f (used only with global_exploit_every)
     "explore_every": 0,                 # b4076d3: every trust-region ask in the region
+    "constraint_infill": "probability", # (this commit): LogCEI's probability of feasibility
 }
 
 
@@ -257,6 +260,18 @@ class BOConfig:
         global search alternating with the region's local one. Opt-in: with k = 3 worse on
         pressure-vessel (screen 48, 20 seeds x 100: 6 of 20 within 1 % at 100 against the
         defaults' 10).
+    constraint_infill: how the modelled constraints enter the acquisition once a feasible point
+        is known: "probability" (LogCEI: log EI + the log probability that each slack is >= 0)
+        or "mean" (egobox's default "mean constraint" strategy: log EI of the objective alone,
+        maximised subject to each slack's posterior mean >= 0 by SLSQP, as known_handling =
+        "hard" does with the known constraints; BoTorch's LogCEI has no such form). The
+        probability of feasibility is 1/2 on the predicted boundary and pulls the maximiser
+        inside it; with the mean as a hard constraint the proposal can sit on an active
+        constraint. When no raw candidate is predicted feasible the ask falls back to
+        "probability". Opt-in, worse (pressure-vessel, where egobox leads, 100 evaluations):
+        seeds 0, 1, 3 and 4 ended at 10.1, 6.7, 8.6 and 3.2 % against the defaults' 0.36, 0.22,
+        3.1 and 3.5 %; with egobox's d + 1 initial points and no trust region as well (screen
+        50, seeds 0-8) at 3.6-35 %, none within 1 % (the defaults: 3 of those 9).
     endgame_local_points: None, or on the asks in that end-game (none while exploit_tr_length
         is None) the GP is fitted on the nearest this-many told points to the trust region's
         centre (as ``tr_local_points``, which applies to every trust-region ask): the outputs
@@ -360,6 +375,7 @@ class BOConfig:
     global_exploit_every: int = 0
     global_exploit_after_restarts: int = 1
     explore_every: int = 0
+    constraint_infill: str = "probability"
     feasibility_exploit_every: int = 2
     feasibility_margin: float = 0.1
     feasibility_step: str = "optimum"
@@ -414,6 +430,9 @@ class BOConfig:
             raise ValueError(f"exploit_tr_length must be > 0 (or None), got {self.exploit_tr_length}")
         if self.endgame_noise is not None and not self.endgame_noise > 0:
             raise ValueError(f"endgame_noise must be > 0 (or None), got {self.endgame_noise}")
+        if self.constraint_infill not in CONSTRAINT_INFILLS:
+            raise ValueError(f"constraint_infill must be one of {CONSTRAINT_INFILLS}, "
+                             f"got {self.constraint_infill!r}")
         if self.gp_mean not in GP_MEANS:
             raise ValueError(f"gp_mean must be one of {GP_MEANS}, got {self.gp_mean!r}")
         if self.infer_noise not in NOISE_INFERENCE:

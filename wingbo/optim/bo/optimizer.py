@@ -43,7 +43,7 @@ from torch import Tensor
 
 from wingbo.optim.base import Optimizer
 from wingbo.optim.bo.acquisition import (make_acquisition, optimize_acquisition, posterior_mean_most_feasible,
-                                         posterior_mean_optimum)
+                                         posterior_mean_optimum, posterior_mean_slacks)
 from wingbo.optim.bo.config import OPTIONS_BEFORE_ADDED, BOConfig
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import fit_gp, hyperparameters, total_violation, training_data, with_jitter_retries
@@ -414,6 +414,7 @@ class BayesianOptimizer(Optimizer):
         past_delay = self._n_bo_asks - 1 - cfg.feasibility_exploit_after
         feasibility_step = (feasibility and cfg.feasibility_exploit_every > 0 and past_delay >= 0
                             and past_delay % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1)
+        mean_infill = cfg.constraint_infill == "mean" and not feasibility and bool(slack_scales)
         for j in range(k):
             t_acq = time.perf_counter()
             x = None
@@ -438,10 +439,18 @@ class BayesianOptimizer(Optimizer):
                               "acq_seconds": time.perf_counter() - t_acq, **tr_info})
                 continue
             X_pend = torch.stack(pending + out) if (pending or out) else None
-            acq = make_acquisition(model, cfg, feasibility, slack_scales, known_fns, known_scales,
-                                   seed + j, X_pend, best_f, X_baseline)
-            x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed, cfg,
-                                          hard)
+            x, infill = None, None
+            if mean_infill:  # egobox's "mean constraint": log EI s.t. the predicted slacks >= 0
+                acq = make_acquisition(model, cfg, feasibility, [], known_fns, known_scales, seed + j, X_pend,
+                                       best_f, X_baseline)
+                x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed,
+                                              cfg, hard + posterior_mean_slacks(model, len(slack_scales)))
+                infill = "mean" if x is not None else "probability (no candidate predicted feasible)"
+            if x is None:
+                acq = make_acquisition(model, cfg, feasibility, slack_scales, known_fns, known_scales,
+                                       seed + j, X_pend, best_f, X_baseline)
+                x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed,
+                                              cfg, hard)
             if x is None:
                 x = self._to_search(self._sobol_point())
                 info = {"phase": phase, "fallback": "sobol", "reason": "no distinct candidate"}
@@ -450,6 +459,8 @@ class BayesianOptimizer(Optimizer):
                 info = {"phase": phase, "acq_value": val}
                 if cfg.exploit_every or cfg.feasibility_exploit_every or cfg.global_exploit_every:
                     info["step"] = "acquisition"
+                if infill is not None:
+                    info["infill"] = infill
             info.update(fit_seconds=t_fit if j == 0 else 0.0, acq_seconds=time.perf_counter() - t_acq, **tr_info)
             if not train.log_objective and cfg.log_objective:
                 info["log_objective"] = "off (non-positive objective values)"
