@@ -68,7 +68,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "global_exploit_every": 0,          # 02ca43f: no whole-box model step
     "global_exploit_after_restarts": 1, # 02ca43f (used only with global_exploit_every)
     "explore_every": 0,                 # b4076d3: every trust-region ask in the region
-    "constraint_infill": "probability", # (this commit): LogCEI's probability of feasibility
+    "constraint_infill": "probability", # 5e6da68: LogCEI's probability of feasibility
 }
 
 
