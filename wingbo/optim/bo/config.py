@@ -271,7 +271,9 @@ class BOConfig:
         "probability". Opt-in, worse (pressure-vessel, where egobox leads, 100 evaluations):
         seeds 0, 1, 3 and 4 ended at 10.1, 6.7, 8.6 and 3.2 % against the defaults' 0.36, 0.22,
         3.1 and 3.5 %; with egobox's d + 1 initial points and no trust region as well (screen
-        50, seeds 0-8) at 3.6-35 %, none within 1 % (the defaults: 3 of those 9).
+        50, seeds 0-8) at 3.6-35 %, none within 1 % (the defaults: 3 of those 9). Speed-reducer's
+        seeds 0 and 1: 5.8e-3 % and 1.6e-4 % against 4.1e-5 % and 1.4e-5 % (with 11 slacks the
+        predicted-feasible set in the region is often empty, and the fallback took 15-26 asks).
     endgame_local_points: None, or on the asks in that end-game (none while exploit_tr_length
         is None) the GP is fitted on the nearest this-many told points to the trust region's
         centre (as ``tr_local_points``, which applies to every trust-region ask): the outputs
