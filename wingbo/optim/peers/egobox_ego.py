@@ -13,12 +13,17 @@ Rust panic) the ask falls back to the next LHS point and ``last_ask_info`` says 
 
 Options (``EgoboxConfig``): ``n_doe`` (initial LHS points; None: d + 1, at least 3),
 ``cstr_tol`` (egobox's constraint tolerance; default 1e-6, egobox's 1e-4 would call slightly
-infeasible points feasible).
+infeasible points feasible), and two of egobox's own settings at egobox's defaults, to take its
+method apart: ``infill_optimizer`` ("cobyla" or "slsqp": what maximises the infill criterion,
+egobox's ``InfillOptimizer``) and ``cstr_infill`` (True: the infill criterion times the
+constraints' probability of feasibility, as bo's LogCEI, on top of egobox's constraint strategy,
+the constraints' GP means >= 0 in the infill's optimisation).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -31,6 +36,9 @@ from wingbo.problems.base import Problem
 
 __all__ = ["EgoboxConfig", "EgoboxOptimizer"]
 
+#: egobox's ``InfillOptimizer`` members, by our option's value
+INFILL_OPTIMIZERS = ("cobyla", "slsqp")
+
 
 @dataclass(frozen=True)
 class EgoboxConfig:
@@ -38,12 +46,18 @@ class EgoboxConfig:
 
     n_doe: int | None = None
     cstr_tol: float = 1e-6
+    infill_optimizer: str = "cobyla"
+    cstr_infill: bool = False
 
     def __post_init__(self) -> None:
         if self.n_doe is not None and self.n_doe < 2:
             raise ValueError(f"n_doe must be >= 2, got {self.n_doe}")
         if not self.cstr_tol > 0:
             raise ValueError(f"cstr_tol must be > 0, got {self.cstr_tol}")
+        if self.infill_optimizer not in INFILL_OPTIMIZERS:
+            raise ValueError(f"infill_optimizer must be one of {INFILL_OPTIMIZERS}, got {self.infill_optimizer!r}")
+        if not isinstance(self.cstr_infill, bool):
+            raise ValueError(f"cstr_infill must be true or false, got {self.cstr_infill!r}")
 
 
 class EgoboxOptimizer(Optimizer):
@@ -51,6 +65,8 @@ class EgoboxOptimizer(Optimizer):
 
     name = "egobox"
     options_source = EgoboxConfig
+    #: runs recorded before these options existed (2026-12-17) ran on egobox's defaults
+    options_before_added = MappingProxyType({"infill_optimizer": "cobyla", "cstr_infill": False})
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0, known_constraints=(),
                  config: EgoboxConfig | None = None, **options: Any) -> None:
@@ -114,7 +130,9 @@ class EgoboxOptimizer(Optimizer):
         X = d.u[ok].numpy()
         Y = torch.cat([d.objective[ok].unsqueeze(-1), d.slacks[ok]], dim=-1).numpy()
         specs = [self.egobox.CstrSpec.geq(0.0, tol=self.cfg.cstr_tol) for _ in range(self.n_constraints)]
-        kw: dict[str, Any] = {"seed": self.seed}
+        kw: dict[str, Any] = {"seed": self.seed, "cstr_infill": self.cfg.cstr_infill,
+                              "infill_optimizer": getattr(self.egobox.InfillOptimizer,
+                                                          self.cfg.infill_optimizer.upper())}
         if specs:
             kw["cstr_specs"] = specs
         if q > 1:
