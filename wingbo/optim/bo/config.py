@@ -275,7 +275,7 @@ class BOConfig:
         seeds 0 and 1: 5.8e-3 % and 1.6e-4 % against 4.1e-5 % and 1.4e-5 % (with 11 slacks the
         predicted-feasible set in the region is often empty, and the fallback took 15-26 asks).
         With raw slacks as well (constraint_transform = "none"; screen 55, pressure-vessel seeds
-        0-6): none within 1 % at 100 (3.1-643 %), many proposals a hair outside the predicted
+        0-8): none within 1 % at 100 (3.1-643 %), many proposals a hair outside the predicted
         boundary. egobox itself loses the optimum's cell with the probability factor (screen 54:
         0 of 20 seeds within 1 % against 19), so the "mean" form needs slack models more precise
         near the boundary than bo's are there.
