@@ -414,7 +414,9 @@ class BayesianOptimizer(Optimizer):
         past_delay = self._n_bo_asks - 1 - cfg.feasibility_exploit_after
         feasibility_step = (feasibility and cfg.feasibility_exploit_every > 0 and past_delay >= 0
                             and past_delay % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1)
-        mean_infill = cfg.constraint_infill == "mean" and not feasibility and bool(slack_scales)
+        # the predicted slacks as hard constraints (egobox's "mean constraint"); one model for every point of the batch
+        mean_slacks = (posterior_mean_slacks(model, len(slack_scales))
+                       if cfg.constraint_infill == "mean" and not feasibility and slack_scales else [])
         for j in range(k):
             t_acq = time.perf_counter()
             x = None
@@ -440,11 +442,11 @@ class BayesianOptimizer(Optimizer):
                 continue
             X_pend = torch.stack(pending + out) if (pending or out) else None
             x, infill = None, None
-            if mean_infill:  # egobox's "mean constraint": log EI s.t. the predicted slacks >= 0
+            if mean_slacks:  # log EI of the objective alone, s.t. the predicted slacks >= 0
                 acq = make_acquisition(model, cfg, feasibility, [], known_fns, known_scales, seed + j, X_pend,
                                        best_f, X_baseline)
                 x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed,
-                                              cfg, hard + posterior_mean_slacks(model, len(slack_scales)))
+                                              cfg, hard + mean_slacks)
                 infill = "mean" if x is not None else "probability (no candidate predicted feasible)"
             if x is None:
                 acq = make_acquisition(model, cfg, feasibility, slack_scales, known_fns, known_scales,
