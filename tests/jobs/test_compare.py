@@ -237,8 +237,8 @@ def test_ray_backend_without_ray_says_how_to_install(tmp_path, monkeypatch):
 
 def test_in_process_runs_give_the_same_samples(done, tmp_path):
     cfg, out, _ = done  # the fixture ran in 2 worker processes
-    res = run_comparison(cfg, tmp_path / "inproc", isolate=False, progress=False, fsync=False)
-    assert res.status == "completed"
+    for spec, seed in cfg.runs:  # the runs of run_comparison(..., isolate=False), without its report
+        assert run_one(cfg, spec.label, seed, tmp_path / "inproc", fsync=False)["status"] == "completed"
     for spec, seed in cfg.runs:
         pd.testing.assert_frame_equal(samples(read_run(run_dir_for(out, spec.label, seed))),
                                       samples(read_run(run_dir_for(tmp_path / "inproc", spec.label, seed))))
@@ -276,5 +276,5 @@ def test_script_ctrl_c_and_rerun(tmp_path, pause_hook):
     df = read_run(out / "runs" / "random-seed0")
     assert df["eval_index"].tolist() == list(range(24))
     ref = tmp_path / "ref"
-    run_comparison(load_config(cfg_file), ref, isolate=False, progress=False, fsync=False)
+    assert run_one(load_config(cfg_file), "random", 0, ref, fsync=False)["status"] == "completed"
     pd.testing.assert_frame_equal(samples(df), samples(read_run(ref / "runs" / "random-seed0")))

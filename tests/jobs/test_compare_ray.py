@@ -106,9 +106,10 @@ def _wait_unlocked(run_dir: Path, hang_timeout: float = 120.0) -> None:
 
 @pytest.mark.slow
 def test_killing_the_driver_loses_nothing(cluster, tmp_path, pause_hook):
-    doc = {**DOC, "name": "kill", "budget": 40, "batch_size": 2}
+    # budget 24: the runs pause after 8 (a third), so the rerun both resumes and completes runs
+    doc = {**DOC, "name": "kill", "budget": 24, "batch_size": 2}
     cfg_file = tmp_path / "kill.toml"
-    cfg_file.write_text('name = "kill"\nbudget = 40\nbatch_size = 2\nseeds = [0, 1]\nreference = "none"\n'
+    cfg_file.write_text('name = "kill"\nbudget = 24\nbatch_size = 2\nseeds = [0, 1]\nreference = "none"\n'
                         'methods = ["sobol", "random"]\n[problem]\nmass_g = 10.0\nn_span = 4\nn_time = 8\n')
     cfg = config_from_dict(doc)
     assert cfg == load_config(cfg_file)
@@ -153,9 +154,10 @@ def test_killing_the_driver_loses_nothing(cluster, tmp_path, pause_hook):
         idx = _raw_eval_indices(d)
         assert sorted(idx) == list(range(cfg.budget)), f"{d.name}: lost or duplicated rows"
         assert read_metadata(d)["status"] == "completed"
-    # and the samples are those of an uninterrupted local comparison
-    local = run_comparison(cfg, tmp_path / "local", isolate=False, progress=False, fsync=False)
-    assert local.status == "completed"
+    # and the samples are those of uninterrupted runs in this process (the report is
+    # test_ray_comparison_equals_local's)
+    for spec, seed in cfg.runs:
+        assert run_one(cfg, spec.label, seed, tmp_path / "local", fsync=False)["status"] == "completed"
     _assert_same_samples(cfg, out, tmp_path / "local")
 
 

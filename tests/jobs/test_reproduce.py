@@ -192,3 +192,22 @@ def test_plot_samples_and_convergence(tmp_path):
     fig1 = plots.plot_convergence({"A": long})
     assert len(fig1.axes) == 1
     assert plots.save_figure(fig, tmp_path / "conv", ("pdf",))[0].stat().st_size > 1000
+
+
+def test_save_figure_lays_out_once_and_keeps_the_figures_layout_engine(tmp_path):
+    """Every format shows the layout of the first file's draw (constrained layout run once), and the
+    figure keeps its constrained layout for later draws."""
+    import matplotlib.pyplot as plt
+    from matplotlib.layout_engine import ConstrainedLayoutEngine
+
+    fig, ax = plt.subplots(figsize=(3, 2), layout="constrained")
+    ax.semilogy([1, 2, 3], [1e-3, 1e-1, 1e1])
+    ax.set_ylabel("a long label, to move the axes")
+    paths = plots.save_figure(fig, tmp_path / "f", ("png", "svg"), dpi=50)
+    assert [p.name for p in paths] == ["f.png", "f.svg"] and all(p.stat().st_size > 1000 for p in paths)
+    assert isinstance(fig.get_layout_engine(), ConstrainedLayoutEngine)
+    laid_out = ax.get_position().bounds
+    assert laid_out != (0.125, 0.11, 0.775, 0.77)  # matplotlib's default axes box: the layout ran
+    fig.savefig(tmp_path / "again.png", dpi=50)  # a later draw lays out again, to the same box
+    assert ax.get_position().bounds == pytest.approx(laid_out, abs=1e-3)
+    plt.close(fig)
