@@ -44,6 +44,8 @@ def test_config_files_load():
     ({"budget": 0}, "budget must be a positive integer"),
     ({"seeds": [0, 0]}, "distinct"),
     ({"seeds": [0], "n_seeds": 2}, "seeds or n_seeds"),
+    ({"n_seeds": 0}, "n_seeds must be a positive integer, got 0"),
+    ({"seeds": 3}, "seeds must be a list of integers, got 3"),
     ({"hover": {"mass": 3}}, r"hover: unknown key"),
     ({"methods": [{"name": "x", "optons": {}}]}, r"methods\[0\]: unknown key"),
 ])

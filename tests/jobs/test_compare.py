@@ -61,6 +61,10 @@ def test_config_validation_names_the_problem():
         config_from_dict({"problem": {"space": "box"}})
     with pytest.raises(ConfigError, match=r"methods\[0\]: unknown key"):
         config_from_dict({"methods": [{"name": "sobol", "optons": {}}]})
+    with pytest.raises(ConfigError, match=r"^config: give seeds or n_seeds, not both$"):
+        config_from_dict({"seeds": [0], "n_seeds": 2})
+    with pytest.raises(ConfigError, match=r"^config: n_seeds must be a positive integer, got True$"):
+        config_from_dict({"n_seeds": True})
     cfg = config_from_dict({"n_seeds": 3, "methods": [{"name": "plain", "method": "sobol",
                                                         "options": {"scramble": False}}]})
     assert cfg.seeds == (0, 1, 2) and cfg.methods[0] == MethodSpec("plain", "sobol", {"scramble": False})

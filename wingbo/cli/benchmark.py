@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from wingbo.cli.common import CommandError
+from wingbo.cli.common import grid_exit_status
 
 __all__ = ["register"]
 
@@ -106,10 +106,4 @@ def _benchmark(args: argparse.Namespace) -> int:
                            progress=not args.no_progress, log=lambda s: print(s, file=sys.stderr, flush=True))
     print((out / "leaderboard.md").read_text(), end="")
     print(f"\nfull report: {out / 'report.md'}")
-    if result.status == "interrupted":
-        return 130
-    if result.failed:
-        names = ", ".join(f"{r['label']}-seed{r['seed']}" for r in result.failed)
-        raise CommandError(f"{len(result.failed)} run(s) failed ({names}): {result.failed[0].get('error')}; "
-                           "rerun the same command to resume them")
-    return 0
+    return grid_exit_status(result)

@@ -13,7 +13,7 @@ from wingbo.errors import DeviceError, WingboError
 from wingbo.problems.hover_spec import DTYPES, SCHEMES, SPACES, HoverSpec
 
 __all__ = ["CommandError", "one_line_errors", "add_model_options", "spec_from_args", "problem_from_args",
-           "device_from_args", "MODEL_ARGS"]
+           "device_from_args", "grid_exit_status", "MODEL_ARGS"]
 
 #: the model options (``HoverSpec`` fields) that ``add_model_options`` defines, device included
 MODEL_ARGS = ("mass_g", "re_max", "space", "sigma", "scheme", "n_span", "n_time", "dtype", "device")
@@ -21,6 +21,18 @@ MODEL_ARGS = ("mass_g", "re_max", "space", "sigma", "scheme", "n_span", "n_time"
 
 class CommandError(WingboError):
     """A command-line error that is not a library error (a bad flag combination): one line, exit 2."""
+
+
+def grid_exit_status(result) -> int:
+    """The exit status of a comparison or benchmark (``result.status``, ``result.failed``): 130 when
+    interrupted, 0 when every run completed; raises ``CommandError`` naming the failed runs."""
+    if result.status == "interrupted":
+        return 130
+    if result.failed:
+        names = ", ".join(f"{r['label']}-seed{r['seed']}" for r in result.failed)
+        raise CommandError(f"{len(result.failed)} run(s) failed ({names}): {result.failed[0].get('error')}; "
+                           "rerun the same command to resume them")
+    return 0
 
 
 def one_line_errors(parser: argparse.ArgumentParser, command: str) -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from wingbo.cli.common import CommandError
+from wingbo.cli.common import CommandError, grid_exit_status
 
 __all__ = ["register"]
 
@@ -77,10 +77,4 @@ def _compare(args: argparse.Namespace) -> int:
     result = run_comparison(config, out, backend=args.backend, address=args.address, workers=args.workers,
                             progress=not args.no_progress, log=lambda s: print(s, file=sys.stderr, flush=True))
     print((out / "summary.md").read_text(), end="")
-    if result.status == "interrupted":
-        return 130
-    if result.failed:
-        names = ", ".join(f"{r['label']}-seed{r['seed']}" for r in result.failed)
-        raise CommandError(f"{len(result.failed)} run(s) failed ({names}): {result.failed[0].get('error')}; "
-                           "rerun the same command to resume them")
-    return 0
+    return grid_exit_status(result)

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from wingbo.errors import ConfigError
-from wingbo.jobs.compare.config import MethodSpec, check_run_grid, methods_from_doc
+from wingbo.jobs.compare.config import MethodSpec, check_run_grid, methods_from_doc, seeds_from_doc
 
 __all__ = ["BenchmarkConfig", "DEFAULT_PROBLEMS", "DEFAULT_METHODS", "benchmark_config_from_dict",
            "load_benchmark_config", "check_benchmark", "run_key", "split_key"]
@@ -149,17 +149,8 @@ def benchmark_config_from_dict(doc: Mapping[str, Any], source: str = "config") -
             if not isinstance(v, list):
                 raise ConfigError(f"{source}: {k} must be a list, got {v!r}")
             kw[k] = tuple(v)
-    if "seeds" in doc and "n_seeds" in doc:
-        raise ConfigError(f"{source}: give seeds or n_seeds, not both")
-    if "n_seeds" in doc:
-        n = doc["n_seeds"]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ConfigError(f"{source}: n_seeds must be a positive integer, got {n!r}")
-        kw["seeds"] = tuple(range(n))
-    elif "seeds" in doc:
-        if not isinstance(doc["seeds"], list):
-            raise ConfigError(f"{source}: seeds must be a list of integers, got {doc['seeds']!r}")
-        kw["seeds"] = tuple(doc["seeds"])
+    if "seeds" in doc or "n_seeds" in doc:
+        kw["seeds"] = seeds_from_doc(doc, source)
     try:
         if "methods" in doc:
             kw["methods"] = methods_from_doc(doc["methods"], source)

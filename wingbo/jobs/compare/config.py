@@ -17,7 +17,7 @@ from typing import Any, Mapping
 from wingbo.errors import ConfigError
 from wingbo.problems.hover_spec import HoverSpec
 
-__all__ = ["MethodSpec", "CompareConfig", "config_from_dict", "load_config",
+__all__ = ["MethodSpec", "seeds_from_doc", "CompareConfig", "config_from_dict", "load_config",
            "check_methods", "check_run_grid", "methods_from_doc", "run_dir_for"]
 
 _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
@@ -75,6 +75,21 @@ def methods_from_doc(items: Any, source: str) -> tuple[MethodSpec, ...]:
             raise ConfigError(f"{source}: methods[{i}] needs a name")
         methods.append(MethodSpec(label, m.get("method", ""), m.get("options", {})))
     return tuple(methods)
+
+
+def seeds_from_doc(doc: Mapping[str, Any], source: str) -> tuple[Any, ...]:
+    """A config's seeds: its ``seeds`` list, or ``0 .. N-1`` for ``n_seeds = N`` (not both; the
+    values themselves are checked by the config class)."""
+    if "seeds" in doc and "n_seeds" in doc:
+        raise ConfigError(f"{source}: give seeds or n_seeds, not both")
+    if "n_seeds" in doc:
+        n = doc["n_seeds"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigError(f"{source}: n_seeds must be a positive integer, got {n!r}")
+        return tuple(range(n))
+    if not isinstance(doc["seeds"], list):
+        raise ConfigError(f"{source}: seeds must be a list of integers, got {doc['seeds']!r}")
+    return tuple(doc["seeds"])
 
 
 def check_run_grid(config: Any, what: str) -> None:
@@ -161,17 +176,8 @@ def config_from_dict(doc: Mapping[str, Any], source: str = "config") -> CompareC
     if unknown:
         raise ConfigError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(_TOP_KEYS)}")
     kw: dict[str, Any] = {k: doc[k] for k in ("name", "budget", "batch_size", "reference") if k in doc}
-    if "seeds" in doc and "n_seeds" in doc:
-        raise ConfigError(f"{source}: give seeds or n_seeds, not both")
-    if "n_seeds" in doc:
-        n = doc["n_seeds"]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ConfigError(f"{source}: n_seeds must be a positive integer, got {n!r}")
-        kw["seeds"] = tuple(range(n))
-    elif "seeds" in doc:
-        if not isinstance(doc["seeds"], list):
-            raise ConfigError(f"{source}: seeds must be a list of integers, got {doc['seeds']!r}")
-        kw["seeds"] = tuple(doc["seeds"])
+    if "seeds" in doc or "n_seeds" in doc:
+        kw["seeds"] = seeds_from_doc(doc, source)
     try:
         if "problem" in doc:
             p = doc["problem"]
