@@ -75,6 +75,49 @@ def test_ray_comparison_equals_local(cluster, tmp_path):
     assert {r["action"] for r in again.runs} == {"skipped"}
 
 
+def test_failed_run_is_reported_on_ray(cluster, tmp_path):
+    cfg = config_from_dict({**DOC, "budget": 3})
+    other = config_from_dict({**DOC, "budget": 3, "seeds": [5]})
+    run_one(other, "sobol", 5, tmp_path / "other", fsync=False)
+    (tmp_path / "out" / "runs").mkdir(parents=True)
+    run_dir_for(tmp_path / "other", "sobol", 5).rename(run_dir_for(tmp_path / "out", "sobol", 1))
+    res = run_comparison(cfg, tmp_path / "out", backend="ray", progress=False, fsync=False)
+    assert res.status == "incomplete"
+    assert [(r["label"], r["seed"]) for r in res.failed] == [("sobol", 1)]
+    assert "holds a different run" in res.failed[0]["error"]
+    assert sorted((r["label"], r["seed"]) for r in res.runs if r["status"] == "completed") == [
+        ("random", 0), ("random", 1), ("sobol", 0)]
+
+
+# ---------------------------------------------------------------------------------------- RayEvaluator
+@pytest.mark.parametrize("chunk_size", [1, 2])
+def test_ray_evaluator_records_equal_local(cluster, tmp_path, chunk_size):
+    from wingbo.optim.baselines import RandomSearch
+    from wingbo.physics import Resolution
+    from wingbo.problems.hover import HoverProblem
+    from wingbo.parallel.ray import RayEvaluator
+    from wingbo.evaluators import LocalEvaluator
+    from wingbo.runner import run
+
+    class GradRandom(RandomSearch):  # a gradient-wanting optimiser: the gradient columns are compared too
+        wants_gradients = True
+
+    problem = HoverProblem(mass_g=10.0, resolution=Resolution(n_span=4, n_time=8))
+    out = {}
+    for name, ev in (("local", LocalEvaluator()), ("ray", RayEvaluator(chunk_size=chunk_size))):
+        opt = GradRandom(problem.dim, problem.n_constraints, seed=3)
+        s = run(problem, opt, 10, tmp_path / name, batch_size=4, progress=False, evaluator=ev, fsync=False)
+        assert s.status == "completed"
+        out[name] = read_run(tmp_path / name)
+    assert any(c.startswith("grad_objective_u") for c in out["ray"].columns)
+    pd.testing.assert_frame_equal(samples(out["local"]), samples(out["ray"]))
+    assert read_metadata(tmp_path / "ray")["evaluator"]["name"] == "ray"
+
+
+# ---------------------------------------------------------------------------------------- the driver killed
+# last in the module: the tests above reuse the Ray workers that test_ray_comparison_equals_local started
+# (pytest runs a module's tests in file order); after the killed driver and its rerun they would start
+# new ones (measured 2026-12-17: test_failed_run_is_reported_on_ray 17 s after this test, 1.7 s before)
 def _raw_eval_indices(run_dir: Path) -> list[int]:
     """eval_index of every row in every part on disk (no de-duplication, unlike read_run)."""
     parts = sorted(p for p in (run_dir / "parts").glob("*.parquet") if not p.name.startswith("."))
@@ -159,42 +202,3 @@ def test_killing_the_driver_loses_nothing(cluster, tmp_path, pause_hook):
     for spec, seed in cfg.runs:
         assert run_one(cfg, spec.label, seed, tmp_path / "local", fsync=False)["status"] == "completed"
     _assert_same_samples(cfg, out, tmp_path / "local")
-
-
-def test_failed_run_is_reported_on_ray(cluster, tmp_path):
-    cfg = config_from_dict({**DOC, "budget": 3})
-    other = config_from_dict({**DOC, "budget": 3, "seeds": [5]})
-    run_one(other, "sobol", 5, tmp_path / "other", fsync=False)
-    (tmp_path / "out" / "runs").mkdir(parents=True)
-    run_dir_for(tmp_path / "other", "sobol", 5).rename(run_dir_for(tmp_path / "out", "sobol", 1))
-    res = run_comparison(cfg, tmp_path / "out", backend="ray", progress=False, fsync=False)
-    assert res.status == "incomplete"
-    assert [(r["label"], r["seed"]) for r in res.failed] == [("sobol", 1)]
-    assert "holds a different run" in res.failed[0]["error"]
-    assert sorted((r["label"], r["seed"]) for r in res.runs if r["status"] == "completed") == [
-        ("random", 0), ("random", 1), ("sobol", 0)]
-
-
-# ---------------------------------------------------------------------------------------- RayEvaluator
-@pytest.mark.parametrize("chunk_size", [1, 2])
-def test_ray_evaluator_records_equal_local(cluster, tmp_path, chunk_size):
-    from wingbo.optim.baselines import RandomSearch
-    from wingbo.physics import Resolution
-    from wingbo.problems.hover import HoverProblem
-    from wingbo.parallel.ray import RayEvaluator
-    from wingbo.evaluators import LocalEvaluator
-    from wingbo.runner import run
-
-    class GradRandom(RandomSearch):  # a gradient-wanting optimiser: the gradient columns are compared too
-        wants_gradients = True
-
-    problem = HoverProblem(mass_g=10.0, resolution=Resolution(n_span=4, n_time=8))
-    out = {}
-    for name, ev in (("local", LocalEvaluator()), ("ray", RayEvaluator(chunk_size=chunk_size))):
-        opt = GradRandom(problem.dim, problem.n_constraints, seed=3)
-        s = run(problem, opt, 10, tmp_path / name, batch_size=4, progress=False, evaluator=ev, fsync=False)
-        assert s.status == "completed"
-        out[name] = read_run(tmp_path / name)
-    assert any(c.startswith("grad_objective_u") for c in out["ray"].columns)
-    pd.testing.assert_frame_equal(samples(out["local"]), samples(out["ray"]))
-    assert read_metadata(tmp_path / "ray")["evaluator"]["name"] == "ray"
