@@ -117,6 +117,10 @@ class BOConfig:
         coordinate, so that BO's search cube satisfies it by construction
         (``wingbo.optim.bo.elimination``).
     n_init, init_design: size (None: 2 (d + 1)) and kind ('sobol', 'lhs', 'slhd', 'uniform').
+        Scrambled Sobol, not 'lhs' (screen 57, 5 seeds x 100, the six problems: the Latin
+        hypercube moved seeds across basins both ways, pressure-vessel 3.11 % against 0.363 % at
+        100 and the share of pairs within 1 % at 25 4 of 25 against 7; its better Ackley-10 on 5
+        seeds, 2.57 against 3.00, was the seeds' spread: on 20, screen 58, 2.99 against 2.75).
     eta: sigmoid temperature of the feasibility indicators, in units of each slack's std.
     known_eta: the same for the known constraints (None: ``eta``); their slack is exact, so a
         sharper indicator lets the proposals sit closer to an active known constraint.
@@ -212,7 +216,11 @@ class BOConfig:
         (``_GRAD_DEFAULTS``: on welded-beam one seed ended at 29 %, screen 19).
     endgame_noise: None, or the GP's fixed noise (as ``fixed_noise``) on the asks in that
         end-game (trust-region side <= exploit_tr_length): a smaller noise there resolves the
-        optimum more finely without making the early, global fits interpolate.
+        optimum more finely without making the early, global fits interpolate. Opt-in, a trade
+        (screen 57, 1e-8 on today's defaults, 5 seeds x 100, median regret at 100): hover 0.0046 %
+        against 0.068 %, welded-beam 0.00098 % against 0.0053 %, the string 0.0025 % against
+        0.0086 %, speed-reducer 6.5e-6 % against 3.4e-5 %, Ackley level, but pressure-vessel 0.366 %
+        against 0.363 % and pairs within 0.1 % at 50 / 75 / 100 10 / 14 / 18 of 25 against 12 / 16 / 19.
     infer_noise: "never" (the noise is ``fixed_noise``), "always", or "endgame" (on the asks of
         the end-game only, trust-region side <= exploit_tr_length, as endgame_noise): each GP
         output's noise variance (standardised units) is then fitted by the marginal likelihood
