@@ -432,6 +432,7 @@ def test_a_linear_mean_extrapolates_a_linear_slack_and_the_constant_mean_reverts
     assert abs(const - truth) > 0.1
 
 
+@pytest.mark.slow  # 2.6 s; the linear mean's fits and posterior have quick tests above
 def test_a_linear_mean_bo_run_depends_on_its_seed_alone():
     """Another global RNG state, the same asks: the linear mean's fits, like every fit, run
     under the optimiser's own seed."""

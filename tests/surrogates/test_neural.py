@@ -17,7 +17,8 @@ def _smooth(n: int, seed: int):
     return X, Y
 
 
-@pytest.mark.parametrize("name", ["mlp", "mlp-sobolev"])
+# the Sobolev MLP's case (4 s, the quick tier's slowest) in the full tier; the plain MLP's runs the same code path
+@pytest.mark.parametrize("name", ["mlp", pytest.param("mlp-sobolev", marks=pytest.mark.slow)])
 def test_lbfgs_finish_lowers_the_test_error(name):
     X, Y = _smooth(200, 0)
     Xq, Yq = _smooth(500, 1)
