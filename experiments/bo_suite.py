@@ -38,6 +38,8 @@ from typing import Any
 
 import numpy as np
 
+from wingbo.jobs.compare.config import options_from_doc  # an option "null" is None (TOML has no null)
+
 
 def _task(args: tuple[str, str, str, dict, int, int, str]) -> dict[str, Any]:
     problem_name, label, method, options, seed, budget, run_dir = args
@@ -152,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             for s in v.get("seeds", cfg["seeds"]):
                 rd = out / "runs" / p / f"{v['name']}-seed{s}"
                 rd.parent.mkdir(parents=True, exist_ok=True)
-                tasks.append((p, v["name"], v.get("method", "bo"), dict(v.get("options", {})), int(s),
+                tasks.append((p, v["name"], v.get("method", "bo"), options_from_doc(v.get("options", {})), int(s),
                               int(v.get("budget", budget)), str(rd)))
     docs: list[dict[str, Any]] = []
     if a.report_only:

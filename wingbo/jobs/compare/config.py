@@ -18,7 +18,7 @@ from wingbo.errors import ConfigError
 from wingbo.problems.hover_spec import HoverSpec
 
 __all__ = ["MethodSpec", "seeds_from_doc", "CompareConfig", "config_from_dict", "load_config",
-           "check_methods", "check_run_grid", "methods_from_doc", "run_dir_for"]
+           "check_methods", "check_run_grid", "methods_from_doc", "options_from_doc", "run_dir_for", "TOML_NULL"]
 
 _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -54,9 +54,20 @@ class MethodSpec:
         return {"label": self.label, "method": self.method, "options": dict(self.options)}
 
 
+#: TOML has no null: a method option given as this string in a config means None (an option's "off",
+#: e.g. ``objective_tail = "null"``); no option takes the word itself as a value
+TOML_NULL = "null"
+
+
+def options_from_doc(options: Mapping[str, Any]) -> dict[str, Any]:
+    """A method's ``options`` table of a config, with ``TOML_NULL`` values as None."""
+    return {k: (None if isinstance(v, str) and v == TOML_NULL else v) for k, v in options.items()}
+
+
 def methods_from_doc(items: Any, source: str) -> tuple[MethodSpec, ...]:
     """The ``methods`` entry of a TOML/JSON config (names, or tables with ``name`` (or ``label``),
-    ``method``, ``options``) as ``MethodSpec``s; ``ConfigError`` naming ``source`` and the entry."""
+    ``method``, ``options``; an option ``"null"`` is None, ``TOML_NULL``) as ``MethodSpec``s;
+    ``ConfigError`` naming ``source`` and the entry."""
     if not isinstance(items, list):
         raise ConfigError(f"{source}: methods must be a list of names or tables")
     methods = []
@@ -73,7 +84,10 @@ def methods_from_doc(items: Any, source: str) -> tuple[MethodSpec, ...]:
         label = m.get("label", m.get("name"))
         if label is None:
             raise ConfigError(f"{source}: methods[{i}] needs a name")
-        methods.append(MethodSpec(label, m.get("method", ""), m.get("options", {})))
+        options = m.get("options", {})
+        if not isinstance(options, Mapping):
+            raise ConfigError(f"{source}: methods[{i}]: options must be a table, got {options!r}")
+        methods.append(MethodSpec(label, m.get("method", ""), options_from_doc(options)))
     return tuple(methods)
 
 
