@@ -55,6 +55,12 @@ def test_config_errors_are_one_line(doc, message):
     assert "\n" not in str(e.value) and str(e.value).startswith("cfg.toml")
 
 
+def test_a_null_option_is_none():
+    """As in a comparison's config (TOML has no null): an option "null" is None."""
+    cfg = benchmark_config_from_dict({"methods": [{"name": "bo", "options": {"objective_tail": "null"}}]})
+    assert cfg.methods[0].options == {"objective_tail": None}
+
+
 # ---------------------------------------------------------------------------------------- the math
 def test_regret_and_hitting_times():
     best = np.array([np.inf, np.inf, 12.0, 10.5, 10.05, 10.005])

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from wingbo.jobs.compare import (CompareConfig, MethodSpec, config_from_dict, load_config, load_reference,
+from wingbo.jobs.compare import (CompareConfig, MethodSpec, check_methods, config_from_dict, load_config, load_reference,
                             run_comparison, run_dir_for, run_one)
 from wingbo.errors import ConfigError, DependencyError
 from wingbo.problems.hover_spec import HoverSpec
@@ -61,6 +61,8 @@ def test_config_validation_names_the_problem():
         config_from_dict({"problem": {"space": "box"}})
     with pytest.raises(ConfigError, match=r"methods\[0\]: unknown key"):
         config_from_dict({"methods": [{"name": "sobol", "optons": {}}]})
+    with pytest.raises(ConfigError, match=r"^config: methods\[0\] must be a table or a name, got 5$"):
+        config_from_dict({"methods": [5]})  # the source named once
     with pytest.raises(ConfigError, match=r"^config: give seeds or n_seeds, not both$"):
         config_from_dict({"seeds": [0], "n_seeds": 2})
     with pytest.raises(ConfigError, match=r"^config: n_seeds must be a positive integer, got True$"):
@@ -76,6 +78,25 @@ def test_unknown_option_fails_before_any_run(tmp_path):
     with pytest.raises(ConfigError, match="no_such_option"):
         run_comparison(cfg, tmp_path / "out", progress=False)
     assert not any((tmp_path / "out").glob("runs/*"))
+
+
+def test_a_null_option_in_toml_is_none(tmp_path):
+    """TOML has no null: an option "null" is None (here bo's ``objective_tail``, whose None turns the
+    compression off), in a TOML file as in a dict, and survives the round trip through to_dict."""
+    from wingbo.optim.registry import make_optimizer
+
+    f = tmp_path / "c.toml"
+    f.write_text('name = "n"\nbudget = 4\nseeds = [0]\nreference = "none"\n[problem]\nn_span = 4\nn_time = 8\n'
+                 '[[methods]]\nname = "bo-raw"\nmethod = "bo"\n'
+                 'options = {objective_tail = "null", log_objective = false}\n')
+    cfg = load_config(f)
+    assert cfg.methods[0].options == {"objective_tail": None, "log_objective": False}
+    assert config_from_dict(cfg.to_dict()) == cfg
+    check_methods(cfg)  # the option's type (float or None) accepts it
+    opt = make_optimizer("bo", cfg.problem.build(), seed=0, **cfg.methods[0].options)
+    assert opt.cfg.objective_tail is None and opt.cfg.log_objective is False
+    with pytest.raises(ConfigError, match=r"^config: methods\[0\]: options must be a table, got 3$"):
+        config_from_dict({"methods": [{"name": "bo", "options": 3}]})
 
 
 def test_reference_sources(tmp_path):

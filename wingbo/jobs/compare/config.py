@@ -201,8 +201,11 @@ def config_from_dict(doc: Mapping[str, Any], source: str = "config") -> CompareC
         if "methods" in doc:
             kw["methods"] = methods_from_doc(doc["methods"], source)
         return CompareConfig(**kw)
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+    except (ValueError, TypeError) as exc:  # ConfigError included: it is a ValueError
+        msg = str(exc)
+        # the errors raised above name the source already
+        raise ConfigError(msg if isinstance(exc, ConfigError) and msg.startswith(f"{source}: ")
+                          else f"{source}: {msg}") from None
 
 
 def load_config(path: str | os.PathLike) -> CompareConfig:
