@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from wingbo.errors import ConfigError
-from wingbo.jobs.compare.config import MethodSpec, check_run_grid, methods_from_doc, seeds_from_doc
+from wingbo.jobs.compare.config import MethodSpec, check_run_grid, config_error, methods_from_doc, seeds_from_doc
 
 __all__ = ["BenchmarkConfig", "DEFAULT_PROBLEMS", "DEFAULT_METHODS", "benchmark_config_from_dict",
            "load_benchmark_config", "check_benchmark", "run_key", "split_key"]
@@ -155,11 +155,8 @@ def benchmark_config_from_dict(doc: Mapping[str, Any], source: str = "config") -
         if "methods" in doc:
             kw["methods"] = methods_from_doc(doc["methods"], source)
         return BenchmarkConfig(**kw)
-    except ConfigError as exc:
-        msg = str(exc)
-        raise ConfigError(msg if msg.startswith(source) else f"{source}: {msg}") from None
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+    except (ValueError, TypeError) as exc:  # ConfigError included: it is a ValueError
+        raise config_error(exc, source) from None
 
 
 def load_benchmark_config(path: str | os.PathLike) -> BenchmarkConfig:

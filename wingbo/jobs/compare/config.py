@@ -18,7 +18,7 @@ from wingbo.errors import ConfigError
 from wingbo.problems.hover_spec import HoverSpec
 
 __all__ = ["MethodSpec", "seeds_from_doc", "CompareConfig", "config_from_dict", "load_config",
-           "check_methods", "check_run_grid", "methods_from_doc", "options_from_doc", "run_dir_for", "TOML_NULL"]
+           "check_methods", "check_run_grid", "config_error", "methods_from_doc", "options_from_doc", "run_dir_for", "TOML_NULL"]
 
 _LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -89,6 +89,13 @@ def methods_from_doc(items: Any, source: str) -> tuple[MethodSpec, ...]:
             raise ConfigError(f"{source}: methods[{i}]: options must be a table, got {options!r}")
         methods.append(MethodSpec(label, m.get("method", ""), options_from_doc(options)))
     return tuple(methods)
+
+
+def config_error(exc: Exception, source: str) -> ConfigError:
+    """``exc`` (a ValueError or TypeError from building a config) as a ``ConfigError`` that names
+    ``source`` once: the ``ConfigError``s of this module's parsers name it already."""
+    msg = str(exc)
+    return ConfigError(msg if isinstance(exc, ConfigError) and msg.startswith(f"{source}: ") else f"{source}: {msg}")
 
 
 def seeds_from_doc(doc: Mapping[str, Any], source: str) -> tuple[Any, ...]:
@@ -202,10 +209,7 @@ def config_from_dict(doc: Mapping[str, Any], source: str = "config") -> CompareC
             kw["methods"] = methods_from_doc(doc["methods"], source)
         return CompareConfig(**kw)
     except (ValueError, TypeError) as exc:  # ConfigError included: it is a ValueError
-        msg = str(exc)
-        # the errors raised above name the source already
-        raise ConfigError(msg if isinstance(exc, ConfigError) and msg.startswith(f"{source}: ")
-                          else f"{source}: {msg}") from None
+        raise config_error(exc, source) from None
 
 
 def load_config(path: str | os.PathLike) -> CompareConfig:
