@@ -22,6 +22,8 @@ GP_MEANS = ("constant", "linear")
 CONSTRAINT_INFILLS = ("probability", "mean")
 #: what the trust region does when its side falls below ``tr_length_min`` (``trust_region``)
 TR_RESTARTS = ("reset", "hold", "relocate", "relocate-always")
+#: bo's derivative-free local search after the trust region's restarts (``BOConfig.local_search``)
+LOCAL_SEARCHES = ("none", "cobyqa")
 
 
 #: BOConfig's defaults before the suite screens (2026-12-16): ``BOConfig(**LEGACY_DEFAULTS)``
@@ -69,6 +71,10 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "global_exploit_after_restarts": 1, # 02ca43f (used only with global_exploit_every)
     "explore_every": 0,                 # b4076d3: every trust-region ask in the region
     "constraint_infill": "probability", # 5e6da68: LogCEI's probability of feasibility
+    "local_search": "none",             # LOCALSEARCH: no local chain
+    # (used only with local_search)
+    "local_search_after": 1, "local_search_radius": 1e-3, "local_search_max_evals": 60,
+    "local_search_patience": 20, "local_search_margin": 1e-12,
 }
 
 
@@ -320,6 +326,15 @@ class BOConfig:
         just above welded-beam's longest feasibility phase (9), where the early step did harm:
         it is chosen on this suite. bo-grad has the step off (``_GRAD_DEFAULTS``; screen 29:
         Ackley 3.05 against 2.61 at 100).
+    local_search: "none", or "cobyqa": after the trust region's ``local_search_after``-th
+        restart, a chain of scipy's COBYQA from the best feasible point takes the asks (phase
+        "local") until it ends, then BO resumes (``wingbo.optim.bo.local_search``: why, and the
+        scaling). local_search_radius: COBYQA's initial trust-region radius (unit cube);
+        local_search_max_evals, local_search_patience: a chain ends after that many points, or
+        that many without a better feasible point after COBYQA's first 2 d + 1 (its
+        interpolation set); a chain that improved is followed at once by another from its best; local_search_margin: the chain's constraints
+        are slack / spread >= this (COBYQA approaches an active constraint from outside by
+        ~1e-17, which counts as infeasible).
     """
 
     acquisition: str = "logei"
@@ -395,6 +410,12 @@ class BOConfig:
     feasibility_margin: float = 0.1
     feasibility_step: str = "optimum"
     feasibility_exploit_after: int = 10
+    local_search: str = "none"
+    local_search_after: int = 1
+    local_search_radius: float = 1e-3
+    local_search_max_evals: int = 60
+    local_search_patience: int = 20
+    local_search_margin: float = 1e-12
 
     def __post_init__(self) -> None:
         if self.acquisition not in ACQUISITIONS:
@@ -478,4 +499,10 @@ class BOConfig:
             raise ValueError(f"converge_restart must be 'reset' or 'relocate', got {self.converge_restart!r}")
         if not (self.tr_length_min < self.converge_tr_length <= self.tr_length_max):
             raise ValueError("need tr_length_min < converge_tr_length <= tr_length_max")
+        if self.local_search not in LOCAL_SEARCHES:
+            raise ValueError(f"local_search must be one of {LOCAL_SEARCHES}, got {self.local_search!r}")
+        if self.local_search_after < 0 or self.local_search_max_evals < 1 or self.local_search_patience < 1:
+            raise ValueError("need local_search_after >= 0, local_search_max_evals >= 1 and local_search_patience >= 1")
+        if not (0 < self.local_search_radius < 0.5 and self.local_search_margin >= 0):
+            raise ValueError("need 0 < local_search_radius < 0.5 and local_search_margin >= 0")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

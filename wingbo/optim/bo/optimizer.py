@@ -47,6 +47,7 @@ from wingbo.optim.bo.acquisition import (make_acquisition, optimize_acquisition,
 from wingbo.optim.bo.config import OPTIONS_BEFORE_ADDED, BOConfig
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import fit_gp, hyperparameters, total_violation, training_data, with_jitter_retries
+from wingbo.optim.bo.local_search import LocalSearch
 from wingbo.optim.bo.polish import Polish
 from wingbo.optim.bo.trust_region import TrustRegion
 from wingbo.optim.slsqp import kkt_check, point_key
@@ -95,6 +96,7 @@ class BayesianOptimizer(Optimizer):
         self._init_design: Tensor | None = None
         self.trust_region = TrustRegion.initial(self.cfg)
         self.polish = Polish(dim, n_constraints, self.cfg)
+        self.local_search = LocalSearch(dim, n_constraints, self.cfg)
         self._pending: dict[bytes, str] = {}      # asked, not told: point_key -> phase
         self._n_fallback = 0                      # Sobol fallback points drawn
         self._fallbacks = 0                       # proposals that fell back
@@ -210,6 +212,11 @@ class BayesianOptimizer(Optimizer):
             # a cell search's end is no KKT point: the objective's cost in its cells is unseen
             if sum(c.done for c in self.polish.chains) > done_before and not quantised:
                 self._check_convergence()
+        if self.local_search.active and len(points) < n and self.cfg.trust_region:
+            p, i = self.local_search.next_points(n - len(points), points, self.data, self.n_told, self._pending,
+                                                 self.trust_region.restarts)
+            points += p
+            infos += i
         if len(points) < n:
             p, i = self._bo_points(n - len(points), points)
             if polish_off is not None:
@@ -517,6 +524,7 @@ class BayesianOptimizer(Optimizer):
     def _tell(self, u: Tensor, outcome: Outcome) -> None:
         phases = [self._pending.pop(point_key(row), None) for row in u.numpy()]
         self.polish.tell(u, outcome)
+        self.local_search.tell(u, outcome)
         best = self.data.best_feasible()
         row, region_best, viol = self._region_center()  # the epoch's (the run's outside a relocation)
         center = None if row is None else self._to_search(self.data.u[row]).tolist()
@@ -538,7 +546,8 @@ class BayesianOptimizer(Optimizer):
     def _extra_state(self) -> dict[str, Any]:
         return {"tr": self.trust_region.state_dict(), "pending": [(k, v) for k, v in self._pending.items()],
                 "n_fallback": self._n_fallback, "fallbacks": self._fallbacks, "hypers": self._hypers,
-                "n_bo_asks": self._n_bo_asks, "kkt": self._kkt, **self.polish.state_dict(self.data)}
+                "n_bo_asks": self._n_bo_asks, "kkt": self._kkt, **self.polish.state_dict(self.data),
+                **self.local_search.state_dict()}
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         self.trust_region = TrustRegion.from_state_dict(state.get("tr", {}), self.cfg)
@@ -549,6 +558,7 @@ class BayesianOptimizer(Optimizer):
         self._n_bo_asks = int(state.get("n_bo_asks", 0))
         self._kkt = state.get("kkt")
         self.polish.load_state_dict(state, self.data)
+        self.local_search.load_state_dict(state, self.data)
 
 
 class GradientBayesianOptimizer(BayesianOptimizer):

@@ -1,0 +1,163 @@
+"""bo's derivative-free local search (``local_search = "cobyqa"``, ``wingbo.optim.bo.local_search``):
+after the trust region's restarts, a COBYQA chain from the best feasible point, replayed on the
+told values."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+
+from tests.optim.test_bo import FAST
+from tests.optim.test_bo_exploit import _quadratic
+from tests.optim.test_contract import _saved
+from wingbo.optim.base import ObservedData
+from wingbo.optim.bo import BOConfig
+from wingbo.optim.bo.local_search import IMPROVEMENT, LocalSearch
+from wingbo.optim.registry import make_optimizer
+from wingbo.records import read_run
+from wingbo.runner import run
+from wingbo.sampling import sobol
+
+#: the quadratic's optimum (``_quadratic``: x0 + x1 <= 1 active at (0.55, 0.45, 0.2))
+F_STAR = 0.045
+
+
+def test_local_search_is_validated_and_off_by_default():
+    with pytest.raises(ValueError, match=r"^local_search must be one of \('none', 'cobyqa'\), got 'nelder-mead'$"):
+        BOConfig(local_search="nelder-mead")
+    with pytest.raises(ValueError, match=r"^need 0 < local_search_radius < 0.5 and local_search_margin >= 0$"):
+        BOConfig(local_search="cobyqa", local_search_radius=0.5)
+    with pytest.raises(ValueError, match=r"^need local_search_after >= 0, local_search_max_evals >= 1"):
+        BOConfig(local_search_patience=0)
+    assert BOConfig().local_search == "none"
+
+
+def _start(problem, n: int = 8) -> ObservedData:
+    """``n`` Sobol points of ``problem``, told."""
+    data = ObservedData(problem.dim, problem.n_constraints)
+    u = sobol(n, problem.dim, seed=0)
+    data.add(u, problem.evaluate(u))
+    return data
+
+
+def _drive(ls: LocalSearch, problem, data: ObservedData, restarts: int, most: int = 200) -> int:
+    """Ask the chains one point at a time and tell it until they propose none; the points told."""
+    ls.tell(data.u, problem.evaluate(data.u))
+    told = 0
+    while told < most:
+        pts, infos = ls.next_points(1, [], data, len(data), {}, restarts)
+        if not pts:
+            return told
+        assert infos == [{"phase": "local", "chain": len(ls.chains) - 1}]
+        u = pts[0].reshape(1, -1)
+        out = problem.evaluate(u)
+        data.add(u, out)
+        ls.tell(u, out)
+        told += 1
+    raise AssertionError(f"the chain did not end within {most} points")
+
+
+def test_a_chain_converges_onto_the_active_constraint_and_ends():
+    problem, cfg = _quadratic(), BOConfig(local_search="cobyqa")
+    data = _start(problem)
+    best0 = data.best_feasible()[1]
+    ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    n = _drive(ls, problem, data, restarts=1)
+    best = data.best_feasible()
+    # COBYQA's quadratic models interpolate the exact values: the active constraint to ~1e-12
+    assert best0 - F_STAR > 1e-3 and best[1] - F_STAR < 1e-9 * F_STAR
+    assert 1.0 - float(data.u[best[0], 0] + data.u[best[0], 1]) >= 0.0  # feasible: the margin holds
+    # a chain that improved is followed at once by one from its best; the last one did not improve
+    chains = ls.chains
+    assert len(chains) >= 2 and all(c.done for c in chains) and chains[-1].end == len(data)
+    assert all(c.improved for c in chains[:-1]) and not chains[-1].improved
+    assert chains[1].f0 < chains[0].f0 and 0 <= chains[-1].f0 - best[1] <= IMPROVEMENT * chains[-1].fscale
+    assert 0 < n <= len(chains) * cfg.local_search_max_evals
+    # the best point is the last chain's start or one of its points: a later restart starts none
+    assert _drive(ls, problem, data, restarts=2) == 0 and ls.chains == chains
+
+
+def test_no_chain_before_the_restarts_or_without_a_feasible_point():
+    problem = _quadratic()
+    cfg = BOConfig(local_search="cobyqa", local_search_after=2)
+    data = _start(problem)
+    ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    ls.tell(data.u, problem.evaluate(data.u))
+    assert ls.next_points(1, [], data, len(data), {}, restarts=1) == ([], [])
+    nowhere = ObservedData(problem.dim, problem.n_constraints)
+    u = torch.tensor([[0.9, 0.9, 0.5], [0.8, 0.7, 0.1]], dtype=torch.float64)  # x0 + x1 > 1: infeasible
+    nowhere.add(u, problem.evaluate(u))
+    ls2 = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    ls2.tell(nowhere.u, problem.evaluate(nowhere.u))
+    assert ls2.next_points(1, [], nowhere, 2, {}, restarts=5) == ([], []) and not ls2.chains
+    off = LocalSearch(problem.dim, problem.n_constraints, BOConfig())
+    assert off.next_points(1, [], data, len(data), {}, restarts=5) == ([], []) and not off.rows
+
+
+@pytest.mark.parametrize("max_evals, patience, reason", [(5, 30, "max_evals"), (60, 3, "patience")])
+def test_a_chain_ends_after_max_evals_or_patience(max_evals, patience, reason):
+    problem = _quadratic()
+    cfg = BOConfig(local_search="cobyqa", local_search_max_evals=max_evals, local_search_patience=patience)
+    data = _start(problem)
+    ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    ls.tell(data.u, problem.evaluate(data.u))
+    while not (ls.chains and ls.chains[0].done):
+        pts, _ = ls.next_points(1, [], data, len(data), {}, 1)
+        if not pts:
+            break
+        u = pts[0].reshape(1, -1)
+        out = problem.evaluate(u)
+        data.add(u, out)
+        ls.tell(u, out)
+    first = ls.chains[0]
+    assert first.done and first.reason == reason
+    if reason == "max_evals":
+        assert first.end - 8 == max_evals  # 8: the Sobol points before the chain
+    else:  # at least COBYQA's 2 d + 1 interpolation points, then 3 without a better one
+        assert 2 * problem.dim + 1 + patience <= first.end - 8 < max_evals
+
+
+def test_a_chain_waits_on_its_pending_point_and_resumes_from_the_state():
+    problem, cfg = _quadratic(), BOConfig(local_search="cobyqa")
+    data = _start(problem)
+    ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    ls.tell(data.u, problem.evaluate(data.u))
+    for _ in range(9):  # into the chain: past COBYQA's 2 d + 1 interpolation points
+        (x,), _ = ls.next_points(1, [], data, len(data), {}, 1)
+        out = problem.evaluate(x.reshape(1, -1))
+        data.add(x.reshape(1, -1), out)
+        ls.tell(x.reshape(1, -1), out)
+    (x,), _ = ls.next_points(1, [], data, len(data), {}, 1)
+    from wingbo.optim.slsqp import point_key
+
+    # asked, not told: the chain waits (BO fills the batch) instead of asking it twice
+    assert ls.next_points(1, [], data, len(data), {point_key(x.numpy())}, 1) == ([], [])
+    assert ls.next_points(1, [x], data, len(data), {}, 1) == ([], [])
+    state = _saved(ls.state_dict())  # a checkpoint's round trip
+    fresh = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    fresh.load_state_dict(state, data)
+    (y,), _ = fresh.next_points(1, [], data, len(data), {}, 1)
+    assert torch.equal(x, y) and fresh.chains == ls.chains
+
+
+@pytest.mark.slow  # a short bo run
+def test_bo_hands_the_asks_to_the_chain_after_a_restart_and_resumes(tmp_path):
+    problem = _quadratic()
+    # local_search_after = 0: the chain starts at the first BO ask with a feasible point
+    opt = make_optimizer("bo", problem, seed=0, n_init=8, **FAST, local_search="cobyqa", local_search_after=0,
+                         local_search_max_evals=12)
+    run(problem, opt, 30, tmp_path / "r", progress=False, fsync=False)
+    df = read_run(tmp_path / "r")
+    phases = list(df["phase"])
+    first = phases.index("local")
+    assert phases[:8] == ["init"] * 8 and phases[first:first + 12] == ["local"] * 12
+    chains = [json.loads(a)["chain"] for a, ph in zip(df["ask_info"], phases) if ph == "local"]
+    assert chains[:12] == [0] * 12 and chains == sorted(chains)  # chain 0 ended at max_evals
+    assert set(phases[8:]) <= {"local", "tr", "feasibility-tr"}
+    feasible = df[df["feasible"]]
+    start = feasible[feasible["phase"] == "init"]["objective"].min()
+    chain_best = feasible[feasible["phase"] == "local"]["objective"].min()
+    assert math.isfinite(start) and F_STAR <= chain_best < start  # the chain descended from BO's best

@@ -1,0 +1,213 @@
+"""bo's derivative-free local search (``BOConfig.local_search = "cobyqa"``; opt-in).
+
+Once BO's trust region has restarted ``local_search_after`` times (its local search has
+converged where it is: the region fell below ``tr_length_min`` around the incumbent), a
+*chain* of scipy's COBYQA starts from the best feasible point and takes the asks until it
+ends; then BO resumes. A new chain starts, at a later restart, only from a best feasible point
+that no chain has visited (so from a point BO found after the last chain).
+
+Why a model-based local solver after BO: bo's GPs carry a fixed noise (``fixed_noise``, 1e-6
+of each output's variance), so their constrained optimum resolves an active constraint only to
+a fraction of the slack's spread, and bo's end points sit that far inside it (speed-reducer: the
+two active stress constraints at slack 3e-3 and 2e-4 at evaluation 100, 3.4e-5 % above the
+optimum, where egobox's interpolating Kriging reaches 6e-9 %). COBYQA's quadratic models
+interpolate the told values exactly and converge onto the active set; no GP can be made to do
+that without the interpolating fits that cost bo elsewhere (``infer_noise``, ``endgame_noise``:
+screens 31-33, 57). Prototype (README, Results, 2026-12-17 night): from bo's incumbent at
+evaluation 60 on speed-reducer, 40 COBYQA evaluations reached 4e-10 % to 1.7e-9 % on five seeds.
+
+A chain is COBYQA (``scipy.optimize.minimize(method="COBYQA")``) on the objective divided by
+``|f(x0)|`` and the slacks divided by their spread over the told points when the chain started
+(the std of each slack: bare slacks span 1e-6 to 1e5 on welded-beam, and COBYQA's merit function
+weighs constraints by their units), constraints ``slack / spread >= local_search_margin``, box
+``[0, 1]^d``, initial radius ``local_search_radius``, final radius 1e-9. It is replayed from its
+start at each ask on a memo of the told values, as the ``cobyqa`` peer and bo-grad's SLSQP
+chains are (``wingbo.optim.peers.scipy_methods``): the first untold point it asks for is the ask,
+so resume needs no state beyond the chain's start and scales. It ends when COBYQA returns, after
+``local_search_max_evals`` points, or after ``local_search_patience`` points without a better
+feasible one.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Container
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from wingbo.optim.base import ObservedData
+from wingbo.optim.bo.config import BOConfig
+from wingbo.optim.slsqp import ChainStop, NeedEvaluation, point_key
+from wingbo.problems.base import Outcome
+
+__all__ = ["LocalChain", "LocalSearch"]
+
+#: COBYQA's final trust-region radius (unit cube): far below any tolerance the suite measures
+FINAL_RADIUS = 1e-9
+#: a chain "improved" (and the next starts at once) when it lowered the objective by more than this
+#: relative amount: gains at rounding level would restart chains for ever
+IMPROVEMENT = 1e-12
+
+
+@dataclass
+class LocalChain:
+    """One COBYQA chain: its start ``x0`` (``d``), the objective's and each slack's scale fixed at
+    its start (``fscale``, ``spread``: the replay must see the same function each time), whether
+    it ended, why, and ``n_told`` when it did."""
+
+    x0: tuple[float, ...]
+    fscale: float
+    spread: tuple[float, ...]
+    restarts: int = 0  # the trust region's restarts when it started
+    f0: float = math.nan  # the objective at x0
+    done: bool = False
+    improved: bool = False  # it ended below f0 by more than IMPROVEMENT (relative)
+    reason: str = ""
+    end: int = -1
+
+
+class LocalSearch:
+    """The local-search chains and the memo of told values they replay on.
+
+    Args:
+        dim, n_constraints: of the problem.
+        cfg: the optimiser's ``BOConfig`` (``local_search*`` settings).
+    """
+
+    def __init__(self, dim: int, n_constraints: int, cfg: BOConfig) -> None:
+        self.dim, self.m, self.cfg = dim, n_constraints, cfg
+        self.rows: dict[bytes, tuple[float, np.ndarray]] = {}  # told point -> (objective, slacks); NaN: failed
+        self.chains: list[LocalChain] = []
+        self.visited: set[bytes] = set()  # every point a chain has asked for
+
+    @property
+    def active(self) -> bool:
+        return self.cfg.local_search != "none"
+
+    def tell(self, u: Tensor, outcome: Outcome) -> None:
+        """Memoise told points ``n x d`` (only with the local search on)."""
+        if not self.active:
+            return
+        obj = outcome.objective.numpy()
+        sl = outcome.slacks.numpy().reshape(-1, self.m)
+        failed = outcome.failed.numpy()
+        for i, x in enumerate(u.numpy()):
+            bad = bool(failed[i]) or not math.isfinite(float(obj[i]))
+            self.rows[point_key(x)] = (math.nan if bad else float(obj[i]),
+                                       np.full(self.m, np.nan) if bad else sl[i].astype(np.float64).copy())
+
+    def _new_chain(self, data: ObservedData, restarts: int) -> LocalChain | None:
+        """A chain from the best feasible point, or None when there is none or a chain started
+        there. After a chain that improved, the next starts at once from its best point (COBYQA
+        restarted with a fresh interpolation set: a converged chain's last models are
+        ``local_search_radius``-wide, the next one's resolve the active set again, finer);
+        otherwise only after a later restart of the trust region, and not from a point a chain
+        visited (BO has to have found it)."""
+        if restarts < self.cfg.local_search_after:
+            return None
+        best = data.best_feasible()
+        if best is None:
+            return None
+        x0 = data.u[best[0]].numpy()
+        if any(point_key(np.asarray(c.x0)) == point_key(x0) for c in self.chains):
+            return None
+        last = self.chains[-1] if self.chains else None
+        if last is not None and not last.improved and (restarts <= last.restarts or point_key(x0) in self.visited):
+            return None
+        ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
+        sl = data.slacks[ok]
+        spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
+        fscale = abs(float(best[1])) or 1.0
+        return LocalChain(tuple(x0.tolist()), fscale, tuple(float(s) for s in spread), restarts, float(best[1]))
+
+    def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool]) -> tuple[np.ndarray | None, str]:
+        """Re-run ``chain`` on the memo: ``(x, "")`` for the next point to ask, ``(None, reason)``
+        when it ended, ``(None, "pending")`` while it waits on an asked point."""
+        from scipy.optimize import Bounds, NonlinearConstraint, minimize
+
+        cfg = self.cfg
+        spread = np.asarray(chain.spread)
+        start = point_key(np.asarray(chain.x0))
+        seen: dict[bytes, None] = {}  # the chain's told points but its start
+        best = [math.inf, 0]  # best feasible objective so far, and the chain's point count then
+
+        def lookup(x: np.ndarray) -> tuple[float, np.ndarray]:
+            x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+            key = point_key(x)
+            rec = self.rows.get(key)
+            if key not in seen:
+                if rec is None:
+                    if is_pending(x):
+                        raise ChainStop("pending")
+                    if len(seen) >= cfg.local_search_max_evals:
+                        raise ChainStop("max_evals")
+                    # COBYQA's first 2 d + 1 points build its interpolation set: patience after them
+                    if len(seen) - max(best[1], 2 * self.dim + 1) >= cfg.local_search_patience:
+                        raise ChainStop("patience")
+                    raise NeedEvaluation(x.copy())
+                if key != start:
+                    seen[key] = None
+                obj, sl = rec
+                if math.isfinite(obj) and (sl >= 0).all() and obj < best[0]:
+                    best[0], best[1] = obj, len(seen)
+            obj, sl = rec
+            return obj / chain.fscale, sl / spread
+
+        cons = [NonlinearConstraint(lambda x: lookup(x)[1], cfg.local_search_margin, np.inf)] if self.m else []
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = minimize(lambda x: lookup(x)[0], np.asarray(chain.x0), method="COBYQA",
+                               bounds=Bounds(0.0, 1.0), constraints=cons,
+                               options={"maxfev": 10 * cfg.local_search_max_evals,
+                                        "initial_tr_radius": cfg.local_search_radius,
+                                        "final_tr_radius": FINAL_RADIUS, "disp": False})
+        except NeedEvaluation as need:
+            return need.x, ""
+        except ChainStop as stop:
+            return None, stop.reason
+        return None, f"cobyqa: {res.message}"
+
+    def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
+                    pending: Container[bytes], restarts: int) -> tuple[list[Tensor], list[dict[str, Any]]]:
+        """Up to ``k`` points ``d`` from the chains (at most one: a chain's next point depends on
+        the last one's value; none when no chain may run now or the active one waits on a
+        pending point) and their ask infos. ``restarts``: the trust region's restarts so far."""
+        if not self.active or k < 1:
+            return [], []
+        keys_already = {point_key(a.numpy()) for a in already}
+        is_pending = lambda x: point_key(x) in pending or point_key(x) in keys_already  # noqa: E731
+        while True:
+            chain = next((c for c in self.chains if not c.done), None)
+            if chain is None:
+                chain = self._new_chain(data, restarts)
+                if chain is None:
+                    return [], []
+                self.chains.append(chain)
+            x, reason = self._replay(chain, is_pending)
+            if x is not None:
+                self.visited.add(point_key(x))
+                info = {"phase": "local", "chain": self.chains.index(chain)}
+                return [torch.as_tensor(x, dtype=torch.float64)], [info]
+            if reason == "pending":
+                return [], []
+            best = data.best_feasible()
+            chain.done, chain.reason, chain.end = True, reason, n_told
+            chain.improved = best is not None and best[1] < chain.f0 - IMPROVEMENT * chain.fscale
+
+    def state_dict(self) -> dict[str, Any]:
+        """``local_chains`` and ``local_keys`` (the memo is rebuilt from the told data)."""
+        return {"local_chains": [asdict(c) for c in self.chains], "local_keys": sorted(self.visited)}
+
+    def load_state_dict(self, state: dict[str, Any], data: ObservedData) -> None:
+        """The inverse of ``state_dict`` (``data`` already loaded)."""
+        self.chains = [LocalChain(**{**c, "x0": tuple(c["x0"]), "spread": tuple(c["spread"])})
+                       for c in state.get("local_chains", [])]
+        self.visited = set(state.get("local_keys", []))
+        self.rows.clear()
+        if self.active and len(data):
+            self.tell(data.u, Outcome(data.objective, data.slacks, data.failed))
