@@ -32,6 +32,8 @@ def test_local_search_is_validated_and_off_by_default():
         BOConfig(local_search="cobyqa", local_search_radius=0.5)
     with pytest.raises(ValueError, match=r"^need local_search_after >= 0, local_search_max_evals >= 1"):
         BOConfig(local_search_patience=0)
+    with pytest.raises(ValueError, match=r"^local_search needs the trust region \(its restarts start the chains\)$"):
+        BOConfig(local_search="cobyqa", trust_region=False)
     assert BOConfig().local_search == "none"
 
 

@@ -71,7 +71,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "global_exploit_after_restarts": 1, # 02ca43f (used only with global_exploit_every)
     "explore_every": 0,                 # b4076d3: every trust-region ask in the region
     "constraint_infill": "probability", # 5e6da68: LogCEI's probability of feasibility
-    "local_search": "none",             # LOCALSEARCH: no local chain
+    "local_search": "none",             # e6fe107: no local chain
     # (used only with local_search)
     "local_search_after": 1, "local_search_radius": 1e-3, "local_search_max_evals": 60,
     "local_search_patience": 20, "local_search_margin": 1e-12,
@@ -332,9 +332,12 @@ class BOConfig:
         scaling). local_search_radius: COBYQA's initial trust-region radius (unit cube);
         local_search_max_evals, local_search_patience: a chain ends after that many points, or
         that many without a better feasible point after COBYQA's first 2 d + 1 (its
-        interpolation set); a chain that improved is followed at once by another from its best; local_search_margin: the chain's constraints
-        are slack / spread >= this (COBYQA approaches an active constraint from outside by
-        ~1e-17, which counts as infeasible).
+        interpolation set); a chain that improved is followed at once by another from its best;
+        local_search_margin: the chain's constraints are slack / spread >= this (COBYQA
+        approaches an active constraint from outside by ~1e-17, which counts as infeasible).
+        Needs the trust region (its restarts start the chains). Opt-in, a trade (screen 60, 5
+        seeds x 100): speed-reducer 4.2e-8 % against 3.4e-5 % at 100, welded-beam 0.00017 %
+        against 0.0053 %, but tension-compression-string 0.048 % against 0.0086 %.
     """
 
     acquisition: str = "logei"
@@ -505,4 +508,6 @@ class BOConfig:
             raise ValueError("need local_search_after >= 0, local_search_max_evals >= 1 and local_search_patience >= 1")
         if not (0 < self.local_search_radius < 0.5 and self.local_search_margin >= 0):
             raise ValueError("need 0 < local_search_radius < 0.5 and local_search_margin >= 0")
+        if self.local_search != "none" and not self.trust_region:
+            raise ValueError("local_search needs the trust region (its restarts start the chains)")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

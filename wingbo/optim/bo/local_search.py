@@ -3,8 +3,10 @@
 Once BO's trust region has restarted ``local_search_after`` times (its local search has
 converged where it is: the region fell below ``tr_length_min`` around the incumbent), a
 *chain* of scipy's COBYQA starts from the best feasible point and takes the asks until it
-ends; then BO resumes. A new chain starts, at a later restart, only from a best feasible point
-that no chain has visited (so from a point BO found after the last chain).
+ends. A chain that improved the best is followed at once by another from its best (COBYQA
+restarted with a fresh interpolation set resolves the active set again, finer); otherwise BO
+resumes, and a new chain starts at a later restart only from a best feasible point that no chain
+has visited (so from a point BO found after the last chain).
 
 Why a model-based local solver after BO: bo's GPs carry a fixed noise (``fixed_noise``, 1e-6
 of each output's variance), so their constrained optimum resolves an active constraint only to
@@ -13,8 +15,11 @@ two active stress constraints at slack 3e-3 and 2e-4 at evaluation 100, 3.4e-5 %
 optimum, where egobox's interpolating Kriging reaches 6e-9 %). COBYQA's quadratic models
 interpolate the told values exactly and converge onto the active set; no GP can be made to do
 that without the interpolating fits that cost bo elsewhere (``infer_noise``, ``endgame_noise``:
-screens 31-33, 57). Prototype (README, Results, 2026-12-17 night): from bo's incumbent at
-evaluation 60 on speed-reducer, 40 COBYQA evaluations reached 4e-10 % to 1.7e-9 % on five seeds.
+screens 31-33, 57). Measured (screen 60, README Results 2026-12-17 night, 5 seeds x 100): bo's
+median at 100 on speed-reducer 4.2e-8 % against 3.4e-5 %, welded-beam 0.00017 % against 0.0053 %,
+but tension-compression-string 0.048 % against 0.0086 % (COBYQA's iterates stay just outside its
+steep deflection constraint, and the chain's 2 d + 1 + patience points are lost to BO) and one
+pressure-vessel seed 0.36 % against 0.22 %: a trade, so opt-in.
 
 A chain is COBYQA (``scipy.optimize.minimize(method="COBYQA")``) on the objective divided by
 ``|f(x0)|`` and the slacks divided by their spread over the told points when the chain started
@@ -25,7 +30,8 @@ start at each ask on a memo of the told values, as the ``cobyqa`` peer and bo-gr
 chains are (``wingbo.optim.peers.scipy_methods``): the first untold point it asks for is the ask,
 so resume needs no state beyond the chain's start and scales. It ends when COBYQA returns, after
 ``local_search_max_evals`` points, or after ``local_search_patience`` points without a better
-feasible one.
+feasible one beyond COBYQA's first 2 d + 1 (the interpolation set it builds before its first
+model step).
 """
 
 from __future__ import annotations

@@ -64,7 +64,7 @@ class BayesianOptimizer(Optimizer):
         dim, n_constraints, seed, known_constraints: as ``Optimizer``.
         config: a ``BOConfig``; or give its fields as keyword options.
 
-    ``last_ask_info``: ``{"phase": "init" | "feasibility" | "bo" | "tr" | "polish", ...}``
+    ``last_ask_info``: ``{"phase": "init" | "feasibility" | "bo" | "tr" | "polish" | "local", ...}``
     with ``tr_length``, ``acq_value``, ``fit_attempts``, and ``fallback``/``reason`` when a
     Sobol point replaced a failed proposal.
     """
@@ -212,7 +212,7 @@ class BayesianOptimizer(Optimizer):
             # a cell search's end is no KKT point: the objective's cost in its cells is unseen
             if sum(c.done for c in self.polish.chains) > done_before and not quantised:
                 self._check_convergence()
-        if self.local_search.active and len(points) < n and self.cfg.trust_region:
+        if self.local_search.active and len(points) < n:
             p, i = self.local_search.next_points(n - len(points), points, self.data, self.n_told, self._pending,
                                                  self.trust_region.restarts)
             points += p
