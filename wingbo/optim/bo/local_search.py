@@ -4,7 +4,7 @@ Once BO's trust region has restarted ``local_search_after`` times (its local sea
 converged where it is: the region fell below ``tr_length_min`` around the incumbent), a
 *chain* of scipy's COBYQA starts from the best feasible point and takes the asks until it
 ends. A chain that improved the best is followed at once by another from its best (COBYQA
-restarted with a fresh interpolation set resolves the active set again, finer); otherwise BO
+restarted there with a fresh interpolation set around it); otherwise BO
 resumes, and a new chain starts at a later restart only from a best feasible point that no chain
 has visited (so from a point BO found after the last chain).
 
@@ -109,10 +109,9 @@ class LocalSearch:
     def _new_chain(self, data: ObservedData, restarts: int) -> LocalChain | None:
         """A chain from the best feasible point, or None when there is none or a chain started
         there. After a chain that improved, the next starts at once from its best point (COBYQA
-        restarted with a fresh interpolation set: a converged chain's last models are
-        ``local_search_radius``-wide, the next one's resolve the active set again, finer);
-        otherwise only after a later restart of the trust region, and not from a point a chain
-        visited (BO has to have found it)."""
+        restarted there builds a fresh interpolation set around it); otherwise only after a
+        later restart of the trust region, and not from a point a chain visited (BO has to have
+        found it)."""
         if restarts < self.cfg.local_search_after:
             return None
         best = data.best_feasible()
