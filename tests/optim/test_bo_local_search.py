@@ -96,7 +96,7 @@ def test_no_chain_before_the_restarts_or_without_a_feasible_point():
     ls2.tell(nowhere.u, problem.evaluate(nowhere.u))
     assert ls2.next_points(1, [], nowhere, 2, {}, restarts=5) == ([], []) and not ls2.chains
     off = LocalSearch(problem.dim, problem.n_constraints, BOConfig())
-    assert off.next_points(1, [], data, len(data), {}, restarts=5) == ([], []) and not off.rows
+    assert off.next_points(1, [], data, len(data), {}, restarts=5) == ([], []) and not off.memo.rows
 
 
 @pytest.mark.parametrize("max_evals, patience, reason", [(5, 30, "max_evals"), (60, 3, "patience")])

@@ -49,6 +49,30 @@ def point_key(x: np.ndarray) -> bytes:
     return np.ascontiguousarray(x, dtype=np.float64).tobytes()
 
 
+class ValueMemo:
+    """Told values by exact point (``point_key``): ``rows[key] = (objective, slacks m)``, NaN
+    where the point failed. What the derivative-free chains replay on (the ``cobyqa`` /
+    ``cobyla`` / ``de`` peers, bo's ``local_search``)."""
+
+    def __init__(self, m: int) -> None:
+        self.m = m
+        self.rows: dict[bytes, tuple[float, np.ndarray]] = {}
+
+    def add(self, u: Tensor, outcome: Outcome) -> None:
+        """Memoise told points ``n x d``."""
+        obj, sl, failed = outcome.objective.numpy(), outcome.slacks.numpy().reshape(-1, self.m), outcome.failed.numpy()
+        for i, x in enumerate(u.numpy()):
+            bad = bool(failed[i]) or not math.isfinite(float(obj[i]))
+            self.rows[point_key(x)] = (math.nan if bad else float(obj[i]),
+                                       np.full(self.m, np.nan) if bad else sl[i].astype(np.float64).copy())
+
+    def rebuild(self, data: ObservedData) -> None:
+        """The memo of exactly the points of ``data`` (after a resume)."""
+        self.rows.clear()
+        if len(data):
+            self.add(data.u, Outcome(data.objective, data.slacks, data.failed))
+
+
 class GradientMemo:
     """Told points with values and gradients, looked up by the exact float64 bytes.
 

@@ -47,7 +47,7 @@ from torch import Tensor
 
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo.config import BOConfig
-from wingbo.optim.slsqp import ChainStop, NeedEvaluation, point_key
+from wingbo.optim.slsqp import ChainStop, NeedEvaluation, ValueMemo, point_key
 from wingbo.problems.base import Outcome
 
 __all__ = ["LocalChain", "LocalSearch"]
@@ -86,7 +86,7 @@ class LocalSearch:
 
     def __init__(self, dim: int, n_constraints: int, cfg: BOConfig) -> None:
         self.dim, self.m, self.cfg = dim, n_constraints, cfg
-        self.rows: dict[bytes, tuple[float, np.ndarray]] = {}  # told point -> (objective, slacks); NaN: failed
+        self.memo = ValueMemo(n_constraints)
         self.chains: list[LocalChain] = []
         self.visited: set[bytes] = set()  # every point a chain has asked for
 
@@ -96,15 +96,8 @@ class LocalSearch:
 
     def tell(self, u: Tensor, outcome: Outcome) -> None:
         """Memoise told points ``n x d`` (only with the local search on)."""
-        if not self.active:
-            return
-        obj = outcome.objective.numpy()
-        sl = outcome.slacks.numpy().reshape(-1, self.m)
-        failed = outcome.failed.numpy()
-        for i, x in enumerate(u.numpy()):
-            bad = bool(failed[i]) or not math.isfinite(float(obj[i]))
-            self.rows[point_key(x)] = (math.nan if bad else float(obj[i]),
-                                       np.full(self.m, np.nan) if bad else sl[i].astype(np.float64).copy())
+        if self.active:
+            self.memo.add(u, outcome)
 
     def _new_chain(self, data: ObservedData, restarts: int) -> LocalChain | None:
         """A chain from the best feasible point, or None when there is none or a chain started
@@ -143,23 +136,22 @@ class LocalSearch:
         def lookup(x: np.ndarray) -> tuple[float, np.ndarray]:
             x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
             key = point_key(x)
-            rec = self.rows.get(key)
-            if key not in seen:
-                if rec is None:
-                    if is_pending(x):
-                        raise ChainStop("pending")
-                    if len(seen) >= cfg.local_search_max_evals:
-                        raise ChainStop("max_evals")
-                    # COBYQA's first 2 d + 1 points build its interpolation set: patience after them
-                    if len(seen) - max(best[1], 2 * self.dim + 1) >= cfg.local_search_patience:
-                        raise ChainStop("patience")
-                    raise NeedEvaluation(x.copy())
+            rec = self.memo.rows.get(key)
+            if rec is None:
+                if is_pending(x):
+                    raise ChainStop("pending")
+                if len(seen) >= cfg.local_search_max_evals:
+                    raise ChainStop("max_evals")
+                # COBYQA's first 2 d + 1 points build its interpolation set: patience after them
+                if len(seen) - max(best[1], 2 * self.dim + 1) >= cfg.local_search_patience:
+                    raise ChainStop("patience")
+                raise NeedEvaluation(x.copy())
+            obj, sl = rec
+            if key not in seen:  # the start is never in ``seen`` but counts for the best
                 if key != start:
                     seen[key] = None
-                obj, sl = rec
                 if math.isfinite(obj) and (sl >= 0).all() and obj < best[0]:
                     best[0], best[1] = obj, len(seen)
-            obj, sl = rec
             return obj / chain.fscale, sl / spread
 
         cons = [NonlinearConstraint(lambda x: lookup(x)[1], cfg.local_search_margin, np.inf)] if self.m else []
@@ -213,6 +205,5 @@ class LocalSearch:
         self.chains = [LocalChain(**{**c, "x0": tuple(c["x0"]), "spread": tuple(c["spread"])})
                        for c in state.get("local_chains", [])]
         self.visited = set(state.get("local_keys", []))
-        self.rows.clear()
-        if self.active and len(data):
-            self.tell(data.u, Outcome(data.objective, data.slacks, data.failed))
+        if self.active:
+            self.memo.rebuild(data)

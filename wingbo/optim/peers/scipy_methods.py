@@ -42,7 +42,7 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.base import Optimizer
-from wingbo.optim.slsqp import point_key, select_starts
+from wingbo.optim.slsqp import ValueMemo, point_key, select_starts
 from wingbo.problems.base import Outcome, Problem
 from wingbo.sampling import sobol
 
@@ -57,24 +57,8 @@ class _Need(Exception):
         self.points = points
 
 
-class _Memo:
-    """Told values by exact point: ``(objective, slacks m)``, NaN where failed."""
-
-    def __init__(self, m: int) -> None:
-        self.m = m
-        self.rows: dict[bytes, tuple[float, np.ndarray]] = {}
-
-    def add(self, u: Tensor, outcome: Outcome) -> None:
-        obj, sl, failed = outcome.objective.numpy(), outcome.slacks.numpy().reshape(-1, self.m), outcome.failed.numpy()
-        for i, x in enumerate(u.numpy()):
-            bad = bool(failed[i]) or not math.isfinite(float(obj[i]))
-            self.rows[point_key(x)] = (math.nan if bad else float(obj[i]),
-                                       np.full(self.m, np.nan) if bad else sl[i].astype(np.float64).copy())
-
-    def rebuild(self, u: Tensor, objective: Tensor, slacks: Tensor, failed: Tensor) -> None:
-        self.rows.clear()
-        if len(u):
-            self.add(u, Outcome(objective, slacks, failed))
+class _Memo(ValueMemo):
+    """``ValueMemo`` whose lookups raise ``_Need`` for an untold point."""
 
     def get(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
@@ -156,8 +140,7 @@ class _ChainPeer(Optimizer):
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         self._n_chains = int(state["n_chains"])
         self._done = [bool(d) for d in state["done"]]
-        d = self.data
-        self.memo.rebuild(d.u, d.objective, d.slacks, d.failed)
+        self.memo.rebuild(self.data)
 
 
 # ---------------------------------------------------------------------------------------- COBYQA / COBYLA
