@@ -26,7 +26,7 @@ F_STAR = 0.045
 
 
 def test_local_search_is_validated_and_off_by_default():
-    with pytest.raises(ValueError, match=r"^local_search must be one of \('none', 'cobyqa'\), got 'nelder-mead'$"):
+    with pytest.raises(ValueError, match=r"^local_search must be one of \('none', 'cobyqa', 'cobyla'\), got 'nelder-mead'$"):
         BOConfig(local_search="nelder-mead")
     with pytest.raises(ValueError, match=r"^need 0 < local_search_radius < 0.5 and local_search_margin >= 0$"):
         BOConfig(local_search="cobyqa", local_search_radius=0.5)
@@ -62,14 +62,15 @@ def _drive(ls: LocalSearch, problem, data: ObservedData, restarts: int, most: in
     raise AssertionError(f"the chain did not end within {most} points")
 
 
-def test_a_chain_converges_onto_the_active_constraint_and_ends():
-    problem, cfg = _quadratic(), BOConfig(local_search="cobyqa")
+@pytest.mark.parametrize("solver", ["cobyqa", "cobyla"])
+def test_a_chain_converges_onto_the_active_constraint_and_ends(solver):
+    problem, cfg = _quadratic(), BOConfig(local_search=solver)
     data = _start(problem)
     best0 = data.best_feasible()[1]
     ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
     n = _drive(ls, problem, data, restarts=1)
     best = data.best_feasible()
-    # COBYQA's quadratic models interpolate the exact values: the active constraint to ~1e-12
+    # the solvers' models interpolate the exact values: the active constraint to ~1e-12
     assert best0 - F_STAR > 1e-3 and best[1] - F_STAR < 1e-9 * F_STAR
     assert 1.0 - float(data.u[best[0], 0] + data.u[best[0], 1]) >= 0.0  # feasible: the margin holds
     # a chain that improved is followed at once by one from its best; the last one did not improve
@@ -99,10 +100,11 @@ def test_no_chain_before_the_restarts_or_without_a_feasible_point():
     assert off.next_points(1, [], data, len(data), {}, restarts=5) == ([], []) and not off.memo.rows
 
 
+@pytest.mark.parametrize("solver, model_points", [("cobyqa", 7), ("cobyla", 4)])  # 2 d + 1, d + 1 (d = 3)
 @pytest.mark.parametrize("max_evals, patience, reason", [(5, 30, "max_evals"), (60, 3, "patience")])
-def test_a_chain_ends_after_max_evals_or_patience(max_evals, patience, reason):
+def test_a_chain_ends_after_max_evals_or_patience(max_evals, patience, reason, solver, model_points):
     problem = _quadratic()
-    cfg = BOConfig(local_search="cobyqa", local_search_max_evals=max_evals, local_search_patience=patience)
+    cfg = BOConfig(local_search=solver, local_search_max_evals=max_evals, local_search_patience=patience)
     data = _start(problem)
     ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
     ls.tell(data.u, problem.evaluate(data.u))
@@ -118,8 +120,9 @@ def test_a_chain_ends_after_max_evals_or_patience(max_evals, patience, reason):
     assert first.done and first.reason == reason
     if reason == "max_evals":
         assert first.end - 8 == max_evals  # 8: the Sobol points before the chain
-    else:  # at least COBYQA's 2 d + 1 interpolation points, then 3 without a better one
-        assert 2 * problem.dim + 1 + patience <= first.end - 8 < max_evals
+    else:  # at least the solver's interpolation points, then 3 without a better one
+        assert LocalSearch(3, 1, cfg).n_model_points == model_points
+        assert model_points + patience <= first.end - 8 < max_evals
 
 
 def test_a_chain_waits_on_its_pending_point_and_resumes_from_the_state():

@@ -23,7 +23,7 @@ CONSTRAINT_INFILLS = ("probability", "mean")
 #: what the trust region does when its side falls below ``tr_length_min`` (``trust_region``)
 TR_RESTARTS = ("reset", "hold", "relocate", "relocate-always")
 #: bo's derivative-free local search after the trust region's restarts (``BOConfig.local_search``)
-LOCAL_SEARCHES = ("none", "cobyqa")
+LOCAL_SEARCHES = ("none", "cobyqa", "cobyla")
 
 
 #: BOConfig's defaults before the suite screens (2026-12-16): ``BOConfig(**LEGACY_DEFAULTS)``

@@ -94,6 +94,12 @@ class LocalSearch:
     def active(self) -> bool:
         return self.cfg.local_search != "none"
 
+    @property
+    def n_model_points(self) -> int:
+        """The points the solver evaluates to build its first model, before its first model step:
+        COBYQA's quadratic interpolation set (2 d + 1), COBYLA's linear one (d + 1)."""
+        return 2 * self.dim + 1 if self.cfg.local_search == "cobyqa" else self.dim + 1
+
     def tell(self, u: Tensor, outcome: Outcome) -> None:
         """Memoise told points ``n x d`` (only with the local search on)."""
         if self.active:
@@ -142,8 +148,8 @@ class LocalSearch:
                     raise ChainStop("pending")
                 if len(seen) >= cfg.local_search_max_evals:
                     raise ChainStop("max_evals")
-                # COBYQA's first 2 d + 1 points build its interpolation set: patience after them
-                if len(seen) - max(best[1], 2 * self.dim + 1) >= cfg.local_search_patience:
+                # the solver's first points build its interpolation set: patience after them
+                if len(seen) - max(best[1], self.n_model_points) >= cfg.local_search_patience:
                     raise ChainStop("patience")
                 raise NeedEvaluation(x.copy())
             obj, sl = rec
@@ -158,16 +164,19 @@ class LocalSearch:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res = minimize(lambda x: lookup(x)[0], np.asarray(chain.x0), method="COBYQA",
-                               bounds=Bounds(0.0, 1.0), constraints=cons,
-                               options={"maxfev": 10 * cfg.local_search_max_evals,
-                                        "initial_tr_radius": cfg.local_search_radius,
-                                        "final_tr_radius": FINAL_RADIUS, "disp": False})
+                if cfg.local_search == "cobyqa":
+                    options = {"maxfev": 10 * cfg.local_search_max_evals, "initial_tr_radius": cfg.local_search_radius,
+                               "final_tr_radius": FINAL_RADIUS, "disp": False}
+                else:
+                    options = {"maxiter": 10 * cfg.local_search_max_evals, "rhobeg": cfg.local_search_radius,
+                               "tol": FINAL_RADIUS, "disp": False}
+                res = minimize(lambda x: lookup(x)[0], np.asarray(chain.x0), method=cfg.local_search.upper(),
+                               bounds=Bounds(0.0, 1.0), constraints=cons, options=options)
         except NeedEvaluation as need:
             return need.x, ""
         except ChainStop as stop:
             return None, stop.reason
-        return None, f"cobyqa: {res.message}"
+        return None, f"{cfg.local_search}: {res.message}"
 
     def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
                     pending: Container[bytes], restarts: int) -> tuple[list[Tensor], list[dict[str, Any]]]:
