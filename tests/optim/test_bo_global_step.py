@@ -68,9 +68,10 @@ def test_the_step_searches_the_whole_box_on_every_third_region_ask(tmp_path, mon
 
 @pytest.mark.slow
 def test_by_default_the_step_waits_for_the_regions_first_restart(tmp_path, monkeypatch):
-    # a minimum side of 0.3: the region (0.8 at first) restarts after its second halving
+    # a minimum side of 0.3: the region (0.8 at first) restarts after its second halving; no
+    # local-search chain after the restart (it would take the asks the step is counted on)
     _, calls, infos = _recorded_run(tmp_path, monkeypatch, 30, global_exploit_every=3, exploit_every=0,
-                                    tr_length_min=0.3, converge_tr_length=0.5)
+                                    tr_length_min=0.3, converge_tr_length=0.5, local_search="none")
     restarted = [k + 1 for k, info in enumerate(infos) if info["phase"] == "tr" and info["tr_restarts"] >= 1]
     before = [k + 1 for k, info in enumerate(infos) if info["phase"] == "tr" and info["tr_restarts"] == 0]
     assert restarted and any(k % 3 == 0 for k in before)  # asks on both sides of the first restart

@@ -15,7 +15,7 @@ from tests.optim.test_bo_exploit import _quadratic
 from tests.optim.test_contract import _saved
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo import BOConfig
-from wingbo.optim.bo.local_search import IMPROVEMENT, LocalSearch
+from wingbo.optim.bo.local_search import LocalSearch
 from wingbo.optim.registry import make_optimizer
 from wingbo.records import read_run
 from wingbo.runner import run
@@ -25,16 +25,18 @@ from wingbo.sampling import sobol
 F_STAR = 0.045
 
 
-def test_local_search_is_validated_and_off_by_default():
+def test_local_search_is_validated_and_cobyla_in_bo_not_in_bo_grad():
     with pytest.raises(ValueError, match=r"^local_search must be one of \('none', 'cobyqa', 'cobyla'\), got 'nelder-mead'$"):
         BOConfig(local_search="nelder-mead")
-    with pytest.raises(ValueError, match=r"^need 0 < local_search_radius < 0.5 and local_search_margin >= 0$"):
+    with pytest.raises(ValueError, match=r"^need 0 < local_search_radius < 0.5, local_search_margin >= 0 and local_search_rechain >= 0$"):
         BOConfig(local_search="cobyqa", local_search_radius=0.5)
     with pytest.raises(ValueError, match=r"^need local_search_after >= 0, local_search_max_evals >= 1"):
         BOConfig(local_search_patience=0)
-    with pytest.raises(ValueError, match=r"^local_search needs the trust region \(its restarts start the chains\)$"):
-        BOConfig(local_search="cobyqa", trust_region=False)
-    assert BOConfig().local_search == "none"
+    cfg = BOConfig()
+    assert (cfg.local_search, cfg.local_search_after, cfg.local_search_rechain) == ("cobyla", 2, 1e-3)
+    problem = _quadratic()
+    assert make_optimizer("bo", problem).cfg.local_search == "cobyla"
+    assert make_optimizer("bo-grad", problem).cfg.local_search == "none"
 
 
 def _start(problem, n: int = 8) -> ObservedData:
@@ -68,7 +70,7 @@ def test_a_chain_converges_onto_the_active_constraint_and_ends(solver):
     data = _start(problem)
     best0 = data.best_feasible()[1]
     ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
-    n = _drive(ls, problem, data, restarts=1)
+    n = _drive(ls, problem, data, restarts=2)  # local_search_after = 2
     best = data.best_feasible()
     # the solvers' models interpolate the exact values: the active constraint to ~1e-12
     assert best0 - F_STAR > 1e-3 and best[1] - F_STAR < 1e-9 * F_STAR
@@ -77,10 +79,10 @@ def test_a_chain_converges_onto_the_active_constraint_and_ends(solver):
     chains = ls.chains
     assert len(chains) >= 2 and all(c.done for c in chains) and chains[-1].end == len(data)
     assert all(c.improved for c in chains[:-1]) and not chains[-1].improved
-    assert chains[1].f0 < chains[0].f0 and 0 <= chains[-1].f0 - best[1] <= IMPROVEMENT * chains[-1].fscale
+    assert chains[1].f0 < chains[0].f0 and 0 <= chains[-1].f0 - best[1] <= cfg.local_search_rechain * chains[-1].fscale
     assert 0 < n <= len(chains) * cfg.local_search_max_evals
     # the best point is the last chain's start or one of its points: a later restart starts none
-    assert _drive(ls, problem, data, restarts=2) == 0 and ls.chains == chains
+    assert _drive(ls, problem, data, restarts=3) == 0 and ls.chains == chains
 
 
 def test_no_chain_before_the_restarts_or_without_a_feasible_point():
@@ -96,8 +98,10 @@ def test_no_chain_before_the_restarts_or_without_a_feasible_point():
     ls2 = LocalSearch(problem.dim, problem.n_constraints, cfg)
     ls2.tell(nowhere.u, problem.evaluate(nowhere.u))
     assert ls2.next_points(1, [], nowhere, 2, {}, restarts=5) == ([], []) and not ls2.chains
-    off = LocalSearch(problem.dim, problem.n_constraints, BOConfig())
-    assert off.next_points(1, [], data, len(data), {}, restarts=5) == ([], []) and not off.memo.rows
+    for off_cfg in (BOConfig(local_search="none"), BOConfig(trust_region=False)):  # no restarts to start it
+        off = LocalSearch(problem.dim, problem.n_constraints, off_cfg)
+        off.tell(data.u, problem.evaluate(data.u))
+        assert off.next_points(1, [], data, len(data), {}, restarts=5) == ([], []) and not off.memo.rows
 
 
 @pytest.mark.parametrize("solver, model_points", [("cobyqa", 7), ("cobyla", 4)])  # 2 d + 1, d + 1 (d = 3)
@@ -109,7 +113,7 @@ def test_a_chain_ends_after_max_evals_or_patience(max_evals, patience, reason, s
     ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
     ls.tell(data.u, problem.evaluate(data.u))
     while not (ls.chains and ls.chains[0].done):
-        pts, _ = ls.next_points(1, [], data, len(data), {}, 1)
+        pts, _ = ls.next_points(1, [], data, len(data), {}, 2)
         if not pts:
             break
         u = pts[0].reshape(1, -1)
@@ -131,20 +135,20 @@ def test_a_chain_waits_on_its_pending_point_and_resumes_from_the_state():
     ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
     ls.tell(data.u, problem.evaluate(data.u))
     for _ in range(9):  # into the chain: past COBYQA's 2 d + 1 interpolation points
-        (x,), _ = ls.next_points(1, [], data, len(data), {}, 1)
+        (x,), _ = ls.next_points(1, [], data, len(data), {}, 2)
         out = problem.evaluate(x.reshape(1, -1))
         data.add(x.reshape(1, -1), out)
         ls.tell(x.reshape(1, -1), out)
-    (x,), _ = ls.next_points(1, [], data, len(data), {}, 1)
+    (x,), _ = ls.next_points(1, [], data, len(data), {}, 2)
     from wingbo.optim.slsqp import point_key
 
     # asked, not told: the chain waits (BO fills the batch) instead of asking it twice
-    assert ls.next_points(1, [], data, len(data), {point_key(x.numpy())}, 1) == ([], [])
-    assert ls.next_points(1, [x], data, len(data), {}, 1) == ([], [])
+    assert ls.next_points(1, [], data, len(data), {point_key(x.numpy())}, 2) == ([], [])
+    assert ls.next_points(1, [x], data, len(data), {}, 2) == ([], [])
     state = _saved(ls.state_dict())  # a checkpoint's round trip
     fresh = LocalSearch(problem.dim, problem.n_constraints, cfg)
     fresh.load_state_dict(state, data)
-    (y,), _ = fresh.next_points(1, [], data, len(data), {}, 1)
+    (y,), _ = fresh.next_points(1, [], data, len(data), {}, 2)
     assert torch.equal(x, y) and fresh.chains == ls.chains
 
 

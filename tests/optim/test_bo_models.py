@@ -271,8 +271,9 @@ def test_a_relocated_region_leaves_the_tabu_ball_and_centres_on_its_own_best():
     radius ``tr_tabu_radius``), then region asks around the epoch's own best point (not the
     run's incumbent); a state round trip mid-epoch gives the same next asks."""
     p = Toy()
+    # the region's own mechanism: no local-search chain after its restarts
     opt = BayesianOptimizer.from_problem(p, seed=0, n_init=6, tr_restart="relocate-always", tr_failure_tol=1,
-                                         tr_length_init=0.1, tr_length_min=0.05, **FAST)
+                                         tr_length_init=0.1, tr_length_min=0.05, local_search="none", **FAST)
     _run(opt, p, 6)
     while not opt.trust_region.relocate:
         _run(opt, p, opt.n_told + 1)
@@ -289,7 +290,7 @@ def test_a_relocated_region_leaves_the_tabu_ball_and_centres_on_its_own_best():
     row = opt._region_center()[0]
     assert row >= opt.trust_region.epoch_start and row != incumbent[0]
     twin = BayesianOptimizer.from_problem(p, seed=0, n_init=6, tr_restart="relocate-always", tr_failure_tol=1,
-                                          tr_length_init=0.1, tr_length_min=0.05, **FAST)
+                                          tr_length_init=0.1, tr_length_min=0.05, local_search="none", **FAST)
     twin.load_state_dict(opt.state_dict())
     a, b = opt.ask(1), twin.ask(1)
     assert torch.equal(a, b)

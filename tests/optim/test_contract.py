@@ -139,9 +139,9 @@ def _case(method: str, problem: str, **extra: Any) -> Case:
 CASES = [_case(m, p) for m in METHODS for p in PROBLEMS if m not in PEERS or p == "function"]
 CASES += [_case("bo", "function", trust_region=False), _case("bo", "function", acquisition="qlognei"),
           _case("bo", "function", gp_mean="linear"),
-          # the local search's chain from the first BO ask on (local_search_after = 0): its replay in the
+          # bo's default local search (COBYLA) from the first BO ask on (local_search_after = 0): its replay in the
           # state round trip and the runner's resume
-          _case("bo", "function", local_search="cobyqa", local_search_after=0)]
+          _case("bo", "function", local_search_after=0)]
 
 
 def params(cases: list[Case], also_slow: frozenset[str] = frozenset()) -> list:

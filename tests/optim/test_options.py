@@ -213,7 +213,7 @@ def test_options_before_added_are_bo_options_with_valid_values():
     BOConfig(**OPTIONS_BEFORE_ADDED)  # and all of them at once
     # the defaults before the screens were these options' "off" too
     shared = set(LEGACY_DEFAULTS) & set(OPTIONS_BEFORE_ADDED)
-    assert len(shared) == 12 and all(LEGACY_DEFAULTS[k] == OPTIONS_BEFORE_ADDED[k] for k in shared)
+    assert len(shared) == 13 and all(LEGACY_DEFAULTS[k] == OPTIONS_BEFORE_ADDED[k] for k in shared)
     # the classes' hook: the table, and the one config() entry added with known_elimination
     for cls in (BayesianOptimizer, GradientBayesianOptimizer):
         assert dict(cls.options_before_added) == {**OPTIONS_BEFORE_ADDED, "known_eliminated": None}

@@ -32,7 +32,7 @@ LEGACY_DEFAULTS: dict = {"acquisition": "qlogei", "objective_tail": None, "const
                          "polish_min_step": None, "tr_duplicate_tol": None,
                          "log_objective_floor": False, "polish_nudge": 0.0,
                          "polish_off_init": False, "polish_quantised": False, "exploit_every": 0,
-                         "exploit_tr_length": None, "feasibility_exploit_every": 0}
+                         "exploit_tr_length": None, "feasibility_exploit_every": 0, "local_search": "none"}
 
 #: For resuming a run started before an option existed (its ``run.json`` ``optimizer`` lacks the
 #: key): the value of each option, added since BO's runs were first recorded, under which the
@@ -74,7 +74,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search": "none",             # e6fe107: no local chain
     # (used only with local_search)
     "local_search_after": 1, "local_search_radius": 1e-3, "local_search_max_evals": 60,
-    "local_search_patience": 20, "local_search_margin": 1e-12,
+    "local_search_patience": 60, "local_search_margin": 1e-12, "local_search_rechain": 1e-12,
 }
 
 
@@ -326,18 +326,30 @@ class BOConfig:
         just above welded-beam's longest feasibility phase (9), where the early step did harm:
         it is chosen on this suite. bo-grad has the step off (``_GRAD_DEFAULTS``; screen 29:
         Ackley 3.05 against 2.61 at 100).
-    local_search: "none", or "cobyqa": after the trust region's ``local_search_after``-th
-        restart, a chain of scipy's COBYQA from the best feasible point takes the asks (phase
-        "local") until it ends, then BO resumes (``wingbo.optim.bo.local_search``: why, and the
-        scaling). local_search_radius: COBYQA's initial trust-region radius (unit cube);
-        local_search_max_evals, local_search_patience: a chain ends after that many points, or
-        that many without a better feasible point after COBYQA's first 2 d + 1 (its
-        interpolation set); a chain that improved is followed at once by another from its best;
-        local_search_margin: the chain's constraints are slack / spread >= this (COBYQA
-        approaches an active constraint from outside by ~1e-17, which counts as infeasible).
-        Needs the trust region (its restarts start the chains). Opt-in, a trade (screen 60, 5
-        seeds x 100): speed-reducer 4.2e-8 % against 3.4e-5 % at 100, welded-beam 0.00017 %
-        against 0.0053 %, but tension-compression-string 0.048 % against 0.0086 %.
+    local_search: "cobyla" (the default), "cobyqa" or "none": after the trust region's
+        ``local_search_after``-th restart, a chain of that scipy solver from the best feasible
+        point takes the asks (phase "local") until it ends, then BO resumes
+        (``wingbo.optim.bo.local_search``: why, and the scaling). No chain runs without a trust
+        region (its restarts start them). local_search_radius: the solver's initial radius
+        (unit cube); local_search_max_evals, local_search_patience: a chain ends after that many
+        points, or that many without a better feasible point after the solver's first d + 1
+        (COBYLA) or 2 d + 1 (COBYQA) points (its interpolation set); a chain that improved the
+        best by more than local_search_rechain (relative) is followed at once by another from
+        its best; local_search_margin: the chain's constraints
+        are slack / spread >= this (the solvers approach an active constraint from outside by
+        ~1e-17, which counts as infeasible). The defaults (screen 64, 5 seeds, median regret
+        at 100 against "none"): the first chain after the second restart, patience 60 (none in
+        effect: a chain ends when COBYLA does or after 60 points), a chain followed at once by
+        another only after a gain of more than 1e-3: speed-reducer from 3.4e-5 % to the optimum
+        on every seed, welded-beam from 0.0053 % to 4.4e-9 %, the string from 0.0086 % to
+        0.0069 %, pressure-vessel from 0.36 % to 0.14 %, hover and Ackley-10 unchanged at 100
+        (their regions restart twice only later, or never); the shares within 1 % unchanged and
+        within 0.1 % level or higher; hover to 200 0.00031 % against 0.00076 % (but one seed at
+        0.21 %). The first chain after the first restart (screens 60, 63) was better at 100
+        (pressure-vessel 0.049 %, the string 0.0011 %) but worse on hover to 200 (0.013 %: its
+        chains took the asks of bo's own end-game). With patience 20 the string's chains were
+        cut in plateaus that COBYLA crosses; "cobyqa" left the string at 0.048 % (its iterates
+        stay outside the steep deflection constraint). bo-grad has it off (``_GRAD_DEFAULTS``).
     """
 
     acquisition: str = "logei"
@@ -413,12 +425,13 @@ class BOConfig:
     feasibility_margin: float = 0.1
     feasibility_step: str = "optimum"
     feasibility_exploit_after: int = 10
-    local_search: str = "none"
-    local_search_after: int = 1
+    local_search: str = "cobyla"
+    local_search_after: int = 2
     local_search_radius: float = 1e-3
     local_search_max_evals: int = 60
-    local_search_patience: int = 20
+    local_search_patience: int = 60
     local_search_margin: float = 1e-12
+    local_search_rechain: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.acquisition not in ACQUISITIONS:
@@ -506,8 +519,6 @@ class BOConfig:
             raise ValueError(f"local_search must be one of {LOCAL_SEARCHES}, got {self.local_search!r}")
         if self.local_search_after < 0 or self.local_search_max_evals < 1 or self.local_search_patience < 1:
             raise ValueError("need local_search_after >= 0, local_search_max_evals >= 1 and local_search_patience >= 1")
-        if not (0 < self.local_search_radius < 0.5 and self.local_search_margin >= 0):
-            raise ValueError("need 0 < local_search_radius < 0.5 and local_search_margin >= 0")
-        if self.local_search != "none" and not self.trust_region:
-            raise ValueError("local_search needs the trust region (its restarts start the chains)")
+        if not (0 < self.local_search_radius < 0.5 and self.local_search_margin >= 0 and self.local_search_rechain >= 0):
+            raise ValueError("need 0 < local_search_radius < 0.5, local_search_margin >= 0 and local_search_rechain >= 0")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

@@ -1,37 +1,38 @@
-"""bo's derivative-free local search (``BOConfig.local_search = "cobyqa"``; opt-in).
+"""bo's derivative-free local search (``BOConfig.local_search``: ``"cobyla"``, the default, or
+``"cobyqa"``; ``"none"`` turns it off).
 
 Once BO's trust region has restarted ``local_search_after`` times (its local search has
 converged where it is: the region fell below ``tr_length_min`` around the incumbent), a
-*chain* of scipy's COBYQA starts from the best feasible point and takes the asks until it
-ends. A chain that improved the best is followed at once by another from its best (COBYQA
-restarted there with a fresh interpolation set around it); otherwise BO
-resumes, and a new chain starts at a later restart only from a best feasible point that no chain
-has visited (so from a point BO found after the last chain).
+*chain* of the scipy solver starts from the best feasible point and takes the asks until it
+ends. A chain that improved the best by more than ``local_search_rechain`` (relative) is followed at
+once by another from its best (the solver restarted there with a fresh interpolation set around
+it); otherwise BO resumes, and a new
+chain starts at a later restart only from a best feasible point that no chain has visited (so
+from a point BO found after the last chain). No chain runs without a trust region.
 
 Why a model-based local solver after BO: bo's GPs carry a fixed noise (``fixed_noise``, 1e-6
 of each output's variance), so their constrained optimum resolves an active constraint only to
 a fraction of the slack's spread, and bo's end points sit that far inside it (speed-reducer: the
 two active stress constraints at slack 3e-3 and 2e-4 at evaluation 100, 3.4e-5 % above the
-optimum, where egobox's interpolating Kriging reaches 6e-9 %). COBYQA's quadratic models
-interpolate the told values exactly and converge onto the active set; no GP can be made to do
-that without the interpolating fits that cost bo elsewhere (``infer_noise``, ``endgame_noise``:
-screens 31-33, 57). Measured (screen 60, README Results 2026-12-17 night, 5 seeds x 100): bo's
-median at 100 on speed-reducer 4.2e-8 % against 3.4e-5 %, welded-beam 0.00017 % against 0.0053 %,
-but tension-compression-string 0.048 % against 0.0086 % (COBYQA's iterates stay just outside its
-steep deflection constraint, and the chain's 2 d + 1 + patience points are lost to BO) and one
-pressure-vessel seed 0.36 % against 0.22 %: a trade, so opt-in.
+optimum, where egobox's interpolating Kriging reaches 6e-9 %). The solvers' models interpolate
+the told values exactly and converge onto the active set; no GP can be made to do that without
+the interpolating fits that cost bo elsewhere (``infer_noise``, ``endgame_noise``: screens
+31-33, 57). COBYLA's linear models need d + 1 points and fit optima that are vertices of their
+active sets (the engineering problems'); COBYQA's quadratic ones need 2 d + 1 and stalled outside
+the string's steep deflection constraint. Measured: ``BOConfig``'s docstring and README Results
+(2026-12-17 night, screens 60-64).
 
-A chain is COBYQA (``scipy.optimize.minimize(method="COBYQA")``) on the objective divided by
-``|f(x0)|`` and the slacks divided by their spread over the told points when the chain started
-(the std of each slack: bare slacks span 1e-6 to 1e5 on welded-beam, and COBYQA's merit function
-weighs constraints by their units), constraints ``slack / spread >= local_search_margin``, box
-``[0, 1]^d``, initial radius ``local_search_radius``, final radius 1e-9. It is replayed from its
-start at each ask on a memo of the told values, as the ``cobyqa`` peer and bo-grad's SLSQP
-chains are (``wingbo.optim.peers.scipy_methods``): the first untold point it asks for is the ask,
-so resume needs no state beyond the chain's start and scales. It ends when COBYQA returns, after
-``local_search_max_evals`` points, or after ``local_search_patience`` points without a better
-feasible one beyond COBYQA's first 2 d + 1 (the interpolation set it builds before its first
-model step).
+A chain is the solver (``scipy.optimize.minimize(method="COBYLA" | "COBYQA")``) on the objective
+divided by ``|f(x0)|`` and the slacks divided by their spread over the told points when the chain
+started (the std of each slack: bare slacks span 1e-6 to 1e5 on welded-beam, and the solvers'
+merit functions weigh constraints by their units), constraints ``slack / spread >=
+local_search_margin``, box ``[0, 1]^d``, initial radius ``local_search_radius``, final radius
+1e-9. It is replayed from its start at each ask on a memo of the told values, as the ``cobyla``
+and ``cobyqa`` peers and bo-grad's SLSQP chains are (``wingbo.optim.peers.scipy_methods``): the
+first untold point it asks for is the ask, so resume needs no state beyond the chain's start and
+scales. It ends when the solver returns, after ``local_search_max_evals`` points, or after
+``local_search_patience`` points without a better feasible one beyond the solver's first d + 1
+(COBYLA) or 2 d + 1 (COBYQA): the interpolation set it builds before its first model step.
 """
 
 from __future__ import annotations
@@ -52,16 +53,13 @@ from wingbo.problems.base import Outcome
 
 __all__ = ["LocalChain", "LocalSearch"]
 
-#: COBYQA's final trust-region radius (unit cube): far below any tolerance the suite measures
+#: the solvers' final trust-region radius (unit cube): far below any tolerance the suite measures
 FINAL_RADIUS = 1e-9
-#: a chain "improved" (and the next starts at once) when it lowered the objective by more than this
-#: relative amount: gains at rounding level would restart chains for ever
-IMPROVEMENT = 1e-12
 
 
 @dataclass
 class LocalChain:
-    """One COBYQA chain: its start ``x0`` (``d``), the objective's and each slack's scale fixed at
+    """One chain: its start ``x0`` (``d``), the objective's and each slack's scale fixed at
     its start (``fscale``, ``spread``: the replay must see the same function each time), whether
     it ended, why, and ``n_told`` when it did."""
 
@@ -71,7 +69,7 @@ class LocalChain:
     restarts: int = 0  # the trust region's restarts when it started
     f0: float = math.nan  # the objective at x0
     done: bool = False
-    improved: bool = False  # it ended below f0 by more than IMPROVEMENT (relative)
+    improved: bool = False  # it ended below f0 by more than local_search_rechain (relative)
     reason: str = ""
     end: int = -1
 
@@ -92,7 +90,9 @@ class LocalSearch:
 
     @property
     def active(self) -> bool:
-        return self.cfg.local_search != "none"
+        """Whether chains may run: a solver is set and BO has a trust region (whose restarts
+        start them; without one there is no such signal, and no chain runs)."""
+        return self.cfg.local_search != "none" and self.cfg.trust_region
 
     @property
     def n_model_points(self) -> int:
@@ -107,7 +107,7 @@ class LocalSearch:
 
     def _new_chain(self, data: ObservedData, restarts: int) -> LocalChain | None:
         """A chain from the best feasible point, or None when there is none or a chain started
-        there. After a chain that improved, the next starts at once from its best point (COBYQA
+        there. After a chain that improved, the next starts at once from its best point (the solver
         restarted there builds a fresh interpolation set around it); otherwise only after a
         later restart of the trust region, and not from a point a chain visited (BO has to have
         found it)."""
@@ -203,7 +203,7 @@ class LocalSearch:
                 return [], []
             best = data.best_feasible()
             chain.done, chain.reason, chain.end = True, reason, n_told
-            chain.improved = best is not None and best[1] < chain.f0 - IMPROVEMENT * chain.fscale
+            chain.improved = best is not None and best[1] < chain.f0 - self.cfg.local_search_rechain * chain.fscale
 
     def state_dict(self) -> dict[str, Any]:
         """``local_chains`` and ``local_keys`` (the memo is rebuilt from the told data)."""

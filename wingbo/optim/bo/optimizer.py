@@ -582,6 +582,7 @@ class GradientBayesianOptimizer(BayesianOptimizer):
 #: feasible point sooner but ended at 3.05 against 2.61 at 100, screen 29; after convergence the
 #: run goes on away from the KKT point, converge_restart = "relocate": level with "reset" on
 #: every problem at 100, screen 41, and on hover-60g to 200 with polish_restore it took the seed
-#: converged in the 24 % basin to the optimum, screen 43)
+#: converged in the 24 % basin to the optimum, screen 43; no derivative-free local search: its
+#: gradient chains are the local phase, and bo-grad with both was not screened)
 _GRAD_DEFAULTS: dict[str, Any] = {"polish": True, "exploit_every": 0, "feasibility_exploit_every": 0,
-                                  "converge_restart": "relocate"}
+                                  "converge_restart": "relocate", "local_search": "none"}
