@@ -74,7 +74,8 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search": "none",             # e6fe107: no local chain
     # (used only with local_search)
     "local_search_after": 1, "local_search_radius": 1e-3, "local_search_max_evals": 60,
-    "local_search_patience": 60, "local_search_margin": 1e-12, "local_search_rechain": 1e-12,
+    "local_search_patience": 60, "local_search_margin": 1e-12,
+    "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
 }
 
 
