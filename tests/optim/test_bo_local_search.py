@@ -4,6 +4,7 @@ told values."""
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 
@@ -104,6 +105,57 @@ def test_no_chain_before_the_restarts_or_without_a_feasible_point():
         assert off.next_points(1, [], data, len(data), {}, restarts=5) == ([], []) and not off.memo.rows
 
 
+def test_the_descent_chain_options_are_validated():
+    with pytest.raises(ValueError, match=r"^need 0 < local_search_length <= tr_length_max or None, got 0.0$"):
+        BOConfig(local_search_length=0.0)
+    with pytest.raises(ValueError, match=r"^need 0 < local_search_length_radius <= 1, got 1.5$"):
+        BOConfig(local_search_length_radius=1.5)
+    with pytest.raises(ValueError, match=r"^local_search_length_solver must be None, 'cobyqa' or 'cobyla', got 'slsqp'$"):
+        BOConfig(local_search_length_solver="slsqp")
+    assert BOConfig().local_search_length is None  # off by default
+
+
+@pytest.mark.parametrize("solver", ["cobyqa", "cobyla"])
+def test_a_descent_chain_starts_once_the_region_has_shrunk_at_its_radius(solver):
+    problem = _quadratic()
+    cfg = BOConfig(local_search_length=0.4, local_search_length_radius=0.5, local_search_length_solver=solver)
+    data = _start(problem)
+    best0 = data.best_feasible()
+    x0 = data.u[best0[0]]
+    ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    ls.tell(data.u, problem.evaluate(data.u))
+    # before the restarts (local_search_after = 2) and with the region wider than 0.4: no chain
+    assert ls.next_points(1, [], data, len(data), {}, restarts=0, length=0.8) == ([], []) and not ls.chains
+    told = 0
+    while told < 200:
+        pts, _ = ls.next_points(1, [], data, len(data), {}, restarts=0, length=0.25)
+        if not pts:
+            break
+        u = pts[0].reshape(1, -1)
+        out = problem.evaluate(u)
+        data.add(u, out)
+        ls.tell(u, out)
+        told += 1
+    first = ls.chains[0]
+    assert (first.solver, first.radius, first.restarts) == (solver, 0.125, 0)  # 0.5 x the side 0.25
+    # the solver's first d points are its start plus the initial radius along each coordinate
+    # (COBYQA moves a start nearer a bound than the radius by that distance: here 0.004)
+    first_set = data.u[len(data) - told:len(data) - told + problem.dim]
+    assert float((first_set - x0).abs().max()) == pytest.approx(0.125, rel=0.05)
+    assert all(c.done for c in ls.chains) and data.best_feasible()[1] - F_STAR < 1e-6 * F_STAR
+    # at the local_search_after-th restart the chain is the refinement one: local_search, its radius
+    ls.chains[-1].improved = True  # (so that the next starts at once; its best is the last start)
+    x_best = data.u[data.best_feasible()[0]]
+    ls.chains[-1].x0 = tuple((x_best + 0.01).tolist())  # not the best point: a chain may start there
+    pts, _ = ls.next_points(1, [], data, len(data), {}, restarts=2, length=0.8)
+    last = ls.chains[-1]
+    assert (last.solver, last.radius, last.restarts) == ("cobyla", cfg.local_search_radius, 2)
+    # the chains' solver and radius survive the state dict
+    again = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    again.load_state_dict(copy.deepcopy(ls.state_dict()), data)
+    assert [(c.solver, c.radius) for c in again.chains] == [(c.solver, c.radius) for c in ls.chains]
+
+
 @pytest.mark.parametrize("solver, model_points", [("cobyqa", 7), ("cobyla", 4)])  # 2 d + 1, d + 1 (d = 3)
 @pytest.mark.parametrize("max_evals, patience, reason", [(5, 30, "max_evals"), (60, 3, "patience")])
 def test_a_chain_ends_after_max_evals_or_patience(max_evals, patience, reason, solver, model_points):
@@ -125,7 +177,7 @@ def test_a_chain_ends_after_max_evals_or_patience(max_evals, patience, reason, s
     if reason == "max_evals":
         assert first.end - 8 == max_evals  # 8: the Sobol points before the chain
     else:  # at least the solver's interpolation points, then 3 without a better one
-        assert LocalSearch(3, 1, cfg).n_model_points == model_points
+        assert LocalSearch(3, 1, cfg).n_model_points(cfg.local_search) == model_points
         assert model_points + patience <= first.end - 8 < max_evals
 
 

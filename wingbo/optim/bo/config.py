@@ -76,6 +76,9 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_after": 1, "local_search_radius": 1e-3, "local_search_max_evals": 60,
     "local_search_patience": 60, "local_search_margin": 1e-12,
     "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
+    "local_search_length": None,        # COMMIT: no descent chain before the restarts
+    # (used only with local_search_length)
+    "local_search_length_radius": 0.25, "local_search_length_solver": None,
 }
 
 
@@ -351,6 +354,19 @@ class BOConfig:
         chains took the asks of bo's own end-game). With patience 20 the string's chains were
         cut in plateaus that COBYLA crosses; "cobyqa" left the string at 0.048 % (its iterates
         stay outside the steep deflection constraint). bo-grad has it off (``_GRAD_DEFAULTS``).
+    local_search_length: None (the default: off) or a side of the trust region (unit cube): a
+        *descent chain* also starts, before the ``local_search_after``-th restart, once the
+        region's side is at most this, with solver ``local_search_length_solver`` (None: the
+        ``local_search`` one) from an initial radius ``local_search_length_radius`` x the side
+        (at most 0.49); it ends, and is followed by another, as the chains above. For rugged
+        objectives whose GP cannot resolve their ripples at the budget's sampling density: on
+        Ackley-10 (screens 65-66, 20 seeds x 100) ``local_search_length = 0.4``,
+        ``local_search_length_radius = 0.5``, ``local_search_length_solver = "cobyqa"`` (COBYQA at
+        radius 0.2 once the region has halved; its quadratic models see the bowl through the
+        ripples) ends at a median 0.61 on 5 seeds against the defaults' 3.00 (and cobyqa's 2.18
+        on 20). Off by default: the same chain is far worse on every smooth problem of the suite
+        (5 seeds, median at 100: hover 8.8 % against 0.068 %, welded-beam 8.7 % against 4.4e-9 %,
+        the string 80 % against 0.0069 %), where BO's GP descends faster than the chain.
     """
 
     acquisition: str = "logei"
@@ -433,6 +449,9 @@ class BOConfig:
     local_search_patience: int = 60
     local_search_margin: float = 1e-12
     local_search_rechain: float = 1e-3
+    local_search_length: float | None = None
+    local_search_length_radius: float = 0.25
+    local_search_length_solver: str | None = None
 
     def __post_init__(self) -> None:
         if self.acquisition not in ACQUISITIONS:
@@ -522,4 +541,11 @@ class BOConfig:
             raise ValueError("need local_search_after >= 0, local_search_max_evals >= 1 and local_search_patience >= 1")
         if not (0 < self.local_search_radius < 0.5 and self.local_search_margin >= 0 and self.local_search_rechain >= 0):
             raise ValueError("need 0 < local_search_radius < 0.5, local_search_margin >= 0 and local_search_rechain >= 0")
+        if self.local_search_length is not None and not 0 < self.local_search_length <= self.tr_length_max:
+            raise ValueError(f"need 0 < local_search_length <= tr_length_max or None, got {self.local_search_length!r}")
+        if self.local_search_length_solver not in (None, "cobyqa", "cobyla"):
+            raise ValueError("local_search_length_solver must be None, 'cobyqa' or 'cobyla', got "
+                             f"{self.local_search_length_solver!r}")
+        if not 0 < self.local_search_length_radius <= 1:
+            raise ValueError(f"need 0 < local_search_length_radius <= 1, got {self.local_search_length_radius!r}")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

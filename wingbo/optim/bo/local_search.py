@@ -10,6 +10,12 @@ it); otherwise BO resumes, and a new
 chain starts at a later restart only from a best feasible point that no chain has visited (so
 from a point BO found after the last chain). No chain runs without a trust region.
 
+*Descent chains* (``local_search_length``, opt-in): before that restart, a chain also starts once
+the region's side is at most ``local_search_length``, with solver ``local_search_length_solver``
+from an initial radius ``local_search_length_radius`` x the side: a large-radius model of the
+objective for rugged problems whose GP cannot resolve their ripples (Ackley-10); each chain keeps
+its solver and radius (``LocalChain``), so replay and resume see the same chain.
+
 Why a model-based local solver after BO: bo's GPs carry a fixed noise (``fixed_noise``, 1e-6
 of each output's variance), so their constrained optimum resolves an active constraint only to
 a fraction of the slack's spread, and bo's end points sit that far inside it (speed-reducer: the
@@ -68,6 +74,8 @@ class LocalChain:
     spread: tuple[float, ...]
     restarts: int = 0  # the trust region's restarts when it started
     f0: float = math.nan  # the objective at x0
+    radius: float = math.nan  # the solver's initial radius (NaN: local_search_radius; records before it)
+    solver: str = ""  # "cobyla" or "cobyqa" ("": local_search; records before it)
     done: bool = False
     improved: bool = False  # it ended below f0 by more than local_search_rechain (relative)
     reason: str = ""
@@ -94,24 +102,35 @@ class LocalSearch:
         start them; without one there is no such signal, and no chain runs)."""
         return self.cfg.local_search != "none" and self.cfg.trust_region
 
-    @property
-    def n_model_points(self) -> int:
-        """The points the solver evaluates to build its first model, before its first model step:
+    def solver(self, chain: LocalChain) -> str:
+        """The chain's scipy solver, ``"cobyla"`` or ``"cobyqa"``."""
+        return chain.solver or self.cfg.local_search
+
+    def n_model_points(self, solver: str) -> int:
+        """The points ``solver`` evaluates to build its first model, before its first model step:
         COBYQA's quadratic interpolation set (2 d + 1), COBYLA's linear one (d + 1)."""
-        return 2 * self.dim + 1 if self.cfg.local_search == "cobyqa" else self.dim + 1
+        return 2 * self.dim + 1 if solver == "cobyqa" else self.dim + 1
 
     def tell(self, u: Tensor, outcome: Outcome) -> None:
         """Memoise told points ``n x d`` (only with the local search on)."""
         if self.active:
             self.memo.add(u, outcome)
 
-    def _new_chain(self, data: ObservedData, restarts: int) -> LocalChain | None:
+    def _new_chain(self, data: ObservedData, restarts: int, length: float) -> LocalChain | None:
         """A chain from the best feasible point, or None when there is none or a chain started
         there. After a chain that improved, the next starts at once from its best point (the solver
         restarted there builds a fresh interpolation set around it); otherwise only after a
         later restart of the trust region, and not from a point a chain visited (BO has to have
-        found it)."""
-        if restarts < self.cfg.local_search_after:
+        found it). Before the ``local_search_after``-th restart a chain starts only once the
+        region's side ``length`` is at most ``local_search_length`` (when set), at initial radius
+        ``local_search_length_radius * length``."""
+        cfg = self.cfg
+        if restarts >= cfg.local_search_after:
+            radius, solver = cfg.local_search_radius, cfg.local_search
+        elif cfg.local_search_length is not None and length <= cfg.local_search_length:
+            radius = min(cfg.local_search_length_radius * length, 0.49)
+            solver = cfg.local_search_length_solver or cfg.local_search
+        else:
             return None
         best = data.best_feasible()
         if best is None:
@@ -126,7 +145,8 @@ class LocalSearch:
         sl = data.slacks[ok]
         spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
         fscale = abs(float(best[1])) or 1.0
-        return LocalChain(tuple(x0.tolist()), fscale, tuple(float(s) for s in spread), restarts, float(best[1]))
+        return LocalChain(tuple(x0.tolist()), fscale, tuple(float(s) for s in spread), restarts, float(best[1]),
+                          radius=radius, solver=solver)
 
     def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool]) -> tuple[np.ndarray | None, str]:
         """Re-run ``chain`` on the memo: ``(x, "")`` for the next point to ask, ``(None, reason)``
@@ -134,6 +154,9 @@ class LocalSearch:
         from scipy.optimize import Bounds, NonlinearConstraint, minimize
 
         cfg = self.cfg
+        radius = chain.radius if math.isfinite(chain.radius) else cfg.local_search_radius
+        solver = self.solver(chain)
+        n_model_points = self.n_model_points(solver)
         spread = np.asarray(chain.spread)
         start = point_key(np.asarray(chain.x0))
         seen: dict[bytes, None] = {}  # the chain's told points but its start
@@ -149,7 +172,7 @@ class LocalSearch:
                 if len(seen) >= cfg.local_search_max_evals:
                     raise ChainStop("max_evals")
                 # the solver's first points build its interpolation set: patience after them
-                if len(seen) - max(best[1], self.n_model_points) >= cfg.local_search_patience:
+                if len(seen) - max(best[1], n_model_points) >= cfg.local_search_patience:
                     raise ChainStop("patience")
                 raise NeedEvaluation(x.copy())
             obj, sl = rec
@@ -164,25 +187,27 @@ class LocalSearch:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                if cfg.local_search == "cobyqa":
-                    options = {"maxfev": 10 * cfg.local_search_max_evals, "initial_tr_radius": cfg.local_search_radius,
+                if solver == "cobyqa":
+                    options = {"maxfev": 10 * cfg.local_search_max_evals, "initial_tr_radius": radius,
                                "final_tr_radius": FINAL_RADIUS, "disp": False}
                 else:
-                    options = {"maxiter": 10 * cfg.local_search_max_evals, "rhobeg": cfg.local_search_radius,
+                    options = {"maxiter": 10 * cfg.local_search_max_evals, "rhobeg": radius,
                                "tol": FINAL_RADIUS, "disp": False}
-                res = minimize(lambda x: lookup(x)[0], np.asarray(chain.x0), method=cfg.local_search.upper(),
+                res = minimize(lambda x: lookup(x)[0], np.asarray(chain.x0), method=solver.upper(),
                                bounds=Bounds(0.0, 1.0), constraints=cons, options=options)
         except NeedEvaluation as need:
             return need.x, ""
         except ChainStop as stop:
             return None, stop.reason
-        return None, f"{cfg.local_search}: {res.message}"
+        return None, f"{solver}: {res.message}"
 
     def next_points(self, k: int, already: list[Tensor], data: ObservedData, n_told: int,
-                    pending: Container[bytes], restarts: int) -> tuple[list[Tensor], list[dict[str, Any]]]:
+                    pending: Container[bytes], restarts: int,
+                    length: float = math.inf) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """Up to ``k`` points ``d`` from the chains (at most one: a chain's next point depends on
         the last one's value; none when no chain may run now or the active one waits on a
-        pending point) and their ask infos. ``restarts``: the trust region's restarts so far."""
+        pending point) and their ask infos. ``restarts``: the trust region's restarts so far;
+        ``length``: its side now."""
         if not self.active or k < 1:
             return [], []
         keys_already = {point_key(a.numpy()) for a in already}
@@ -190,7 +215,7 @@ class LocalSearch:
         while True:
             chain = next((c for c in self.chains if not c.done), None)
             if chain is None:
-                chain = self._new_chain(data, restarts)
+                chain = self._new_chain(data, restarts, length)
                 if chain is None:
                     return [], []
                 self.chains.append(chain)

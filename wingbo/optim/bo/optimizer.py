@@ -214,7 +214,7 @@ class BayesianOptimizer(Optimizer):
                 self._check_convergence()
         if self.local_search.active and len(points) < n:
             p, i = self.local_search.next_points(n - len(points), points, self.data, self.n_told, self._pending,
-                                                 self.trust_region.restarts)
+                                                 self.trust_region.restarts, self.trust_region.length)
             points += p
             infos += i
         if len(points) < n:
