@@ -48,12 +48,14 @@ def _start(problem, n: int = 8) -> ObservedData:
     return data
 
 
-def _drive(ls: LocalSearch, problem, data: ObservedData, restarts: int, most: int = 200) -> int:
-    """Ask the chains one point at a time and tell it until they propose none; the points told."""
+def _drive(ls: LocalSearch, problem, data: ObservedData, restarts: int, most: int = 200,
+           length: float = math.inf) -> int:
+    """Ask the chains one point at a time (the region's side ``length``) and tell it until they
+    propose none; the points told."""
     ls.tell(data.u, problem.evaluate(data.u))
     told = 0
     while told < most:
-        pts, infos = ls.next_points(1, [], data, len(data), {}, restarts)
+        pts, infos = ls.next_points(1, [], data, len(data), {}, restarts, length)
         if not pts:
             return told
         assert infos == [{"phase": "local", "chain": len(ls.chains) - 1}]
@@ -126,16 +128,7 @@ def test_a_descent_chain_starts_once_the_region_has_shrunk_at_its_radius(solver)
     ls.tell(data.u, problem.evaluate(data.u))
     # before the restarts (local_search_after = 2) and with the region wider than 0.4: no chain
     assert ls.next_points(1, [], data, len(data), {}, restarts=0, length=0.8) == ([], []) and not ls.chains
-    told = 0
-    while told < 200:
-        pts, _ = ls.next_points(1, [], data, len(data), {}, restarts=0, length=0.25)
-        if not pts:
-            break
-        u = pts[0].reshape(1, -1)
-        out = problem.evaluate(u)
-        data.add(u, out)
-        ls.tell(u, out)
-        told += 1
+    told = _drive(ls, problem, data, restarts=0, length=0.25)
     first = ls.chains[0]
     assert (first.solver, first.radius, first.restarts) == (solver, 0.125, 0)  # 0.5 x the side 0.25
     # the solver's first d points are its start plus the initial radius along each coordinate

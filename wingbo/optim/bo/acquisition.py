@@ -39,7 +39,7 @@ from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.slsqp import point_key
 
 __all__ = ["botorch_constraints", "make_acquisition", "optimize_acquisition", "posterior_mean_most_feasible",
-           "posterior_mean_optimum", "posterior_mean_slacks"]
+           "posterior_mean_optimum", "posterior_mean_slacks", "thompson_point"]
 
 
 def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list[Callable[[Tensor], Tensor]]:
@@ -315,6 +315,54 @@ class _MeanValues:
             grads = torch.stack([torch.autograd.grad(o, x, retain_graph=True)[0].reshape(-1) for o in outs])
             self.cache[kx] = (vals.detach().numpy().astype(np.float64), grads.detach().numpy().astype(np.float64))
         return self.cache[kx]
+
+
+def thompson_point(model, lb: Tensor, ub: Tensor, center: Tensor | None, slack_scales: Sequence[float],
+                   known_fns: Sequence[Callable[[Tensor], Tensor]], known_scales: Sequence[float],
+                   avoid: Sequence[Tensor], observed: Tensor, seed: int,
+                   n_candidates: int) -> tuple[Tensor | None, float]:
+    """SCBO's constrained Thompson sampling (Eriksson & Poloczek 2021, Section 3; BoTorch's SCBO
+    tutorial): one joint posterior sample of every output over ``n_candidates`` candidates in
+    ``[lb, ub]`` (``d`` each; around ``center``, each coordinate replaced by a Sobol point's with
+    probability min(1, 20 / d), at least one: SCBO's perturbation); the candidate whose sampled
+    slacks (columns 1:, and the known constraints' exact slacks) are all >= 0 with the lowest
+    sampled objective, or, when none is, the one of least sampled violation (each slack over its
+    scale). Returns ``(x, sampled objective)``, ``x`` (``d``) new (not in ``avoid`` nor
+    ``observed``), or ``(None, nan)`` when every candidate is a told or pending point.
+
+    By hand rather than BoTorch's ``ConstrainedMaxPosteriorSampling``: that class takes one model
+    per constraint in BoTorch's sign (<= 0 feasible) and no exact known slacks, where bo's GP is one
+    batched model of ``[objective, slacks]``; the sampling itself is BoTorch's (``rsample``, under
+    the caller's ``manual_seed``)."""
+    d = lb.numel()
+    sob = torch.quasirandom.SobolEngine(d, scramble=True, seed=seed).draw(n_candidates, dtype=torch.float64)
+    X = lb + (ub - lb) * sob
+    if center is not None:
+        gen = torch.Generator().manual_seed(seed)
+        mask = torch.rand(n_candidates, d, generator=gen, dtype=torch.float64) <= min(1.0, 20.0 / d)
+        none = ~mask.any(-1)
+        mask[none, torch.randint(0, d, (int(none.sum()),), generator=gen)] = True
+        X = torch.where(mask, X, center.expand(n_candidates, d))
+    fresh = torch.ones(n_candidates, dtype=torch.bool)
+    for a in list(avoid) + list(observed):
+        fresh &= (X - a).abs().max(-1).values > 1e-7
+    X = X[fresh]
+    if X.shape[0] == 0:
+        return None, float("nan")
+    with torch.no_grad():
+        Y = model.posterior(X).rsample(torch.Size([1]))[0]  # n x (1 + modelled slacks)
+    viol = torch.zeros(X.shape[0], dtype=torch.float64)
+    for j, sc in enumerate(slack_scales):
+        viol += (-Y[:, 1 + j] / sc).clamp(min=0.0)
+    for fn, sc in zip(known_fns, known_scales):
+        viol += (-fn(X) / sc).clamp(min=0.0)
+    ok = viol <= 0.0
+    if ok.any():
+        obj = torch.where(ok, Y[:, 0], torch.tensor(float("inf"), dtype=torch.float64))
+        i = int(torch.argmin(obj))
+    else:
+        i = int(torch.argmin(viol))
+    return X[i], float(Y[i, 0])
 
 
 def _is_new(x: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> bool:

@@ -9,7 +9,7 @@ from typing import Any
 __all__ = ["BOConfig", "ACQUISITIONS", "INIT_DESIGNS", "LEGACY_DEFAULTS", "OPTIONS_BEFORE_ADDED"]
 
 #: acquisition functions of the BO phase
-ACQUISITIONS = ("qlogei", "qlognei", "logei")
+ACQUISITIONS = ("qlogei", "qlognei", "logei", "ts")
 #: transforms of the modelled slacks (``wingbo.optim.bo.model.training_data``)
 CONSTRAINT_TRANSFORMS = ("bilog", "bilog-scaled", "none")
 #: kinds of initial design (``wingbo.sampling.sample_unit`` and ``wingbo.optim.design.slhd``)
@@ -76,7 +76,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_after": 1, "local_search_radius": 1e-3, "local_search_max_evals": 60,
     "local_search_patience": 60, "local_search_margin": 1e-12,
     "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
-    "local_search_length": None,        # COMMIT: no descent chain before the restarts
+    "local_search_length": None,        # 2fe8ec0: no descent chain before the restarts
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
 }
@@ -101,7 +101,12 @@ class BOConfig:
     them resumes with them by itself (``wingbo.optim.registry.make_resumed_optimizer``).
 
     acquisition: 'qlogei', 'qlognei' or 'logei' (the analytic LogEI / LogCEI / log PoF for one
-        point at a time, on ``model.FastPosterior``; qLogEI for greedy batches).
+        point at a time, on ``model.FastPosterior``; qLogEI for greedy batches), or 'ts': SCBO's
+        constrained Thompson sampling in the trust region (or the box without one; one joint
+        posterior sample over ``ts_candidates`` perturbed candidates, ``acquisition.thompson_point``;
+        the feasibility, explore and relocation phases keep 'logei'). ts_candidates: 1000 (SCBO's
+        tutorial takes min(5000, max(2000, 200 d)); 1000 keeps the joint sample's Cholesky of
+        1000 x 1000 per output cheap on speed-reducer's 12 outputs).
     log_objective: model log(objective) (only while every observed objective is > 0, unless
         log_objective_floor).
     log_objective_floor: keep the log when only infeasible points have objective values <= 0,
@@ -360,16 +365,18 @@ class BOConfig:
         ``local_search`` one) from an initial radius ``local_search_length_radius`` x the side
         (at most 0.49); it ends, and is followed by another, as the chains above. For rugged
         objectives whose GP cannot resolve their ripples at the budget's sampling density: on
-        Ackley-10 (screens 65-66, 20 seeds x 100) ``local_search_length = 0.4``,
-        ``local_search_length_radius = 0.5``, ``local_search_length_solver = "cobyqa"`` (COBYQA at
-        radius 0.2 once the region has halved; its quadratic models see the bowl through the
-        ripples) ends at a median 0.61 on 5 seeds against the defaults' 3.00 (and cobyqa's 2.18
-        on 20). Off by default: the same chain is far worse on every smooth problem of the suite
+        Ackley-10 (``experiments/configs/benchmark_ackley20.toml``, 20 seeds x 100)
+        ``local_search_length = 0.4``, ``local_search_length_radius = 0.5``,
+        ``local_search_length_solver = "cobyqa"`` (COBYQA at radius 0.2 once the region has
+        halved; its quadratic models see the bowl through the ripples) ends at a median 0.62
+        against the defaults' 2.84 and the cobyqa peer's 2.20, better than both on 19 seeds of
+        20. Off by default: the same chain is far worse on the smooth problems of the suite
         (5 seeds, median at 100: hover 8.8 % against 0.068 %, welded-beam 8.7 % against 4.4e-9 %,
         the string 80 % against 0.0069 %), where BO's GP descends faster than the chain.
     """
 
     acquisition: str = "logei"
+    ts_candidates: int = 1000
     log_objective: bool = True
     log_objective_floor: bool = True
     objective_tail: float | None = 2.0
@@ -454,6 +461,8 @@ class BOConfig:
     local_search_length_solver: str | None = None
 
     def __post_init__(self) -> None:
+        if self.ts_candidates < 1:
+            raise ValueError(f"need ts_candidates >= 1, got {self.ts_candidates}")
         if self.acquisition not in ACQUISITIONS:
             raise ValueError(f"acquisition must be one of {ACQUISITIONS}, got {self.acquisition!r}")
         if self.constraint_transform not in CONSTRAINT_TRANSFORMS:

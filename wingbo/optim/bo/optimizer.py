@@ -43,7 +43,7 @@ from torch import Tensor
 
 from wingbo.optim.base import Optimizer
 from wingbo.optim.bo.acquisition import (make_acquisition, optimize_acquisition, posterior_mean_most_feasible,
-                                         posterior_mean_optimum, posterior_mean_slacks)
+                                         posterior_mean_optimum, posterior_mean_slacks, thompson_point)
 from wingbo.optim.bo.config import OPTIONS_BEFORE_ADDED, BOConfig
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import fit_gp, hyperparameters, total_violation, training_data, with_jitter_retries
@@ -396,7 +396,11 @@ class BayesianOptimizer(Optimizer):
             starts = [center]
         feasibility = phase.startswith("feasibility")
         best_f = X_baseline = None
-        if not feasibility and cfg.acquisition in ("qlogei", "logei"):
+        # Thompson sampling takes the region's (or, without one, the box's) points; the other
+        # phases keep the analytic LogEI / LogCEI / log PoF
+        thompson = cfg.acquisition == "ts" and phase in ("tr", "bo")
+        acq_cfg = replace(cfg, acquisition="logei") if cfg.acquisition == "ts" else cfg
+        if not feasibility and acq_cfg.acquisition in ("qlogei", "logei"):
             best_f = float(Y_all[:, 0][feas].min())
         elif not feasibility:
             okb = ~self.data.failed[idx]
@@ -447,16 +451,26 @@ class BayesianOptimizer(Optimizer):
                 infos.append({"phase": phase, "step": step, "fit_seconds": t_fit,
                               "acq_seconds": time.perf_counter() - t_acq, **tr_info})
                 continue
+            if thompson:
+                x, val = thompson_point(model, lb, ub, center if phase == "tr" else None, slack_scales, search_fns,
+                                        known_scales if known_fns else [1.0] * len(search_fns), pending + out,
+                                        observed, seed + 7919 * (j + 1), cfg.ts_candidates)
+                if x is not None:
+                    out.append(x)
+                    infos.append({"phase": phase, "step": "thompson", "ts_value": val,
+                                  "fit_seconds": t_fit if j == 0 else 0.0,
+                                  "acq_seconds": time.perf_counter() - t_acq, **tr_info})
+                    continue
             X_pend = torch.stack(pending + out) if (pending or out) else None
             x, infill = None, None
             if mean_slacks:  # log EI of the objective alone, s.t. the predicted slacks >= 0
-                acq = make_acquisition(model, cfg, feasibility, [], known_fns, known_scales, seed + j, X_pend,
+                acq = make_acquisition(model, acq_cfg, feasibility, [], known_fns, known_scales, seed + j, X_pend,
                                        best_f, X_baseline)
                 x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed,
                                               cfg, hard + mean_slacks)
                 infill = "mean" if x is not None else "probability (no candidate predicted feasible)"
             if x is None:
-                acq = make_acquisition(model, cfg, feasibility, slack_scales, known_fns, known_scales,
+                acq = make_acquisition(model, acq_cfg, feasibility, slack_scales, known_fns, known_scales,
                                        seed + j, X_pend, best_f, X_baseline)
                 x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed,
                                               cfg, hard)
