@@ -79,6 +79,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_length": None,        # 2fe8ec0: no descent chain before the restarts
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
+    "ts_candidates": 1000,              # d2c2fb4 (used only with acquisition = "ts", new then)
 }
 
 
