@@ -86,3 +86,19 @@ def test_every_python_block_is_run_here():
     """A new README example needs a test above: every block is one of those three."""
     markers = ("UBETEvaluator().evaluate(x)", 'make_optimizer("bo-grad", problem, seed=0)', "HoverTestFunction()")
     assert [sum(m in b for m in markers) for b in python_blocks()] == [1, 1, 1]
+
+
+def test_the_readme_toml_blocks_are_valid_benchmark_method_entries():
+    """Each fenced ``toml`` block parses, and its ``methods`` build on a suite problem (the
+    benchmark's own option check), so a renamed option fails here."""
+    import tomllib
+
+    from wingbo.jobs.benchmark.config import benchmark_config_from_dict, check_benchmark
+
+    blocks = re.findall(r"^```toml\n(.*?)^```", README.read_text(), flags=re.S | re.M)
+    assert blocks
+    for block in blocks:
+        doc = tomllib.loads(block)
+        config = benchmark_config_from_dict({"problems": ["ackley-10d"], "methods": doc["methods"], "budget": 5})
+        check_benchmark(config)
+        assert len(config.methods) == len(doc["methods"])

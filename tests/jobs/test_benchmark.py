@@ -29,9 +29,13 @@ def test_config_files_load():
     full = load_benchmark_config(CONFIGS / "benchmark_full.toml")
     assert len(full.seeds) >= 5 and full.budget >= 100 and len(full.problems) == 8
     assert {"optuna-tpe", "optuna-gp", "ax", "cma", "cobyqa", "de", "egobox", "bo"} <= {m.method for m in full.methods}
-    for name in ("benchmark_peers.toml", "benchmark_tiny.toml"):
+    names = sorted(p.name for p in CONFIGS.glob("benchmark_*.toml"))  # (benchmark.toml is a comparison config)
+    assert {"benchmark_peers.toml", "benchmark_tiny.toml", "benchmark_ackley20.toml"} <= set(names)
+    for name in names:  # every benchmark config of the repository loads and round-trips
         cfg = load_benchmark_config(CONFIGS / name)
         assert benchmark_config_from_dict(cfg.to_dict()) == cfg
+    ackley = load_benchmark_config(CONFIGS / "benchmark_ackley20.toml")
+    assert ackley.method("bo-descent").options["local_search_length_solver"] == "cobyqa"
 
 
 @pytest.mark.parametrize("doc, message", [
