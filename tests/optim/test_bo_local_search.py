@@ -142,7 +142,7 @@ def test_a_descent_chain_starts_once_the_region_has_shrunk_at_its_radius(solver)
     ls.chains[-1].x0 = tuple((x_best + 0.01).tolist())  # not the best point: a chain may start there
     pts, _ = ls.next_points(1, [], data, len(data), {}, restarts=2, length=0.8)
     last = ls.chains[-1]
-    assert (last.solver, last.radius, last.restarts) == ("cobyla", cfg.local_search_radius, 2)
+    assert pts and (last.solver, last.radius, last.restarts) == ("cobyla", cfg.local_search_radius, 2)
     # the chains' solver and radius survive the state dict
     again = LocalSearch(problem.dim, problem.n_constraints, cfg)
     again.load_state_dict(copy.deepcopy(ls.state_dict()), data)
