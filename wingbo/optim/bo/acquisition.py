@@ -343,10 +343,7 @@ def thompson_point(model, lb: Tensor, ub: Tensor, center: Tensor | None, slack_s
         none = ~mask.any(-1)
         mask[none, torch.randint(0, d, (int(none.sum()),), generator=gen)] = True
         X = torch.where(mask, X, center.expand(n_candidates, d))
-    fresh = torch.ones(n_candidates, dtype=torch.bool)
-    for a in list(avoid) + list(observed):
-        fresh &= (X - a).abs().max(-1).values > 1e-7
-    X = X[fresh]
+    X = X[_new_rows(X, avoid, observed)]
     if X.shape[0] == 0:
         return None, float("nan")
     with torch.no_grad():
@@ -365,11 +362,19 @@ def thompson_point(model, lb: Tensor, ub: Tensor, center: Tensor | None, slack_s
     return X[i], float(Y[i, 0])
 
 
+def _new_rows(X: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> Tensor:
+    """``n`` bools: whether each row of ``X`` (``n x d``) lies more than 1e-7 (inf-norm) from
+    every point of ``avoid`` and row of ``observed``."""
+    known = torch.cat([torch.stack(list(avoid)).reshape(-1, X.shape[-1]), observed]) if len(avoid) else observed
+    if known.shape[0] == 0:
+        return torch.ones(X.shape[0], dtype=torch.bool)
+    return ((X[:, None, :] - known[None]).abs().amax(-1) > 1e-7).all(-1)
+
+
 def _is_new(x: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> bool:
-    """Whether ``x`` lies more than 1e-7 (inf-norm) from every point of ``avoid`` and row of
-    ``observed``."""
-    return all(float((x - a).abs().max()) > 1e-7 for a in avoid) and \
-        not bool((observed - x).abs().max(-1).values.le(1e-7).any())
+    """Whether ``x`` (``d``) lies more than 1e-7 (inf-norm) from every point of ``avoid`` and row
+    of ``observed``."""
+    return bool(_new_rows(x.reshape(1, -1), avoid, observed)[0])
 
 
 def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
