@@ -114,6 +114,9 @@ def test_the_descent_chain_options_are_validated():
         BOConfig(local_search_length_radius=1.5)
     with pytest.raises(ValueError, match=r"^local_search_length_solver must be None, 'cobyqa' or 'cobyla', got 'slsqp'$"):
         BOConfig(local_search_length_solver="slsqp")
+    for off in ({"local_search": "none"}, {"trust_region": False}):  # no chain could run
+        with pytest.raises(ValueError, match=r"^local_search_length needs local_search \('cobyla' or 'cobyqa'\) and the trust region$"):
+            BOConfig(local_search_length=0.4, **off)
     assert BOConfig().local_search_length is None  # off by default
 
 

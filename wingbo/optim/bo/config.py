@@ -551,6 +551,8 @@ class BOConfig:
             raise ValueError("need local_search_after >= 0, local_search_max_evals >= 1 and local_search_patience >= 1")
         if not (0 < self.local_search_radius < 0.5 and self.local_search_margin >= 0 and self.local_search_rechain >= 0):
             raise ValueError("need 0 < local_search_radius < 0.5, local_search_margin >= 0 and local_search_rechain >= 0")
+        if self.local_search_length is not None and (self.local_search == "none" or not self.trust_region):
+            raise ValueError("local_search_length needs local_search ('cobyla' or 'cobyqa') and the trust region")
         if self.local_search_length is not None and not 0 < self.local_search_length <= self.tr_length_max:
             raise ValueError(f"need 0 < local_search_length <= tr_length_max or None, got {self.local_search_length!r}")
         if self.local_search_length_solver not in (None, "cobyqa", "cobyla"):
