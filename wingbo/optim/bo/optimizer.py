@@ -33,7 +33,7 @@ gradients and chains; the next asks after a round trip are bit-identical.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -46,7 +46,8 @@ from wingbo.optim.bo.acquisition import (make_acquisition, optimize_acquisition,
                                          posterior_mean_optimum, posterior_mean_slacks, thompson_point)
 from wingbo.optim.bo.config import OPTIONS_BEFORE_ADDED, BOConfig
 from wingbo.optim.bo.elimination import KnownElimination
-from wingbo.optim.bo.model import fit_gp, hyperparameters, total_violation, training_data, with_jitter_retries
+from wingbo.optim.bo.model import (TrainingData, fit_gp, hyperparameters, total_violation, training_data,
+                                  with_jitter_retries)
 from wingbo.optim.bo.local_search import LocalSearch
 from wingbo.optim.bo.polish import Polish
 from wingbo.optim.bo.trust_region import TrustRegion
@@ -55,6 +56,45 @@ from wingbo.problems.base import KnownConstraint, Outcome, Problem
 from wingbo.sampling import sample_unit, sobol
 
 __all__ = ["BayesianOptimizer", "GradientBayesianOptimizer"]
+
+
+
+@dataclass
+class _AskContext:
+    """What every point of one BO ask shares (``BayesianOptimizer._context``). Points are in
+    BO's search cube: ``center`` ``d`` (None: no region), ``lb``/``ub`` ``d`` (the region's box,
+    else the whole cube), ``X_all`` ``n x d`` (every told point), ``starts`` and ``pending``
+    lists of ``d``; ``viol`` ``n`` while nothing is feasible (else None). The known constraints
+    enter as ``hard`` constraints of the maximisation or as ``known_fns`` indicators
+    (``known_scales``: their slacks' std); ``slack_scales``: each modelled output's std;
+    ``best_f`` (LogEI's incumbent) or ``X_baseline`` (qLogNEI's); ``tr_info``: the region's
+    keys of every ask info; ``t_fit``: the fit's seconds."""
+
+    model: Any
+    phase: str
+    center: Tensor | None
+    viol: Tensor | None
+    X_all: Tensor
+    pending: list[Tensor]
+    lb: Tensor
+    ub: Tensor
+    starts: list[Tensor]
+    search_fns: list
+    hard: list
+    known_fns: list
+    known_scales: list[float]
+    slack_scales: list[float]
+    acq_cfg: BOConfig
+    best_f: float | None
+    X_baseline: Tensor | None
+    thompson: bool
+    tr_info: dict[str, Any]
+    t_fit: float
+
+    @property
+    def feasibility(self) -> bool:
+        """Whether nothing is feasible yet (the acquisition is the log probability of feasibility)."""
+        return self.phase.startswith("feasibility")
 
 
 class BayesianOptimizer(Optimizer):
@@ -326,21 +366,66 @@ class BayesianOptimizer(Optimizer):
 
     def _propose(self, k: int, pending: list[Tensor], seed: int,
                  warm: bool = True) -> tuple[list[Tensor], list[dict[str, Any]]]:
-        """``k`` BO points (fit, acquisition, its maximisation) and their ask infos."""
+        """``k`` BO points (fit, acquisition, its maximisation) and their ask infos: the GP is
+        fitted once (``_region``: on which points, around which centre), then each point is the
+        ask's model step (``_model_step_kind``: the first point only), a Thompson sample, or the
+        acquisition's maximiser, in that order of precedence."""
         cfg = self.cfg
         train = training_data(self.data, self._modelled, cfg.log_objective, cfg.constraint_transform,
                               cfg.objective_tail, cfg.log_objective_floor,
                               self.n_init if cfg.constraint_scale_init else None)
-        X_all, Y_all = self._to_search(train.X), train.Y
-        observed = X_all
+        X_all = self._to_search(train.X)
         pending = [self._to_search(x) for x in pending]
-        feas = self.data.feasible
+        phase, center, idx, endgame, viol = self._region(X_all)
+        t_fit = time.perf_counter()
+        reuse = warm and self._hypers is not None and self._n_bo_asks % cfg.refit_every != 0
+        model = self._fit_model(X_all[idx], train.Y[idx], self._hypers if (warm and (cfg.warm_start or reuse)) else None,
+                                optimise=not reuse, endgame=endgame)
+        self._hypers = hyperparameters(model)
+        self._n_bo_asks += 1
+        ctx = self._context(model, phase, center, viol, X_all, idx, train, pending, time.perf_counter() - t_fit)
+        step = self._model_step_kind(ctx, endgame)
+        # the predicted slacks as hard constraints (egobox's "mean constraint"); one model for every point of the batch
+        mean_slacks = (posterior_mean_slacks(model, len(ctx.slack_scales))
+                       if cfg.constraint_infill == "mean" and not ctx.feasibility and ctx.slack_scales else [])
+        out: list[Tensor] = []
+        infos: list[dict[str, Any]] = []
+        for j in range(k):
+            t_acq = time.perf_counter()
+            x, proposed_by = None, "acquisition"
+            if j == 0 and step is not None:
+                x, proposed_by = self._model_step(ctx, step, seed), step
+                info = {"phase": phase, "step": step, "fit_seconds": ctx.t_fit}
+            if x is None and ctx.thompson:
+                x, val = thompson_point(model, ctx.lb, ctx.ub, center if phase == "tr" else None, ctx.slack_scales,
+                                        ctx.search_fns, ctx.known_scales if ctx.known_fns else [1.0] * len(ctx.search_fns),
+                                        pending + out, X_all, seed + 7919 * (j + 1), cfg.ts_candidates)
+                info, proposed_by = {"phase": phase, "step": "thompson", "ts_value": val,
+                                     "fit_seconds": ctx.t_fit if j == 0 else 0.0}, "thompson"
+            if x is None:
+                (x, info), proposed_by = self._acquisition_point(ctx, j, seed, out, mean_slacks), "acquisition"
+            info.update(acq_seconds=time.perf_counter() - t_acq, **ctx.tr_info)
+            if proposed_by == "acquisition":  # its points (and fallbacks) say how the log objective went
+                if not train.log_objective and cfg.log_objective:
+                    info["log_objective"] = "off (non-positive objective values)"
+                elif train.n_floored:
+                    info["log_objective"] = f"{train.n_floored} non-positive values floored"
+            out.append(x)
+            infos.append(info)
+        return [self._to_problem(x) for x in out], infos
+
+    def _region(self, X_all: Tensor) -> tuple[str, Tensor | None, Tensor, bool, Tensor | None]:
+        """This ask's phase, the trust region's centre (search cube, ``d``; None: no region),
+        the rows the GP is fitted on (``n'`` indices), whether the region is in its end-game
+        (side <= ``exploit_tr_length``) and, while nothing is feasible, each told point's total
+        violation (``n``; else None). ``X_all``: every told point, search cube, ``n x d``."""
+        cfg = self.cfg
         best = self.data.best_feasible()
         phase = "feasibility" if best is None else ("tr" if cfg.trust_region else "bo")
         if phase == "tr" and self.trust_region.explore > 0:  # after a restart: the whole box
             phase = "explore"
         elif phase == "tr" and cfg.explore_every > 0 and (self._n_bo_asks + 1) % cfg.explore_every == 0:
-            phase = "explore"  # this ask's number is n_bo_asks + 1 (counted at the fit below)
+            phase = "explore"  # this ask's number is n_bo_asks + 1 (counted at the fit)
         elif phase == "tr" and self.trust_region.relocate:  # the whole box but the tabu balls
             phase = "relocate"
         idx = torch.arange(X_all.shape[0])
@@ -354,21 +439,20 @@ class BayesianOptimizer(Optimizer):
                 else cfg.tr_local_points
             if phase == "tr" and local is not None and X_all.shape[0] > local:
                 idx = torch.argsort((X_all - center).norm(dim=-1))[:local]
-        elif cfg.trust_region and cfg.tr_infeasible:
-            if torch.isfinite(viol).any():
-                phase = "feasibility-tr"
-                center = X_all[int(torch.argmin(viol))]
-        X, Y = X_all[idx], Y_all[idx]
-        # ---- the GP
-        t_fit = time.perf_counter()
-        reuse = warm and self._hypers is not None and self._n_bo_asks % cfg.refit_every != 0
-        model = self._fit_model(X, Y, self._hypers if (warm and (cfg.warm_start or reuse)) else None,
-                                optimise=not reuse, endgame=endgame)
-        self._hypers = hyperparameters(model)
-        self._n_bo_asks += 1
-        t_fit = time.perf_counter() - t_fit
-        # ---- what the acquisition needs
-        slack_scales = [float(Y_all[:, 1 + i].std().clamp(min=1e-12)) for i in range(len(self._modelled))]
+        elif cfg.trust_region and cfg.tr_infeasible and torch.isfinite(viol).any():
+            phase = "feasibility-tr"
+            center = X_all[int(torch.argmin(viol))]
+        return phase, center, idx, endgame, viol
+
+    def _context(self, model, phase: str, center: Tensor | None, viol: Tensor | None, X_all: Tensor, idx: Tensor,
+                 train: TrainingData, pending: list[Tensor], t_fit: float) -> "_AskContext":
+        """What every point of this ask shares (``_AskContext``): the search box, the acquisition's
+        starts, the known constraints and the slacks' scales, the incumbent's value or (qLogNEI)
+        the baseline, from the GP's rows ``idx``."""
+        cfg = self.cfg
+        feas = self.data.feasible
+        best = self.data.best_feasible()
+        slack_scales = [float(train.Y[:, 1 + i].std().clamp(min=1e-12)) for i in range(len(self._modelled))]
         search_fns = self._search_fns()
         hard = search_fns if cfg.known_handling == "hard" else []
         known_fns = [] if hard else search_fns
@@ -395,103 +479,100 @@ class BayesianOptimizer(Optimizer):
         elif center is not None:
             starts = [center]
         feasibility = phase.startswith("feasibility")
-        best_f = X_baseline = None
         # Thompson sampling takes the region's (or, without one, the box's) points; the other
         # phases keep the analytic LogEI / LogCEI / log PoF
-        thompson = cfg.acquisition == "ts" and phase in ("tr", "bo")
         acq_cfg = replace(cfg, acquisition="logei") if cfg.acquisition == "ts" else cfg
+        best_f = X_baseline = None
         if not feasibility and acq_cfg.acquisition in ("qlogei", "logei"):
-            best_f = float(Y_all[:, 0][feas].min())
+            best_f = float(train.Y[:, 0][feas].min())
         elif not feasibility:
+            X = X_all[idx]
             okb = ~self.data.failed[idx]
             if search_fns:
                 okb = okb & (self._known_slacks(X) >= 0).all(-1)
             X_baseline = X[okb] if okb.any() else X
         tr_info = ({"tr_length": self.trust_region.length, "tr_restarts": self.trust_region.restarts}
                    if phase in ("tr", "feasibility-tr") else {})
-        # ---- the points, one after the other
-        out: list[Tensor] = []
-        infos: list[dict[str, Any]] = []
-        exploit_now = (not feasibility and cfg.exploit_every > 0
-                       and (self._n_bo_asks - 1) % cfg.exploit_every == cfg.exploit_every - 1)
-        if cfg.exploit_tr_length is not None:
-            exploit_now = exploit_now and endgame
-        exploit_now = exploit_now and phase != "relocate"  # the GP's optimum ignores the tabu
-        global_now = (phase == "tr" and not exploit_now and cfg.global_exploit_every > 0
-                      and self.trust_region.restarts >= cfg.global_exploit_after_restarts
-                      and self._n_bo_asks % cfg.global_exploit_every == 0)
+        return _AskContext(model=model, phase=phase, center=center, viol=viol, X_all=X_all, pending=pending,
+                           lb=lb, ub=ub, starts=starts, search_fns=search_fns, hard=hard, known_fns=known_fns,
+                           known_scales=known_scales, slack_scales=slack_scales, acq_cfg=acq_cfg, best_f=best_f,
+                           X_baseline=X_baseline, thompson=cfg.acquisition == "ts" and phase in ("tr", "bo"),
+                           tr_info=tr_info, t_fit=t_fit)
+
+    def _model_step_kind(self, ctx: "_AskContext", endgame: bool) -> str | None:
+        """The model step this ask's first point takes instead of the acquisition's maximiser
+        ("exploit": the GP's constrained mean optimum in the region's end-game, every
+        ``exploit_every``-th ask; "global-exploit": the same over the whole box, every
+        ``global_exploit_every``-th; "feasibility-exploit": while nothing is feasible, every
+        ``feasibility_exploit_every``-th ask after ``feasibility_exploit_after``), or None.
+        Counted with ``_n_bo_asks`` after this ask's fit."""
+        cfg, n = self.cfg, self._n_bo_asks
+        if not ctx.feasibility and cfg.exploit_every > 0 and (n - 1) % cfg.exploit_every == cfg.exploit_every - 1 \
+                and (cfg.exploit_tr_length is None or endgame) and ctx.phase != "relocate":  # the mean ignores the tabu
+            return "exploit"
+        if (ctx.phase == "tr" and cfg.global_exploit_every > 0
+                and self.trust_region.restarts >= cfg.global_exploit_after_restarts and n % cfg.global_exploit_every == 0):
+            return "global-exploit"
         # every BO ask before the first feasible point is a feasibility ask, so the asks that
-        # found nothing feasible before this one number n_bo_asks - 1
-        past_delay = self._n_bo_asks - 1 - cfg.feasibility_exploit_after
-        feasibility_step = (feasibility and cfg.feasibility_exploit_every > 0 and past_delay >= 0
-                            and past_delay % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1)
-        # the predicted slacks as hard constraints (egobox's "mean constraint"); one model for every point of the batch
-        mean_slacks = (posterior_mean_slacks(model, len(slack_scales))
-                       if cfg.constraint_infill == "mean" and not feasibility and slack_scales else [])
-        for j in range(k):
-            t_acq = time.perf_counter()
-            x = None
-            if j == 0 and exploit_now:
-                x, step = posterior_mean_optimum(model, lb, ub, starts, pending, observed, search_fns,
-                                                 cfg.exploit_beta), "exploit"
-            elif j == 0 and global_now:
-                box_starts = [center] + self._mean_feasible_lowest(model, search_fns, 2, seed)
-                x, step = posterior_mean_optimum(model, box_lo, box_hi, box_starts, pending, observed, search_fns,
-                                                 cfg.exploit_beta), "global-exploit"
-            elif j == 0 and feasibility_step:
-                least = [X_all[i] for i in torch.argsort(viol)[:3].tolist()]
-                step = "feasibility-exploit"
-                if cfg.feasibility_step == "optimum":
-                    x = posterior_mean_optimum(model, lb, ub, least, pending, observed, search_fns, 0.0)
-                if x is None:
-                    x = posterior_mean_most_feasible(model, lb, ub, least, pending, observed, search_fns,
-                                                     slack_scales, cfg.feasibility_margin)
-            if x is not None:
-                out.append(x)
-                infos.append({"phase": phase, "step": step, "fit_seconds": t_fit,
-                              "acq_seconds": time.perf_counter() - t_acq, **tr_info})
-                continue
-            if thompson:
-                x, val = thompson_point(model, lb, ub, center if phase == "tr" else None, slack_scales, search_fns,
-                                        known_scales if known_fns else [1.0] * len(search_fns), pending + out,
-                                        observed, seed + 7919 * (j + 1), cfg.ts_candidates)
-                if x is not None:
-                    out.append(x)
-                    infos.append({"phase": phase, "step": "thompson", "ts_value": val,
-                                  "fit_seconds": t_fit if j == 0 else 0.0,
-                                  "acq_seconds": time.perf_counter() - t_acq, **tr_info})
-                    continue
-            X_pend = torch.stack(pending + out) if (pending or out) else None
-            x, infill = None, None
-            if mean_slacks:  # log EI of the objective alone, s.t. the predicted slacks >= 0
-                acq = make_acquisition(model, acq_cfg, feasibility, [], known_fns, known_scales, seed + j, X_pend,
-                                       best_f, X_baseline)
-                x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed,
-                                              cfg, hard + mean_slacks)
-                infill = "mean" if x is not None else "probability (no candidate predicted feasible)"
-            if x is None:
-                acq = make_acquisition(model, acq_cfg, feasibility, slack_scales, known_fns, known_scales,
-                                       seed + j, X_pend, best_f, X_baseline)
-                x, val = optimize_acquisition(acq, lb, ub, starts, seed + 7919 * (j + 1), pending + out, observed,
-                                              cfg, hard)
-            if x is None:
-                x = self._to_search(self._sobol_point())
-                info = {"phase": phase, "fallback": "sobol", "reason": "no distinct candidate"}
-                self._fallbacks += 1
-            else:
-                info = {"phase": phase, "acq_value": val}
-                if cfg.exploit_every or cfg.feasibility_exploit_every or cfg.global_exploit_every:
-                    info["step"] = "acquisition"
-                if infill is not None:
-                    info["infill"] = infill
-            info.update(fit_seconds=t_fit if j == 0 else 0.0, acq_seconds=time.perf_counter() - t_acq, **tr_info)
-            if not train.log_objective and cfg.log_objective:
-                info["log_objective"] = "off (non-positive objective values)"
-            elif train.n_floored:
-                info["log_objective"] = f"{train.n_floored} non-positive values floored"
-            out.append(x)
-            infos.append(info)
-        return [self._to_problem(x) for x in out], infos
+        # found nothing feasible before this one number n - 1
+        past_delay = n - 1 - cfg.feasibility_exploit_after
+        if (ctx.feasibility and cfg.feasibility_exploit_every > 0 and past_delay >= 0
+                and past_delay % cfg.feasibility_exploit_every == cfg.feasibility_exploit_every - 1):
+            return "feasibility-exploit"
+        return None
+
+    def _model_step(self, ctx: "_AskContext", step: str, seed: int) -> Tensor | None:
+        """The point (search cube, ``d``) of ``step`` (``_model_step_kind``), or None where it has
+        none (then the acquisition proposes); ``seed``: the global step's Sobol starts."""
+        if step == "exploit":
+            return posterior_mean_optimum(ctx.model, ctx.lb, ctx.ub, ctx.starts, ctx.pending, ctx.X_all,
+                                          ctx.search_fns, self.cfg.exploit_beta)
+        if step == "global-exploit":
+            lo, hi = torch.zeros(self.dim, dtype=torch.float64), torch.ones(self.dim, dtype=torch.float64)
+            starts = [ctx.center] + self._mean_feasible_lowest(ctx.model, ctx.search_fns, 2, seed)
+            return posterior_mean_optimum(ctx.model, lo, hi, starts, ctx.pending, ctx.X_all, ctx.search_fns,
+                                          self.cfg.exploit_beta)
+        least = [ctx.X_all[i] for i in torch.argsort(ctx.viol)[:3].tolist()]
+        x = None
+        if self.cfg.feasibility_step == "optimum":
+            x = posterior_mean_optimum(ctx.model, ctx.lb, ctx.ub, least, ctx.pending, ctx.X_all, ctx.search_fns, 0.0)
+        if x is None:
+            x = posterior_mean_most_feasible(ctx.model, ctx.lb, ctx.ub, least, ctx.pending, ctx.X_all, ctx.search_fns,
+                                             ctx.slack_scales, self.cfg.feasibility_margin)
+        return x
+
+    def _acquisition_point(self, ctx: "_AskContext", j: int, seed: int, out: list[Tensor],
+                           mean_slacks: list) -> tuple[Tensor, dict[str, Any]]:
+        """The ``j``-th point of the ask (search cube, ``d``) as the acquisition's maximiser, with
+        ``out`` (this ask's earlier points) and the pending points as ``X_pending``; a Sobol point
+        when the maximisation finds no distinct candidate. With ``mean_slacks``, first the log EI
+        of the objective alone subject to them."""
+        cfg = self.cfg
+        X_pend = torch.stack(ctx.pending + out) if (ctx.pending or out) else None
+        x, infill = None, None
+        if mean_slacks:  # log EI of the objective alone, s.t. the predicted slacks >= 0
+            acq = make_acquisition(ctx.model, ctx.acq_cfg, ctx.feasibility, [], ctx.known_fns, ctx.known_scales,
+                                   seed + j, X_pend, ctx.best_f, ctx.X_baseline)
+            x, val = optimize_acquisition(acq, ctx.lb, ctx.ub, ctx.starts, seed + 7919 * (j + 1), ctx.pending + out,
+                                          ctx.X_all, cfg, ctx.hard + mean_slacks)
+            infill = "mean" if x is not None else "probability (no candidate predicted feasible)"
+        if x is None:
+            acq = make_acquisition(ctx.model, ctx.acq_cfg, ctx.feasibility, ctx.slack_scales, ctx.known_fns,
+                                   ctx.known_scales, seed + j, X_pend, ctx.best_f, ctx.X_baseline)
+            x, val = optimize_acquisition(acq, ctx.lb, ctx.ub, ctx.starts, seed + 7919 * (j + 1), ctx.pending + out,
+                                          ctx.X_all, cfg, ctx.hard)
+        if x is None:
+            self._fallbacks += 1
+            return self._to_search(self._sobol_point()), {"phase": ctx.phase, "fallback": "sobol",
+                                                          "reason": "no distinct candidate",
+                                                          "fit_seconds": ctx.t_fit if j == 0 else 0.0}
+        info = {"phase": ctx.phase, "acq_value": val}
+        if cfg.exploit_every or cfg.feasibility_exploit_every or cfg.global_exploit_every:
+            info["step"] = "acquisition"
+        if infill is not None:
+            info["infill"] = infill
+        info["fit_seconds"] = ctx.t_fit if j == 0 else 0.0
+        return x, info
 
     def _mean_feasible_lowest(self, model, known_fns, n: int, seed: int) -> list[Tensor]:
         """The ``n`` points (search cube, ``d`` each) of lowest posterior-mean objective among
