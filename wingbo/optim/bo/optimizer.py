@@ -58,7 +58,6 @@ from wingbo.sampling import sample_unit, sobol
 __all__ = ["BayesianOptimizer", "GradientBayesianOptimizer"]
 
 
-
 @dataclass
 class _AskContext:
     """What every point of one BO ask shares (``BayesianOptimizer._context``). Points are in
@@ -379,8 +378,8 @@ class BayesianOptimizer(Optimizer):
         phase, center, idx, endgame, viol = self._region(X_all)
         t_fit = time.perf_counter()
         reuse = warm and self._hypers is not None and self._n_bo_asks % cfg.refit_every != 0
-        model = self._fit_model(X_all[idx], train.Y[idx], self._hypers if (warm and (cfg.warm_start or reuse)) else None,
-                                optimise=not reuse, endgame=endgame)
+        warm_hypers = self._hypers if (warm and (cfg.warm_start or reuse)) else None
+        model = self._fit_model(X_all[idx], train.Y[idx], warm_hypers, optimise=not reuse, endgame=endgame)
         self._hypers = hyperparameters(model)
         self._n_bo_asks += 1
         ctx = self._context(model, phase, center, viol, X_all, idx, train, pending, time.perf_counter() - t_fit)
@@ -397,9 +396,10 @@ class BayesianOptimizer(Optimizer):
                 x, proposed_by = self._model_step(ctx, step, seed), step
                 info = {"phase": phase, "step": step, "fit_seconds": ctx.t_fit}
             if x is None and ctx.thompson:
+                known_scales = ctx.known_scales if ctx.known_fns else [1.0] * len(ctx.search_fns)
                 x, val = thompson_point(model, ctx.lb, ctx.ub, center if phase == "tr" else None, ctx.slack_scales,
-                                        ctx.search_fns, ctx.known_scales if ctx.known_fns else [1.0] * len(ctx.search_fns),
-                                        pending + out, X_all, seed + 7919 * (j + 1), cfg.ts_candidates)
+                                        ctx.search_fns, known_scales, pending + out, X_all, seed + 7919 * (j + 1),
+                                        cfg.ts_candidates)
                 info, proposed_by = {"phase": phase, "step": "thompson", "ts_value": val,
                                      "fit_seconds": ctx.t_fit if j == 0 else 0.0}, "thompson"
             if x is None:
@@ -474,7 +474,8 @@ class BayesianOptimizer(Optimizer):
         elif phase == "tr" and self.trust_region.epoch_start > 0:
             starts = [center]  # a relocated region: its own centre, not the run's best points
         elif best is not None:
-            order = torch.argsort(torch.where(feas, self.data.objective, torch.tensor(float("inf"), dtype=torch.float64)))
+            inf = torch.tensor(float("inf"), dtype=torch.float64)
+            order = torch.argsort(torch.where(feas, self.data.objective, inf))
             starts = [X_all[i] for i in order[: min(5, int(feas.sum()))].tolist()]
         elif center is not None:
             starts = [center]
@@ -507,11 +508,12 @@ class BayesianOptimizer(Optimizer):
         ``feasibility_exploit_every``-th ask after ``feasibility_exploit_after``), or None.
         Counted with ``_n_bo_asks`` after this ask's fit."""
         cfg, n = self.cfg, self._n_bo_asks
-        if not ctx.feasibility and cfg.exploit_every > 0 and (n - 1) % cfg.exploit_every == cfg.exploit_every - 1 \
-                and (cfg.exploit_tr_length is None or endgame) and ctx.phase != "relocate":  # the mean ignores the tabu
+        if (not ctx.feasibility and cfg.exploit_every > 0 and (n - 1) % cfg.exploit_every == cfg.exploit_every - 1
+                and (cfg.exploit_tr_length is None or endgame)
+                and ctx.phase != "relocate"):  # the GP's optimum ignores the tabu
             return "exploit"
-        if (ctx.phase == "tr" and cfg.global_exploit_every > 0
-                and self.trust_region.restarts >= cfg.global_exploit_after_restarts and n % cfg.global_exploit_every == 0):
+        if (ctx.phase == "tr" and cfg.global_exploit_every > 0 and n % cfg.global_exploit_every == 0
+                and self.trust_region.restarts >= cfg.global_exploit_after_restarts):
             return "global-exploit"
         # every BO ask before the first feasible point is a feasibility ask, so the asks that
         # found nothing feasible before this one number n - 1
