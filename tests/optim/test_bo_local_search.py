@@ -218,3 +218,38 @@ def test_bo_hands_the_asks_to_the_chain_after_a_restart_and_resumes(tmp_path):
     start = feasible[feasible["phase"] == "init"]["objective"].min()
     chain_best = feasible[feasible["phase"] == "local"]["objective"].min()
     assert math.isfinite(start) and F_STAR <= chain_best < start  # the chain descended from BO's best
+
+
+def test_a_wide_chain_is_followed_at_once_by_a_fine_one_from_the_best_point():
+    with pytest.raises(ValueError, match=r"^need 0 < local_search_wide_radius < 0.5 or None, got 0.5$"):
+        BOConfig(local_search_wide_radius=0.5)
+    assert BOConfig().local_search_wide_radius is None  # off by default
+    problem = _quadratic()
+    cfg = BOConfig(local_search_wide_radius=0.2)
+    data = _start(problem)
+    x0 = data.u[data.best_feasible()[0]]
+    ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    ls.tell(data.u, problem.evaluate(data.u))
+    pts, _ = ls.next_points(1, [], data, len(data), {}, restarts=2)
+    first = ls.chains[0]
+    assert (first.wide, first.radius, first.x0) == (True, 0.2, tuple(x0.tolist()))
+    # COBYLA's first step from its start: the initial radius along the first coordinate
+    assert float((pts[0] - x0).abs().max()) == pytest.approx(0.2)
+    first.done, first.improved = True, False  # ended without a gain: the fine chain still follows
+    pts, _ = ls.next_points(1, [], data, len(data), {}, restarts=2)
+    fine = ls.chains[1]
+    assert pts and (fine.wide, fine.radius, fine.x0) == (False, cfg.local_search_radius, first.x0)
+    assert float((pts[0] - x0).abs().max()) == pytest.approx(cfg.local_search_radius)
+    _drive(ls, problem, data, restarts=2)
+    assert all(c.done for c in ls.chains) and data.best_feasible()[1] - F_STAR < 1e-9 * F_STAR
+    assert [c.wide for c in ls.chains] == [True] + [False] * (len(ls.chains) - 1)
+    # the last chain did not improve: no more chains at this restart, nor from its points at a later one
+    assert _drive(ls, problem, data, restarts=2) == 0 and _drive(ls, problem, data, restarts=3) == 0
+    again = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    again.load_state_dict(copy.deepcopy(ls.state_dict()), data)
+    assert [(c.wide, c.radius) for c in again.chains] == [(c.wide, c.radius) for c in ls.chains]
+    # the defaults: every chain at local_search_radius, none wide
+    plain = LocalSearch(problem.dim, problem.n_constraints, BOConfig())
+    data2 = _start(problem)
+    _drive(plain, problem, data2, restarts=2)
+    assert all(not c.wide and c.radius == BOConfig().local_search_radius for c in plain.chains)

@@ -77,6 +77,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_patience": 60, "local_search_margin": 1e-12,
     "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
     "local_search_length": None,        # 2fe8ec0: no descent chain before the restarts
+    "local_search_wide_radius": None,   # (this commit) every restart's chain at local_search_radius
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
     "ts_candidates": 1000,              # d2c2fb4 (used only with acquisition = "ts", new then)
@@ -374,6 +375,12 @@ class BOConfig:
         20. Off by default: the same chain is far worse on the smooth problems of the suite
         (5 seeds, median at 100: hover 8.8 % against 0.068 %, welded-beam 8.7 % against 4.4e-9 %,
         the string 80 % against 0.0069 %), where BO's GP descends faster than the chain.
+    local_search_wide_radius: None (the default) or an initial radius (unit cube) for the first
+        chain after each restart; when such a *wide* chain ends, one at ``local_search_radius``
+        starts at once from the best feasible point (improved or not), and it is followed as the
+        chains above. The wide chain moves along weak partials that a chain at 1e-3 cannot
+        (hover's seed 4 at 200: C_theta on its bound, 0.07 of the cube from the optimum's); the
+        fine one refines the active set as before. Screened in README Results (2026-12-18).
     """
 
     acquisition: str = "logei"
@@ -460,6 +467,7 @@ class BOConfig:
     local_search_length: float | None = None
     local_search_length_radius: float = 0.25
     local_search_length_solver: str | None = None
+    local_search_wide_radius: float | None = None
 
     def __post_init__(self) -> None:
         if self.ts_candidates < 1:
@@ -560,4 +568,6 @@ class BOConfig:
                              f"{self.local_search_length_solver!r}")
         if not 0 < self.local_search_length_radius <= 1:
             raise ValueError(f"need 0 < local_search_length_radius <= 1, got {self.local_search_length_radius!r}")
+        if self.local_search_wide_radius is not None and not 0 < self.local_search_wide_radius < 0.5:
+            raise ValueError(f"need 0 < local_search_wide_radius < 0.5 or None, got {self.local_search_wide_radius!r}")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

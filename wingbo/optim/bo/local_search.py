@@ -16,6 +16,10 @@ from an initial radius ``local_search_length_radius`` x the side: a large-radius
 objective for rugged problems whose GP cannot resolve their ripples (Ackley-10); each chain keeps
 its solver and radius (``LocalChain``), so replay and resume see the same chain.
 
+*Wide chains* (``local_search_wide_radius``, opt-in): each restart's first chain starts at that
+radius instead, and when it ends a chain at ``local_search_radius`` starts at once from the best
+feasible point, also when that is the wide chain's own start (``LocalChain.wide``).
+
 Why a model-based local solver after BO: bo's GPs carry a fixed noise (``fixed_noise``, 1e-6
 of each output's variance), so their constrained optimum resolves an active constraint only to
 a fraction of the slack's spread, and bo's end points sit that far inside it (speed-reducer: the
@@ -76,6 +80,7 @@ class LocalChain:
     f0: float = math.nan  # the objective at x0
     radius: float = math.nan  # the solver's initial radius (NaN: local_search_radius; records before it)
     solver: str = ""  # "cobyla" or "cobyqa" ("": local_search; records before it)
+    wide: bool = False  # a restart's first chain at local_search_wide_radius (a fine one follows)
     done: bool = False
     improved: bool = False  # it ended below f0 by more than local_search_rechain (relative)
     reason: str = ""
@@ -125,8 +130,13 @@ class LocalSearch:
         region's side ``length`` is at most ``local_search_length`` (when set), at initial radius
         ``local_search_length_radius * length``."""
         cfg = self.cfg
+        last = self.chains[-1] if self.chains else None
+        # after a wide chain, the fine one at once; otherwise a restart's first chain is wide
+        fine_next = last is not None and last.wide and last.done
+        wide = (cfg.local_search_wide_radius is not None and not fine_next
+                and not (last is not None and last.improved))
         if restarts >= cfg.local_search_after:
-            radius, solver = cfg.local_search_radius, cfg.local_search
+            radius, solver = (cfg.local_search_wide_radius if wide else cfg.local_search_radius), cfg.local_search
         elif cfg.local_search_length is not None and length <= cfg.local_search_length:
             radius = min(cfg.local_search_length_radius * length, 0.49)
             solver = cfg.local_search_length_solver or cfg.local_search
@@ -136,17 +146,18 @@ class LocalSearch:
         if best is None:
             return None
         x0 = data.u[best[0]].numpy()
-        if any(point_key(np.asarray(c.x0)) == point_key(x0) for c in self.chains):
+        # one chain per start point (a wide chain's start may also start its fine follow-up)
+        if any(point_key(np.asarray(c.x0)) == point_key(x0) and not (fine_next and c.wide) for c in self.chains):
             return None
-        last = self.chains[-1] if self.chains else None
-        if last is not None and not last.improved and (restarts <= last.restarts or point_key(x0) in self.visited):
+        if (last is not None and not last.improved and not fine_next
+                and (restarts <= last.restarts or point_key(x0) in self.visited)):
             return None
         ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
         sl = data.slacks[ok]
         spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
         fscale = abs(float(best[1])) or 1.0
         return LocalChain(tuple(x0.tolist()), fscale, tuple(float(s) for s in spread), restarts, float(best[1]),
-                          radius=radius, solver=solver)
+                          radius=radius, solver=solver, wide=wide and restarts >= cfg.local_search_after)
 
     def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool]) -> tuple[np.ndarray | None, str]:
         """Re-run ``chain`` on the memo: ``(x, "")`` for the next point to ask, ``(None, reason)``
