@@ -77,7 +77,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_patience": 60, "local_search_margin": 1e-12,
     "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
     "local_search_length": None,        # 2fe8ec0: no descent chain before the restarts
-    "local_search_wide_radius": None,   # (this commit) every restart's chain at local_search_radius
+    "local_search_wide_radius": None,   # ebec28d: every restart's chain at local_search_radius
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
     "ts_candidates": 1000,              # d2c2fb4 (used only with acquisition = "ts", new then)
