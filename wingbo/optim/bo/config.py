@@ -380,7 +380,10 @@ class BOConfig:
         starts at once from the best feasible point (improved or not), and it is followed as the
         chains above. The wide chain moves along weak partials that a chain at 1e-3 cannot
         (hover's seed 4 at 200: C_theta on its bound, 0.07 of the cube from the optimum's); the
-        fine one refines the active set as before. Screened in README Results (2026-12-18).
+        fine one refines the active set as before. Off by default (screen 70, README Results
+        2026-12-18): at 0.05 the wide chain takes its full ``local_search_max_evals`` points, so
+        the runs equal every chain at 0.05 to 100 and 200 evaluations: hover to 200 0.00022 %
+        against 0.00031 %, but welded-beam's 20-seed median at 100 6.5e-5 % against 8.4e-8 %.
     """
 
     acquisition: str = "logei"
