@@ -133,9 +133,10 @@ class LocalSearch:
         last = self.chains[-1] if self.chains else None
         # after a wide chain, the fine one at once; otherwise a restart's first chain is wide
         fine_next = last is not None and last.wide and last.done
-        wide = (cfg.local_search_wide_radius is not None and not fine_next
-                and not (last is not None and last.improved))
+        wide = False
         if restarts >= cfg.local_search_after:
+            wide = (cfg.local_search_wide_radius is not None and not fine_next
+                    and not (last is not None and last.improved))
             radius, solver = (cfg.local_search_wide_radius if wide else cfg.local_search_radius), cfg.local_search
         elif cfg.local_search_length is not None and length <= cfg.local_search_length:
             radius = min(cfg.local_search_length_radius * length, 0.49)
@@ -157,7 +158,7 @@ class LocalSearch:
         spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
         fscale = abs(float(best[1])) or 1.0
         return LocalChain(tuple(x0.tolist()), fscale, tuple(float(s) for s in spread), restarts, float(best[1]),
-                          radius=radius, solver=solver, wide=wide and restarts >= cfg.local_search_after)
+                          radius=radius, solver=solver, wide=wide)
 
     def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool]) -> tuple[np.ndarray | None, str]:
         """Re-run ``chain`` on the memo: ``(x, "")`` for the next point to ask, ``(None, reason)``

@@ -451,7 +451,6 @@ class BayesianOptimizer(Optimizer):
         the baseline, from the GP's rows ``idx``."""
         cfg = self.cfg
         feas = self.data.feasible
-        best = self.data.best_feasible()
         slack_scales = [float(train.Y[:, 1 + i].std().clamp(min=1e-12)) for i in range(len(self._modelled))]
         search_fns = self._search_fns()
         hard = search_fns if cfg.known_handling == "hard" else []
@@ -460,9 +459,7 @@ class BayesianOptimizer(Optimizer):
         if known_fns:
             ks = self._known_slacks(X_all)
             known_scales = [float(ks[:, i].std().clamp(min=1e-12)) for i in range(len(known_fns))]
-        box_lo = torch.zeros(self.dim, dtype=torch.float64)  # the whole search cube
-        box_hi = torch.ones(self.dim, dtype=torch.float64)
-        lb, ub = box_lo, box_hi
+        lb, ub = torch.zeros(self.dim, dtype=torch.float64), torch.ones(self.dim, dtype=torch.float64)  # the cube
         if phase in ("tr", "feasibility-tr"):
             lb, ub = self.trust_region.bounds(model, center, cfg.tr_lengthscale_weights)
         starts = []
@@ -473,7 +470,7 @@ class BayesianOptimizer(Optimizer):
                 known_fns, known_scales = known_fns + [self._tabu_slack], known_scales + [cfg.tr_tabu_radius]
         elif phase == "tr" and self.trust_region.epoch_start > 0:
             starts = [center]  # a relocated region: its own centre, not the run's best points
-        elif best is not None:
+        elif feas.any():
             inf = torch.tensor(float("inf"), dtype=torch.float64)
             order = torch.argsort(torch.where(feas, self.data.objective, inf))
             starts = [X_all[i] for i in order[: min(5, int(feas.sum()))].tolist()]
