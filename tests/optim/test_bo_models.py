@@ -4,6 +4,8 @@ constraints, the trust region while nothing is feasible."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -223,6 +225,47 @@ def test_after_a_restart_the_next_asks_explore_the_whole_box():
     assert opt.trust_region.explore == 0
     with pytest.raises(ValueError, match="tr_restart_explore must be >= 0"):
         BOConfig(tr_restart_explore=-1)
+
+
+def test_the_feasibility_region_restarts_at_its_own_floor():
+    """While nothing is feasible (the best is None, the violation plays its part) the region
+    restarts once its side falls below ``tr_infeasible_length_min``; once a point is feasible
+    it halves on down to ``tr_length_min``; ``"hold"`` holds it at the larger floor."""
+    from wingbo.optim.bo.trust_region import TrustRegion
+
+    cfg = BOConfig(tr_failure_tol=1, tr_length_init=0.8, tr_infeasible_length_min=0.2)
+    tr = TrustRegion.initial(cfg)
+    tr.update(None, True, cfg, dim=2, new_violation=1.0)  # the first violation
+    lengths = []
+    for _ in range(3):  # no improvement in the violation: 0.8 -> 0.4 -> 0.2 -> (0.1) restart
+        tr.update(None, True, cfg, dim=2, new_violation=1.0)
+        lengths.append(tr.length)
+    assert lengths == [0.4, 0.2, 0.8] and tr.restarts == 1
+    feasible = TrustRegion.initial(cfg)
+    feasible.update(1.0, True, cfg, dim=2)
+    for _ in range(3):
+        feasible.update(1.0, True, cfg, dim=2)
+    assert (feasible.length, feasible.restarts) == (0.1, 0)  # the floor is only the infeasible phase's
+    hold = replace(cfg, tr_restart="hold")
+    tr = TrustRegion.initial(hold)
+    for _ in range(5):
+        tr.update(None, True, hold, dim=2, new_violation=1.0)
+    assert (tr.length, tr.restarts) == (0.2, 0)
+    # the larger of the two floors holds; None leaves only tr_length_min
+    big_min = BOConfig(tr_failure_tol=1, tr_length_init=0.8, tr_length_min=0.3, tr_infeasible_length_min=0.1,
+                       converge_tr_length=0.5)
+    tr = TrustRegion.initial(big_min)
+    for _ in range(3):
+        tr.update(None, True, big_min, dim=2, new_violation=1.0)
+    assert (tr.length, tr.restarts) == (0.8, 1)
+    off = BOConfig(tr_failure_tol=1, tr_length_init=0.8, tr_infeasible_length_min=None)
+    tr = TrustRegion.initial(off)
+    for _ in range(5):
+        tr.update(None, True, off, dim=2, new_violation=1.0)
+    assert (tr.length, tr.restarts) == (0.05, 0)
+    assert BOConfig().tr_infeasible_length_min == 0.1
+    with pytest.raises(ValueError, match=r"^need tr_infeasible_length_min > 0 or None, got 0.0$"):
+        BOConfig(tr_infeasible_length_min=0.0)
 
 
 def test_a_stalled_epoch_relocates_and_an_improving_one_resets():

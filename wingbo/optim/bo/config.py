@@ -80,6 +80,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_wide_radius": None,   # ebec28d: every restart's chain at local_search_radius
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
+    "tr_infeasible_length_min": None,   # XXXXXXX: the feasibility region shrank to tr_length_min
     "ts_candidates": 1000,              # d2c2fb4 (used only with acquisition = "ts", new then)
 }
 
@@ -168,6 +169,17 @@ class BOConfig:
         False: a cube of side ``length``.
     tr_infeasible: while nothing is feasible, keep a trust region around the least-violating
         point and count its successes by the total violation (SCBO).
+    tr_infeasible_length_min: None, or, while nothing is feasible (``tr_infeasible``), restart
+        the region as soon as its side falls below this (or ``tr_length_min``, the larger; at or
+        above ``tr_length_init``, after every halving). Why: a region
+        that has shrunk this far around the least-violating point without finding a feasible
+        one is stuck at a point that cannot be made feasible, and halving it further only
+        spends asks there. In 115 runs of the screens' defaults (welded-beam and the string 20
+        seeds each, speed-reducer, pressure-vessel 20, hover 5, hover-60g 20, Ackley-10 20),
+        every first feasible point came at a side >= 0.1 but one: welded-beam seed 17, whose
+        region shrank to 0.0125 around a point it never made feasible, spent asks 21-40
+        there, and found a feasible point 12 asks after its restart at 0.8. 0.1 (the default)
+        leaves every other run unchanged, sample for sample.
     tr_duplicate_tol: None, or halve the trust region at once after a told batch that does
         not improve and holds a region point within this max-norm distance (problem cube) of
         an earlier point (``trust_region``).
@@ -422,6 +434,7 @@ class BOConfig:
     tr_local_points: int | None = None
     tr_lengthscale_weights: bool = True
     tr_infeasible: bool = True
+    tr_infeasible_length_min: float | None = 0.1
     tr_duplicate_tol: float | None = 1e-4
     tr_restart_explore: int = 0
     tr_tabu_radius: float = 0.2
@@ -496,6 +509,9 @@ class BOConfig:
             raise ValueError(f"tr_failure_tol must be >= 1 (or None), got {self.tr_failure_tol}")
         if not (0 < self.tr_length_min <= self.tr_length_init <= self.tr_length_max):
             raise ValueError("need 0 < tr_length_min <= tr_length_init <= tr_length_max")
+        lm = self.tr_infeasible_length_min
+        if lm is not None and not lm > 0:
+            raise ValueError(f"need tr_infeasible_length_min > 0 or None, got {lm}")
         if self.tr_restart not in TR_RESTARTS:
             raise ValueError(f"tr_restart must be one of {TR_RESTARTS}, got {self.tr_restart!r}")
         if not 0 < self.tr_tabu_radius < 1:

@@ -6,7 +6,8 @@ the cube. After each told batch that holds trust-region points: an improvement o
 feasible objective by more than ``tr_success_threshold`` (relative) is a success, anything
 else a failure; ``tr_success_tol`` successes in a row double the length (up to
 ``tr_length_max``), ``tr_failure_tol`` failures in a row (default ``ceil(max(4, d) / q)``)
-halve it; below ``tr_length_min`` the region restarts at ``tr_length_init``
+halve it; below ``tr_length_min`` (while nothing is feasible: below
+``tr_infeasible_length_min``, when set) the region restarts at ``tr_length_init``
 (``tr_restart="reset"``, data kept) or stays at the minimum (``"hold"``). With
 ``tr_duplicate_tol``, a told batch that does not improve and holds a region point within
 that distance of an earlier point (the acquisition has collapsed onto the data: the region
@@ -187,13 +188,17 @@ class TrustRegion:
             elif self.failure >= fail_tol:
                 self.length /= 2.0
                 self.failure = 0
-            if self.length < cfg.tr_length_min:
+            # while nothing is feasible the region may restart above tr_length_min (BOConfig)
+            floor = cfg.tr_length_min
+            if new_best is None and cfg.tr_infeasible_length_min is not None:
+                floor = max(floor, cfg.tr_infeasible_length_min)
+            if self.length < floor:
                 if self.confirming:
                     self.collapsed = True
                 elif cfg.tr_restart != "hold":
                     self._restart(cfg, run_best, center)
                 else:
-                    self.length = cfg.tr_length_min
+                    self.length = floor
         self.best = new_best
         self.violation = new_violation
 
