@@ -80,7 +80,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_wide_radius": None,   # ebec28d: every restart's chain at local_search_radius
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
-    "tr_infeasible_length_min": None,   # XXXXXXX: the feasibility region shrank to tr_length_min
+    "tr_infeasible_length_min": None,   # e2d6e7e: the feasibility region shrank to tr_length_min
     "ts_candidates": 1000,              # d2c2fb4 (used only with acquisition = "ts", new then)
 }
 
