@@ -253,3 +253,31 @@ def test_a_wide_chain_is_followed_at_once_by_a_fine_one_from_the_best_point():
     data2 = _start(problem)
     _drive(plain, problem, data2, restarts=2)
     assert all(not c.wide and c.radius == BOConfig().local_search_radius for c in plain.chains)
+
+
+def test_a_wide_chain_ends_at_its_own_maximum_and_the_fine_one_at_the_common_one():
+    with pytest.raises(ValueError, match=r"^need local_search_wide_max_evals >= 1 or None, got 0$"):
+        BOConfig(local_search_wide_max_evals=0)
+    assert BOConfig().local_search_wide_max_evals is None  # local_search_max_evals for every chain
+    problem = _quadratic()
+    cfg = BOConfig(local_search_wide_radius=0.2, local_search_wide_max_evals=5, local_search_max_evals=9,
+                   local_search_patience=100, local_search_rechain=1.0)  # no follow-up after the fine chain
+    data = _start(problem)
+    ls = LocalSearch(problem.dim, problem.n_constraints, cfg)
+    ls.tell(data.u, problem.evaluate(data.u))
+    chains, best_after_wide = [], None
+    while len(chains) < 30:
+        pts, infos = ls.next_points(1, [], data, len(data), {}, restarts=2)
+        if not pts:
+            break
+        if infos[0]["chain"] == 1 and best_after_wide is None:
+            best_after_wide = tuple(data.u[data.best_feasible()[0]].tolist())
+        chains.append(infos[0]["chain"])
+        u = pts[0].reshape(1, -1)
+        out = problem.evaluate(u)
+        data.add(u, out)
+        ls.tell(u, out)
+    # the wide chain's 5 points (its own maximum), then the fine chain's 9 (the common one), then none
+    assert chains == [0] * 5 + [1] * 9
+    assert [(c.wide, c.reason) for c in ls.chains] == [(True, "max_evals"), (False, "max_evals")]
+    assert ls.chains[1].x0 == best_after_wide and ls.chains[1].radius == cfg.local_search_radius

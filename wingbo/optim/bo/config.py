@@ -78,6 +78,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
     "local_search_length": None,        # 2fe8ec0: no descent chain before the restarts
     "local_search_wide_radius": None,   # ebec28d: every restart's chain at local_search_radius
+    "local_search_wide_max_evals": None,  # XXXXXXX: a wide chain took local_search_max_evals
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
     "tr_infeasible_length_min": None,   # e2d6e7e: the feasibility region shrank to tr_length_min
@@ -396,6 +397,8 @@ class BOConfig:
         2026-12-18): at 0.05 the wide chain takes its full ``local_search_max_evals`` points, so
         the runs equal every chain at 0.05 to 100 and 200 evaluations: hover to 200 0.00022 %
         against 0.00031 %, but welded-beam's 20-seed median at 100 6.5e-5 % against 8.4e-8 %.
+    local_search_wide_max_evals: None (``local_search_max_evals``) or the points a wide chain
+        takes at most, so that its fine follow-up has budget left.
     """
 
     acquisition: str = "logei"
@@ -484,6 +487,7 @@ class BOConfig:
     local_search_length_radius: float = 0.25
     local_search_length_solver: str | None = None
     local_search_wide_radius: float | None = None
+    local_search_wide_max_evals: int | None = None
 
     def __post_init__(self) -> None:
         if self.ts_candidates < 1:
@@ -589,4 +593,6 @@ class BOConfig:
             raise ValueError(f"need 0 < local_search_length_radius <= 1, got {self.local_search_length_radius!r}")
         if self.local_search_wide_radius is not None and not 0 < self.local_search_wide_radius < 0.5:
             raise ValueError(f"need 0 < local_search_wide_radius < 0.5 or None, got {self.local_search_wide_radius!r}")
+        if self.local_search_wide_max_evals is not None and self.local_search_wide_max_evals < 1:
+            raise ValueError(f"need local_search_wide_max_evals >= 1 or None, got {self.local_search_wide_max_evals!r}")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

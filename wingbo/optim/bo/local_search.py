@@ -17,8 +17,9 @@ objective for rugged problems whose GP cannot resolve their ripples (Ackley-10);
 its solver and radius (``LocalChain``), so replay and resume see the same chain.
 
 *Wide chains* (``local_search_wide_radius``, opt-in): each restart's first chain starts at that
-radius instead, and when it ends a chain at ``local_search_radius`` starts at once from the best
-feasible point, also when that is the wide chain's own start (``LocalChain.wide``).
+radius instead (and takes at most ``local_search_wide_max_evals`` points, when set), and when it
+ends a chain at ``local_search_radius`` starts at once from the best feasible point, also when
+that is the wide chain's own start (``LocalChain.wide``).
 
 Why a model-based local solver after BO: bo's GPs carry a fixed noise (``fixed_noise``, 1e-6
 of each output's variance), so their constrained optimum resolves an active constraint only to
@@ -170,6 +171,9 @@ class LocalSearch:
         solver = self.solver(chain)
         n_model_points = self.n_model_points(solver)
         spread = np.asarray(chain.spread)
+        max_evals = cfg.local_search_max_evals
+        if chain.wide and cfg.local_search_wide_max_evals is not None:
+            max_evals = cfg.local_search_wide_max_evals
         start = point_key(np.asarray(chain.x0))
         seen: dict[bytes, None] = {}  # the chain's told points but its start
         best = [math.inf, 0]  # best feasible objective so far, and the chain's point count then
@@ -181,7 +185,7 @@ class LocalSearch:
             if rec is None:
                 if is_pending(x):
                     raise ChainStop("pending")
-                if len(seen) >= cfg.local_search_max_evals:
+                if len(seen) >= max_evals:
                     raise ChainStop("max_evals")
                 # the solver's first points build its interpolation set: patience after them
                 if len(seen) - max(best[1], n_model_points) >= cfg.local_search_patience:
