@@ -78,7 +78,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
     "local_search_length": None,        # 2fe8ec0: no descent chain before the restarts
     "local_search_wide_radius": None,   # ebec28d: every restart's chain at local_search_radius
-    "local_search_wide_max_evals": None,  # XXXXXXX: a wide chain took local_search_max_evals
+    "local_search_wide_max_evals": None,  # 84e1365: a wide chain took local_search_max_evals
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
     "tr_infeasible_length_min": None,   # e2d6e7e: the feasibility region shrank to tr_length_min
