@@ -78,6 +78,9 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
     "local_search_length": None,        # 2fe8ec0: no descent chain before the restarts
     "local_search_wide_radius": None,   # ebec28d: every restart's chain at local_search_radius
+    "local_search_cells": 0,            # XXXXXXX: no cell search in bo (bo-grad's polish_quantised is its own)
+    # (used only with local_search_cells)
+    "local_search_cell_radius": 0.05, "local_search_cell_tol": 2e-5, "local_search_cell_patience": 6,
     "local_search_wide_max_evals": None,  # 84e1365: a wide chain took local_search_max_evals
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
@@ -179,8 +182,10 @@ class BOConfig:
         seeds each, speed-reducer, pressure-vessel 20, hover 5, hover-60g 20, Ackley-10 20),
         every first feasible point came at a side >= 0.1 but one: welded-beam seed 17, whose
         region shrank to 0.0125 around a point it never made feasible, spent asks 21-40
-        there, and found a feasible point 12 asks after its restart at 0.8. 0.1 (the default)
-        leaves every other run unchanged, sample for sample.
+        there, and found a feasible point 12 asks after its restart at 0.8. With 0.1 (the
+        default, screen 71) it does so at ask 29 and ends at 17 % at 100 against 26.5 %; no other
+        run changes (four checked sample for sample: welded-beam seed 1, the string's seeds 8
+        and 12, Ackley-10 seed 0).
     tr_duplicate_tol: None, or halve the trust region at once after a told batch that does
         not improve and holds a region point within this max-norm distance (problem cube) of
         an earlier point (``trust_region``).
@@ -399,6 +404,23 @@ class BOConfig:
         against 0.00031 %, but welded-beam's 20-seed median at 100 6.5e-5 % against 8.4e-8 %.
     local_search_wide_max_evals: None (``local_search_max_evals``) or the points a wide chain
         takes at most, so that its fine follow-up has budget left.
+    local_search_cells, local_search_cell_radius, local_search_cell_tol, local_search_cell_patience:
+        bo's *cell search*
+        (``wingbo.optim.bo.cell_search``) for objectives that round some coordinates (quantised:
+        a staircase in them, the constraints seeing them unrounded). When a chain's first points
+        show such a coordinate (its start moved in it alone, the same objective exactly, other
+        slacks), the chain ends and a cell search starts from the best feasible point: the
+        first point of the next cell on the coordinate's tighter side (doubling steps from
+        ``local_search_radius``, bisection to ``local_search_cell_tol``), where the objective is
+        lower, then COBYLA from there in the other coordinates, the quantised one held, at
+        initial radius ``local_search_cell_radius``, ended when ``local_search_cell_patience``
+        points beyond its first model have neither found a better feasible point nor halved the
+        edge point's total violation (screen 73: the moves that paid did both within 5; those
+        that did not, into a cell with no feasible point in reach, never); a search that improved
+        the best is followed at once by the next cell, one that did not by a chain at
+        ``local_search_radius`` from the best point. At most ``local_search_cells`` searches per
+        run, each only after one that improved the best (0: none). No other problem of the suite
+        has such a coordinate, and there nothing changes.
     """
 
     acquisition: str = "logei"
@@ -488,6 +510,10 @@ class BOConfig:
     local_search_length_solver: str | None = None
     local_search_wide_radius: float | None = None
     local_search_wide_max_evals: int | None = None
+    local_search_cells: int = 2
+    local_search_cell_radius: float = 0.05
+    local_search_cell_tol: float = 2e-5
+    local_search_cell_patience: int = 6
 
     def __post_init__(self) -> None:
         if self.ts_candidates < 1:
@@ -593,6 +619,12 @@ class BOConfig:
             raise ValueError(f"need 0 < local_search_length_radius <= 1, got {self.local_search_length_radius!r}")
         if self.local_search_wide_radius is not None and not 0 < self.local_search_wide_radius < 0.5:
             raise ValueError(f"need 0 < local_search_wide_radius < 0.5 or None, got {self.local_search_wide_radius!r}")
+        if (self.local_search_cells < 0 or not 0 < self.local_search_cell_radius < 0.5
+                or not self.local_search_cell_tol > 0 or self.local_search_cell_patience < 1):
+            raise ValueError("need local_search_cells >= 0, 0 < local_search_cell_radius < 0.5, "
+                             "local_search_cell_tol > 0 and local_search_cell_patience >= 1, got "
+                             f"{self.local_search_cells!r}, {self.local_search_cell_radius!r}, "
+                             f"{self.local_search_cell_tol!r}, {self.local_search_cell_patience!r}")
         if self.local_search_wide_max_evals is not None and self.local_search_wide_max_evals < 1:
             raise ValueError(f"need local_search_wide_max_evals >= 1 or None, got {self.local_search_wide_max_evals!r}")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

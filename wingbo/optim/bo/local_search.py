@@ -21,6 +21,12 @@ radius instead (and takes at most ``local_search_wide_max_evals`` points, when s
 ends a chain at ``local_search_radius`` starts at once from the best feasible point, also when
 that is the wide chain's own start (``LocalChain.wide``).
 
+*Cell searches* (``local_search_cells``, on by default; ``wingbo.optim.bo.cell_search``): where a
+chain's first points show that the objective rounds a coordinate (its start moved in that
+coordinate alone, the objective exactly the same), the chain ends and a search moves the best
+point into the next, cheaper rounding cell (``LocalChain.cell``, ``direction``); a move that paid
+is followed by the next cell, then a chain at ``local_search_radius`` from the best point.
+
 Why a model-based local solver after BO: bo's GPs carry a fixed noise (``fixed_noise``, 1e-6
 of each output's variance), so their constrained optimum resolves an active constraint only to
 a fraction of the slack's spread, and bo's end points sit that far inside it (speed-reducer: the
@@ -58,6 +64,7 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.base import ObservedData
+from wingbo.optim.bo.cell_search import edge_probe, plateaus
 from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.slsqp import ChainStop, NeedEvaluation, ValueMemo, point_key
 from wingbo.problems.base import Outcome
@@ -82,6 +89,8 @@ class LocalChain:
     radius: float = math.nan  # the solver's initial radius (NaN: local_search_radius; records before it)
     solver: str = ""  # "cobyla" or "cobyqa" ("": local_search; records before it)
     wide: bool = False  # a restart's first chain at local_search_wide_radius (a fine one follows)
+    cell: int = -1  # a cell search's quantised coordinate (``cell_search``; -1: a plain chain)
+    direction: int = 0  # the cell search's side in it (+1 / -1)
     done: bool = False
     improved: bool = False  # it ended below f0 by more than local_search_rechain (relative)
     reason: str = ""
@@ -132,8 +141,8 @@ class LocalSearch:
         ``local_search_length_radius * length``."""
         cfg = self.cfg
         last = self.chains[-1] if self.chains else None
-        # after a wide chain, the fine one at once; otherwise a restart's first chain is wide
-        fine_next = last is not None and last.wide and last.done
+        # after a wide chain or a cell search, a fine chain at once; otherwise a restart's first is wide
+        fine_next = last is not None and (last.wide or last.cell >= 0) and last.done
         wide = False
         if restarts >= cfg.local_search_after:
             wide = (cfg.local_search_wide_radius is not None and not fine_next
@@ -149,7 +158,9 @@ class LocalSearch:
             return None
         x0 = data.u[best[0]].numpy()
         # one chain per start point (a wide chain's start may also start its fine follow-up)
-        if any(point_key(np.asarray(c.x0)) == point_key(x0) and not (fine_next and c.wide) for c in self.chains):
+        after_cell = fine_next and last.cell >= 0  # then also from the interrupted chain's start
+        if any(point_key(np.asarray(c.x0)) == point_key(x0) and not (fine_next and (c.wide or after_cell))
+               for c in self.chains):
             return None
         if (last is not None and not last.improved and not fine_next
                 and (restarts <= last.restarts or point_key(x0) in self.visited)):
@@ -177,6 +188,12 @@ class LocalSearch:
         start = point_key(np.asarray(chain.x0))
         seen: dict[bytes, None] = {}  # the chain's told points but its start
         best = [math.inf, 0]  # best feasible objective so far, and the chain's point count then
+        # a cell search, after its probe: the probe's points, the edge point's total violation and the
+        # least of its solver's points (``_replay``'s futility stop)
+        watch = {"n_probe": -1, "v_edge": math.inf, "v_min": math.inf}
+
+        def violation(sl: np.ndarray) -> float:
+            return float(np.clip(-sl / spread, 0.0, None).sum()) if np.isfinite(sl).all() else math.inf
 
         def lookup(x: np.ndarray) -> tuple[float, np.ndarray]:
             x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
@@ -190,16 +207,42 @@ class LocalSearch:
                 # the solver's first points build its interpolation set: patience after them
                 if len(seen) - max(best[1], n_model_points) >= cfg.local_search_patience:
                     raise ChainStop("patience")
+                if (watch["n_probe"] >= 0 and len(seen) - n_model_points >= cfg.local_search_cell_patience
+                        and best[1] <= watch["n_probe"] and watch["v_min"] > 0.5 * watch["v_edge"]):
+                    raise ChainStop("cell: no feasible point in reach")
                 raise NeedEvaluation(x.copy())
             obj, sl = rec
             if key not in seen:  # the start is never in ``seen`` but counts for the best
                 if key != start:
                     seen[key] = None
+                    if watch["n_probe"] >= 0:
+                        watch["v_min"] = min(watch["v_min"], violation(sl))
                 if math.isfinite(obj) and (sl >= 0).all() and obj < best[0]:
                     best[0], best[1] = obj, len(seen)
             return obj / chain.fscale, sl / spread
 
-        cons = [NonlinearConstraint(lambda x: lookup(x)[1], cfg.local_search_margin, np.inf)] if self.m else []
+        x_start, embed = np.asarray(chain.x0), (lambda z: z)
+        try:
+            if chain.cell >= 0:  # a cell search: the edge of the next cell, then the solver in the rest
+                edge = edge_probe(lambda x: lookup(x)[0] * chain.fscale, np.asarray(chain.x0), chain.cell,
+                                  chain.direction, cfg.local_search_radius, cfg.local_search_cell_tol)
+                if edge is None:
+                    return None, "cell: no cheaper cell on that side"
+                free = np.array([j for j in range(self.dim) if j != chain.cell])
+                n_model_points = len(seen) + len(free)  # the edge (told) and one step per free coordinate
+                watch["n_probe"], watch["v_edge"] = len(seen), violation(self.memo.rows[point_key(edge)][1])
+                radius = cfg.local_search_cell_radius
+
+                def embed(z: np.ndarray, edge: np.ndarray = edge) -> np.ndarray:
+                    x = edge.copy()
+                    x[free] = z
+                    return x
+                x_start = edge[free]
+        except NeedEvaluation as need:
+            return need.x, ""
+        except ChainStop as stop:
+            return None, stop.reason
+        cons = [NonlinearConstraint(lambda z: lookup(embed(z))[1], cfg.local_search_margin, np.inf)] if self.m else []
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -209,7 +252,7 @@ class LocalSearch:
                 else:
                     options = {"maxiter": 10 * cfg.local_search_max_evals, "rhobeg": radius,
                                "tol": FINAL_RADIUS, "disp": False}
-                res = minimize(lambda x: lookup(x)[0], np.asarray(chain.x0), method=solver.upper(),
+                res = minimize(lambda z: lookup(embed(z))[0], x_start, method=solver.upper(),
                                bounds=Bounds(0.0, 1.0), constraints=cons, options=options)
         except NeedEvaluation as need:
             return need.x, ""
@@ -230,8 +273,14 @@ class LocalSearch:
         is_pending = lambda x: point_key(x) in pending or point_key(x) in keys_already  # noqa: E731
         while True:
             chain = next((c for c in self.chains if not c.done), None)
+            if chain is not None and chain.cell < 0:
+                cell = self._cell_search(chain, data)
+                if cell is not None:  # the chain's first points show a quantised coordinate
+                    self._end(chain, "quantised", data, n_told)
+                    self.chains.append(cell)
+                    chain = cell
             if chain is None:
-                chain = self._new_chain(data, restarts, length)
+                chain = self._next_cell(data) or self._new_chain(data, restarts, length)
                 if chain is None:
                     return [], []
                 self.chains.append(chain)
@@ -239,12 +288,52 @@ class LocalSearch:
             if x is not None:
                 self.visited.add(point_key(x))
                 info = {"phase": "local", "chain": self.chains.index(chain)}
+                if chain.cell >= 0:
+                    info["cell"] = chain.cell
                 return [torch.as_tensor(x, dtype=torch.float64)], [info]
             if reason == "pending":
                 return [], []
-            best = data.best_feasible()
-            chain.done, chain.reason, chain.end = True, reason, n_told
-            chain.improved = best is not None and best[1] < chain.f0 - self.cfg.local_search_rechain * chain.fscale
+            self._end(chain, reason, data, n_told)
+
+    def _end(self, chain: LocalChain, reason: str, data: ObservedData, n_told: int) -> None:
+        best = data.best_feasible()
+        chain.done, chain.reason, chain.end = True, reason, n_told
+        chain.improved = best is not None and best[1] < chain.f0 - self.cfg.local_search_rechain * chain.fscale
+
+    def _cell_search(self, chain: LocalChain, data: ObservedData) -> LocalChain | None:
+        """A cell search (``cell_search``) when the told points show a coordinate quantised around
+        ``chain``'s start (its solver's first steps), else None (``_cell_chain``'s rules)."""
+        if not self._cells_left():
+            return None
+        found = plateaus(self.memo.rows, np.asarray(chain.x0))
+        return self._cell_chain(data, *found[0], chain) if found else None
+
+    def _next_cell(self, data: ObservedData) -> LocalChain | None:
+        """After a cell search that improved the best, the next one at once in the same coordinate
+        and side (the best point sits at its cell's edge, where a solver's first steps cannot show
+        the plateau again), else None."""
+        last = self.chains[-1] if self.chains else None
+        if last is None or last.cell < 0 or not last.done or not self._cells_left():
+            return None
+        return self._cell_chain(data, last.cell, last.direction, last)
+
+    def _cells_left(self) -> bool:
+        """Fewer than ``local_search_cells`` cell searches ran, the last one (if any) improved the best."""
+        cells = [c for c in self.chains if c.cell >= 0]
+        return len(cells) < self.cfg.local_search_cells and not (cells and not cells[-1].improved)
+
+    def _cell_chain(self, data: ObservedData, i: int, direction: int, like: LocalChain) -> LocalChain | None:
+        """A cell search in coordinate ``i`` to side ``direction`` from the best feasible point, with
+        ``like``'s slack spreads; None where there is none or a cell search started there."""
+        best = data.best_feasible()
+        if best is None:
+            return None
+        x0 = data.u[best[0]].numpy()
+        if any(c.cell >= 0 and point_key(np.asarray(c.x0)) == point_key(x0) for c in self.chains):
+            return None
+        return LocalChain(tuple(x0.tolist()), abs(float(best[1])) or 1.0, like.spread, like.restarts,
+                          float(best[1]), radius=self.cfg.local_search_cell_radius, solver="cobyla", cell=i,
+                          direction=direction)
 
     def state_dict(self) -> dict[str, Any]:
         """``local_chains`` and ``local_keys`` (the memo is rebuilt from the told data)."""
