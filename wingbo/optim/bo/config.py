@@ -78,7 +78,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     "local_search_rechain": 1e-12,      # 7a39cca: a chain that gained > 1e-12 was followed at once
     "local_search_length": None,        # 2fe8ec0: no descent chain before the restarts
     "local_search_wide_radius": None,   # ebec28d: every restart's chain at local_search_radius
-    "local_search_cells": 0,            # XXXXXXX: no cell search in bo (bo-grad's polish_quantised is its own)
+    "local_search_cells": 0,            # 217f18c: no cell search in bo (bo-grad's polish_quantised is its own)
     # (used only with local_search_cells)
     "local_search_cell_radius": 0.05, "local_search_cell_tol": 2e-5, "local_search_cell_patience": 6,
     "local_search_wide_max_evals": None,  # 84e1365: a wide chain took local_search_max_evals
