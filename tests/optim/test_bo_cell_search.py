@@ -47,6 +47,8 @@ def test_a_plateau_is_a_one_coordinate_move_with_the_same_objective_and_other_sl
     mixed = _rows([x0, [0.301, 0.5, 0.7]], [1.0, 1.0], [[0.2, 3.0], [0.21, 2.9]])
     assert plateaus(mixed, x0) == []
     assert plateaus({}, x0) == []  # the start untold
+    tiny = _rows([x0, [0.3 + 1e-9, 0.5, 0.7]], [1.0, 1.0], [[0.2, 3.0], [0.2 + 1e-12, 3.0]])
+    assert plateaus(tiny, x0) == []  # a step below min_step is numerics, not a cell
 
 
 def test_the_edge_probe_finds_the_next_cells_edge_within_tol_and_only_where_it_is_cheaper():

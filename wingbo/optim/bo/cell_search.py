@@ -46,11 +46,14 @@ import numpy as np
 __all__ = ["plateaus", "edge_probe"]
 
 
-def plateaus(rows: dict[bytes, tuple[float, np.ndarray]], x0: np.ndarray) -> list[tuple[int, int]]:
+def plateaus(rows: dict[bytes, tuple[float, np.ndarray]], x0: np.ndarray,
+             min_step: float = 1e-6) -> list[tuple[int, int]]:
     """``(coordinate, tighter direction +1 / -1)`` for each coordinate in which a told point of
-    ``rows`` (``ValueMemo.rows``) differs from ``x0`` (``d``, told) alone, with exactly ``x0``'s
-    objective and different slacks whose changes all have one sign (the tighter side is the one
-    in which they fall); sorted by coordinate, each once."""
+    ``rows`` (``ValueMemo.rows``) differs from ``x0`` (``d``, told) alone, by at least ``min_step``
+    (unit cube: a smaller move is numerics, not a cell; hover's records hold a 2e-15 step at a
+    bound with the same objective and a slack 2e-16 apart), with exactly ``x0``'s objective and
+    different slacks whose changes all have one sign (the tighter side is the one in which they
+    fall); sorted by coordinate, each once."""
     key0 = np.ascontiguousarray(x0, dtype=np.float64).tobytes()
     if key0 not in rows:
         return []
@@ -63,7 +66,8 @@ def plateaus(rows: dict[bytes, tuple[float, np.ndarray]], x0: np.ndarray) -> lis
             continue
         y = np.frombuffer(key, dtype=np.float64)
         diff = np.flatnonzero(y != x0)
-        if len(diff) != 1 or int(diff[0]) in found or not np.isfinite(s).all():
+        if (len(diff) != 1 or int(diff[0]) in found or not np.isfinite(s).all()
+                or abs(float(y[diff[0]] - x0[diff[0]])) < min_step):
             continue
         ds = s - s0
         i = int(diff[0])
