@@ -420,7 +420,13 @@ class BOConfig:
         the best is followed at once by the next cell, one that did not by a chain at
         ``local_search_radius`` from the best point. At most ``local_search_cells`` searches per
         run, each only after one that improved the best (0: none). No other problem of the suite
-        has such a coordinate, and there nothing changes.
+        has such a coordinate, and there nothing changes (screen 73: welded-beam, the string,
+        speed-reducer and hover to 200 sample for sample; no plateau in 100 runs' records).
+        Measured on pressure-vessel (screen 73c, 20 seeds x 100, against screen 62's defaults):
+        median regret at 100 0.179 % against 2.96 % (egobox 0.362 %), 14 seeds within 1 %
+        against 10 (egobox 19); but 7 within 0.1 % against 9: the runs already in the optimum's
+        cell spend about 20 points on a move of the head thickness that finds no feasible point
+        before their chain refines the cell.
     """
 
     acquisition: str = "logei"
