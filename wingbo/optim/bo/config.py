@@ -421,7 +421,8 @@ class BOConfig:
         ``local_search_radius`` from the best point. At most ``local_search_cells`` searches per
         run, each only after one that improved the best (0: none). No other problem of the suite
         has such a coordinate, and there nothing changes (screen 73: welded-beam, the string,
-        speed-reducer and hover to 200 sample for sample; no plateau in 100 runs' records).
+        speed-reducer and hover to 200 sample for sample; no plateau of a step >= 1e-6 in the
+        records of 95 runs of the other problems).
         Measured on pressure-vessel (screen 73c, 20 seeds x 100, against screen 62's defaults):
         median regret at 100 0.179 % against 2.96 % (egobox 0.362 %), 14 seeds within 1 %
         against 10 (egobox 19); but 7 within 0.1 % against 9: the runs already in the optimum's
