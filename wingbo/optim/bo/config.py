@@ -178,8 +178,8 @@ class BOConfig:
         above ``tr_length_init``, after every halving). Why: a region
         that has shrunk this far around the least-violating point without finding a feasible
         one is stuck at a point that cannot be made feasible, and halving it further only
-        spends asks there. In 115 runs of the screens' defaults (welded-beam and the string 20
-        seeds each, speed-reducer, pressure-vessel 20, hover 5, hover-60g 20, Ackley-10 20),
+        spends asks there. In 110 runs of the screens' defaults (welded-beam and the string 20
+        seeds each, speed-reducer 5, pressure-vessel 20, hover 5, hover-60g 20, Ackley-10 20),
         every first feasible point came at a side >= 0.1 but one: welded-beam seed 17, whose
         region shrank to 0.0125 around a point it never made feasible, spent asks 21-40
         there, and found a feasible point 12 asks after its restart at 0.8. With 0.1 (the
