@@ -22,8 +22,8 @@ searches the cells with SLSQP (``wingbo.optim.quantised``); bo has no gradients,
    of the cube and the length grow by about 0.5). It ends as bo's chains do, or when
    ``local_search_cell_patience`` points beyond its first model have neither found a better
    feasible point nor halved the edge point's total violation (a cell with no feasible point in
-   reach). A move that improved the best is followed at once by
-   the next cell on the same side; one that did not, by a chain at ``local_search_radius``.
+   reach). A move that improved the best is followed at once by the next cell on the same side;
+   one that did not, by a chain at ``local_search_radius``.
 
 Why by hand: no library optimiser takes a black box whose objective is exactly flat in some
 coordinates that its constraints see; mixed-integer solvers need the cells declared, and the
@@ -33,7 +33,9 @@ Measured first as a prototype (2026-12-18, from the best point of bo's 10 pressu
 of 20 that ended outside the optimum's cell, screen 62, at their first local chain): the move
 took every run in the shell thickness's cell 13 (2.9-4.5 % above the optimum) into cell 12 and
 to 0.004-0.06 % in 26-39 evaluations (the prototype also probed the looser side); the two in
-cell 14 (10 %) to cell 13 (4.3 %). The runs' figures: README Results, 2026-12-18.
+cell 14 (10 %) to cell 13 (4.3 %). In bo (screen 73c, 20 seeds x 100): median regret at 100
+0.179 % against 2.96 % without it (egobox 0.362 %), 14 seeds within 1 % against 10, 7 within
+0.1 % against 9 (README Results, 2026-12-18, morning).
 """
 
 from __future__ import annotations

@@ -102,7 +102,9 @@ class BOConfig:
     once after a non-improving proposal within 1e-4 of an earlier point, and, in bo only (not
     bo-grad), the GP's constrained mean optimum on every second ask once the trust region's
     side is <= 0.1 (screen 17) and on every second feasibility ask after 10 that found nothing
-    feasible (screen 28).
+    feasible (screen 28). One default is a trade instead: the cell search (``local_search_cells``,
+    screen 73c) takes pressure-vessel's median and share within 1 % far past the defaults before
+    it but its share within 0.1 % from 9 to 7 of 20 (it changes no other problem).
     ``LEGACY_DEFAULTS`` holds the defaults before the screens (qLogEI, bilog, none of the
     others), to reproduce figures measured with them (``--option`` each); a run started with
     them resumes with them by itself (``wingbo.optim.registry.make_resumed_optimizer``).
@@ -175,10 +177,9 @@ class BOConfig:
         point and count its successes by the total violation (SCBO).
     tr_infeasible_length_min: None, or, while nothing is feasible (``tr_infeasible``), restart
         the region as soon as its side falls below this (or ``tr_length_min``, the larger; at or
-        above ``tr_length_init``, after every halving). Why: a region
-        that has shrunk this far around the least-violating point without finding a feasible
-        one is stuck at a point that cannot be made feasible, and halving it further only
-        spends asks there. In 110 runs of the screens' defaults (welded-beam and the string 20
+        above ``tr_length_init``, after every halving). Why: a region that has shrunk this far
+        around the least-violating point without finding a feasible one is stuck at a point
+        that cannot be made feasible, and halving it further only spends asks there. In 110 runs of the screens' defaults (welded-beam and the string 20
         seeds each, speed-reducer 5, pressure-vessel 20, hover 5, hover-60g 20, Ackley-10 20),
         every first feasible point came at a side >= 0.1 but one: welded-beam seed 17, whose
         region shrank to 0.0125 around a point it never made feasible, spent asks 21-40
@@ -403,10 +404,13 @@ class BOConfig:
         the runs equal every chain at 0.05 to 100 and 200 evaluations: hover to 200 0.00022 %
         against 0.00031 %, but welded-beam's 20-seed median at 100 6.5e-5 % against 8.4e-8 %.
     local_search_wide_max_evals: None (``local_search_max_evals``) or the points a wide chain
-        takes at most, so that its fine follow-up has budget left.
+        takes at most, so that its fine follow-up has budget left. Opt-in (screen 72, radius
+        0.05): with 30, hover to 200 0.00015 % against 0.00031 % (5 seeds, every one better), but
+        welded-beam's 20-seed median at 100 6.5e-5 % against 8.4e-8 % (12 seeds worse, 2 better);
+        with 15 the same on welded-beam and less on hover.
     local_search_cells, local_search_cell_radius, local_search_cell_tol, local_search_cell_patience:
-        bo's *cell search*
-        (``wingbo.optim.bo.cell_search``) for objectives that round some coordinates (quantised:
+        bo's *cell search* (``wingbo.optim.bo.cell_search``) for objectives that round some
+        coordinates (quantised:
         a staircase in them, the constraints seeing them unrounded). When a chain's first points
         show such a coordinate (its start moved in it alone, the same objective exactly, other
         slacks), the chain ends and a cell search starts from the best feasible point: the

@@ -6,7 +6,7 @@ the cube. After each told batch that holds trust-region points: an improvement o
 feasible objective by more than ``tr_success_threshold`` (relative) is a success, anything
 else a failure; ``tr_success_tol`` successes in a row double the length (up to
 ``tr_length_max``), ``tr_failure_tol`` failures in a row (default ``ceil(max(4, d) / q)``)
-halve it; below ``tr_length_min`` (while nothing is feasible: below
+halve it; below ``tr_length_min`` (while nothing is feasible: below the larger of it and
 ``tr_infeasible_length_min``, when set) the region restarts at ``tr_length_init``
 (``tr_restart="reset"``, data kept) or stays at the minimum (``"hold"``). With
 ``tr_duplicate_tol``, a told batch that does not improve and holds a region point within
