@@ -82,6 +82,9 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     # (used only with local_search_cells)
     "local_search_cell_radius": 0.05, "local_search_cell_tol": 2e-5, "local_search_cell_patience": 6,
     "local_search_wide_max_evals": None,  # 84e1365: a wide chain took local_search_max_evals
+    "local_search_rugged_noise": None,  # XXXXXXX: no ruggedness test
+    # (used only with local_search_rugged_noise)
+    "local_search_rugged_after": 70, "local_search_rugged_radius": 0.2,
     # (used only with local_search_length)
     "local_search_length_radius": 0.25, "local_search_length_solver": None,
     "tr_infeasible_length_min": None,   # e2d6e7e: the feasibility region shrank to tr_length_min
@@ -102,7 +105,8 @@ class BOConfig:
     once after a non-improving proposal within 1e-4 of an earlier point, and, in bo only (not
     bo-grad), the GP's constrained mean optimum on every second ask once the trust region's
     side is <= 0.1 (screen 17) and on every second feasibility ask after 10 that found nothing
-    feasible (screen 28). One default is a trade instead: the cell search (``local_search_cells``,
+    feasible (screen 28), and the ruggedness test (``local_search_rugged_noise``, screen 74:
+    Ackley-10 only). One default is a trade instead: the cell search (``local_search_cells``,
     screen 73c) takes pressure-vessel's median and share within 1 % far past the defaults before
     it but its share within 0.1 % from 9 to 7 of 20 (it changes no other problem).
     ``LEGACY_DEFAULTS`` holds the defaults before the screens (qLogEI, bilog, none of the
@@ -391,7 +395,8 @@ class BOConfig:
         ``local_search_length_solver = "cobyqa"`` (COBYQA at radius 0.2 once the region has
         halved; its quadratic models see the bowl through the ripples) ends at a median 0.62
         against the defaults' 2.84 and the cobyqa peer's 2.20, better than both on 19 seeds of
-        20. Off by default: the same chain is far worse on the smooth problems of the suite
+        20 (before the ruggedness test below; with it, the defaults end at 1.08). Off by
+        default: the same chain is far worse on the smooth problems of the suite
         (5 seeds, median at 100: hover 8.8 % against 0.068 %, welded-beam 8.7 % against 4.4e-9 %,
         the string 80 % against 0.0069 %), where BO's GP descends faster than the chain.
     local_search_wide_radius: None (the default) or an initial radius (unit cube) for the first
@@ -432,6 +437,21 @@ class BOConfig:
         against 10 (egobox 19); but 7 within 0.1 % against 9: the runs already in the optimum's
         cell spend about 20 points on a move of the head thickness that finds no feasible point
         before their chain refines the cell.
+    local_search_rugged_noise, local_search_rugged_after, local_search_rugged_radius: bo's
+        *ruggedness test* (``wingbo.optim.bo.ruggedness``; only with ``local_search`` on). From
+        ``local_search_rugged_after`` told points on, every 5th told point, while no chain runs
+        and before the ``local_search_after``-th restart: when a GP fitted to the objective with
+        an inferred noise puts at least ``local_search_rugged_noise`` of the objective's
+        variance into that noise, a COBYQA chain starts from the best feasible point at initial
+        radius ``local_search_rugged_radius`` (unit cube), and ends and is followed as the
+        chains above (None: no test). Why COBYQA at a large radius: its quadratic models see a
+        bowl through ripples that bo's GP cannot resolve at that density (Ackley-10). Measured
+        (screen 74, 20 seeds x 100): Ackley-10's median at 100 from 2.84 to 1.08, better on every
+        seed (the cobyqa peer 2.20); replayed on bo's records, the chain with COBYLA ended at 3.09,
+        and COBYQA started at 80 at 3.56 (its 2 d + 1 interpolation points leave it no model step
+        by 100). Screens 74 and 74b: on every other problem the test never fired. Why the
+        test and 70: on smooth objectives the same chain costs far more than it gives
+        (``local_search_length``); the noise share separates them only from about 70 points.
     """
 
     acquisition: str = "logei"
@@ -525,6 +545,9 @@ class BOConfig:
     local_search_cell_radius: float = 0.05
     local_search_cell_tol: float = 2e-5
     local_search_cell_patience: int = 6
+    local_search_rugged_noise: float | None = 2e-3
+    local_search_rugged_after: int = 70
+    local_search_rugged_radius: float = 0.2
 
     def __post_init__(self) -> None:
         if self.ts_candidates < 1:
@@ -636,6 +659,11 @@ class BOConfig:
                              "local_search_cell_tol > 0 and local_search_cell_patience >= 1, got "
                              f"{self.local_search_cells!r}, {self.local_search_cell_radius!r}, "
                              f"{self.local_search_cell_tol!r}, {self.local_search_cell_patience!r}")
+        if self.local_search_rugged_noise is not None and not 0 < self.local_search_rugged_noise < 1:
+            raise ValueError(f"need 0 < local_search_rugged_noise < 1 or None, got {self.local_search_rugged_noise!r}")
+        if self.local_search_rugged_after < 3 or not 0 < self.local_search_rugged_radius < 0.5:
+            raise ValueError("need local_search_rugged_after >= 3 and 0 < local_search_rugged_radius < 0.5, got "
+                             f"{self.local_search_rugged_after!r}, {self.local_search_rugged_radius!r}")
         if self.local_search_wide_max_evals is not None and self.local_search_wide_max_evals < 1:
             raise ValueError(f"need local_search_wide_max_evals >= 1 or None, got {self.local_search_wide_max_evals!r}")
         object.__setattr__(self, "fit_jitters", tuple(float(j) for j in self.fit_jitters))

@@ -16,6 +16,13 @@ from an initial radius ``local_search_length_radius`` x the side: a large-radius
 objective for rugged problems whose GP cannot resolve their ripples (Ackley-10); each chain keeps
 its solver and radius (``LocalChain``), so replay and resume see the same chain.
 
+*Rugged chains* (``local_search_rugged_noise``, on by default; ``wingbo.optim.bo.ruggedness``):
+before that restart, from ``local_search_rugged_after`` told points on, every ``RUGGED_TEST_EVERY``-th
+told point while no chain runs, a GP with an inferred noise is fitted to the objective; when
+that noise holds at least ``local_search_rugged_noise`` of its variance, a COBYQA chain starts at
+radius ``local_search_rugged_radius``: a descent chain whose start the data decide (Ackley-10),
+not the region's side.
+
 *Wide chains* (``local_search_wide_radius``, opt-in): each restart's first chain starts at that
 radius instead (and takes at most ``local_search_wide_max_evals`` points, when set), and when it
 ends a chain at ``local_search_radius`` starts at once from the best feasible point, also when
@@ -66,6 +73,7 @@ from torch import Tensor
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo.cell_search import edge_probe, plateaus
 from wingbo.optim.bo.config import BOConfig
+from wingbo.optim.bo.ruggedness import objective_noise_share
 from wingbo.optim.slsqp import ChainStop, NeedEvaluation, ValueMemo, point_key
 from wingbo.problems.base import Outcome
 
@@ -73,6 +81,9 @@ __all__ = ["LocalChain", "LocalSearch"]
 
 #: the solvers' final trust-region radius (unit cube): far below any tolerance the suite measures
 FINAL_RADIUS = 1e-9
+#: the ruggedness test's cadence in told points: each test is a GP fit (0.1-1 s), and a chain
+#: that starts up to 4 points later loses little
+RUGGED_TEST_EVERY = 5
 
 
 @dataclass
@@ -110,6 +121,9 @@ class LocalSearch:
         self.memo = ValueMemo(n_constraints)
         self.chains: list[LocalChain] = []
         self.visited: set[bytes] = set()  # every point a chain has asked for
+        # the ruggedness test's noise share per told count (None: no fit); a function of the data,
+        # so not in the state: a resumed run refits what it needs
+        self.rugged_shares: dict[int, float | None] = {}
 
     @property
     def active(self) -> bool:
@@ -143,7 +157,7 @@ class LocalSearch:
         last = self.chains[-1] if self.chains else None
         # after a wide chain or a cell search, a fine chain at once; otherwise a restart's first is wide
         fine_next = last is not None and (last.wide or last.cell >= 0) and last.done
-        wide = False
+        wide = rugged = False
         if restarts >= cfg.local_search_after:
             wide = (cfg.local_search_wide_radius is not None and not fine_next
                     and not (last is not None and last.improved))
@@ -151,6 +165,9 @@ class LocalSearch:
         elif cfg.local_search_length is not None and length <= cfg.local_search_length:
             radius = min(cfg.local_search_length_radius * length, 0.49)
             solver = cfg.local_search_length_solver or cfg.local_search
+        elif self._rugged_turn(data):  # the test itself (a GP fit) waits for the cheap checks below
+            # COBYQA: its quadratic models see the bowl under the ripples (COBYLA's linear ones: no)
+            radius, solver, rugged = cfg.local_search_rugged_radius, "cobyqa", True
         else:
             return None
         best = data.best_feasible()
@@ -165,12 +182,31 @@ class LocalSearch:
         if (last is not None and not last.improved and not fine_next
                 and (restarts <= last.restarts or point_key(x0) in self.visited)):
             return None
+        if rugged and not self._rugged(data):
+            return None
         ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
         sl = data.slacks[ok]
         spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
         fscale = abs(float(best[1])) or 1.0
         return LocalChain(tuple(x0.tolist()), fscale, tuple(float(s) for s in spread), restarts, float(best[1]),
                           radius=radius, solver=solver, wide=wide)
+
+    def _rugged_turn(self, data: ObservedData) -> bool:
+        """Whether the ruggedness test is due at this many told points: from
+        ``local_search_rugged_after`` on, every ``RUGGED_TEST_EVERY``-th."""
+        n, after = len(data), self.cfg.local_search_rugged_after
+        return (self.cfg.local_search_rugged_noise is not None and n >= after
+                and (n - after) % RUGGED_TEST_EVERY == 0)
+
+    def _rugged(self, data: ObservedData) -> bool:
+        """The ruggedness test at this many told points (``objective_noise_share`` >=
+        ``local_search_rugged_noise``); each count's share is fitted once and kept in
+        ``rugged_shares`` (the ask info reports the last one)."""
+        n = len(data)
+        if n not in self.rugged_shares:
+            self.rugged_shares[n] = objective_noise_share(data)
+        share = self.rugged_shares[n]
+        return share is not None and share >= self.cfg.local_search_rugged_noise
 
     def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool]) -> tuple[np.ndarray | None, str]:
         """Re-run ``chain`` on the memo: ``(x, "")`` for the next point to ask, ``(None, reason)``

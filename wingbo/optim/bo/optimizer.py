@@ -262,6 +262,9 @@ class BayesianOptimizer(Optimizer):
                 i = [{**info, "polish": polish_off} for info in i]
             points += p
             infos += i
+        if len(self.data) in self.local_search.rugged_shares:  # the ruggedness test ran at this count
+            share = self.local_search.rugged_shares[len(self.data)]
+            infos = [{**info, "rugged_noise": share} for info in infos]
         u = torch.stack(points).reshape(n, self.dim).clamp(0.0, 1.0)
         for row, info in zip(u.numpy(), infos):
             self._pending[point_key(row)] = info["phase"]
