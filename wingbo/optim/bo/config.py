@@ -82,7 +82,7 @@ OPTIONS_BEFORE_ADDED: dict[str, Any] = {
     # (used only with local_search_cells)
     "local_search_cell_radius": 0.05, "local_search_cell_tol": 2e-5, "local_search_cell_patience": 6,
     "local_search_wide_max_evals": None,  # 84e1365: a wide chain took local_search_max_evals
-    "local_search_rugged_noise": None,  # XXXXXXX: no ruggedness test
+    "local_search_rugged_noise": None,  # d7e53f3: no ruggedness test
     # (used only with local_search_rugged_noise)
     "local_search_rugged_after": 70, "local_search_rugged_radius": 0.2,
     # (used only with local_search_length)
