@@ -152,7 +152,8 @@ class LocalSearch:
         later restart of the trust region, and not from a point a chain visited (BO has to have
         found it). Before the ``local_search_after``-th restart a chain starts only once the
         region's side ``length`` is at most ``local_search_length`` (when set), at initial radius
-        ``local_search_length_radius * length``."""
+        ``local_search_length_radius * length``, or on a turn of the ruggedness test
+        (``_rugged_turn``) that finds the objective rugged: COBYQA at ``local_search_rugged_radius``."""
         cfg = self.cfg
         last = self.chains[-1] if self.chains else None
         # after a wide chain or a cell search, a fine chain at once; otherwise a restart's first is wide
