@@ -449,7 +449,7 @@ class BOConfig:
         (screen 74, 20 seeds x 100): Ackley-10's median at 100 from 2.84 to 1.08, better on every
         seed (the cobyqa peer 2.20); replayed on bo's records, the chain with COBYLA ended at 3.09,
         and COBYQA started at 80 at 3.56 (its 2 d + 1 interpolation points leave it no model step
-        by 100). Screens 74 and 74b: on every other problem the test never fired. Why the
+        by 100). Screens 74, 74b, 74c: on every other problem the test never fired. Why the
         test and 70: on smooth objectives the same chain costs far more than it gives
         (``local_search_length``); the noise share separates them only from about 70 points.
     """
