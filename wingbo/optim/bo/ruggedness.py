@@ -6,8 +6,8 @@ at the data's density: ripples (Ackley-10's cosine term) or a misfit that more d
 (a smooth objective's). Measured on the suite's records of bo (README Results, 2026-12-18, the
 ruggedness test): at 70 told points Ackley-10's share is 3.1e-3 to 1.6e-2 on each of 20 seeds;
 from 70 points on, hover's and hover-60g's stay below 1e-3, and the engineering problems' sit at
-BoTorch's floor of the noise, 1e-4. Before 60 points the two groups overlap (hover-60g up to 2e-2
-at 50 points).
+BoTorch's floor of the noise, 1e-4. Up to 60 points the two groups overlap (hover-60g up to 2e-2
+at 50 points, 3.3e-3 at 60).
 
 The fit is BoTorch's own ``SingleTaskGP`` with its default priors and likelihood (noise
 inferred, at least 1e-4), outputs standardised, at most ``FIT_MAXITER`` iterations, on every
