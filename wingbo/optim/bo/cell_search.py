@@ -45,6 +45,8 @@ from typing import Callable
 
 import numpy as np
 
+from wingbo.optim.slsqp import point_key
+
 __all__ = ["plateaus", "edge_probe"]
 
 
@@ -56,7 +58,7 @@ def plateaus(rows: dict[bytes, tuple[float, np.ndarray]], x0: np.ndarray,
     bound with the same objective and a slack 2e-16 apart), with exactly ``x0``'s objective and
     different slacks whose changes all have one sign (the tighter side is the one in which they
     fall); sorted by coordinate, each once."""
-    key0 = np.ascontiguousarray(x0, dtype=np.float64).tobytes()
+    key0 = point_key(x0)
     if key0 not in rows:
         return []
     f0, s0 = rows[key0]
