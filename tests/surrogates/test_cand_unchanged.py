@@ -1,7 +1,13 @@
 """The CAND family under the ``Surrogate`` interface gives the results it gave before the move:
-mixture weights and predictions bit for bit (quick), and a recorded CAND run's samples bit
-for bit (slow). The reference files were recorded with the code before the move
-(``tests/surrogates/data/record_*.py``, same seeds)."""
+mixture weights and predictions (quick), and a recorded CAND run's samples (slow), to rounding.
+The reference files were recorded with the code before the move
+(``tests/surrogates/data/record_*.py``, same seeds).
+
+To rounding, not bit for bit: on one machine the runs repeat bit for bit, but torch's vectorised
+kernels differ in the last bit between CPUs (on 2026-12-18 an AMD EPYC gave a UBET objective one
+ulp from the recorded one, and mixture weights 3e-13 apart). A refactoring that changed the
+method would move the values by far more than ``RTOL``, and a changed sample choice would move
+the designs by far more than ``UTOL``."""
 
 import json
 from pathlib import Path
@@ -14,19 +20,27 @@ from wingbo.surrogates import MixtureSurrogate
 DATA = Path(__file__).parent / "data"
 
 
-def _hex(values):
-    return [float(v).hex() for v in values]
+RTOL = 1e-10  # relative, on values: rounding differences between CPUs were at most 3e-13
+UTOL = 1e-12  # absolute, on designs in the unit cube: the recorded ones repeat exactly here
 
 
-def test_mixture_weights_and_predictions_are_bit_identical():
+def _floats(hexes):
+    return [float.fromhex(h) for h in hexes]
+
+
+def _values(tensor):
+    return [float(v) for v in tensor]
+
+
+def test_mixture_weights_and_predictions_repeat():
     ref = json.loads((DATA / "mixture_reference.json").read_text())
     for key, case in ref.items():
         mixture = key.rsplit("-", 1)[0]
         X, y, Xq = (torch.tensor(case[k], dtype=torch.float64) for k in ("X", "y", "Xq"))
         perm = None if case["perm"] is None else torch.tensor(case["perm"])
         s = MixtureSurrogate(mixture=mixture).fit(X, y, perm=perm)
-        assert _hex(s.weights) == case["weights"], key
-        assert _hex(s.predict(Xq).mean[:, 0]) == case["pred"], key
+        assert _values(s.weights) == pytest.approx(_floats(case["weights"]), rel=RTOL), key
+        assert _values(s.predict(Xq).mean[:, 0]) == pytest.approx(_floats(case["pred"]), rel=RTOL), key
 
 
 @pytest.mark.slow
@@ -42,5 +56,6 @@ def test_cand_run_records_the_same_samples(case, budget):
     ref = json.loads((DATA / "cand_reference.json").read_text())[case]
     got = rec.record_case(case, budget)
     assert len(got["u"]) == budget
-    assert got["u"] == ref["u"][:budget]
-    assert got["objective"] == ref["objective"][:budget]
+    for got_u, ref_u in zip(got["u"], ref["u"][:budget], strict=True):
+        assert _floats(got_u) == pytest.approx(_floats(ref_u), abs=UTOL, rel=0)
+    assert _floats(got["objective"]) == pytest.approx(_floats(ref["objective"][:budget]), rel=RTOL)
