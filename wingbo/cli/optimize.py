@@ -26,7 +26,7 @@ from wingbo.space import PAPER_OPTIMUM
 __all__ = ["register", "parse_option", "DEFAULT_METHOD", "DEFAULT_BUDGET", "DEFAULT_RUNS_ROOT"]
 
 #: bo-grad (BO + SLSQP polish on the model's autograd gradients) reached the model's optimum within
-#: 1e-9 after 37-42 evaluations on every benchmark seed; plain bo needs 110-190 for 0.1 % (README, Results)
+#: 1e-9 after 37-42 evaluations on every benchmark seed; plain bo needs 110-190 for 0.1 % (docs/results_log.md)
 DEFAULT_METHOD = "bo-grad"
 DEFAULT_BUDGET = 100
 DEFAULT_SEED = 0

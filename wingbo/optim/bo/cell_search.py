@@ -35,7 +35,7 @@ took every run in the shell thickness's cell 13 (2.9-4.5 % above the optimum) in
 to 0.004-0.06 % in 26-39 evaluations (the prototype also probed the looser side); the two in
 cell 14 (10 %) to cell 13 (4.3 %). In bo (screen 73c, 20 seeds x 100): median regret at 100
 0.179 % against 2.96 % without it (egobox 0.362 %), 14 seeds within 1 % against 10, 7 within
-0.1 % against 9 (README Results, 2026-12-18, morning).
+0.1 % against 9 (docs/results_log.md, 2026-12-18, morning).
 """
 
 from __future__ import annotations

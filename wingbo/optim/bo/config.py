@@ -137,7 +137,7 @@ class BOConfig:
     constraint_scale_init: with 'bilog-scaled', that median over the initial design's points
         only (fixed units). Opt-in: screen 14 (2026-12-16) took bo on hover from 0.247 % to
         0.0045 % at 100 but pressure-vessel from 0.363 % to 4.5 % and tension-compression-string
-        from 0.015 % to 0.066 % (README, Results).
+        from 0.015 % to 0.066 % (docs/results_log.md).
     use_known_constraints: use the problem's closed-form constraints instead of GPs.
     known_handling: 'indicator' (a smoothed indicator weights the acquisition) or 'hard' (the
         acquisition is maximised subject to them by SLSQP, so proposals can lie on them).
@@ -404,7 +404,7 @@ class BOConfig:
         starts at once from the best feasible point (improved or not), and it is followed as the
         chains above. The wide chain moves along weak partials that a chain at 1e-3 cannot
         (hover's seed 4 at 200: C_theta on its bound, 0.07 of the cube from the optimum's); the
-        fine one refines the active set as before. Off by default (screen 70, README Results
+        fine one refines the active set as before. Off by default (screen 70, docs/results_log.md
         2026-12-18): at 0.05 the wide chain takes its full ``local_search_max_evals`` points, so
         the runs equal every chain at 0.05 to 100 and 200 evaluations: hover to 200 0.00022 %
         against 0.00031 %, but welded-beam's 20-seed median at 100 6.5e-5 % against 8.4e-8 %.

@@ -43,7 +43,7 @@ the told values exactly and converge onto the active set; no GP can be made to d
 the interpolating fits that cost bo elsewhere (``infer_noise``, ``endgame_noise``: screens
 31-33, 57). COBYLA's linear models need d + 1 points and fit optima that are vertices of their
 active sets (the engineering problems'); COBYQA's quadratic ones need 2 d + 1 and stalled outside
-the string's steep deflection constraint. Measured: ``BOConfig``'s docstring and README Results
+the string's steep deflection constraint. Measured: ``BOConfig``'s docstring and docs/results_log.md
 (2026-12-17 night, screens 60-64).
 
 A chain is the solver (``scipy.optimize.minimize(method="COBYLA" | "COBYQA")``) on the objective

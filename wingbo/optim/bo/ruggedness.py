@@ -3,7 +3,7 @@ noise puts into that noise (``BOConfig.local_search_rugged_noise``, ``LocalSearc
 
 The objectives are deterministic, so any noise such a GP infers is structure it cannot resolve
 at the data's density: ripples (Ackley-10's cosine term) or a misfit that more data remove
-(a smooth objective's). Measured on the suite's records of bo (README Results, 2026-12-18, the
+(a smooth objective's). Measured on the suite's records of bo (docs/results_log.md, 2026-12-18, the
 ruggedness test): at 70 told points Ackley-10's share is 3.1e-3 to 1.6e-2 on each of 20 seeds;
 from 70 points on, hover's and hover-60g's stay below 1e-3, and the engineering problems' sit at
 BoTorch's floor of the noise, 1e-4. Up to 60 points the two groups overlap (hover-60g up to 2e-2
