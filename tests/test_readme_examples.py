@@ -89,13 +89,16 @@ def test_every_python_block_is_run_here():
 
 
 def test_the_readme_toml_blocks_are_valid_benchmark_method_entries():
-    """Each fenced ``toml`` block parses, and its ``methods`` build on a suite problem (the
+    """Each fenced ``toml`` block of README.md and of every ``docs/*.md`` (docs/bo.md holds the
+    method entries of bo's options) parses, and its ``methods`` build on a suite problem (the
     benchmark's own option check), so a renamed option fails here."""
     import tomllib
 
     from wingbo.jobs.benchmark.config import benchmark_config_from_dict, check_benchmark
 
-    blocks = re.findall(r"^```toml\n(.*?)^```", README.read_text(), flags=re.S | re.M)
+    pages = [README, *sorted((README.parent / "docs").glob("*.md"))]
+    blocks = [block for page in pages
+              for block in re.findall(r"^```toml\n(.*?)^```", page.read_text(), flags=re.S | re.M)]
     assert blocks
     for block in blocks:
         doc = tomllib.loads(block)

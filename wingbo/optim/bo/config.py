@@ -97,8 +97,8 @@ class BOConfig:
     """Options of ``BayesianOptimizer``. The defaults are the settings that did best or level on
     every problem of the suite (hover, PressureVessel, WeldedBeamSO, TensionCompressionString,
     SpeedReducer, Ackley-10; screens ``experiments/configs/bo_screen1.toml`` to
-    ``bo_screen33.toml``, 3 or 5 seeds x 100 evaluations, ``experiments/bo_suite.py``; the README's
-    "Optimisers" section): the analytic LogEI on the cached posterior, warm fits to ftol 1e-7,
+    ``bo_screen33.toml``, 3 or 5 seeds x 100 evaluations, ``experiments/bo_suite.py``;
+    ``docs/bo.md``): the analytic LogEI on the cached posterior, warm fits to ftol 1e-7,
     the scaled bilog of the modelled slacks, the SCBO trust region while nothing is feasible,
     known-constraint elimination, the compressed low tail of the objective (with values <= 0
     at infeasible points floored before the log; screen 7), the trust region halved at
