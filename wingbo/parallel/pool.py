@@ -53,7 +53,7 @@ def cluster_cpus(ray) -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 
-def run_bounded(ray, fn: Callable[..., Any], items: Iterable[Any], max_in_flight: int,
+def run_bounded(ray: Any, fn: Callable[..., Any], items: Iterable[Any], max_in_flight: int,
                 on_result: Callable[[Any, Any], None],
                 on_error: Callable[[Any, BaseException], None] | None = None, *,
                 args: Callable[[Any], tuple] | None = None, options: Mapping[str, Any] | None = None,

@@ -85,7 +85,8 @@ class RayEvaluator(Evaluator):
         address: the Ray cluster (``ray.init(address=...)``, e.g. ``auto``); None starts a
             local cluster with ``num_cpus`` CPUs when Ray is not initialised yet.
         num_cpus: CPUs of a local cluster started here (default: all).
-        cpus_per_task, gpus_per_task: Ray resources of one evaluation task.
+        cpus_per_task: Ray CPUs of one evaluation task.
+        gpus_per_task: Ray GPUs of one evaluation task.
         max_retries: retries of a task whose worker died (default 2).
         threads: torch intra-op threads in a task (default 1; None: Ray's default).
 

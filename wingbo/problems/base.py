@@ -181,7 +181,8 @@ class FunctionProblem(Problem):
     Args:
         fn: maps ``n x d`` float64 points in the box to ``(objective, slacks)``; may raise,
             which marks the whole batch failed with the error's message.
-        lower, upper: box bounds (``d`` each).
+        lower: the box's lower bounds (``d`` values).
+        upper: the box's upper bounds (``d`` values).
         constraint_names: one name per slack column (none for an unconstrained problem).
         variable_names: optional names of the ``d`` variables (record columns).
 

@@ -38,7 +38,9 @@ class HoverTestFunction(ConstrainedSyntheticTestFunction):
 
     Args:
         spec: the problem (default ``HoverSpec()``: Table 1 box, 30 g, Re_max 13000).
-        noise_std, constraint_noise_std, negate: as BoTorch's test functions.
+        noise_std: as BoTorch's test functions.
+        constraint_noise_std: as BoTorch's test functions.
+        negate: as BoTorch's test functions.
         optimal_value: f* to report (default: the stored reference optimum of ``spec`` when the
             suite has one; else none, and ``optimal_value`` raises as BoTorch's does).
     """

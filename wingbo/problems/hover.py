@@ -98,7 +98,7 @@ class HoverProblem(Problem):
 
     Args:
         spec: the settings (``HoverSpec``; default ``HoverSpec()``).
-        **fields: ``HoverSpec`` fields that replace the spec's. For Python callers three of
+        **fields_: ``HoverSpec`` fields that replace the spec's. For Python callers three of
             them also take the objects they describe: ``space`` a ``ParameterSpace`` (kept as
             the box; stored in the spec as bounds over Table 1, or as the scaling-law box it
             equals), ``resolution`` a ``Resolution`` (its scheme and node counts), ``dtype`` a

@@ -46,7 +46,9 @@ class RunRecorder:
         run_dir: the run directory (created if needed).
         schema: the declared columns (``RecordSchema.for_problem``); on an existing run the
             stored schema is used and must describe the same problem layout.
-        run_id, method, seed: constant columns of every row.
+        run_id: the run's id (a constant column of every row).
+        method: the optimiser's name (a constant column).
+        seed: the run's seed (a constant column).
         fsync: flush every part and metadata write to disk (set False only in tests).
 
     Use ``record(...)`` from the runner (builds rows from an ``Outcome``) or ``append``

@@ -70,7 +70,8 @@ def predict_cubic_rbf(Xq: Tensor, X: Tensor, lam: Tensor, gamma: Tensor) -> Tens
     Args:
         Xq: ``B x q x d`` (or ``q x d``) query points.
         X: ``B x n x d`` (or ``n x d``) fitted sites.
-        lam, gamma: from ``fit_cubic_rbf`` (``B x n``, ``B x (d + 1)``).
+        lam: the radial weights from ``fit_cubic_rbf`` (``B x n``).
+        gamma: the linear tail from ``fit_cubic_rbf`` (``B x (d + 1)``).
 
     Returns:
         ``B x q`` (or ``q``) predictions.

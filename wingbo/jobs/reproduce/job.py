@@ -78,7 +78,7 @@ class ReproductionResult:
 
 
 def reproduce(out_dir: str | Path, resolution: Resolution | None = None, sensitivity_points: int | None = None,
-              contour_points: int | None = None, best_design=None, quick: bool = False,
+              contour_points: int | None = None, best_design: Any = None, quick: bool = False,
               history_points: int | None = None, data_dir: str | Path | None = None,
               formats: Sequence[str] = ("png", "svg"), dpi: int | None = None,
               progress: Callable[[str], None] | None = None) -> ReproductionResult:
