@@ -7,7 +7,7 @@ evaluations, the test's shares and the first chain's evaluation.
     python experiments/rugged_check_rastrigin.py --seeds 0,1,2,3,4           # both variants
     python experiments/rugged_check_rastrigin.py --variant off --seeds 0,1   # one
 
-Measured 2026-12-18 (docs/results_log.md, midday): about 4.5 min per run with two runs at a time.
+Measured 2026-12-18: about 4.5 min per run with two runs at a time.
 """
 
 from __future__ import annotations

@@ -468,7 +468,7 @@ def test_cli(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["dataset", "--n", "50", "--chunk-size", "32", "--seed", "3", "--no-progress",
                  "--bounds", "f=5:25", "c_theta=0:2", "--dtype", "float32"]) == 0
-    out = tmp_path / "datasets" / "sobol-50-seed3"
+    out = tmp_path / "data" / "datasets" / "sobol-50-seed3"
     assert "50 rows, 2 part(s)" in capsys.readouterr().out
     df = read_dataset(out)
     assert len(df) == 50 and df["f_hz"].between(5, 25).all() and df["c_theta"].max() <= 2

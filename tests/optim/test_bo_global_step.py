@@ -23,7 +23,7 @@ def test_global_exploit_every_must_be_non_negative():
         BOConfig(global_exploit_every=-1)
     with pytest.raises(ValueError, match=msg + "3, -1"):
         BOConfig(global_exploit_every=3, global_exploit_after_restarts=-1)
-    # off by default (docs/results_log.md, 2026-12-17 afternoon)
+    # off by default: it did not win on the suite
     assert (BOConfig().global_exploit_every, BOConfig().global_exploit_after_restarts) == (0, 1)
 
 

@@ -24,7 +24,7 @@ bounds: --bounds NAME=LO:HI (display units; NAME a parameter or column name:
   a range reaching outside the optimisation box (--space) is sampled, with a warning
 
 examples:
-  wingbo dataset --n 100000                              # datasets/sobol-100000-seed0/
+  wingbo dataset --n 100000                              # data/datasets/sobol-100000-seed0/
   wingbo dataset --n 1000000 --out datasets/big --seed 3
   wingbo dataset --n 20000 --histories 64 --gradients --bounds f=5:30 phi_m_deg=30:90
   wingbo dataset --n 1000000 --backend ray --workers 2   # a local Ray cluster with 2 CPUs
@@ -42,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--n", type=int, default=100_000, metavar="N", help="number of designs (default 100000)")
     p.add_argument("--out", "-o", metavar="DIR",
-                   help="dataset folder (default datasets/<sampler>-<n>-seed<seed>)")
+                   help="dataset folder (default data/datasets/<sampler>-<n>-seed<seed>)")
     p.add_argument("--sampler", choices=("sobol", "lhs", "uniform"), default="sobol",
                    help="sobol = scrambled Sobol (default), lhs = Latin hypercube of all N, uniform = i.i.d.")
     p.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")

@@ -26,12 +26,12 @@ from wingbo.space import PAPER_OPTIMUM
 __all__ = ["register", "parse_option", "DEFAULT_METHOD", "DEFAULT_BUDGET", "DEFAULT_RUNS_ROOT"]
 
 #: bo-grad (BO + SLSQP polish on the model's autograd gradients) reached the model's optimum within
-#: 1e-9 after 37-42 evaluations on every benchmark seed; plain bo needs 110-190 for 0.1 % (docs/results_log.md)
+#: 0.1 % after 27-33 evaluations on each of 5 benchmark seeds; bo's median regret at 100 is 0.068 % (docs/results.md)
 DEFAULT_METHOD = "bo-grad"
 DEFAULT_BUDGET = 100
 DEFAULT_SEED = 0
 DEFAULT_BATCH_SIZE = 1
-DEFAULT_RUNS_ROOT = "runs"
+DEFAULT_RUNS_ROOT = "data/runs"  # the git-ignored data/ home (data/README.md)
 #: the main job stops when bo-grad declares convergence (its polish ended at a KKT point and the
 #: trust region collapsed around it): the budget's remaining evaluations could not improve it
 DEFAULT_STOP = ("converged",)
@@ -43,7 +43,7 @@ _UNSET = object()
 
 _OPTIMIZE_EPILOG = f"""
 examples:
-  wingbo optimize                                   # default bo-grad on the paper's problem, new run under runs/
+  wingbo optimize                                   # default bo-grad on the paper's problem, new run under data/runs/
   wingbo optimize --method sobol --budget 200 --seed 3
   wingbo optimize --method bo --batch-size 4 --budget 60 --option num_restarts=20
   wingbo optimize --run-dir runs/bo-s0-20250101-120000   # resume (or --budget N to extend) a run

@@ -159,5 +159,6 @@ def default_chunk_size(histories: int | None = None, gradients: bool = False) ->
 
 
 def default_out_dir(config: DatasetConfig) -> Path:
-    """``datasets/<sampler>-<n>-seed<seed>`` (relative to the working directory)."""
-    return Path("datasets") / f"{config.sampler}-{config.n}-seed{config.seed}"
+    """``data/datasets/<sampler>-<n>-seed<seed>`` (relative to the working directory: the
+    git-ignored ``data/`` home of generated data, described in ``data/README.md``)."""
+    return Path("data") / "datasets" / f"{config.sampler}-{config.n}-seed{config.seed}"
