@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+#: the package version, in one place (pyproject.toml reads it; CHANGELOG.md names it)
 __version__ = "0.1.0"
 
 #: public name -> the module that defines it (imported lazily, PEP 562)

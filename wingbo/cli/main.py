@@ -32,6 +32,9 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
         prog="wingbo",
         description="Design hovering flapping wings: evaluate the UBET model, optimise, reproduce the paper.",
     )
+    from wingbo import __version__
+
+    parser.add_argument("--version", action="version", version=f"wingbo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
     first = next((a for a in (argv or []) if not a.startswith("-")), None)
     for name in (first,) if first in COMMANDS else COMMANDS:
