@@ -160,7 +160,7 @@ def save_figure(fig: Figure, path: str | Path, formats: Iterable[str] = ("png", 
                 if k == 0 and engine is not None:
                     # the layout is in inches, the same for every format: computed once, in the first
                     # file's draw; re-running it per file took a fifth of a two-format save
-                    # (2026-12-17, a 2 x 2 log-scale figure, png + svg: 1.55 s against 1.89 s)
+                    # (a 2 x 2 log-scale figure, png + svg: 1.55 s against 1.89 s)
                     fig.set_layout_engine("none")
         finally:
             if engine is not None:

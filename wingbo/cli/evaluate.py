@@ -30,7 +30,7 @@ examples:
   wingbo evaluate --input designs.csv --output results.parquet
   wingbo evaluate --input designs.csv --output results.csv --n-span 12 --n-time 40
 
-output columns: the input columns, in_bounds, and {', '.join(list(OUTPUT_COLUMNS)[:4])}, ... (see README).
+output columns: the input columns, in_bounds, and {', '.join(list(OUTPUT_COLUMNS)[:4])}, ... (see docs/cli.md).
 Designs outside the optimisation box are evaluated (in_bounds = false) with a warning;
 physically meaningless ones stop the command with one error line and no output file.
 """

@@ -1,6 +1,6 @@
 """The ask/tell interface that every optimiser implements.
 
-Contract (see the README, "Optimisers"):
+Contract (see docs/optimizers.md):
 
 * ``ask(n)`` returns ``n x d`` float64 points in the unit cube; the first asks return the
   initial design. ``ask`` never evaluates anything.

@@ -25,12 +25,11 @@ Why by hand: no library optimiser takes a black box with exactly-zero gradients 
 coordinates and unrounded constraints in them; mixed-integer solvers need the cells declared,
 and the problem does not declare them. The edge search finds them from the objective alone.
 
-Measured (2026-12-16, from bo's incumbents on PressureVessel after 20-50 evaluations, seeds
-0-4): steps 1-2 reach 0.0002-0.001 % regret from the 0.36 % cell optimum BO stalls at, in 26-28
+Measured (from bo's incumbents on PressureVessel after 20-50 evaluations, seeds 0-4): steps 1-2 reach 0.0002-0.001 % regret from the 0.36 % cell optimum BO stalls at, in 26-28
 evaluations (SLSQP on all coordinates from the same points: 0.003-0.36 %, the discontinuity
 breaks its line search); seeds 3 and 4 stall one cell higher in the shell thickness (2.9 %),
-which step 3 is for. In bo-grad (screen 11, 100 evaluations, 5 seeds): 0.0066 % median
-regret on PressureVessel (0.36 % before), every seed below 0.008 %.
+which step 3 is for. In bo-grad (100 evaluations, 5 seeds): 0.0066 % median regret on
+PressureVessel (0.36 % without the search), every seed below 0.008 %.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 inequality constraints given as slacks (slack >= 0 is feasible).
 
 Optimisers see only this protocol and the unit cube; they know nothing about wings.
-A user optimises their own function with ``FunctionProblem`` (see the README):
+A user optimises their own function with ``FunctionProblem`` (see docs/problems.md):
 
     >>> import torch
     >>> from wingbo.problems.base import FunctionProblem

@@ -95,7 +95,7 @@ def read_table(run_dir: Path) -> pa.Table | None:
 def read_run(run_dir: str | os.PathLike) -> pd.DataFrame:
     """All samples of a run, one row per evaluation, ordered by ``eval_index``.
 
-    Columns: see the module docstring and the README ("Records and runs"); the hover
+    Columns: see the module docstring and docs/records_and_runner.md; the hover
     problem's outputs carry the names of ``wingbo evaluate`` (``p_star_w_per_g``,
     ``lift_g``, ``feasible``, ...). Rows are de-duplicated on ``eval_index`` (first part
     wins). An empty run gives an empty frame with the declared columns.

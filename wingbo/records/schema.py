@@ -94,7 +94,7 @@ class Column:
     nullable: whether a value may be missing (null); role: what the column is (``meta``,
     ``design``, ``unit``, ``outcome``, ``slack``, ``extra``, ``gradient``, ``timing``);
     lower/upper: optional inclusive range checked on write (NaN allowed only where
-    ``allow_nan``); description: one line for the README and ``schema.json``.
+    ``allow_nan``); description: one line for the documentation and ``schema.json``.
     """
 
     name: str

@@ -24,7 +24,7 @@ strong-Wolfe line search, up to 20 iterations per step) on the value MSE alone, 
 absolute validation error checked after every step (each member keeps its best parameters;
 the finish ends after ``lbfgs_patience`` steps without improvement, after ``lbfgs_steps``
 steps, or at the time cap). Why: mini-batch AdamW at batch 256 stalls at a gradient-noise
-floor; measured on the hover data (2026-12-16, one thread, Sobolev MLP, 3 x 128, one seed),
+floor; measured on the hover data (one thread, Sobolev MLP, 3 x 128, one seed),
 100 L-BFGS steps after 68 s of AdamW took the median test error at n = 10^4 from 0.52 % /
 0.48 % (lift / power) to 0.23 % / 0.27 % (p95 1.9 % -> 1.0 %). Why the value loss alone: the
 Sobolev loss is dominated by its gradient term (about 0.05 against a value MSE of 3e-4,
@@ -42,8 +42,7 @@ inputs over the whole box; ``fit_info["range_excess"]`` is, per member, how far 
 prediction lies outside the training targets' range, in units of that range, and a fit whose
 excess exceeds ``RANGE_WARN`` warns. It needs no labels, only the box,
 and it catches what no validation design sees: a spike between the training designs.
-Measured (2026-12-16, hover data, Sobolev MLP at n = 3,000 with the Huber delta of 1 used
-before): predicted log(power / f^3) 15.7 standard units above the largest training value at a
+Measured (hover data, Sobolev MLP at n = 3,000 with a Huber delta of 1): predicted log(power / f^3) 15.7 standard units above the largest training value at a
 few box designs (true power 0.1 mW, predicted 3.6 W; R^2 of power -354) while the median error
 was 0.66 %; its excess is 2.2 ranges. With ``huber_delta = 0.1`` (n = 10^4): 0.03.
 
@@ -462,19 +461,19 @@ class SobolevConfig(MLPConfig):
     units) or ``"mse"``. Why Huber: the hover data's gradients have heavy tails (near f = 0 the
     scaled targets' frequency derivative reaches 10^3 standard deviations per unit, at the
     99.9th percentile ~70), and a squared gradient error lets those few designs dominate the fit:
-    with ``"mse"`` the n = 10,000 model was worse than the n = 300 one. Why ``huber_delta = 0.1``
-    (1 before): beyond delta the loss is linear, and with delta = 1 the few designs at f -> 0
+    with ``"mse"`` the n = 10,000 model was worse than the n = 300 one. Why ``huber_delta = 0.1``:
+    beyond delta the loss is linear, and with delta = 1 the few designs at f -> 0
     (a training gradient of 976 standard units per unit at f = 0.004 Hz) still pulled the
     network into spikes between the designs: at n = 3,000, a predicted power 3.6 W for a true
-    0.1 mW, R^2 of power -354 and a median error of 0.66 %. Measured (2026-12-16, one seed, one
-    thread, 400 s): median lift / power error 0.12 % / 0.14 % at n = 3,000 and 0.10 % / 0.13 %
+    0.1 mW, R^2 of power -354 and a median error of 0.66 %. Measured (one seed, one thread,
+    400 s): median lift / power error 0.12 % / 0.14 % at n = 3,000 and 0.10 % / 0.13 %
     at 10^4 with delta = 0.1, against 0.32 % / 0.38 % and 0.20 % / 0.24 % with delta = 1.
     Excluding the gradients above 30 standard units instead gave 0.17 % / 0.18 % at 3,000.
 
     ``hidden = None`` and ``grad_weight = None`` (the defaults) are chosen by the number of
     designs ``n`` given to ``fit``: for ``n <= SOBOLEV_SMALL_N`` 4 x 256 and a gradient weight of 3,
     above it 3 x 128 and 1 (``SOBOLEV_SIZED``). An explicit value is used at every n. Why:
-    measured (2026-12-16, hover data, one network, one thread, 400 s, the box test set, median
+    measured (hover data, one network, one thread, 400 s, the box test set, median
     lift / power error), 4 x 256 with weight 3 against 3 x 128 with weight 1: n = 100 1.20 / 1.31 %
     against 1.49 / 1.50 %, 300 0.51 / 0.52 % against 0.78 / 0.84 %, 1,000 0.191 / 0.219 % against
     0.44 / 0.47 %, 3,000 0.103 / 0.130 % against 0.11 / 0.14 %, but at 10^4 0.144 / 0.162 %
