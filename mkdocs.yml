@@ -26,6 +26,8 @@ plugins:
           paths: [.]
           options:
             docstring_style: google
+            docstring_options:
+              returns_multiple_items: false   # a Returns: block is one value, its lines one description
             show_source: false
             show_root_heading: true
             show_root_full_path: false
@@ -56,6 +58,7 @@ markdown_extensions:
 
 extra_css:
   - javascripts/katex/katex.min.css
+  - stylesheets/extra.css
 extra_javascript:
   - javascripts/katex/katex.min.js
   - javascripts/katex/auto-render.min.js
@@ -88,7 +91,7 @@ nav:
       # - Sensitivity studies: studies.md            (the studies helper's page, once merged)
   - Results: results.md
   - API reference:
-      - reference/index.md
+      - Overview: reference/index.md
       - Design space: reference/space.md
       - Model: reference/physics.md
       - Problems: reference/problems.md
