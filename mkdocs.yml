@@ -78,6 +78,7 @@ nav:
       - Optimisers: optimizers.md
       - How bo works: bo.md
       - Runs and records: records_and_runner.md
+      # - Reliability (resume, repair, faults): reliability.md   (add when the page lands)
       - The command line: cli.md
       - Scaling out (Ray, CUDA): scaling.md
       - Development: development.md
@@ -88,7 +89,7 @@ nav:
       - Datasets: datasets.md
       - Surrogates: surrogates.md
       - Convergence notebook: notebook.md
-      # - Sensitivity studies: studies.md            (the studies helper's page, once merged)
+      # - Sensitivity studies: studies.md                        (add when the page lands)
   - Results: results.md
   - API reference:
       - Overview: reference/index.md
