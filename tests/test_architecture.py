@@ -4,7 +4,7 @@ Every ``import`` in ``wingbo/`` (module level and inside functions, read with ``
 to a lower layer or stay inside its own unit; argparse and ``CommandError`` live only in
 ``wingbo.cli``; Ray is imported only in ``wingbo.parallel``; BoTorch and GPyTorch only where
 models and test problems are (``optim``, ``surrogates``, ``problems``); no module imports
-another module's private (underscore) names. The README's development section describes
+another module's private (underscore) names. docs/development.md describes
 the layers.
 """
 
