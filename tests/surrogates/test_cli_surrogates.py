@@ -117,12 +117,14 @@ def test_fit_reports_the_range_excess_and_warns_in_one_line(capsys, tiny_dataset
     if spike:
         monkeypatch.setattr(neural, "_range_excess", lambda net, Y, seed: [3.0])
     rc, out, err = run(capsys, "surrogates", "fit", "--dataset", tiny_dataset, "--model", "mlp", "--n", "64",
-                       "--option", "max_steps=20", "ensemble=1", "lbfgs_steps=2", "--out", tmp_path / "m.pt")
+                       "--option", "max_steps=20", "ensemble=1", "lbfgs_steps=2", "--no-progress", "--out",
+                       tmp_path / "m.pt")
     assert rc == 0 and "range excess " in out
     warning = ("wingbo surrogates: warning: mlp: on 16384 box inputs a prediction lies 3 x the training targets' "
                "range outside that range")
     if spike:
-        assert out.rstrip().endswith(", range excess 3")
-        assert err.startswith(warning) and len(err.strip().splitlines()) == 1
+        assert out.splitlines()[0].endswith(", range excess 3")
+        lines = [ln for ln in err.splitlines() if not ln.startswith("wingbo surrogates: fitting ")]
+        assert lines[0].startswith(warning) and len(lines) == 1
     else:
         assert "warning" not in err

@@ -128,9 +128,11 @@ def test_explicit_sobolev_settings_hold_at_every_n():
     assert (m.card["fit_info"]["hidden"], m.card["fit_info"]["grad_weight"]) == ([8], 0.5)
 
 
-def test_only_the_sobolev_mlp_takes_hidden_none():
-    with pytest.raises(ConfigError, match=r"MLPConfig.hidden must be a non-empty tuple of widths >= 1, got None"):
-        make_surrogate("mlp", hidden=None)
+def test_hidden_none_is_the_models_choice_and_an_empty_tuple_an_error():
+    assert make_surrogate("mlp").config.hidden is None and make_surrogate("mlp-sobolev").config.hidden is None
+    with pytest.raises(ConfigError, match=r"MLPConfig.hidden must be a non-empty tuple of widths >= 1 "
+                                          r"\(or None: by n\), got \(\)"):
+        make_surrogate("mlp", hidden=())
     with pytest.raises(ConfigError, match=r"SobolevConfig.hidden must be a non-empty tuple of widths >= 1 "
                                           r"\(or None: by n\), got \(\)"):
         make_surrogate("mlp-sobolev", hidden=())

@@ -1,6 +1,6 @@
 """``wingbo surrogates``: fit a surrogate on a dataset, evaluate it on designs, benchmark them all.
 
-    wingbo surrogates fit --dataset DIR --model mlp --out model.pt [--n N] [--option K=V ...]
+    wingbo surrogates fit --dataset DIR --model mlp --out model.pt [--n N] [--option K=V ...] [--check N]
     wingbo surrogates evaluate --model model.pt --input designs.csv [--output results.csv]
     wingbo surrogates benchmark --train DIR --test DIR [--boundary DIR] --out DIR [--models ...]
     wingbo surrogates list
@@ -22,7 +22,8 @@ _EPILOG = """
 examples:
   wingbo dataset --n 100000 --gradients --out datasets/train
   wingbo surrogates fit --dataset datasets/train --model mlp --n 10000 --out mlp.pt
-  wingbo surrogates fit --dataset datasets/train --model mlp-sobolev --n 3000 --option ensemble=2 --out sob.pt
+  wingbo surrogates fit --dataset datasets/train --model mlp-sobolev --n 3000 --check 2000 --out sob.pt
+  wingbo surrogates fit --dataset datasets/train --model mlp --n 10000 --option max_seconds=60 ensemble=2 --out mlp.pt
   wingbo surrogates evaluate --model mlp.pt --input designs.csv --output predicted.csv
   wingbo surrogates benchmark --train datasets/train --test datasets/test --boundary datasets/pool \\
       --out results/surrogates --models mlp gp rbf --sizes 100 300 1000
@@ -54,7 +55,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--option", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                    help="model settings (JSON values), e.g. ensemble=2 hidden=[64,64] max_steps=5000")
     f.add_argument("--device", default="cpu", help="torch device: cpu (default), cuda or cuda:N")
-    f.add_argument("--threads", type=int, default=None, metavar="T", help="torch threads (default: torch's)")
+    f.add_argument("--threads", type=int, default=None, metavar="T",
+                   help="torch threads (default: the model's; the MLPs train on 1)")
+    f.add_argument("--check", type=int, default=None, metavar="N",
+                   help="after the fit, evaluate N fresh uniform designs of the box with the true model and report "
+                        "the median and 95th-percentile relative errors of lift and power")
+    f.add_argument("--check-seed", type=int, default=1, metavar="S", help="seed of the --check designs (default 1)")
+    f.add_argument("--no-progress", action="store_true", help="no progress bar")
     f.set_defaults(func=_fit)
 
     e = s.add_parser("evaluate", help="predict designs with a saved surrogate")
@@ -122,31 +129,73 @@ def _threads(n: int | None) -> None:
         torch.set_num_threads(n)
 
 
+def _pct(summary: dict) -> str:
+    """``lift 0.21 %, power 0.25 %`` (medians) with the 95th percentiles in brackets."""
+    return ", ".join(f"{k} {100 * summary[k]['median_rel']:.3g} % (p95 {100 * summary[k]['p95_rel']:.3g} %)"
+                     for k in ("lift", "power"))
+
+
 def _fit(args: argparse.Namespace) -> int:
+    from wingbo.jobs.surrogate_benchmark.check import check_surrogate, validation_errors
     from wingbo.surrogates import HoverSurrogate, make_surrogate
     from wingbo.surrogates.data import read_hover_data
 
     device_from_args(args.device)
     _threads(args.threads)
+    if args.check is not None and args.check < 1:
+        raise CommandError(f"--check must be >= 1, got {args.check}")
     out = Path(args.out)
     if not (out.parent if str(out.parent) else Path(".")).is_dir():
         raise CommandError(f"{out}: the folder {out.parent} does not exist")
     options = {**parse_options(args.option), "seed": args.seed, "device": args.device}
+    if args.threads is not None and any(f.name == "threads" for f in _fields(args.model)):
+        options.setdefault("threads", args.threads)
     model = make_surrogate(args.model, **options)
     data = read_hover_data(args.dataset, n=args.n, gradients=model.uses_gradients)
+    print(f"wingbo surrogates: fitting {model.name} on {len(data)} designs of {args.dataset}", file=sys.stderr,
+          flush=True)
     with warnings.catch_warnings(record=True) as caught:  # the library's warnings, as one-line messages
         warnings.simplefilter("always", UserWarning)
-        hs = HoverSurrogate(model, data.spec).fit(data)
+        hs = HoverSurrogate(model, data.spec).fit(data, progress=not args.no_progress)
     for w in caught:
         print(f"wingbo surrogates: warning: {w.message}", file=sys.stderr)
-    hs.save(out)
+    metrics = {}
+    val = validation_errors(hs, data)
+    if val is not None:
+        metrics["validation"] = val
+    check = None
+    if args.check:
+        print(f"wingbo surrogates: checking on {args.check} fresh uniform designs (true model, seed "
+              f"{args.check_seed}) ...", file=sys.stderr, flush=True)
+        check = check_surrogate(hs, args.check, seed=args.check_seed)
+        metrics["check"] = check
+    hs.save(out, metrics=metrics)
     info = model.card.get("fit_info") or {}
-    extra = f", {info['stop_reason']}" if "stop_reason" in info else ""
+    budget = info.get("budget_seconds")
+    extra = f" (budget {budget:.0f} s)" if budget else ""
+    if "stop_reason" in info:
+        extra += f", {info['stop_reason']}"
     if "range_excess" in info:
         extra += f", range excess {max(info['range_excess']):.2g}"
     print(f"{out}: {model.name} fitted on {len(data)} designs of {args.dataset} in {model.card['fit_seconds']:.1f} s"
           f"{extra}")
+    if val is not None:
+        print(f"validation ({val['n']} held-out designs), median relative error: {_pct(val)}")
+    else:
+        print("validation: none (the model fits every design); --check N measures it on fresh designs")
+    if check is not None:
+        print(f"check ({check['n']} fresh uniform designs, seed {check['seed']}, true model {check['true_seconds']:.1f} s),"
+              f" median relative error: {_pct(check)}")
     return 0
+
+
+def _fields(model: str) -> list:
+    import dataclasses
+
+    from wingbo.surrogates import SURROGATES
+
+    cls = SURROGATES.get(model)
+    return list(dataclasses.fields(cls.config_class)) if cls is not None else []
 
 
 def _evaluate(args: argparse.Namespace) -> int:

@@ -181,6 +181,9 @@ class Surrogate(ABC):
         self.dim: int | None = None
         self.n_outputs: int | None = None
         self.card: dict[str, Any] = {}
+        self.progress = False
+        #: rows of the last fit's ``X`` held out for validation (``LongTensor``), None where none
+        self.validation_indices: Tensor | None = None
 
     # ------------------------------------------------------------------ public: validates
     @property
@@ -192,9 +195,13 @@ class Surrogate(ABC):
         """Where the model trains and predicts (``DeviceError`` where CUDA is not available)."""
         return resolve_device(self.config.device)
 
-    def fit(self, X: Tensor, Y: Tensor, dY: Tensor | None = None) -> "Surrogate":
+    def fit(self, X: Tensor, Y: Tensor, dY: Tensor | None = None, progress: bool = False) -> "Surrogate":
         """Fit on ``X`` (``n x d``), ``Y`` (``n x k`` or ``n``), optionally ``dY`` (``n x k x d``,
-        derivatives of ``Y`` w.r.t. ``X``). Returns ``self``; fills ``self.card``."""
+        derivatives of ``Y`` w.r.t. ``X``). Returns ``self``; fills ``self.card``. ``progress``:
+        a progress bar on stderr where the model has one (the MLPs, the GP). After the fit,
+        ``validation_indices`` holds the rows of ``X`` the model held out (None: it fitted them all)."""
+        self.progress = bool(progress)
+        self.validation_indices = None
         X, Y, dY = self._checked_data(X, Y, dY)
         device = self.device
         if device.type != "cpu" and not self.cuda:

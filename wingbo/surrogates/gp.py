@@ -23,6 +23,9 @@ differentiable in the inputs by autograd.
 from __future__ import annotations
 
 import contextlib
+import math
+import sys
+import time
 import warnings
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -50,27 +53,74 @@ def exact_gp_settings():
     return stack
 
 
-def _fit_mll(mll, maxiter: int, seed: int) -> None:
+#: the exact GP's default time budget for ``n`` designs (``max_seconds = None``), for its
+#: ``n^3`` cost: ``GP_BUDGET_BASE_S + GP_BUDGET_S_AT_1000 (n / 1000)^3`` seconds
+GP_BUDGET_BASE_S, GP_BUDGET_S_AT_1000 = 20.0, 160.0
+GP_BUDGET_RULE = f"{GP_BUDGET_BASE_S:g} + {GP_BUDGET_S_AT_1000:g} (n / 1000)^3 s"
+
+
+def gp_budget_seconds(max_seconds: float | None, n: int) -> float | None:
+    """The exact GP's time budget [s]: ``max_seconds``, the rule ``GP_BUDGET_RULE`` where it is
+    None, no budget (None) where it is inf."""
+    if max_seconds is None:
+        return GP_BUDGET_BASE_S + GP_BUDGET_S_AT_1000 * (n / 1000.0) ** 3
+    return None if math.isinf(max_seconds) else float(max_seconds)
+
+
+def _fit_mll(mll, maxiter: int, seed: int, timeout: float | None = None, progress: str | None = None) -> dict:
+    """``fit_gpytorch_mll`` (L-BFGS-B, at most ``maxiter`` iterations and ``timeout`` seconds;
+    ``progress``: a tqdm bar of that name on stderr, counting the optimiser's callbacks). Returns
+    the seconds it took and whether the time ran out."""
     from botorch.fit import fit_gpytorch_mll
     from botorch.utils.sampling import manual_seed
 
-    with manual_seed(seed), warnings.catch_warnings(), exact_gp_settings():
-        warnings.simplefilter("ignore")
-        fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"maxiter": maxiter}}, warning_handler=lambda w: True)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=maxiter, unit="it", desc=progress, dynamic_ncols=True, file=sys.stderr, mininterval=0.5,
+                   postfix="" if timeout is None else f"budget {timeout:.0f} s")
+    state = {"iterations": 0, "t0": time.perf_counter()}
+
+    def callback(*_) -> None:  # scipy's per-iteration callback (BoTorch may call it more often)
+        state["iterations"] += 1
+        if bar is not None:
+            bar.update(min(maxiter, state["iterations"]) - bar.n)
+
+    kwargs: dict[str, Any] = {"options": {"maxiter": maxiter}, "callback": callback}
+    if timeout is not None:
+        kwargs["timeout_sec"] = timeout
+    try:
+        with manual_seed(seed), warnings.catch_warnings(), exact_gp_settings():
+            warnings.simplefilter("ignore")
+            fit_gpytorch_mll(mll, optimizer_kwargs=kwargs, warning_handler=lambda w: True)
+    finally:
+        if bar is not None:
+            bar.close()
+    seconds = time.perf_counter() - state["t0"]
+    return {"mll_seconds": seconds,
+            "timed_out": timeout is not None and seconds >= timeout}
 
 
 # ---------------------------------------------------------------------------------------- exact GP
 @dataclass(frozen=True)
 class ExactGPConfig(SurrogateConfig):
     """Settings of ``ExactGPSurrogate``: ``fit_maxiter`` L-BFGS-B iterations of the
-    likelihood fit; ``kernel``: ``"rbf"`` (BoTorch's default) or ``"matern52"``."""
+    likelihood fit; ``kernel``: ``"rbf"`` (BoTorch's default) or ``"matern52"``;
+    ``max_seconds``: the likelihood fit's time budget (None: ``GP_BUDGET_RULE`` by n; inf: none);
+    the card records it (``fit_info["budget_seconds"]``)."""
 
     fit_maxiter: int = 200
     kernel: str = "rbf"
+    max_seconds: float | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         check_config_fields(self, positive_ints=("fit_maxiter",))
+        if self.max_seconds is not None and (isinstance(self.max_seconds, bool) or not isinstance(
+                self.max_seconds, (int, float)) or not self.max_seconds > 0):
+            raise ConfigError(f"ExactGPConfig.max_seconds must be a number > 0 (inf: no time budget; None: the "
+                              f"default budget by n), got {self.max_seconds!r}")
         if self.kernel not in ("rbf", "matern52"):
             raise ConfigError(f"ExactGPConfig.kernel must be 'rbf' or 'matern52', got {self.kernel!r}")
 
@@ -104,13 +154,17 @@ class ExactGPSurrogate(Surrogate):
         X, Y = X.to(dev, torch.float64), Y.to(dev, torch.float64)
         self._X, self._Y = X, Y
         model = self._build(X, Y)
-        _fit_mll(ExactMarginalLogLikelihood(model.likelihood, model), self.config.fit_maxiter, int(self.config.seed))
+        budget = gp_budget_seconds(self.config.max_seconds, X.shape[0])
+        info = _fit_mll(ExactMarginalLogLikelihood(model.likelihood, model), self.config.fit_maxiter,
+                        int(self.config.seed), budget, f"{self.name} likelihood fit" if self.progress else None)
+        self._info = {**info, "budget_seconds": budget,
+                      "budget_rule": GP_BUDGET_RULE if self.config.max_seconds is None else "max_seconds"}
         self._model = model.eval()
 
     def _fit_info(self) -> dict[str, Any]:
         k = self._model.covar_module
         ls = getattr(getattr(k, "base_kernel", k), "lengthscale", None)
-        return {"lengthscale": None if ls is None else ls.detach().cpu().tolist(),
+        return {**getattr(self, "_info", {}), "lengthscale": None if ls is None else ls.detach().cpu().tolist(),
                 "noise": self._model.likelihood.noise.detach().cpu().tolist()}
 
     def _predict(self, X: Tensor) -> Prediction:

@@ -176,11 +176,12 @@ class HoverSurrogate:
         """The flapping frequency [Hz] of unit-cube designs ``q x 8`` (differentiable)."""
         return frequency_hz(self.space, u)
 
-    def fit(self, data, gradients: bool | None = None) -> "HoverSurrogate":
-        """Fit on a ``wingbo.surrogates.data.HoverData`` (gradients when the model uses them)."""
+    def fit(self, data, gradients: bool | None = None, progress: bool = False) -> "HoverSurrogate":
+        """Fit on a ``wingbo.surrogates.data.HoverData`` (gradients when the model uses them;
+        ``progress``: the model's progress bar on stderr)."""
         use = self.model.uses_gradients if gradients is None else gradients
         X, Y, dY = data.tensors(self.targets, gradients=use)
-        self.model.fit(X, Y, dY)
+        self.model.fit(X, Y, dY, progress=progress)
         self.model.card["hover"] = {"targets": self.targets.to_dict(), "source": data.source}
         return self
 

@@ -60,7 +60,9 @@ loops (``torch.func.stack_module_state`` + ``vmap`` would do the same with more 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import sys
 import time
 import warnings
 from dataclasses import dataclass
@@ -82,10 +84,14 @@ RANGE_PROBE_N = 16384
 #: a fitted model whose range excess exceeds this (fractions of the training targets' range) warns
 RANGE_WARN = 1.0
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
+#: the clocks a budget may count (``budget_clock``): wall time, or this process's CPU time
+_CLOCKS = {"wall": time.perf_counter, "cpu": time.process_time}
 #: ``SobolevConfig``'s defaults by the number of designs (``SobolevConfig`` docstring):
 #: ``SOBOLEV_SIZED[n <= SOBOLEV_SMALL_N]`` = (hidden widths, gradient weight)
 SOBOLEV_SMALL_N = 3000
 SOBOLEV_SIZED = {True: ((256, 256, 256, 256), 3.0), False: ((128, 128, 128), 1.0)}
+#: the plain MLP's widths for ``hidden = None`` (the plan's first candidate)
+MLP_HIDDEN = (128, 128, 128)
 
 
 class EnsembleLinear(nn.Module):
@@ -123,6 +129,184 @@ class EnsembleMLP(nn.Module):
         return self.net(2.0 * u - 1.0)
 
 
+#: the default time budget of a fit (``max_seconds = None``): ``BUDGET_BASE_S + BUDGET_PER_DESIGN_S n``
+#: seconds for ``n`` designs, at most ``BUDGET_MAX_S`` (module docstring: why these)
+BUDGET_BASE_S, BUDGET_PER_DESIGN_S, BUDGET_MAX_S = 20.0, 0.05, 3600.0
+BUDGET_RULE = f"min({BUDGET_MAX_S:g}, {BUDGET_BASE_S:g} + {BUDGET_PER_DESIGN_S:g} n) s"
+#: training steps timed before the plan is made (the first ``CALIBRATION_WARMUP`` are not timed)
+CALIBRATION_STEPS, CALIBRATION_WARMUP = 20, 4
+#: the share of the time left after calibration that the finish is planned for; the share of
+#: the budget a plan fills (the rest absorbs a slower machine, the range check and saving)
+FINISH_SHARE, PLAN_MARGIN = 0.5, 0.9
+#: the finish is planned only where its share holds this many L-BFGS steps (it needs tens of
+#: steps to pay off: module docstring); a step is timed as ``LBFGS_EVALS_PER_STEP`` loss passes
+MIN_FINISH_STEPS, LBFGS_EVALS_PER_STEP = 20, 22
+#: with fewer planned epochs than this, the plan tries the next smaller width (``hidden = None``)
+MIN_EPOCHS = 100
+#: AdamW steps between re-plans of the schedule's length from the measured rate (with a budget)
+REPLAN_EVERY = 50
+#: the smaller widths a plan may fall back to
+PLAN_WIDTHS = ((128, 128, 128), (64, 64, 64))
+
+
+def budget_seconds(max_seconds: float | None, n: int) -> float | None:
+    """The time budget of a fit on ``n`` designs [s]: ``max_seconds``, or the default rule
+    (``BUDGET_RULE``) where it is None; None (no budget: the step plan alone) where it is inf."""
+    if max_seconds is None:
+        return min(BUDGET_MAX_S, BUDGET_BASE_S + BUDGET_PER_DESIGN_S * n)
+    return None if math.isinf(max_seconds) else float(max_seconds)
+
+
+@dataclass(frozen=True)
+class TrainingPlan:
+    """A fit's schedule: ``adam_steps`` AdamW steps in all (the cosine decay spans them), then
+    the finish: at most ``lbfgs_steps`` L-BFGS steps within ``finish_seconds``; AdamW's time
+    cap ``adam_seconds`` (the time left less the finish's share: re-plans keep the steps within
+    it); the measured cost it was made from (``adam_step_seconds`` per step, validation included), the seconds
+    ``spent`` before it (calibration), and ``estimated_seconds`` for the whole fit, within
+    ``budget_seconds``. Without a budget (None) the step plan alone counts and the time
+    fields are None."""
+
+    budget_seconds: float | None
+    adam_steps: int
+    lbfgs_steps: int
+    adam_step_seconds: float | None
+    adam_seconds: float | None
+    finish_seconds: float | None
+    spent_seconds: float | None
+    estimated_seconds: float | None
+    steps_per_epoch: int
+
+    @property
+    def epochs(self) -> float:
+        return self.adam_steps / self.steps_per_epoch
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "epochs": self.epochs}
+
+
+def plan_schedule(budget: float | None, spent: float, done_steps: int, step_seconds: float, step_plan: int,
+                  lbfgs_steps: int, steps_per_epoch: int, lbfgs_step_seconds: float | None = None,
+                  finish_share: float = FINISH_SHARE, margin: float = PLAN_MARGIN) -> TrainingPlan:
+    """Plan a fit within ``budget`` seconds (None: the step plan alone), ``spent`` of them gone
+    and ``done_steps`` AdamW steps made at ``step_seconds`` each: of what is left within
+    ``margin`` of the budget, the finish (where ``lbfgs_steps > 0``) gets ``finish_share`` and
+    AdamW as many steps as fit in the rest, never more than ``step_plan`` (``max_epochs``,
+    ``max_steps``; time AdamW does not need goes to the finish). Where the finish's share holds
+    fewer than ``MIN_FINISH_STEPS`` steps of ``lbfgs_step_seconds`` (an estimate; None: not
+    known), there is no finish and AdamW gets its time. The cap itself is enforced while
+    training."""
+    if budget is None:
+        return TrainingPlan(None, step_plan, lbfgs_steps, None, None, None, None, None, steps_per_epoch)
+    left = max(0.0, margin * budget - spent)
+    finish = finish_share * left if lbfgs_steps else 0.0
+    if lbfgs_steps and lbfgs_step_seconds is not None and \
+            finish < min(MIN_FINISH_STEPS, lbfgs_steps) * lbfgs_step_seconds:
+        lbfgs_steps, finish = 0, 0.0  # too few finish steps to pay off: AdamW gets the time
+    adam_seconds = left - finish
+    fits = step_plan - done_steps if step_seconds <= 0 else int(adam_seconds // step_seconds)
+    adam = done_steps + max(0, min(step_plan - done_steps, fits))
+    if lbfgs_steps:  # the time AdamW's step plan leaves goes to the finish
+        finish = left - (adam - done_steps) * step_seconds
+    return TrainingPlan(float(budget), adam, lbfgs_steps, step_seconds, adam_seconds, finish, spent,
+                        spent + (adam - done_steps) * step_seconds + finish, steps_per_epoch)
+
+
+class _TimeUp(Exception):
+    """Raised inside the finish's closure when the budget is spent."""
+
+
+class _AdamState:
+    """Each member's shuffled pass over the ``n`` training rows (positions into them), from a
+    seeded generator; ``step`` counts the steps made."""
+
+    def __init__(self, generator: torch.Generator, n: int, k: int, device: torch.device) -> None:
+        self.g, self.n, self.k, self.device = generator, n, k, device
+        self.pos, self.step = n, 0
+        self.order: Tensor | None = None
+
+    def next_batch(self, bs: int) -> Tensor:
+        if self.order is None or self.pos + bs > self.n:
+            self.order = torch.stack([torch.randperm(self.n, generator=self.g) for _ in range(self.k)]).to(self.device)
+            self.pos = 0
+        out = self.order[:, self.pos:self.pos + bs]
+        self.pos += bs
+        return out
+
+
+def _pass_seconds(net: EnsembleMLP, Xt: Tensor, Yt: Tensor, clock=time.perf_counter) -> float:
+    """Seconds of one float64 value-loss pass (forward and backward, chunked as the finish's
+    closure) of a copy of ``net`` over ``Xt`` (``n x d``), ``Yt`` (``n x k``)."""
+    import copy
+
+    probe = copy.deepcopy(net).to(torch.float64)
+    t = clock()
+    n = Xt.shape[0]
+    for lo in range(0, n, LBFGS_CHUNK):
+        xb, yb = Xt[lo:lo + LBFGS_CHUNK], Yt[lo:lo + LBFGS_CHUNK]
+        ((probe(xb.expand(probe.k, -1, -1)) - yb) ** 2).mean().backward()
+    return clock() - t
+
+
+class _Progress:
+    """The fit's progress on stderr (tqdm): AdamW steps with the epoch, the validation error
+    (median absolute error of each output in the targets' units: for the hover surrogate's
+    log targets, about the median relative error) and the time left; then the finish."""
+
+    def __init__(self, enabled: bool, name: str, n_train: int, n_val: int) -> None:
+        self.enabled, self.name, self.n_train, self.n_val = enabled, name, n_train, n_val
+        self.bar = None
+
+    @staticmethod
+    def _err(err: list[float] | None) -> str:
+        return "" if not err else "val |err| " + " / ".join(f"{e:.2e}" for e in err)
+
+    def start_adam(self, total: int, done: int, per_epoch: int, budget: float | None, t0: float) -> None:
+        if not self.enabled:
+            return
+        from tqdm.auto import tqdm
+
+        self.per_epoch, self.total = per_epoch, total
+        budget_txt = "no time budget" if budget is None else f"budget {budget:.0f} s"
+        self.bar = tqdm(total=total, initial=done, unit="step", desc=f"{self.name} AdamW", dynamic_ncols=True,
+                        file=sys.stderr, mininterval=0.5, postfix=budget_txt)
+
+    def adam(self, step: int, err: list[float] | None, close: bool = False) -> None:
+        if self.bar is None:
+            return
+        self.bar.update(step - self.bar.n)
+        if err is not None or close:
+            self.bar.set_postfix_str(f"epoch {step // self.per_epoch}/{self.total // self.per_epoch} {self._err(err)}",
+                                     refresh=False)
+        if close:
+            self.bar.close()
+            self.bar = None
+
+    def replan(self, total: int) -> None:
+        if self.bar is not None and total != self.bar.total:
+            self.total = total
+            self.bar.total = total
+            self.bar.refresh()
+
+    def start_finish(self, total: int) -> None:
+        if not self.enabled or total <= 0:
+            return
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=total, unit="step", desc=f"{self.name} L-BFGS", dynamic_ncols=True, file=sys.stderr,
+                        mininterval=0.5)
+
+    def finish(self, step: int, err: list[float] | None, close: bool = False) -> None:
+        if self.bar is None:
+            return
+        self.bar.update(step - self.bar.n)
+        if err is not None:
+            self.bar.set_postfix_str(self._err(err), refresh=False)
+        if close:
+            self.bar.close()
+            self.bar = None
+
+
 def _range_excess(net: EnsembleMLP, Y_train: Tensor, seed: int) -> list[float]:
     """Per member: how far its furthest prediction on a Sobol probe of the box lies outside the
     range of the standardised training targets ``Y_train`` (``n x k``), in units of that range
@@ -156,11 +340,11 @@ class MLPConfig(SurrogateConfig):
     """
 
     #: whether ``hidden = None`` is allowed (then the model picks the widths by n at fit time)
-    sized_by_n: ClassVar[bool] = False
+    sized_by_n: ClassVar[bool] = True
 
-    hidden: tuple[int, ...] | None = (128, 128, 128)
+    hidden: tuple[int, ...] | None = None
     activation: str = "silu"
-    ensemble: int = 4
+    ensemble: int = 1
     lr: float = 3e-3
     weight_decay: float = 0.0
     final_lr_factor: float = 0.01
@@ -172,12 +356,16 @@ class MLPConfig(SurrogateConfig):
     val_fraction: float = 0.1
     max_seconds: float | None = None
     dtype: str = "float32"
-    threads: int | None = None
+    threads: int | None = 1
     lbfgs_steps: int = 100
     lbfgs_patience: int = 50
+    budget_clock: str = "wall"
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.budget_clock not in _CLOCKS:
+            raise ConfigError(f"{type(self).__name__}.budget_clock must be one of {sorted(_CLOCKS)}, "
+                              f"got {self.budget_clock!r}")
         if not (self.hidden is None and self.sized_by_n) and (
                 not isinstance(self.hidden, tuple) or not self.hidden or not all(
                     isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in self.hidden)):
@@ -195,8 +383,10 @@ class MLPConfig(SurrogateConfig):
             raise ConfigError(f"{type(self).__name__}.lbfgs_steps must be an integer >= 0, got {self.lbfgs_steps!r}")
         if self.eval_every is not None:
             check_config_fields(self, positive_ints=("eval_every",))
-        if self.max_seconds is not None:
-            check_config_fields(self, positive_floats=("max_seconds",))
+        if self.max_seconds is not None and (isinstance(self.max_seconds, bool) or not isinstance(
+                self.max_seconds, (int, float)) or not self.max_seconds > 0):
+            raise ConfigError(f"{type(self).__name__}.max_seconds must be a number > 0 (inf: no time budget; "
+                              f"None: the default budget by n), got {self.max_seconds!r}")
         if self.threads is not None:
             check_config_fields(self, positive_ints=("threads",))
         if not (isinstance(self.val_fraction, (int, float)) and 0 <= self.val_fraction < 1):
@@ -218,8 +408,9 @@ class MLPSurrogate(Surrogate):
         return ((net(xb) - yb) ** 2).mean(dim=(1, 2)).sum()
 
     def _sized(self, n: int) -> None:
-        """Settle the settings that may depend on the number of designs ``n`` (``hidden``)."""
-        self._hidden = self.config.hidden
+        """Settle the settings that may depend on the number of designs ``n`` (``hidden``: the
+        plan's first candidate width)."""
+        self._hidden = MLP_HIDDEN if self.config.hidden is None else self.config.hidden
 
     def _fit(self, X: Tensor, Y: Tensor, dY: Tensor | None) -> None:
         c = self.config
@@ -238,9 +429,13 @@ class MLPSurrogate(Surrogate):
         g = torch.Generator().manual_seed(int(c.seed))
         n, d = X.shape
         k = Y.shape[1]
+        clock = _CLOCKS[c.budget_clock]
+        t0 = clock()
+        budget = budget_seconds(c.max_seconds, n)
         perm = torch.randperm(n, generator=g)
         n_val = int(round(c.val_fraction * n)) if n >= 10 else 0
         val_idx, tr_idx = perm[:n_val], perm[n_val:]
+        self.validation_indices = val_idx.clone()
         y_mean = Y[tr_idx].double().mean(0)
         y_std = Y[tr_idx].double().std(0, correction=0) if tr_idx.numel() > 1 else torch.ones(k, dtype=torch.float64)
         y_std = torch.where(y_std > 0, y_std, torch.ones_like(y_std))
@@ -249,48 +444,71 @@ class MLPSurrogate(Surrogate):
         Y_standard = ((Y.double() - y_mean) / y_std).to(dev)  # float64: the finish trains on it
         Ys = Y_standard.to(dt)
         Gs = (dY.double() / y_std[None, :, None]).to(dev, dt) if dY is not None else None
-        net = EnsembleMLP(c.ensemble, d, k, self._hidden, c.activation, g, dt).to(dev)
-        opt = torch.optim.AdamW(net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
         n_tr = tr_idx.numel()
         bs = min(c.batch_size, n_tr)
         per_epoch = max(1, n_tr // bs)
-        planned = min(c.max_epochs * per_epoch, c.max_steps)
+        step_plan = min(c.max_epochs * per_epoch, c.max_steps)
         eval_every = c.eval_every or per_epoch
         lr_end = c.lr * c.final_lr_factor
         K = c.ensemble
         tr_dev = tr_idx.to(dev)
         Xv, Yv = Xs[val_idx.to(dev)], Ys[val_idx.to(dev)]
+        y_std_dev = y_std.to(dev, dt)
+        X64 = X.to(dev, torch.float64)
+        candidates = self._widths()
+        progress = _Progress(self.progress, self.name, n_tr, n_val)
+        for i_width, hidden in enumerate(candidates):
+            # a smaller candidate (the plan's fallback) starts from a generator of its own, seeded
+            gw = torch.Generator().manual_seed(int(c.seed) + 7919 * (i_width + 1))
+            net = EnsembleMLP(K, d, k, hidden, c.activation, gw if i_width else g, dt).to(dev)
+            opt = torch.optim.AdamW(net.parameters(), lr=c.lr, weight_decay=c.weight_decay)
+            order_gen = torch.Generator().manual_seed(int(c.seed) + 1)
+            state = _AdamState(order_gen, n_tr, K, dev)
+            if budget is None:
+                plan = plan_schedule(None, 0.0, 0, 0.0, step_plan, c.lbfgs_steps, per_epoch)
+                break
+            # calibration: the first steps are training steps at the schedule's initial rate, timed
+            # after a warm-up, plus one validation pass and one float64 full-batch pass of the finish
+            n_cal = min(CALIBRATION_STEPS, step_plan)
+            t_cal = clock()
+            for s in range(n_cal):
+                if s == CALIBRATION_WARMUP:
+                    t_cal = clock()
+                self._adam_step(net, opt, state, tr_dev, bs, Xs, Ys, Gs, c.lr)
+            step_s = (clock() - t_cal) / max(1, n_cal - min(CALIBRATION_WARMUP, n_cal - 1))
+            t_ev = clock()
+            if n_val:
+                with torch.no_grad():
+                    net(Xv.expand(K, -1, -1))
+            eval_s = clock() - t_ev
+            lbfgs_step_s = None
+            if c.lbfgs_steps:
+                lbfgs_step_s = LBFGS_EVALS_PER_STEP * _pass_seconds(net, X64[tr_dev], Y_standard[tr_dev], clock) + eval_s
+            plan = plan_schedule(budget, clock() - t0, n_cal, step_s + eval_s / eval_every, step_plan,
+                                 c.lbfgs_steps, per_epoch, lbfgs_step_s)
+            if plan.epochs >= MIN_EPOCHS or i_width == len(candidates) - 1 or plan.adam_steps >= step_plan:
+                break
+        self._hidden = tuple(hidden)
+        planned = plan.adam_steps
         best = [p.detach().clone() for p in net.parameters()]
         best_loss = torch.full((K,), math.inf, dtype=torch.float64)
         since = torch.zeros(K, dtype=torch.long)
         active = torch.ones(K, dtype=torch.bool)
-        t0 = time.perf_counter()
-        # with a finish, AdamW plans for half the time cap (the finish runs until the cap)
-        adam_cap = None if c.max_seconds is None else (0.5 * c.max_seconds if c.lbfgs_steps else c.max_seconds)
-        order = torch.stack([torch.randperm(n_tr, generator=g) for _ in range(K)]).to(dev)  # K x n_tr
-        pos, step, stop_reason = 0, 0, "planned steps done"
+        t_adam = clock()
+        adam_cap = None if budget is None else plan.adam_seconds - (t_adam - t0 - plan.spent_seconds)
+        step, stop_reason, val_err = state.step, "planned steps done", None
+        done_at_start, replans = step, 0
+        progress.start_adam(planned, step, per_epoch, budget, t0)
         while step < planned:
-            if pos + bs > n_tr:
-                order = torch.stack([torch.randperm(n_tr, generator=g) for _ in range(K)]).to(dev)
-                pos = 0
-            idx = tr_dev[order[:, pos:pos + bs]]  # K x bs
-            pos += bs
-            for group in opt.param_groups:
-                group["lr"] = lr_end + 0.5 * (c.lr - lr_end) * (1 + math.cos(math.pi * step / planned))
-            loss = self._loss(net, Xs[idx], Ys[idx], None if Gs is None else Gs[idx])
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()  # a stopped member trains on, but its best parameters are what it keeps
-            step += 1
-            if adam_cap is not None and step == 50:
-                # re-plan within the time cap, so that the cosine decay completes (a schedule cut
-                # off at a high learning rate leaves a much worse model)
-                rate = step / max(time.perf_counter() - t0, 1e-9)
-                planned = max(step + 1, min(planned, int(0.9 * rate * adam_cap)))
+            lr = lr_end + 0.5 * (c.lr - lr_end) * (1 + math.cos(math.pi * step / planned))
+            self._adam_step(net, opt, state, tr_dev, bs, Xs, Ys, Gs, lr)
+            step = state.step  # a stopped member trains on, but its best parameters are what it keeps
             last = step == planned
             if n_val and (step % eval_every == 0 or last):
                 with torch.no_grad():
-                    vl = ((net(Xv.expand(K, -1, -1)) - Yv) ** 2).mean(dim=(1, 2)).double().cpu()
+                    z = net(Xv.expand(K, -1, -1))
+                    vl = ((z - Yv) ** 2).mean(dim=(1, 2)).double().cpu()
+                    val_err = ((z.mean(0) - Yv).abs() * y_std_dev).median(dim=0).values.double().cpu().tolist()
                 better = (vl < best_loss) & active
                 if bool(better.any()):
                     mask = better.to(dev)
@@ -299,30 +517,48 @@ class MLPSurrogate(Surrogate):
                     best_loss = torch.where(better, vl, best_loss)
                 since = torch.where(better, torch.zeros_like(since), since + 1)
                 active = active & (since < c.patience)
+                progress.adam(step, val_err)
                 if not bool(active.any()):
                     stop_reason = "early stopping (every member)"
                     break
-            if adam_cap is not None and time.perf_counter() - t0 > adam_cap:
-                stop_reason = "max_seconds"
-                break
+            elif step % 10 == 0:
+                progress.adam(step, None)
+            if adam_cap is not None:
+                spent = clock() - t_adam
+                if spent > adam_cap:
+                    stop_reason = "max_seconds"
+                    break
+                if step - done_at_start >= REPLAN_EVERY and step % REPLAN_EVERY == 0:
+                    # re-plan from the rate measured so far, so that the decay completes within the
+                    # budget when the machine slows down (or uses the time when it speeds up)
+                    rate = (step - done_at_start) / spent
+                    planned = max(step + 1, min(step_plan, step + int(rate * (adam_cap - spent))))
+                    replans += 1
+                    progress.replan(planned)
+        progress.adam(step, val_err, close=True)
         if n_val:
             with torch.no_grad():
                 for b, p in zip(best, net.parameters()):
                     p.copy_(b)
         else:
             best_loss = torch.full((K,), math.nan, dtype=torch.float64)
-        adam_seconds = time.perf_counter() - t0
-        self._info = {"steps": step, "planned_steps": planned, "epochs": step / per_epoch, "batch_size": bs,
+        adam_seconds = clock() - t0
+        self._info = {"steps": step, "planned_steps": planned, "replans": replans, "epochs": step / per_epoch,
+                      "batch_size": bs,
                       "n_train": n_tr, "n_val": n_val, "stop_reason": stop_reason,
                       "val_mse_standardised": best_loss.tolist(), "adam_seconds": adam_seconds,
-                      "design_passes": step * bs / n_tr if n_tr else 0.0, **self._sized_info()}
-        if c.lbfgs_steps:
+                      "design_passes": step * bs / n_tr if n_tr else 0.0, "threads": torch.get_num_threads(),
+                      "budget_seconds": budget, "budget_clock": c.budget_clock,
+                      "budget_rule": BUDGET_RULE if c.max_seconds is None else "max_seconds",
+                      "plan": {**plan.to_dict(), "widths_tried": [list(h) for h in candidates[:i_width + 1]]},
+                      **self._sized_info()}
+        if plan.lbfgs_steps:
             net = net.to(torch.float64)
-            X64, val_dev = X.to(dev, torch.float64), val_idx.to(dev)
-            cap = None if c.max_seconds is None else max(0.0, c.max_seconds - adam_seconds)
+            val_dev = val_idx.to(dev)
+            cap = None if budget is None else max(0.0, PLAN_MARGIN * budget - (clock() - t0))
             self._info.update(self._lbfgs_finish(net, X64[tr_dev], Y_standard[tr_dev], X64[val_dev],
-                                                 Y_standard[val_dev], cap))
-        self._info["train_seconds"] = time.perf_counter() - t0
+                                                 Y_standard[val_dev], cap, plan.lbfgs_steps, progress, y_std))
+        self._info["train_seconds"] = clock() - t0
         self._info["range_excess"] = _range_excess(net, Y_standard[tr_dev], int(c.seed))
         worst = max(self._info["range_excess"])
         if worst > RANGE_WARN:
@@ -332,18 +568,51 @@ class MLPSurrogate(Surrogate):
         self._net = net.eval()
         self._pred_net: EnsembleMLP | None = None
 
+    def _adam_step(self, net: EnsembleMLP, opt: torch.optim.Optimizer, state: "_AdamState", tr_dev: Tensor, bs: int,
+                   Xs: Tensor, Ys: Tensor, Gs: Tensor | None, lr: float) -> None:
+        """One AdamW step at learning rate ``lr`` on each member's next mini-batch of ``bs`` designs."""
+        idx = tr_dev[state.next_batch(bs)]  # K x bs
+        for group in opt.param_groups:
+            group["lr"] = lr
+        loss = self._loss(net, Xs[idx], Ys[idx], None if Gs is None else Gs[idx])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        state.step += 1
+
+    def _widths(self) -> list[tuple[int, ...]]:
+        """The hidden widths the plan may choose from, largest first: the size rule's and, where
+        the widths are the model's choice (``hidden = None``), the smaller ``PLAN_WIDTHS``."""
+        first = tuple(self._hidden)
+        if self.config.hidden is not None:
+            return [first]
+        size = sum(a * b for a, b in zip((8,) + first, first + (2,)))
+        out = [first]
+        for h in PLAN_WIDTHS:
+            if h not in out and sum(a * b for a, b in zip((8,) + h, h + (2,))) < size:
+                out.append(h)
+        return out
+
     def _lbfgs_finish(self, net: EnsembleMLP, Xt: Tensor, Yt: Tensor, Xv: Tensor, Yv: Tensor,
-                      max_seconds: float | None) -> dict[str, Any]:
+                      max_seconds: float | None, max_steps: int, progress: "_Progress",
+                      y_std: Tensor) -> dict[str, Any]:
         """The float64 L-BFGS finish on the value loss (module docstring), in place on ``net``
         (float64): training designs ``Xt`` ``n x d``, standardised targets ``Yt`` ``n x k``;
-        validation ``Xv``, ``Yv`` (may be empty: then no early stopping). Returns its fit info."""
+        validation ``Xv``, ``Yv`` (may be empty: then no early stopping); at most ``max_steps``
+        steps and ``max_seconds`` (checked at every function evaluation, so that one long step
+        does not overrun the budget); ``y_std`` (``k``) scales the progress line's errors to the
+        targets' units. Returns its fit info."""
         c = self.config
+        clock = _CLOCKS[c.budget_clock]
         K, n = c.ensemble, Xt.shape[0]
         params = list(net.parameters())
         opt = torch.optim.LBFGS(params, lr=1.0, max_iter=20, history_size=50, line_search_fn="strong_wolfe",
                                 tolerance_grad=1e-12, tolerance_change=1e-15)
+        t0 = clock()
 
         def closure() -> Tensor:
+            if max_seconds is not None and clock() - t0 > max_seconds:
+                raise _TimeUp
             opt.zero_grad(set_to_none=True)
             total = torch.zeros((), dtype=torch.float64, device=Xt.device)
             for lo in range(0, n, LBFGS_CHUNK):
@@ -353,26 +622,33 @@ class MLPSurrogate(Surrogate):
                 total = total + part.detach()
             return total
 
-        def val_loss() -> Tensor:  # the mean absolute error (see the module docstring: why not the MSE)
+        scale = y_std.to(Xv.device, torch.float64)
+
+        def val_loss() -> tuple[Tensor, list[float]]:  # the mean absolute error (module docstring: why not the MSE)
             with torch.no_grad():
-                return (net(Xv.expand(K, -1, -1)) - Yv).abs().mean(dim=(1, 2)).cpu()
+                z = net(Xv.expand(K, -1, -1))
+                med = ((z.mean(0) - Yv).abs() * scale).median(dim=0).values.cpu().tolist()
+                return (z - Yv).abs().mean(dim=(1, 2)).cpu(), med
 
         has_val = Xv.shape[0] > 0
         best = [p.detach().clone() for p in params]
-        best_loss = val_loss() if has_val else torch.full((K,), math.nan, dtype=torch.float64)
+        best_loss = val_loss()[0] if has_val else torch.full((K,), math.nan, dtype=torch.float64)
         start_mae = best_loss.clone()
-        since, t0, steps, reason = 0, time.perf_counter(), 0, "lbfgs_steps done"
-        while steps < c.lbfgs_steps:
-            if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
-                reason = "max_seconds"
+        since, steps, reason = 0, 0, "lbfgs_steps done"
+        progress.start_finish(max_steps)
+        while steps < max_steps:
+            try:
+                loss = opt.step(closure)
+            except _TimeUp:
+                reason = "max_seconds"  # the best parameters are restored below
                 break
-            loss = opt.step(closure)
             steps += 1
             if not torch.isfinite(loss):
-                reason = "non-finite loss"  # the best parameters are restored below
+                reason = "non-finite loss"
                 break
             if has_val:
-                vl = val_loss()
+                vl, med = val_loss()
+                progress.finish(steps, med)
                 better = vl < best_loss
                 if bool(better.any()):
                     mask = better.to(Xt.device)
@@ -385,15 +661,20 @@ class MLPSurrogate(Surrogate):
                 if since >= c.lbfgs_patience:
                     reason = "early stopping"
                     break
-        if has_val or reason == "non-finite loss":
-            with torch.no_grad():
+            else:  # no validation: the last completed step is the best
+                progress.finish(steps, None)
                 for b, p in zip(best, params):
-                    p.copy_(b)
+                    b.copy_(p.detach())
+        progress.finish(steps, None, close=True)
+        with torch.no_grad():  # also undoes an interrupted step (it stops at a line-search point)
+            for b, p in zip(best, params):
+                p.copy_(b)
         val_mse = self._info["val_mse_standardised"]  # the AdamW phase's, without a validation split
         if has_val:
             with torch.no_grad():
                 val_mse = ((net(Xv.expand(K, -1, -1)) - Yv) ** 2).mean(dim=(1, 2)).cpu().tolist()
-        return {"lbfgs_steps": steps, "lbfgs_stop_reason": reason, "lbfgs_seconds": time.perf_counter() - t0,
+        return {"lbfgs_steps": steps, "lbfgs_planned_steps": max_steps, "lbfgs_stop_reason": reason,
+                "lbfgs_seconds": clock() - t0,
                 "lbfgs_start_val_mae_standardised": start_mae.tolist() if has_val else None,
                 "lbfgs_val_mae_standardised": best_loss.tolist() if has_val else None,
                 "adam_val_mse_standardised": self._info["val_mse_standardised"],
