@@ -8,7 +8,9 @@
    the training set (10^6 scrambled-Sobol designs with autograd gradients, seed 0), the box
    test set (20,000 uniform designs, seed 101) and a pool (400,000 uniform designs, seed 102)
    whose designs with |slack_lift| <= 0.05 are the near-boundary test set.
-2. Runs every (model, n, seed) cell not yet in --out (``wingbo surrogates benchmark``).
+2. Runs every (model, n, seed) cell not yet in --out (``wingbo surrogates benchmark``), each
+   model on the defaults of ``wingbo surrogates fit`` (the neural models and the GP within
+   their time budgets by n), so that the curves are what a user gets.
 3. Writes --out/report.md, results.csv and the learning-curve figures.
 """
 
@@ -36,7 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--models", nargs="+", default=list(DEFAULT_MODELS))
     p.add_argument("--sizes", nargs="+", type=int, default=list(SIZES))
     p.add_argument("--seeds", nargs="+", type=int, default=[0])
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: each model's own, as in "
+                                                            "`wingbo surrogates fit`)")
     p.add_argument("--datasets-only", action="store_true")
     args = p.parse_args(argv)
     for name, (folder, cfg) in DATASETS.items():

@@ -76,3 +76,11 @@ def test_tiny_learning_curve_quick(tiny_dataset, tiny_test_dataset, tmp_path):
     assert run_benchmark(cfg, tmp_path, progress=False) == []
     text = markdown_report(collect(tmp_path))
     assert "| rbf | 30 |" in text and "| rbf | 60 |" in text
+
+
+def test_the_benchmark_runs_the_fit_defaults_of_the_neural_models_and_the_gp():
+    from wingbo.jobs.surrogate_benchmark import SurrogateBenchmarkConfig
+
+    cfg = SurrogateBenchmarkConfig(train="t", test="s")
+    for name in ("mlp", "mlp-sobolev", "gp"):
+        assert cfg.model_options(name) == {"device": "cpu"}, name

@@ -86,7 +86,9 @@ def test_the_card_records_the_budget_and_the_plan():
     assert m.card["fit_info"]["budget_seconds"] == 30.0 and m.card["fit_info"]["budget_rule"] == "max_seconds"
     gp = make_surrogate("gp", fit_maxiter=5).fit(X, Y)
     assert gp.card["fit_info"]["budget_seconds"] == gp_budget_seconds(None, 60)
-    assert gp.card["fit_info"]["budget_rule"] == GP_BUDGET_RULE and not gp.card["fit_info"]["timed_out"]
+    assert gp.card["fit_info"]["budget_rule"] == GP_BUDGET_RULE and gp.card["fit_info"]["planned_iterations"] == 5
+    gp = make_surrogate("gp", fit_maxiter=50, max_seconds=1e-6).fit(X, Y)  # the plan's fewest iterations
+    assert gp.card["fit_info"]["planned_iterations"] == 10
 
 
 def test_same_seed_same_model_without_a_budget():

@@ -67,39 +67,63 @@ def gp_budget_seconds(max_seconds: float | None, n: int) -> float | None:
     return None if math.isinf(max_seconds) else float(max_seconds)
 
 
-def _fit_mll(mll, maxiter: int, seed: int, timeout: float | None = None, progress: str | None = None) -> dict:
-    """``fit_gpytorch_mll`` (L-BFGS-B, at most ``maxiter`` iterations and ``timeout`` seconds;
-    ``progress``: a tqdm bar of that name on stderr, counting the optimiser's callbacks). Returns
-    the seconds it took and whether the time ran out."""
+#: likelihood evaluations per L-BFGS-B iteration in a GP's plan (line searches take one or two);
+#: the fewest iterations a plan gives the likelihood fit
+GP_EVALS_PER_ITER, GP_MIN_ITER = 1.5, 10
+
+
+def _mll_eval_seconds(mll) -> float:
+    """Seconds of one evaluation of the negative marginal likelihood and its gradient (the cost
+    of an L-BFGS-B step of ``fit_gpytorch_mll``); the gradients are cleared after it."""
+    model = mll.model
+    mll.train()
+    t = time.perf_counter()
+    with exact_gp_settings():
+        out = mll(model(*model.train_inputs), model.train_targets)
+        (-out.sum()).backward()
+    seconds = time.perf_counter() - t
+    for p in mll.parameters():
+        p.grad = None
+    return seconds
+
+
+def _fit_mll(mll, maxiter: int, seed: int, budget: float | None = None, progress: str | None = None) -> dict:
+    """``fit_gpytorch_mll`` (L-BFGS-B) for at most ``maxiter`` iterations, fewer where one
+    measured likelihood evaluation says that ``maxiter`` would not fit in ``budget`` seconds
+    (BoTorch's own ``timeout_sec`` is ignored by its batched fit of independent outputs, which
+    ``SingleTaskGP`` with several outputs uses); ``progress``: a tqdm bar of that name on
+    stderr. Returns the plan (``planned_iterations``, ``eval_seconds``) and the seconds taken."""
     from botorch.fit import fit_gpytorch_mll
     from botorch.utils.sampling import manual_seed
 
+    t0 = time.perf_counter()
+    planned, eval_s = maxiter, None
+    if budget is not None:
+        eval_s = _mll_eval_seconds(mll)
+        fits = int(max(0.0, 0.9 * budget - (time.perf_counter() - t0)) / (GP_EVALS_PER_ITER * eval_s))
+        planned = max(min(GP_MIN_ITER, maxiter), min(maxiter, fits))
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=maxiter, unit="it", desc=progress, dynamic_ncols=True, file=sys.stderr, mininterval=0.5,
-                   postfix="" if timeout is None else f"budget {timeout:.0f} s")
-    state = {"iterations": 0, "t0": time.perf_counter()}
+        bar = tqdm(total=planned, unit="it", desc=progress, dynamic_ncols=True, file=sys.stderr, mininterval=0.5,
+                   postfix="" if budget is None else f"budget {budget:.0f} s")
+    count = {"n": 0}
 
-    def callback(*_) -> None:  # scipy's per-iteration callback (BoTorch may call it more often)
-        state["iterations"] += 1
+    def callback(*_) -> None:  # scipy's per-iteration callback
+        count["n"] += 1
         if bar is not None:
-            bar.update(min(maxiter, state["iterations"]) - bar.n)
+            bar.update(min(planned, count["n"]) - bar.n)
 
-    kwargs: dict[str, Any] = {"options": {"maxiter": maxiter}, "callback": callback}
-    if timeout is not None:
-        kwargs["timeout_sec"] = timeout
     try:
         with manual_seed(seed), warnings.catch_warnings(), exact_gp_settings():
             warnings.simplefilter("ignore")
-            fit_gpytorch_mll(mll, optimizer_kwargs=kwargs, warning_handler=lambda w: True)
+            fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"maxiter": planned}, "callback": callback},
+                             warning_handler=lambda w: True)
     finally:
         if bar is not None:
             bar.close()
-    seconds = time.perf_counter() - state["t0"]
-    return {"mll_seconds": seconds,
-            "timed_out": timeout is not None and seconds >= timeout}
+    return {"planned_iterations": planned, "eval_seconds": eval_s, "mll_seconds": time.perf_counter() - t0}
 
 
 # ---------------------------------------------------------------------------------------- exact GP
@@ -108,15 +132,17 @@ class ExactGPConfig(SurrogateConfig):
     """Settings of ``ExactGPSurrogate``: ``fit_maxiter`` L-BFGS-B iterations of the
     likelihood fit; ``kernel``: ``"rbf"`` (BoTorch's default) or ``"matern52"``;
     ``max_seconds``: the likelihood fit's time budget (None: ``GP_BUDGET_RULE`` by n; inf: none);
-    the card records it (``fit_info["budget_seconds"]``)."""
+    the card records it (``fit_info["budget_seconds"]``); ``threads``: torch threads during the
+    fit (None: leave the global setting; 1 by default, as the MLPs: robust on shared cores)."""
 
     fit_maxiter: int = 200
     kernel: str = "rbf"
     max_seconds: float | None = None
+    threads: int | None = 1
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_config_fields(self, positive_ints=("fit_maxiter",))
+        check_config_fields(self, positive_ints=("fit_maxiter",) + (() if self.threads is None else ("threads",)))
         if self.max_seconds is not None and (isinstance(self.max_seconds, bool) or not isinstance(
                 self.max_seconds, (int, float)) or not self.max_seconds > 0):
             raise ConfigError(f"ExactGPConfig.max_seconds must be a number > 0 (inf: no time budget; None: the "
@@ -155,8 +181,11 @@ class ExactGPSurrogate(Surrogate):
         self._X, self._Y = X, Y
         model = self._build(X, Y)
         budget = gp_budget_seconds(self.config.max_seconds, X.shape[0])
-        info = _fit_mll(ExactMarginalLogLikelihood(model.likelihood, model), self.config.fit_maxiter,
-                        int(self.config.seed), budget, f"{self.name} likelihood fit" if self.progress else None)
+        from wingbo._util.threads import torch_threads
+
+        with torch_threads(self.config.threads):
+            info = _fit_mll(ExactMarginalLogLikelihood(model.likelihood, model), self.config.fit_maxiter,
+                            int(self.config.seed), budget, f"{self.name} likelihood fit" if self.progress else None)
         self._info = {**info, "budget_seconds": budget,
                       "budget_rule": GP_BUDGET_RULE if self.config.max_seconds is None else "max_seconds"}
         self._model = model.eval()

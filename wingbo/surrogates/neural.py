@@ -10,13 +10,36 @@ al. 2017, without the adversarial term and with a squared-error loss).
 
 Training. A seeded split holds ``val_fraction`` of the designs out for early stopping; each
 member sees its own random mini-batches (AdamW, ``lr`` with a cosine decay to ``lr *
-final_lr_factor`` over the planned steps, ``min(max_epochs * batches_per_epoch, max_steps)``);
-the validation loss is checked every ``eval_every`` steps (default: once an epoch), each
-member keeps its best parameters and stops after ``patience`` checks without improvement.
-``max_seconds`` caps the wall time: after 50 steps the planned steps are cut to what fits in
-90 % of it (so the learning-rate decay completes), and training stops at the cap in any case.
+final_lr_factor`` over the planned steps); the validation loss is checked every ``eval_every``
+steps (default: once an epoch), each member keeps its best parameters and stops after
+``patience`` checks without improvement. Torch runs on ``threads`` (default 1) threads while
+training: on this project's shared 2-core machine a Sobolev step of the 4 x 256 ensemble of 4
+took 80 ms on one thread and 656 ms on two, the plain 3 x 128 one 23 ms against 263 ms
+(2026-12-24, load average ~8).
+
+Time budget. Every fit plans its whole schedule for a budget (``max_seconds``; None, the
+default: ``BUDGET_RULE``, 170 s at n = 3,000 and 520 s at 10^4, recorded in the model card as
+``fit_info["budget_seconds"]`` and ``["budget_rule"]``; inf: no budget, the step plan
+``min(max_epochs * batches_per_epoch, max_steps)`` alone). Measure, then plan
+(``plan_schedule``): the first ``CALIBRATION_STEPS`` AdamW steps are timed, with one validation
+pass and one float64 full-batch pass of the finish's loss; of the time left within
+``PLAN_MARGIN`` of the budget the finish gets ``FINISH_SHARE`` when that holds at least
+``MIN_FINISH_STEPS`` of its steps (else none: AdamW gets the time), and AdamW as many steps as
+fit in the rest (never more than the step plan), so that its learning-rate decay completes.
+Where the widths are the model's choice (``hidden = None``) and the plan affords fewer than
+``MIN_EPOCHS`` epochs, the next smaller of ``PLAN_WIDTHS`` is planned instead. Every
+``REPLAN_EVERY`` steps the schedule's length is planned again from the rate measured so far
+(a machine that slows down still completes the decay), and the fit stops at the budget in any
+case (the finish checks it at every function evaluation). ``fit_info["plan"]`` records the
+plan (``TrainingPlan``). ``budget_clock = "cpu"`` counts the process's CPU time instead of wall
+time: a fit then does the same work however busy the machine is (a one-thread fit's wall time
+on a quiet machine is about its CPU time).
+Why a planned budget: with the step plan alone (30,000 steps of an ensemble of 4 on two
+threads) a Sobolev fit at n = 3,000 ran for more than 53 minutes; cutting that plan at a
+150 s cap stopped AdamW at a high learning rate after a few hundred steps (5 % median error).
 Everything random draws from ``config.seed``: the same seed gives the same model, bit for bit,
-unless ``max_seconds`` is set (then the number of steps depends on the machine's speed).
+without a budget (``max_seconds = inf``); with one, the number of steps depends on the
+machine's speed (the plan in the card says how many were made).
 
 Finish (``lbfgs_steps > 0``, default 100). After AdamW, the members (their best parameters)
 are converted to float64 and trained further by full-batch L-BFGS (``torch.optim.LBFGS``,
@@ -34,8 +57,7 @@ the bulk for the few largest errors (at n = 10^4 the test median rose from 0.53 
 in 5 steps, fell back below the start by step 40 and reached 0.36 % at 60), and the validation
 MSE, which those few errors dominate, rose while the median fell.
 The training set is passed in chunks of ``LBFGS_CHUNK`` designs (gradients accumulated), so
-memory stays bounded at any n. With ``max_seconds``, AdamW plans for half of it and the finish
-stops at the cap.
+memory stays bounded at any n. The finish runs within the plan's ``finish_seconds``.
 
 Range check. After training, the members predict a fixed Sobol probe of ``RANGE_PROBE_N``
 inputs over the whole box; ``fit_info["range_excess"]`` is, per member, how far the furthest
@@ -332,11 +354,16 @@ class MLPConfig(SurrogateConfig):
     end; batch_size: designs per step and member; max_epochs, max_steps: the planned length;
     eval_every: steps between validation checks (None: once an epoch); patience: checks
     without improvement before a member stops; val_fraction: designs held out for early
-    stopping (none below 10 designs); max_seconds: wall-time cap (None: none); dtype:
-    training precision of the AdamW phase (``float32`` or ``float64``; predictions are
-    float64); threads: torch threads while training (None: leave the global setting);
-    lbfgs_steps: steps of the float64 L-BFGS finish on the value loss (0: none);
-    lbfgs_patience: finish steps without a better validation loss before it ends.
+    stopping (none below 10 designs); max_seconds: the fit's time budget, which plans the
+    schedule (None: ``BUDGET_RULE`` by n; inf: no budget; module docstring); budget_clock:
+    ``wall`` or ``cpu`` (the process's CPU time); dtype: training precision of the AdamW phase
+    (``float32`` or ``float64``; predictions are float64); threads: torch threads while
+    training (None: leave the global setting); lbfgs_steps: at most this many steps of the
+    float64 L-BFGS finish on the value loss (0: none); lbfgs_patience: finish steps without a
+    better validation loss before it ends. ``hidden = None``: 3 x 128 (``MLP_HIDDEN``), or a
+    smaller width where the budget affords fewer than ``MIN_EPOCHS`` epochs. ``ensemble`` is 1
+    by default (the accuracy a budget buys; the spread, and so ``std``, needs 2 or more: with 1
+    the predicted std is 0).
     """
 
     #: whether ``hidden = None`` is allowed (then the model picks the widths by n at fit time)

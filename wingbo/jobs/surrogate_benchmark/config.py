@@ -14,12 +14,11 @@ __all__ = ["SurrogateBenchmarkConfig", "SIZES", "DEFAULT_MODELS", "BENCHMARK_OPT
 SIZES = (100, 300, 1_000, 3_000, 10_000, 100_000, 1_000_000)
 DEFAULT_MODELS = ("mlp", "mlp-sobolev", "gp", "gp-grad", "kriging", "rbf", "mars", "mixture", "smt-krg",
                   "smt-kpls", "smt-genn")
-#: the benchmark's settings per model (on top of each model's defaults): training budgets that
-#: keep a cell within minutes on a 2-core machine
+#: the benchmark's settings per model on top of each model's defaults. The neural models and the
+#: exact GP run on their defaults, so that a cell is what ``wingbo surrogates fit`` gives (their
+#: own time budgets by n keep a cell within minutes); the others' iteration caps keep the slow
+#: cells within minutes on a 2-core machine
 BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {
-    "mlp": {"max_steps": 30_000, "max_seconds": 180.0},
-    "mlp-sobolev": {"max_steps": 12_000, "max_seconds": 300.0},
-    "gp": {"fit_maxiter": 200},
     "gp-grad": {"fit_maxiter": 50},
     "smt-genn": {"num_iterations": 1000},
     # SMT's default is 10 likelihood restarts; 3 keeps n = 1,000 within minutes here (documented)
