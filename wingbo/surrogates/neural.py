@@ -184,7 +184,7 @@ class TrainingPlan:
     """A fit's schedule: ``adam_steps`` AdamW steps in all (the cosine decay spans them), then
     the finish: at most ``lbfgs_steps`` L-BFGS steps within ``finish_seconds``; AdamW's time
     cap ``adam_seconds`` (the time left less the finish's share: re-plans keep the steps within
-    it); the measured cost it was made from (``adam_step_seconds`` per step, validation included), the seconds
+    it); the estimated cost of a finish step ``lbfgs_step_seconds``; the measured cost it was made from (``adam_step_seconds`` per step, validation included), the seconds
     ``spent`` before it (calibration), and ``estimated_seconds`` for the whole fit, within
     ``budget_seconds``. Without a budget (None) the step plan alone counts and the time
     fields are None."""
@@ -195,6 +195,7 @@ class TrainingPlan:
     adam_step_seconds: float | None
     adam_seconds: float | None
     finish_seconds: float | None
+    lbfgs_step_seconds: float | None
     spent_seconds: float | None
     estimated_seconds: float | None
     steps_per_epoch: int
@@ -219,7 +220,7 @@ def plan_schedule(budget: float | None, spent: float, done_steps: int, step_seco
     known), there is no finish and AdamW gets its time. The cap itself is enforced while
     training."""
     if budget is None:
-        return TrainingPlan(None, step_plan, lbfgs_steps, None, None, None, None, None, steps_per_epoch)
+        return TrainingPlan(None, step_plan, lbfgs_steps, None, None, None, None, None, None, steps_per_epoch)
     left = max(0.0, margin * budget - spent)
     finish = finish_share * left if lbfgs_steps else 0.0
     if lbfgs_steps and lbfgs_step_seconds is not None and \
@@ -230,8 +231,8 @@ def plan_schedule(budget: float | None, spent: float, done_steps: int, step_seco
     adam = done_steps + max(0, min(step_plan - done_steps, fits))
     if lbfgs_steps:  # the time AdamW's step plan leaves goes to the finish
         finish = left - (adam - done_steps) * step_seconds
-    return TrainingPlan(float(budget), adam, lbfgs_steps, step_seconds, adam_seconds, finish, spent,
-                        spent + (adam - done_steps) * step_seconds + finish, steps_per_epoch)
+    return TrainingPlan(float(budget), adam, lbfgs_steps, step_seconds, adam_seconds, finish, lbfgs_step_seconds,
+                        spent, spent + (adam - done_steps) * step_seconds + finish, steps_per_epoch)
 
 
 class _TimeUp(Exception):
