@@ -160,9 +160,13 @@ CALIBRATION_STEPS, CALIBRATION_WARMUP = 20, 4
 #: the share of the time left after calibration that the finish is planned for; the share of
 #: the budget a plan fills (the rest absorbs a slower machine, the range check and saving)
 FINISH_SHARE, PLAN_MARGIN = 0.5, 0.9
-#: the finish is planned only where its share holds this many L-BFGS steps (it needs tens of
-#: steps to pay off: module docstring); a step is timed as ``LBFGS_EVALS_PER_STEP`` loss passes
-MIN_FINISH_STEPS, LBFGS_EVALS_PER_STEP = 20, 22
+#: the finish is planned only where its share holds this many L-BFGS steps (it needs about 40
+#: to pay off: module docstring); a step is costed as ``LBFGS_EVALS_PER_STEP`` loss passes.
+#: Measured (2026-12-24, CPU-time budgets of 70 s at n = 1,000): the Sobolev 4 x 256 network's
+#: finish made 14 steps (2.2 s each) and ended at a median error of 0.68 % / 0.73 % (lift /
+#: power, 2,000 uniform designs), where AdamW alone reached 0.52 % / 0.49 %; the plain MLP's
+#: made 61 steps (0.5 s each) and ended at 0.78 % / 0.68 %
+MIN_FINISH_STEPS, LBFGS_EVALS_PER_STEP = 40, 22
 #: with fewer planned epochs than this, the plan tries the next smaller width (``hidden = None``)
 MIN_EPOCHS = 100
 #: AdamW steps between re-plans of the schedule's length from the measured rate (with a budget)
