@@ -23,6 +23,9 @@ differentiable in the inputs by autograd.
 from __future__ import annotations
 
 import contextlib
+import math
+import sys
+import time
 import warnings
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -50,27 +53,100 @@ def exact_gp_settings():
     return stack
 
 
-def _fit_mll(mll, maxiter: int, seed: int) -> None:
+#: the exact GP's default time budget for ``n`` designs (``max_seconds = None``), for its
+#: ``n^3`` cost: ``GP_BUDGET_BASE_S + GP_BUDGET_S_AT_1000 (n / 1000)^3`` seconds
+GP_BUDGET_BASE_S, GP_BUDGET_S_AT_1000 = 20.0, 160.0
+GP_BUDGET_RULE = f"{GP_BUDGET_BASE_S:g} + {GP_BUDGET_S_AT_1000:g} (n / 1000)^3 s"
+
+
+def gp_budget_seconds(max_seconds: float | None, n: int) -> float | None:
+    """The exact GP's time budget [s]: ``max_seconds``, the rule ``GP_BUDGET_RULE`` where it is
+    None, no budget (None) where it is inf."""
+    if max_seconds is None:
+        return GP_BUDGET_BASE_S + GP_BUDGET_S_AT_1000 * (n / 1000.0) ** 3
+    return None if math.isinf(max_seconds) else float(max_seconds)
+
+
+#: likelihood evaluations per L-BFGS-B iteration in a GP's plan (line searches take one or two);
+#: the fewest iterations a plan gives the likelihood fit
+GP_EVALS_PER_ITER, GP_MIN_ITER = 1.5, 10
+
+
+def _mll_eval_seconds(mll) -> float:
+    """Seconds of one evaluation of the negative marginal likelihood and its gradient (the cost
+    of an L-BFGS-B step of ``fit_gpytorch_mll``); the gradients are cleared after it."""
+    model = mll.model
+    mll.train()
+    t = time.perf_counter()
+    with exact_gp_settings():
+        out = mll(model(*model.train_inputs), model.train_targets)
+        (-out.sum()).backward()
+    seconds = time.perf_counter() - t
+    for p in mll.parameters():
+        p.grad = None
+    return seconds
+
+
+def _fit_mll(mll, maxiter: int, seed: int, budget: float | None = None, progress: str | None = None) -> dict:
+    """``fit_gpytorch_mll`` (L-BFGS-B) for at most ``maxiter`` iterations, fewer where one
+    measured likelihood evaluation says that ``maxiter`` would not fit in ``budget`` seconds
+    (BoTorch's own ``timeout_sec`` is ignored by its batched fit of independent outputs, which
+    ``SingleTaskGP`` with several outputs uses); ``progress``: a tqdm bar of that name on
+    stderr. Returns the plan (``planned_iterations``, ``eval_seconds``) and the seconds taken."""
     from botorch.fit import fit_gpytorch_mll
     from botorch.utils.sampling import manual_seed
 
-    with manual_seed(seed), warnings.catch_warnings(), exact_gp_settings():
-        warnings.simplefilter("ignore")
-        fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"maxiter": maxiter}}, warning_handler=lambda w: True)
+    t0 = time.perf_counter()
+    planned, eval_s = maxiter, None
+    if budget is not None:
+        eval_s = _mll_eval_seconds(mll)
+        fits = int(max(0.0, 0.9 * budget - (time.perf_counter() - t0)) / (GP_EVALS_PER_ITER * eval_s))
+        planned = max(min(GP_MIN_ITER, maxiter), min(maxiter, fits))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=planned, unit="it", desc=progress, dynamic_ncols=True, file=sys.stderr, mininterval=0.5,
+                   postfix="" if budget is None else f"budget {budget:.0f} s")
+    count = {"n": 0}
+
+    def callback(*_) -> None:  # scipy's per-iteration callback
+        count["n"] += 1
+        if bar is not None:
+            bar.update(min(planned, count["n"]) - bar.n)
+
+    try:
+        with manual_seed(seed), warnings.catch_warnings(), exact_gp_settings():
+            warnings.simplefilter("ignore")
+            fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"maxiter": planned}, "callback": callback},
+                             warning_handler=lambda w: True)
+    finally:
+        if bar is not None:
+            bar.close()
+    return {"planned_iterations": planned, "eval_seconds": eval_s, "mll_seconds": time.perf_counter() - t0}
 
 
 # ---------------------------------------------------------------------------------------- exact GP
 @dataclass(frozen=True)
 class ExactGPConfig(SurrogateConfig):
     """Settings of ``ExactGPSurrogate``: ``fit_maxiter`` L-BFGS-B iterations of the
-    likelihood fit; ``kernel``: ``"rbf"`` (BoTorch's default) or ``"matern52"``."""
+    likelihood fit; ``kernel``: ``"rbf"`` (BoTorch's default) or ``"matern52"``;
+    ``max_seconds``: the likelihood fit's time budget (None: ``GP_BUDGET_RULE`` by n; inf: none);
+    the card records it (``fit_info["budget_seconds"]``); ``threads``: torch threads during the
+    fit (None: leave the global setting; 1 by default, as the MLPs: robust on shared cores)."""
 
     fit_maxiter: int = 200
     kernel: str = "rbf"
+    max_seconds: float | None = None
+    threads: int | None = 1
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_config_fields(self, positive_ints=("fit_maxiter",))
+        check_config_fields(self, positive_ints=("fit_maxiter",) + (() if self.threads is None else ("threads",)))
+        if self.max_seconds is not None and (isinstance(self.max_seconds, bool) or not isinstance(
+                self.max_seconds, (int, float)) or not self.max_seconds > 0):
+            raise ConfigError(f"ExactGPConfig.max_seconds must be a number > 0 (inf: no time budget; None: the "
+                              f"default budget by n), got {self.max_seconds!r}")
         if self.kernel not in ("rbf", "matern52"):
             raise ConfigError(f"ExactGPConfig.kernel must be 'rbf' or 'matern52', got {self.kernel!r}")
 
@@ -104,13 +180,20 @@ class ExactGPSurrogate(Surrogate):
         X, Y = X.to(dev, torch.float64), Y.to(dev, torch.float64)
         self._X, self._Y = X, Y
         model = self._build(X, Y)
-        _fit_mll(ExactMarginalLogLikelihood(model.likelihood, model), self.config.fit_maxiter, int(self.config.seed))
+        budget = gp_budget_seconds(self.config.max_seconds, X.shape[0])
+        from wingbo._util.threads import torch_threads
+
+        with torch_threads(self.config.threads):
+            info = _fit_mll(ExactMarginalLogLikelihood(model.likelihood, model), self.config.fit_maxiter,
+                            int(self.config.seed), budget, f"{self.name} likelihood fit" if self.progress else None)
+        self._info = {**info, "budget_seconds": budget,
+                      "budget_rule": GP_BUDGET_RULE if self.config.max_seconds is None else "max_seconds"}
         self._model = model.eval()
 
     def _fit_info(self) -> dict[str, Any]:
         k = self._model.covar_module
         ls = getattr(getattr(k, "base_kernel", k), "lengthscale", None)
-        return {"lengthscale": None if ls is None else ls.detach().cpu().tolist(),
+        return {**getattr(self, "_info", {}), "lengthscale": None if ls is None else ls.detach().cpu().tolist(),
                 "noise": self._model.likelihood.noise.detach().cpu().tolist()}
 
     def _predict(self, X: Tensor) -> Prediction:
