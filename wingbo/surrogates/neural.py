@@ -13,9 +13,8 @@ member sees its own random mini-batches (AdamW, ``lr`` with a cosine decay to ``
 final_lr_factor`` over the planned steps); the validation loss is checked every ``eval_every``
 steps (default: once an epoch), each member keeps its best parameters and stops after
 ``patience`` checks without improvement. Torch runs on ``threads`` (default 1) threads while
-training: on this project's shared 2-core machine a Sobolev step of the 4 x 256 ensemble of 4
-took 80 ms on one thread and 656 ms on two, the plain 3 x 128 one 23 ms against 263 ms
-(2026-12-24, load average ~8).
+training: small networks gain nothing from a second thread, and two threads on two busy cores
+spin against each other (3-10 x slower per step; docs/surrogates.md).
 
 Time budget. Every fit plans its whole schedule for a budget (``max_seconds``; None, the
 default: ``BUDGET_RULE``, 170 s at n = 3,000 and 520 s at 10^4, recorded in the model card as
@@ -160,11 +159,8 @@ CALIBRATION_STEPS, CALIBRATION_WARMUP = 20, 4
 #: the budget a plan fills (the rest absorbs a slower machine, the range check and saving)
 FINISH_SHARE, PLAN_MARGIN = 0.5, 0.9
 #: the finish is planned only where its share holds this many L-BFGS steps (it needs about 40
-#: to pay off: module docstring); a step is costed as ``LBFGS_EVALS_PER_STEP`` loss passes.
-#: Measured (2026-12-24, CPU-time budgets of 70 s at n = 1,000): the Sobolev 4 x 256 network's
-#: finish made 14 steps (2.2 s each) and ended at a median error of 0.68 % / 0.73 % (lift /
-#: power, 2,000 uniform designs), where AdamW alone reached 0.52 % / 0.49 %; the plain MLP's
-#: made 61 steps (0.5 s each) and ended at 0.78 % / 0.68 %
+#: to pay off: a shorter finish ends worse than AdamW alone, docs/surrogates.md); a step is
+#: costed as ``LBFGS_EVALS_PER_STEP`` loss passes
 MIN_FINISH_STEPS, LBFGS_EVALS_PER_STEP = 40, 22
 #: with fewer planned epochs than this, the plan tries the next smaller width (``hidden = None``)
 MIN_EPOCHS = 100
