@@ -64,7 +64,7 @@ def test_the_installed_entry_point_interrupted_in_a_command_module(monkeypatch, 
 
 
 def test_a_comparison_worker_interrupted_while_importing():
-    from wingbo.jobs.compare.workers import WORKER_CODE
+    from wingbo.jobs.grid.workers import WORKER_CODE
 
-    p = python(HOOK.format(module="wingbo.jobs.compare.workers") + WORKER_CODE)
+    p = python(HOOK.format(module="wingbo.jobs.grid.workers") + WORKER_CODE)
     assert p.returncode == 130 and p.stderr == "", p.stderr  # silent: the driver says "interrupted"

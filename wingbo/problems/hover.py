@@ -122,8 +122,17 @@ class HoverProblem(Problem):
             spec = replace(spec, **_spec_fields(spec, fields_))
         self.spec = spec
         self.space = space_obj if isinstance(space_obj, ParameterSpace) else spec.parameter_space()
-        self.dim = self.space.dim
-        self.variable_names = self.space.columns
+        # the flat wing ties theta_tip to theta_root: the optimiser's coordinates leave theta_tip out
+        self._tied = (self.space.columns.index("theta_tip_deg"), self.space.columns.index("theta_root_deg")) \
+            if spec.flat_wing else None
+        if self._tied is not None:
+            tip, root = (self.space.parameters[i] for i in self._tied)
+            if (tip.lower, tip.upper) != (root.lower, root.upper):
+                raise ConfigError("flat_wing needs the same bounds for theta_root and theta_tip, got "
+                                  f"[{root.lower:g}, {root.upper:g}] and [{tip.lower:g}, {tip.upper:g}] deg")
+        self.variable_names = tuple(c for i, c in enumerate(self.space.columns)
+                                    if self._tied is None or i != self._tied[0])
+        self.dim = len(self.variable_names)
         self.mass_g, self.re_max = spec.mass_g, spec.re_max
         self.penalty_lift, self.penalty_re = spec.penalty_lift, spec.penalty_re
         self.constants = spec.constants
@@ -162,14 +171,32 @@ class HoverProblem(Problem):
         return reynolds_number(si[..., 4], si[..., 3], plan.r2, plan.mean_chord,
                                self.constants.air_density, self.constants.viscosity)
 
+    def full_unit(self, u: Tensor) -> Tensor:
+        """The problem's unit-cube points ``... x dim`` as points ``... x 8`` of the 8-variable box:
+        the identity, or for the flat wing (``spec.flat_wing``) theta_tip's coordinate inserted as a
+        copy of theta_root's (the two boxes are the same). Differentiable."""
+        if self._tied is None:
+            return u
+        tip, root = self._tied
+        return torch.cat([u[..., :tip], u[..., root:root + 1], u[..., tip:]], dim=-1)
+
+    def unit_from_full(self, u8: Tensor) -> Tensor:
+        """The inverse of ``full_unit`` on points with theta_tip = theta_root: ``... x 8`` -> ``... x dim``."""
+        if self._tied is None:
+            return u8
+        tip = self._tied[0]
+        return torch.cat([u8[..., :tip], u8[..., tip + 1:]], dim=-1)
+
     def designs_from_unit(self, u: Tensor) -> Tensor:
-        """Unit-cube points ``... x 8`` -> designs in display units: the box's affine map, and with
+        """Unit-cube points ``... x dim`` -> designs ``... x 8`` in display units (``full_unit``,
+        then the box's affine map), and with
         ``spec.reparametrise_re`` the frequency coordinate read as ``s`` in
         ``f = f_lo + s max(min(f_hi, f_Re) - f_lo, 0)``, ``f_Re`` the frequency at which Re =
         Re_max for the other variables (Re is linear in f; less a relative margin of
         max(1e-12, 16 eps) of the problem's dtype, so that the slack stays >= 0 after rounding in
         float32 too), so that Re <= Re_max wherever ``f_lo`` allows it.
         Differentiable in ``u``."""
+        u = self.full_unit(u)
         x = self.space.from_unit(u)
         if not self.spec.reparametrise_re:
             return x
@@ -188,7 +215,7 @@ class HoverProblem(Problem):
         return torch.cat([x[..., :j], f.unsqueeze(-1), x[..., j + 1:]], dim=-1)
 
     def reynolds_slack_unit(self, u: Tensor) -> Tensor:
-        """Closed-form slack 1 - Re/Re_max of unit-cube points ``... x 8`` (docs/model.md §4.1):
+        """Closed-form slack 1 - Re/Re_max of unit-cube points ``... x dim`` (docs/model.md §4.1):
         Re = rho 4 phi_m f R2 c_bar / mu depends on r0, L, C_R, f, phi_m only."""
         return 1.0 - self._reynolds_si(self.space.to_si(self.designs_from_unit(u))) / self.re_max
 
@@ -198,8 +225,9 @@ class HoverProblem(Problem):
 
     @property
     def raw_bounds(self) -> Tensor:
-        """The box in display units (mm, Hz, deg, -), ``2 x 8``."""
-        return self.space.bounds()
+        """The box of the optimiser's variables in display units (mm, Hz, deg, -), ``2 x dim``."""
+        b = self.space.bounds()
+        return b if self._tied is None else self.unit_from_full(b)
 
     # ------------------------------------------------------------------ Problem protocol
     def _evaluate(self, u: Tensor, with_gradients: bool) -> Outcome:
@@ -268,7 +296,9 @@ class HoverProblem(Problem):
         return {"name": self.name, "dim": self.dim, "constraints": list(self.constraint_names),
                 "space": self.space.label, "bounds": {p.column: [p.lower, p.upper] for p in self.space.parameters},
                 "mass_g": self.mass_g, "re_max": self.re_max, "penalty_lift": self.penalty_lift,
-                "penalty_re": self.penalty_re, "reparametrise_re": self.spec.reparametrise_re, "resolution": vars(self.evaluator.resolution).copy()
+                "penalty_re": self.penalty_re, "reparametrise_re": self.spec.reparametrise_re,
+                **({"flat_wing": True, "variables": list(self.variable_names)} if self.spec.flat_wing else {}),
+                "resolution": vars(self.evaluator.resolution).copy()
                 if hasattr(self.evaluator.resolution, "__dict__") else str(self.evaluator.resolution),
                 "constants": vars(self.constants).copy() if hasattr(self.constants, "__dict__") else {}}
 

@@ -30,6 +30,10 @@ Fields (display units, as on the command line):
   ``Re <= re_max`` holds by construction for every point of the unit cube. The problem, its
   optimum and every recorded design (display units, the physical f) are the same; only the
   map from the unit cube onto the designs changes (``HoverProblem.designs_from_unit``);
+* ``flat_wing`` (default off): the flat (untwisted) wing, ``theta_tip = theta_root``: the
+  problem has 7 variables (``theta_tip_deg`` is not one of them; both angles take the
+  optimiser's ``theta_root_deg``, inside the intersection of their boxes, which are the same:
+  0..90 deg); records and tables still show all 8 design columns;
 * ``constants``: the physical constants (docs/model.md §1 defaults).
 """
 
@@ -89,6 +93,7 @@ class HoverSpec:
     penalty_lift: float = 1000.0
     penalty_re: float = 1000.0
     reparametrise_re: bool = False
+    flat_wing: bool = False
     constants: PhysicalConstants = field(default_factory=lambda: DEFAULT_CONSTANTS)
 
     def __post_init__(self) -> None:
@@ -111,6 +116,8 @@ class HoverSpec:
             raise ConfigError(f"compile must be true or false, got {self.compile!r}")
         if not isinstance(self.reparametrise_re, bool):
             raise ConfigError(f"reparametrise_re must be true or false, got {self.reparametrise_re!r}")
+        if not isinstance(self.flat_wing, bool):
+            raise ConfigError(f"flat_wing must be true or false, got {self.flat_wing!r}")
         if isinstance(self.constants, Mapping):
             try:
                 set_("constants", PhysicalConstants(**self.constants))

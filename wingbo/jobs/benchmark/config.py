@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from wingbo.errors import ConfigError
-from wingbo.jobs.compare.config import MethodSpec, check_run_grid, config_error, methods_from_doc, seeds_from_doc
+from wingbo.jobs.grid.config import MethodSpec, check_run_grid, config_error, methods_from_doc, seeds_from_doc
 
 __all__ = ["BenchmarkConfig", "DEFAULT_PROBLEMS", "DEFAULT_METHODS", "benchmark_config_from_dict",
            "load_benchmark_config", "check_benchmark", "run_key", "split_key"]

@@ -33,7 +33,7 @@ from wingbo._util.atomic_files import atomic_write_text
 from wingbo._util.jsonio import jsonable
 from wingbo._util.provenance import package_versions, utc_now_iso
 from wingbo.jobs.benchmark.config import BenchmarkConfig, run_key
-from wingbo.jobs.compare.config import run_dir_for
+from wingbo.jobs.grid.config import run_dir_for
 from wingbo.problems.published import published_curves
 from wingbo.records import best_so_far, is_run_dir, read_metadata, read_run
 

@@ -17,7 +17,7 @@ Layout of ``OUT``::
     OUT/<problem>/convergence.png / .svg    median and IQR of the normalised regret vs evaluations
     OUT/benchmark.json                      everything above as JSON, the references, the invocations
 
-The machinery is the comparison's (``wingbo.jobs.compare``): the same worker processes (one
+The machinery is the grid of runs (``wingbo.jobs.grid``), shared with ``wingbo compare``: the same worker processes (one
 BLAS/OpenMP thread each) or Ray tasks, each running ``wingbo.jobs.benchmark.runs.run_task``,
 the same skip/resume rule (a completed run is skipped, any other is resumed exactly by the
 runner), one failed run reported without stopping the others, Ctrl-C stopping cleanly.
@@ -42,8 +42,7 @@ from wingbo.errors import ConfigError
 from wingbo.jobs.benchmark.config import BenchmarkConfig, check_benchmark
 from wingbo.jobs.benchmark.report import write_benchmark_outputs
 from wingbo.jobs.benchmark.runs import BENCHMARK_TARGET, run_one, run_state
-from wingbo.jobs.compare.config import run_dir_for
-from wingbo.jobs.compare.running import check_execution, run_in_process
+from wingbo.jobs.grid.driver import check_execution, run_grid
 
 __all__ = ["BenchmarkResult", "run_benchmark", "benchmark_report"]
 
@@ -82,9 +81,6 @@ def run_benchmark(config: BenchmarkConfig, out_dir: str | os.PathLike, backend: 
     process; ``"ray"``: one Ray task per run). Every method is built once on every problem
     before anything runs, so a missing package or a bad option fails at once (``ConfigError``).
     """
-    from wingbo.jobs.compare.on_ray import run_on_ray
-    from wingbo.jobs.compare.workers import run_processes
-
     out = check_execution(out_dir, backend, address, workers, isolate)
     if log is None:
         log = (lambda s: print(s, file=sys.stderr, flush=True)) if progress else (lambda s: None)
@@ -93,32 +89,13 @@ def run_benchmark(config: BenchmarkConfig, out_dir: str | os.PathLike, backend: 
     make_writable_dir(out / "runs", ConfigError, "results folder")
     write_json_atomic(out / "config.json", config.to_dict(), fsync=fsync)
     t0, started = time.perf_counter(), utc_now_iso()
-    todo, done = [], []
-    for key, seed in config.keys:
-        if run_state(config, key, seed, out) == "completed":
-            done.append({"label": key, "seed": seed, "run_dir": str(run_dir_for(out, key, seed)),
-                         "action": "skipped", "status": "completed"})
-        else:
-            todo.append((key, seed))
-    total = len(config.keys)
-    log(f"wingbo benchmark: {total} runs ({len(config.problems)} problems x {len(config.methods)} methods x "
-        f"{len(config.seeds)} seeds, budget {config.budget}) in {out}; {len(done)} already complete, {len(todo)} to "
+    header = lambda n_done, n_todo: (  # noqa: E731
+        f"wingbo benchmark: {len(config.keys)} runs ({len(config.problems)} problems x {len(config.methods)} methods x "
+        f"{len(config.seeds)} seeds, budget {config.budget}) in {out}; {n_done} already complete, {n_todo} to "
         f"run on the {backend} backend")
-    status = "completed"
-    try:
-        if todo:
-            if backend == "local" and isolate:
-                status = run_processes(config, out, todo, workers or 1, progress, fsync, done, log, total,
-                                       target=BENCHMARK_TARGET)
-            elif backend == "local":
-                status = run_in_process(run_one, config, out, todo, progress, fsync, done, log, total)
-            else:
-                status = run_on_ray(config, out, todo, address, workers, fsync, done, log, total,
-                                    target=BENCHMARK_TARGET)
-    except KeyboardInterrupt:
-        status = "interrupted"
-    if status == "completed" and any(r.get("action") == "failed" for r in done):
-        status = "incomplete"
+    status, done = run_grid(config, out, config.keys, lambda key, seed: run_state(config, key, seed, out),
+                            BENCHMARK_TARGET, run_one, backend, address, workers, isolate, progress, fsync, log,
+                            header)
     seconds = time.perf_counter() - t0
     invocation = {"started": started, "finished": utc_now_iso(), "backend": backend, "address": address,
                   "workers": workers or 1, "seconds": round(seconds, 3), "status": status,

@@ -14,12 +14,12 @@ from typing import Any, Callable, Mapping
 import pandas as pd
 
 from wingbo.jobs.benchmark.config import BenchmarkConfig, benchmark_config_from_dict, split_key
-from wingbo.jobs.compare.config import run_dir_for
-from wingbo.jobs.compare.runs import execute_run, skipped_result, stored_run_state
+from wingbo.jobs.grid.config import run_dir_for
+from wingbo.jobs.grid.runs import execute_run, skipped_result, stored_run_state
 
 __all__ = ["BENCHMARK_TARGET", "run_config", "run_state", "run_one", "run_task"]
 
-#: what a worker process or Ray task runs for a benchmark run (``wingbo.jobs.compare.workers``)
+#: what a worker process or Ray task runs for a benchmark run (``wingbo.jobs.grid``)
 BENCHMARK_TARGET = "wingbo.jobs.benchmark.runs:run_task"
 
 

@@ -29,7 +29,8 @@ set torch to one intra-op thread while a run executes, so the samples do not dep
 backend or on the machine's core count: a comparison on Ray equals the local one, sample
 for sample.
 
-Modules: the configuration is ``wingbo.jobs.compare.config`` (TOML files, ``load_config``; see
+The grid machinery (backends, skip and resume, progress) is ``wingbo.jobs.grid``, shared with
+the benchmark and the design studies. Modules: the configuration is ``wingbo.jobs.compare.config`` (TOML files, ``load_config``; see
 ``docs/compare.md``), the summaries, tables and figures ``wingbo.jobs.compare.report``; this module
 runs the runs. ``wingbo.jobs.compare`` gathers the public names of all three.
 """
@@ -42,21 +43,20 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
 import pandas as pd
 
 from wingbo._util.atomic_files import make_writable_dir
 from wingbo._util.jsonio import write_json_atomic
 from wingbo._util.provenance import utc_now_iso
-from wingbo.errors import ConfigError, first_line
-from wingbo.jobs.compare.config import CompareConfig, check_methods, run_dir_for
-from wingbo.jobs.compare.on_ray import run_on_ray
+from wingbo.errors import ConfigError
+from wingbo.jobs.compare.config import CompareConfig, check_methods
 from wingbo.jobs.compare.report import load_reference, summarize, summarize_runs, write_outputs
-from wingbo.jobs.compare.runs import failed_result, progress_line, run_one, run_state
-from wingbo.jobs.compare.workers import run_processes
+from wingbo.jobs.compare.runs import COMPARE_TARGET, run_one, run_state
+from wingbo.jobs.grid.driver import check_execution, run_grid
 
-__all__ = ["ComparisonResult", "run_comparison", "check_execution", "run_in_process"]
+__all__ = ["ComparisonResult", "run_comparison"]
 
 
 
@@ -87,24 +87,6 @@ class ComparisonResult:
     @property
     def failed(self) -> list[dict[str, Any]]:
         return [r for r in self.runs if r.get("action") == "failed"]
-
-
-def check_execution(out_dir: str | os.PathLike, backend: str, address: str | None, workers: int | None,
-                    isolate: bool) -> Path:
-    """The results folder as a ``Path`` after checking the execution settings that a comparison
-    and a benchmark share (``ConfigError``, one line, before anything is written)."""
-    if backend not in ("local", "ray"):
-        raise ConfigError(f"unknown backend {backend!r}; use 'local' or 'ray'")
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    if backend == "local" and address:
-        raise ConfigError("--address is for --backend ray")
-    if backend == "local" and not isolate and (workers or 1) > 1:
-        raise ConfigError("several local workers need isolate=True (worker processes)")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"{out}: exists and is not a folder")
-    return out
 
 
 def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: str = "local",
@@ -147,31 +129,12 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
     write_json_atomic(out / "config.json", config.to_dict(), fsync=fsync)
     t0 = time.perf_counter()
     started = utc_now_iso()
-    todo = []
-    done: list[dict[str, Any]] = []
-    for spec, seed in config.runs:
-        if run_state(config, spec.label, seed, out) == "completed":
-            done.append({"label": spec.label, "seed": seed, "run_dir": str(run_dir_for(out, spec.label, seed)),
-                         "action": "skipped", "status": "completed"})
-        else:
-            todo.append((spec.label, seed))
-    total = len(config.runs)
-    log(f"wingbo compare: {total} runs ({len(config.methods)} methods x {len(config.seeds)} seeds, budget "
-        f"{config.budget}) in {out}; {len(done)} already complete, {len(todo)} to run on the {backend} backend")
-    status = "completed"
-    try:
-        if todo:
-            if backend == "local":
-                if isolate:
-                    status = run_processes(config, out, todo, workers or 1, progress, fsync, done, log, total)
-                else:
-                    status = run_in_process(run_one, config, out, todo, progress, fsync, done, log, total)
-            else:
-                status = run_on_ray(config, out, todo, address, workers, fsync, done, log, total)
-    except KeyboardInterrupt:
-        status = "interrupted"
-    if status == "completed" and any(r.get("action") == "failed" for r in done):
-        status = "incomplete"
+    header = lambda n_done, n_todo: (  # noqa: E731
+        f"wingbo compare: {len(config.runs)} runs ({len(config.methods)} methods x {len(config.seeds)} seeds, budget "
+        f"{config.budget}) in {out}; {n_done} already complete, {n_todo} to run on the {backend} backend")
+    status, done = run_grid(config, out, [(spec.label, seed) for spec, seed in config.runs],
+                            lambda label, seed: run_state(config, label, seed, out), COMPARE_TARGET, run_one,
+                            backend, address, workers, isolate, progress, fsync, log, header)
     seconds = time.perf_counter() - t0
     reference, note = load_reference(config)
     per_run = summarize_runs(config, out, reference)
@@ -182,25 +145,3 @@ def run_comparison(config: CompareConfig, out_dir: str | os.PathLike, backend: s
                                       "status": status, "host": socket.gethostname(), "runs": done})
     log(f"wingbo compare: {status} in {seconds:.1f} s; report in {out / 'summary.md'}")
     return ComparisonResult(out, config, backend, done, summary, per_run, reference, note, files, status, seconds)
-
-
-def run_in_process(run_fn: Callable[..., dict[str, Any]], config: Any, out: Path, todo: Sequence[tuple[str, int]],
-                   progress: bool, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
-                   total: int) -> str:
-    """The runs ``todo`` one after the other in this process (``isolate=False``): ``run_fn`` is the
-    job's ``run_one(config, label, seed, out, progress=, fsync=)``; a failed run is recorded in
-    ``done`` and the others go on; ``"interrupted"`` or ``"completed"``."""
-    for label, seed in todo:
-        try:
-            r = run_fn(config, label, seed, out, progress=progress, fsync=fsync)
-        except KeyboardInterrupt:
-            raise
-        except Exception as exc:  # one failed run does not stop the others
-            r = failed_result(out, label, seed, f"{type(exc).__name__}: {first_line(exc)}")
-        done.append(r)
-        log(progress_line(r, len(done), total))
-        if r.get("status") == "interrupted":
-            return "interrupted"
-    return "completed"
-
-

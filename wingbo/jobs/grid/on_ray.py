@@ -1,4 +1,4 @@
-"""The Ray backend of a comparison: one Ray task per (method, seed) run."""
+"""The Ray backend of a grid of runs: one Ray task per (label, seed) run."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from typing import Any, Callable, Sequence
 
 from wingbo._util.pause import PAUSE_ENV_VARS
 from wingbo.errors import ConfigError
-from wingbo.jobs.compare.config import CompareConfig, run_dir_for
-from wingbo.jobs.compare.runs import failed_result, progress_line
-from wingbo.jobs.compare.workers import COMPARE_TARGET, SINGLE_THREAD_ENV, resolve_target
+from wingbo.jobs.grid.config import run_dir_for
+from wingbo.jobs.grid.runs import failed_result, progress_line
+from wingbo.jobs.grid.workers import SINGLE_THREAD_ENV, resolve_target
 from wingbo.records import is_run_dir
 
 __all__ = ["run_on_ray"]
@@ -31,9 +31,9 @@ def _task_env() -> dict[str, str]:
     return env
 
 
-def run_on_ray(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], address: str | None,
+def run_on_ray(config: Any, out: Path, todo: Sequence[tuple[str, int]], address: str | None,
                workers: int | None, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
-               total: int, target: str = COMPARE_TARGET) -> str:
+               total: int, target: str) -> str:
     """Every (label, seed) of ``todo`` as one Ray task (at most ``workers`` in flight); a failed
     run is recorded in ``done`` and the others go on. ``config`` has ``to_dict()``, which
     ``target`` (``"module:function"``, as for ``run_processes``) rebuilds in the task."""

@@ -1,4 +1,4 @@
-"""The local backend of a comparison: runs in plain worker processes, one BLAS/OpenMP thread each."""
+"""The local backend of a grid of runs: runs in plain worker processes, one BLAS/OpenMP thread each."""
 
 from __future__ import annotations
 
@@ -10,14 +10,13 @@ from typing import Any, Callable, Sequence
 
 from wingbo._util.jsonio import jsonable
 from wingbo.errors import first_line
-from wingbo.jobs.compare.config import CompareConfig
-from wingbo.jobs.compare.runs import failed_result, progress_line
+from wingbo.jobs.grid.runs import failed_result, progress_line
 
-__all__ = ["SINGLE_THREAD_ENV", "WORKER_CODE", "COMPARE_TARGET", "resolve_target", "run_processes", "worker_main"]
+__all__ = ["SINGLE_THREAD_ENV", "WORKER_CODE", "resolve_target", "run_processes", "worker_main"]
 
-#: the function a worker runs for a task, as "module:function" (the benchmark job passes its own):
-#: ``fn(config_doc, label, seed, out, progress=, fsync=, callback=, threads=) -> result dict``
-COMPARE_TARGET = "wingbo.jobs.compare.runs:run_task"
+# a task's target is the function a worker runs, as "module:function" (each job names its own, e.g.
+# ``wingbo.jobs.compare.runs:run_task``): ``fn(config_doc, label, seed, out, progress=, fsync=,
+# callback=, threads=) -> result dict``
 
 
 def resolve_target(target: str):
@@ -33,7 +32,7 @@ SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_N
 
 
 # a Ctrl-C while the worker still imports must not print a traceback: one exit status, 130
-WORKER_CODE = ("import sys\ntry:\n    from wingbo.jobs.compare.workers import worker_main\n"
+WORKER_CODE = ("import sys\ntry:\n    from wingbo.jobs.grid.workers import worker_main\n"
                 "except KeyboardInterrupt:\n    sys.exit(130)\nsys.exit(worker_main())")
 
 
@@ -56,7 +55,7 @@ def worker_main() -> int:
         for line in sys.stdin:
             task = json.loads(line)
             try:
-                fn = resolve_target(task.get("target", COMPARE_TARGET))
+                fn = resolve_target(task["target"])
                 r = fn(task["config"], task["label"], task["seed"], task["out"],
                        progress=task["progress"], fsync=task["fsync"], callback=orphaned, threads=1)
             except Exception as exc:  # reported by the driver; the worker goes on
@@ -102,13 +101,12 @@ class _Worker:
             self.proc.wait()
 
 
-def run_processes(config: CompareConfig, out: Path, todo: Sequence[tuple[str, int]], workers: int,
+def run_processes(config: Any, out: Path, todo: Sequence[tuple[str, int]], workers: int,
                    progress: bool, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
-                   total: int, target: str = COMPARE_TARGET) -> str:
+                   total: int, target: str) -> str:
     """The local backend: the runs in ``workers`` fresh worker processes (one BLAS/OpenMP thread each).
 
-    ``config`` is anything with ``to_dict()`` that ``target`` (``"module:function"``, see
-    ``COMPARE_TARGET``) rebuilds; each task is ``target(config.to_dict(), label, seed, out, ...)``.
+    ``config`` is anything with ``to_dict()`` that ``target`` (``"module:function"``) rebuilds; each task is ``target(config.to_dict(), label, seed, out, ...)``.
 
     Plain subprocesses (not multiprocessing), so that it works from any script or notebook.
     A worker that dies costs its own run (reported as failed; the next call resumes it).

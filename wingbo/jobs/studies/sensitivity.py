@@ -1,0 +1,326 @@
+"""The sensitivity study: which design variables matter for lift, power and P*.
+
+Three views, side by side:
+
+* **global, Sobol** (SALib): first-order and total indices of each output to the 8 variables,
+  by Saltelli's sampling (``SALib.sample.sobol``, scrambled Sobol, ``n_base (d + 2)``
+  evaluations on the batched evaluator) and Jansen's / Saltelli's estimators
+  (``SALib.analyze.sobol``) with bootstrap 95 % intervals; over the whole box and over a
+  neighbourhood of the optimum (each variable within ``radius`` of its box span around the
+  optimum, cut to the box). The totals are cross-checked against a second estimator, FAST
+  (``SALib.analyze.fast``, ``n_fast d`` evaluations), with its own bootstrap intervals.
+* **local, gradients**: elasticities ``d ln y / d ln x_j`` at the optimum by autograd through
+  the model (display units; 0 for a variable whose value is 0).
+* **one at a time**: the paper's study (0.8x .. 1.2x of each variable, ``wingbo reproduce``'s
+  ``sensitivity``) at the optimum.
+
+Outputs: ``lift_g`` (one wing's mean vertical force), ``power_w`` (its mean mechanical power),
+``p_star`` (P* = power / mass: at a fixed mass its indices equal the power's) and
+``penalized`` (the paper's penalised objective F, P51, where the constraints enter).
+Points: ``box-sobol``, ``box-fast``, ``optimum-sobol``, ``optimum-fast``, ``local``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, ClassVar, Mapping
+
+import numpy as np
+import pandas as pd
+import torch
+
+from wingbo._util.atomic_files import atomic_write_text
+from wingbo.jobs.studies.base import Study, require_salib
+from wingbo.jobs.studies.config import check_problem, config_from_doc, positive_int, problem_spec
+from wingbo.jobs.studies.nominal import check_design, nominal_optimum, read_nominal
+
+__all__ = ["SensitivityConfig", "SensitivityStudy", "OUTPUTS", "sobol_indices", "fast_indices", "elasticities",
+           "region_bounds"]
+
+OUTPUTS = ("lift_g", "power_w", "p_star", "penalized")
+_SYMBOL = {"lift_g": "lift", "power_w": "power", "p_star": "P*", "penalized": "F (penalised)"}
+
+
+@dataclass(frozen=True)
+class SensitivityConfig:
+    """The sensitivity study (module docstring). problem: ``HoverSpec`` fields (default: the
+    paper's problem); design: the optimum (``"auto"``: the stored one, or found);
+    n_base: Saltelli's N; n_fast: FAST's N per variable; radius: the neighbourhood's half-width
+    as a fraction of each variable's box span; oat_points: points per one-at-a-time sweep;
+    num_resamples: bootstrap resamples; chunk: designs per batched evaluation."""
+
+    study: ClassVar[str] = "sensitivity"
+
+    problem: Mapping[str, Any] = field(default_factory=dict)
+    design: Any = "auto"
+    n_base: int = 8192
+    n_fast: int = 4096
+    radius: float = 0.1
+    oat_points: int = 41
+    num_resamples: int = 100
+    chunk: int = 4096
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "problem", check_problem(self.problem))
+        if self.problem.get("flat_wing"):
+            raise ValueError("problem: the sensitivity study is for the 8 variables (flat_wing off)")
+        object.__setattr__(self, "design", check_design(self.design))
+        for name in ("n_base", "n_fast", "oat_points", "num_resamples", "chunk"):
+            positive_int(name, getattr(self, name))
+        if self.n_base & (self.n_base - 1):
+            raise ValueError(f"n_base must be a power of 2 (Sobol points), got {self.n_base}")
+        if self.n_fast <= 64:
+            raise ValueError(f"n_fast must be > 64 (4 M^2 with M = 4), got {self.n_fast}")
+        if not isinstance(self.radius, (int, float)) or not 0 < self.radius <= 1:
+            raise ValueError(f"radius must be in (0, 1], got {self.radius!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"study": self.study, "problem": dict(self.problem),
+                "design": self.design if isinstance(self.design, str) else list(self.design),
+                "n_base": self.n_base, "n_fast": self.n_fast, "radius": self.radius, "oat_points": self.oat_points,
+                "num_resamples": self.num_resamples, "chunk": self.chunk, "seed": self.seed}
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any], source: str = "config"):
+        return config_from_doc(cls, doc, source)
+
+    @property
+    def spec(self):
+        return problem_spec(self.problem)
+
+
+# ---------------------------------------------------------------------------------------- the estimators
+def _salib_problem(names, bounds: np.ndarray) -> dict[str, Any]:
+    return {"num_vars": len(names), "names": list(names), "bounds": [[float(lo), float(hi)] for lo, hi in bounds]}
+
+
+def sobol_indices(fn: Callable[[np.ndarray], Mapping[str, np.ndarray]], names, bounds: np.ndarray, n_base: int,
+                  seed: int, num_resamples: int = 100) -> pd.DataFrame:
+    """Sobol first-order and total indices of every output of ``fn`` (``n x d`` points in
+    ``bounds`` (``d x 2``) -> ``{output: n}``), Saltelli's sample of ``n_base (d + 2)`` points.
+    Returns (rows ``output, variable, S1, S1_conf, ST, ST_conf`` (conf: the 95 % bootstrap
+    half-width), the number of evaluations)."""
+    require_salib()
+    from SALib.analyze import sobol as sobol_analyze
+    from SALib.sample import sobol as sobol_sample
+
+    prob = _salib_problem(names, bounds)
+    X = sobol_sample.sample(prob, n_base, calc_second_order=False, scramble=True, seed=seed)
+    Y = fn(X)
+    rows = []
+    for out, y in Y.items():
+        y = np.asarray(y, dtype=float)
+        if not np.isfinite(y).all():
+            raise ValueError(f"{out}: {int((~np.isfinite(y)).sum())} non-finite values in the Sobol sample")
+        r = sobol_analyze.analyze(prob, y, calc_second_order=False, num_resamples=num_resamples, conf_level=0.95,
+                                  seed=seed)
+        for j, v in enumerate(names):
+            rows.append({"output": out, "variable": v, "S1": float(r["S1"][j]), "S1_conf": float(r["S1_conf"][j]),
+                         "ST": float(r["ST"][j]), "ST_conf": float(r["ST_conf"][j])})
+    return pd.DataFrame(rows), int(X.shape[0])
+
+
+def fast_indices(fn: Callable[[np.ndarray], Mapping[str, np.ndarray]], names, bounds: np.ndarray, n: int,
+                 seed: int, num_resamples: int = 100) -> pd.DataFrame:
+    """The same as ``sobol_indices`` by extended FAST (``SALib.sample.fast_sampler``, ``n d`` points, M = 4)."""
+    require_salib()
+    from SALib.analyze import fast as fast_analyze
+    from SALib.sample import fast_sampler
+
+    prob = _salib_problem(names, bounds)
+    X = fast_sampler.sample(prob, n, M=4, seed=seed)
+    Y = fn(X)
+    rows = []
+    for out, y in Y.items():
+        r = fast_analyze.analyze(prob, np.asarray(y, dtype=float), M=4, num_resamples=num_resamples,
+                                 conf_level=0.95, seed=seed)
+        for j, v in enumerate(names):
+            rows.append({"output": out, "variable": v, "S1": float(r["S1"][j]), "S1_conf": float(r["S1_conf"][j]),
+                         "ST": float(r["ST"][j]), "ST_conf": float(r["ST_conf"][j])})
+    return pd.DataFrame(rows), int(X.shape[0])
+
+
+def model_outputs(problem, chunk: int) -> Callable[[np.ndarray], dict[str, np.ndarray]]:
+    """``X`` (``n x 8`` display units) -> ``{output: n}`` on the batched evaluator, ``chunk`` at a time."""
+
+    def fn(X: np.ndarray) -> dict[str, np.ndarray]:
+        parts: dict[str, list[np.ndarray]] = {k: [] for k in OUTPUTS}
+        with torch.no_grad():
+            for i in range(0, X.shape[0], chunk):
+                res = problem.evaluate_designs(torch.as_tensor(X[i:i + chunk], dtype=torch.float64))
+                cols = problem.output_columns(res)
+                parts["lift_g"].append(cols["lift_g"])
+                parts["power_w"].append(cols["power_w"])
+                parts["p_star"].append(cols["p_star_w_per_g"])
+                parts["penalized"].append(cols["penalized_objective"])
+        return {k: np.concatenate(v) for k, v in parts.items()}
+
+    return fn
+
+
+def region_bounds(problem, x_opt: np.ndarray, region: str, radius: float) -> np.ndarray:
+    """``d x 2`` bounds: the box, or the optimum's neighbourhood (``x +- radius span``, cut to the box)."""
+    box = problem.space.bounds().numpy().T  # d x 2
+    if region == "box":
+        return box
+    half = radius * (box[:, 1] - box[:, 0])
+    return np.stack([np.maximum(box[:, 0], x_opt - half), np.minimum(box[:, 1], x_opt + half)], axis=1)
+
+
+def elasticities(problem, x_opt: np.ndarray) -> pd.DataFrame:
+    """``d ln y / d ln x_j`` of each output at ``x_opt`` (display units) by autograd, and ``dy/dx_j``."""
+    x = torch.tensor([list(x_opt)], dtype=torch.float64, requires_grad=True)
+    res = problem.evaluate_designs(x)
+    outs = {"lift_g": res.ubet.lift, "power_w": res.ubet.power, "p_star": res.p_star}
+    rows = []
+    for k, (name, y) in enumerate(outs.items()):
+        g = torch.autograd.grad(y.sum(), x, retain_graph=k < len(outs) - 1)[0][0].numpy()
+        y0 = float(y.detach()[0])
+        for j, col in enumerate(problem.space.columns):
+            rows.append({"output": name, "variable": col, "derivative": float(g[j]),
+                         "elasticity": float(g[j] * x_opt[j] / y0) if y0 else math.nan})
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------------------- the study
+class SensitivityStudy(Study):
+    name = "sensitivity"
+    config_cls = SensitivityConfig
+    _POINTS = ("box-sobol", "optimum-sobol", "box-fast", "optimum-fast", "local")
+
+    def points(self, config: SensitivityConfig) -> list[str]:
+        return list(self._POINTS)
+
+    def prepare(self, config: SensitivityConfig, out: Path, log: Callable[[str], None]) -> None:
+        require_salib()
+        nominal_optimum(config.spec, config.design, out, config.seed, log)
+
+    def point_config(self, config: SensitivityConfig, label: str, out: Path) -> dict[str, Any]:
+        try:
+            u = read_nominal(out).get("u")
+        except (OSError, ValueError):
+            u = None
+        doc = {"problem": config.spec.identity(), "seed": config.seed, "optimum_u": u}
+        if label.endswith("sobol"):
+            doc.update(n_base=config.n_base, num_resamples=config.num_resamples)
+        elif label.endswith("fast"):
+            doc.update(n_fast=config.n_fast, num_resamples=config.num_resamples)
+        else:
+            doc.update(oat_points=config.oat_points)
+        if label.startswith("optimum"):
+            doc["radius"] = config.radius
+        return doc
+
+    def run_point(self, config: SensitivityConfig, label: str, point_dir: Path, out: Path, *, progress: bool,
+                  fsync: bool, callback: Callable | None) -> dict[str, Any]:
+        problem = config.spec.build()
+        nom = read_nominal(out)
+        x_opt = np.array([nom["design"][c] for c in problem.space.columns])
+        names = problem.space.columns
+        t0 = time.perf_counter()
+        if label == "local":
+            from wingbo.jobs.reproduce.compute import sensitivity as one_at_a_time
+
+            local = elasticities(problem, x_opt)
+            sweeps, summary = one_at_a_time(problem, list(x_opt), config.oat_points)
+            return {"local": local.to_dict("records"), "oat": sweeps.to_dict("records"),
+                    "oat_summary": summary.drop(columns=["symbol"]).to_dict("records"),
+                    "n_evaluations": int(len(sweeps) + 1), "seconds": time.perf_counter() - t0}
+        region, method = label.split("-")
+        bounds = region_bounds(problem, x_opt, region, config.radius)
+        fn = model_outputs(problem, config.chunk)
+        if method == "sobol":
+            df, n = sobol_indices(fn, names, bounds, config.n_base, config.seed, config.num_resamples)
+        else:
+            df, n = fast_indices(fn, names, bounds, config.n_fast, config.seed, config.num_resamples)
+        return {"region": region, "method": method, "bounds": bounds.tolist(), "indices": df.to_dict("records"),
+                "n_evaluations": n, "seconds": time.perf_counter() - t0}
+
+    def report(self, config: SensitivityConfig, out: Path, points: Mapping[str, dict[str, Any]]) -> dict[str, Path]:
+        from wingbo.jobs.studies.figures import plot_local_sensitivity, plot_sobol
+        from wingbo.plots import plot_sensitivity, save_figure
+
+        files: dict[str, Path] = {}
+        nom = read_nominal(out)
+        lines = ["# Sensitivity: which variables matter", "",
+                 f"Problem: {', '.join(f'{k} = {v}' for k, v in config.problem.items()) or 'the paper problem'}; "
+                 f"optimum: {nom['source']} (P* = {nom['objective']:.6g} W/g). Indices with 95 % bootstrap "
+                 f"half-widths ({config.num_resamples} resamples). P*'s indices equal the power's (fixed mass).", ""]
+        frames = []
+        for region in ("box", "optimum"):
+            for method in ("sobol", "fast"):
+                p = points.get(f"{region}-{method}")
+                if p is not None:
+                    frames.append(pd.DataFrame(p["indices"]).assign(region=region, method=method,
+                                                                   seconds=p["seconds"], n=p["n_evaluations"]))
+        if frames:
+            allidx = pd.concat(frames, ignore_index=True)
+            allidx.to_csv(out / "sobol_indices.csv", index=False)
+            files["indices"] = out / "sobol_indices.csv"
+        for region, what in (("box", "the whole box"),
+                             ("optimum", f"the optimum's neighbourhood (± {config.radius:g} of each box span)")):
+            s = points.get(f"{region}-sobol")
+            if s is None:
+                continue
+            df = pd.DataFrame(s["indices"])
+            half = max(df["S1_conf"].max(), df["ST_conf"].max())
+            lines += [f"## Sobol indices over {what}", "",
+                      f"Saltelli sample N = {config.n_base} ({s['n_evaluations']} evaluations, {s['seconds']:.1f} s); "
+                      f"largest 95 % half-width {half:.4f}.", ""]
+            lines += _indices_table(df)
+            f = points.get(f"{region}-fast")
+            if f is not None:
+                fd = pd.DataFrame(f["indices"]).set_index(["output", "variable"])
+                m = df.set_index(["output", "variable"]).join(fd, rsuffix="_fast")
+                diff = (m["ST"] - m["ST_fast"]).abs()
+                tol = m["ST_conf"] + m["ST_conf_fast"]
+                ok = int((diff <= tol).sum())
+                lines += ["", f"Cross-check of the totals against FAST (N = {config.n_fast} per variable, "
+                          f"{f['n_evaluations']} evaluations, {f['seconds']:.1f} s): {ok} of {len(m)} within the "
+                          f"sum of the two 95 % half-widths; largest |S_T - S_T,FAST| {diff.max():.4f}.", ""]
+            fig = plot_sobol(df, OUTPUTS, f"Sobol indices over {what}")
+            files[f"sobol_{region}"] = save_figure(fig, out / f"sobol_{region}")[0]
+            lines += [f"Figure: `sobol_{region}.png`.", ""]
+        loc = points.get("local")
+        if loc is not None:
+            ld = pd.DataFrame(loc["local"])
+            lines += ["## Local sensitivities at the optimum (autograd)", "",
+                      "| variable | " + " | ".join(f"∂ln {_SYMBOL[o]}/∂ln x" for o in ("lift_g", "power_w", "p_star"))
+                      + " |", "|---|---:|---:|---:|"]
+            for v in dict.fromkeys(ld["variable"]):
+                e = ld[ld["variable"] == v].set_index("output")["elasticity"]
+                lines.append(f"| {v} | {e['lift_g']:+.4f} | {e['power_w']:+.4f} | {e['p_star']:+.4f} |")
+            ld.to_csv(out / "local_sensitivity.csv", index=False)
+            files["local"] = save_figure(plot_local_sensitivity(ld, ["lift_g", "power_w"]),
+                                         out / "local_sensitivity")[0]
+            sweeps = pd.DataFrame(loc["oat"])
+            sweeps.to_csv(out / "one_at_a_time.csv", index=False)
+            files["oat"] = save_figure(plot_sensitivity(sweeps), out / "one_at_a_time")[0]
+            summ = pd.DataFrame(loc["oat_summary"])
+            lines += ["", "## One at a time, 0.8x and 1.2x of each variable (the paper's study)", "",
+                      "| variable | lift 0.8x | lift 1.2x | power 0.8x | power 1.2x |", "|---|---:|---:|---:|---:|"]
+            for _, r in summ.iterrows():
+                lines.append(f"| {r['variable']} | {r['lift_change_pct_0.8']:+.2f} % | {r['lift_change_pct_1.2']:+.2f} % "
+                             f"| {r['power_change_pct_0.8']:+.2f} % | {r['power_change_pct_1.2']:+.2f} % |")
+            lines += ["", "Figures: `local_sensitivity.png`, `one_at_a_time.png`.", ""]
+        atomic_write_text(out / "report.md", "\n".join(lines))
+        files["report"] = out / "report.md"
+        return files
+
+
+def _indices_table(df: pd.DataFrame) -> list[str]:
+    head = "| variable | " + " | ".join(f"S1 {_SYMBOL[o]} | ST {_SYMBOL[o]}" for o in OUTPUTS) + " |"
+    lines = [head, "|---|" + "---:|" * (2 * len(OUTPUTS))]
+    for v in dict.fromkeys(df["variable"]):
+        cells = []
+        for o in OUTPUTS:
+            r = df[(df["variable"] == v) & (df["output"] == o)].iloc[0]
+            cells += [f"{r['S1']:.3f} ± {r['S1_conf']:.3f}", f"{r['ST']:.3f} ± {r['ST_conf']:.3f}"]
+        lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    return lines
