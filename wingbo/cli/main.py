@@ -15,7 +15,8 @@ from wingbo.errors import WingboError
 __all__ = ["main", "build_parser"]
 
 #: the commands, in --help order; command NAME lives in module wingbo.cli.NAME (its ``register``)
-COMMANDS = ("evaluate", "optimize", "runs", "reproduce", "compare", "benchmark", "dataset", "surrogates", "bench")
+COMMANDS = ("evaluate", "optimize", "runs", "reproduce", "compare", "benchmark", "study", "dataset", "surrogates",
+            "bench")
 
 
 class _OneLineParser(argparse.ArgumentParser):

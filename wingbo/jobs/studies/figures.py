@@ -27,6 +27,16 @@ def _label(ax, text: str) -> None:
     ax.set_title(text, loc="left", fontsize=9)
 
 
+def _plain_log(ax, axis: str = "x") -> None:
+    """A log axis labelled in plain numbers (2, 5, 10, 20, ...), minor ticks unlabelled."""
+    from matplotlib.ticker import LogLocator, NullFormatter, StrMethodFormatter
+
+    a = ax.xaxis if axis == "x" else ax.yaxis
+    a.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    a.set_major_formatter(StrMethodFormatter("{x:g}"))
+    a.set_minor_formatter(NullFormatter())
+
+
 def plot_mass_sweep(t: pd.DataFrame, fit=None, sigma: float = 0.2) -> Figure:
     """Six panels against body mass (log axis): P* with the fitted power law, f, L and C_R with
     their scaling-law box, Re with Re_max, and the angles. Filled markers: Re = Re_max active."""
@@ -48,7 +58,6 @@ def plot_mass_sweep(t: pd.DataFrame, fit=None, sigma: float = 0.2) -> Figure:
             ax.plot(mm, fit.predict(mm), "--", color="black", lw=0.9,
                     label=f"$P^* \\propto m^{{{fit.k:.3f}}}$")
             ax.legend(loc="best")
-        ax.set_yscale("log")
         ax.set_ylabel(r"$P^*$ [W/g]")
         _label(ax, "(a) Minimum power")
         pts(axes[1], t["f_hz"].to_numpy())
@@ -59,7 +68,8 @@ def plot_mass_sweep(t: pd.DataFrame, fit=None, sigma: float = 0.2) -> Figure:
             ax.fill_between(m, t[lo], t[hi], color="0.85", lw=0, label=f"scaling-law box (±{sigma:g})")
             pts(ax, t[col].to_numpy())
             ax.set_yscale("log")
-            ax.set_ylabel(f"{col.split('_mm')[0].replace('_', '')} [mm]")
+            _plain_log(ax, "y")
+            ax.set_ylabel(f"{VARIABLE_LABELS[col][0]} [mm]")
             _label(ax, name)
         axes[2].legend(loc="upper left")
         pts(axes[4], t["reynolds"].to_numpy())
@@ -73,10 +83,11 @@ def plot_mass_sweep(t: pd.DataFrame, fit=None, sigma: float = 0.2) -> Figure:
                            ("theta_tip_deg", "tab:purple")):
             pts(ax, t[col].to_numpy(), color, VARIABLE_LABELS[col][0])
         ax.set_ylabel("angle [deg]")
-        ax.legend(loc="best", ncols=3, fontsize=7)
+        ax.legend(loc="best", fontsize=7)
         _label(ax, "(f) Amplitudes")
         for ax in axes:
             ax.set_xscale("log")
+            _plain_log(ax, "x")
         for ax in axes[3:]:
             ax.set_xlabel("body mass m [g]")
         return fig
@@ -90,7 +101,6 @@ def plot_twist(t: pd.DataFrame) -> Figure:
         m = t["mass_g"].to_numpy()
         a.plot(m, t["p_star"], "o-", ms=3, label="twisted (8 variables)")
         a.plot(m, t["p_star_flat"], "s--", ms=3, mfc="white", label=r"flat, $\theta_t = \theta_r$ (7)")
-        a.set_yscale("log")
         a.set_ylabel(r"$P^*$ [W/g]")
         a.legend(loc="best")
         _label(a, "(a) Minimum power")
@@ -100,6 +110,7 @@ def plot_twist(t: pd.DataFrame) -> Figure:
         _label(b, "(b) Power saved by twist")
         for ax in (a, b):
             ax.set_xscale("log")
+            _plain_log(ax, "x")
             ax.set_xlabel("body mass m [g]")
         return fig
 

@@ -50,7 +50,11 @@ class SensitivityConfig:
     paper's problem); design: the optimum (``"auto"``: the stored one, or found);
     n_base: Saltelli's N; n_fast: FAST's N per variable; radius: the neighbourhood's half-width
     as a fraction of each variable's box span; oat_points: points per one-at-a-time sweep;
-    num_resamples: bootstrap resamples; chunk: designs per batched evaluation."""
+    num_resamples: bootstrap resamples; chunk: designs per batched evaluation;
+    sample_resolution: ``HoverSpec`` quadrature fields for the Sobol and FAST samples (default a
+    coarse quadrature, 7x cheaper than the default one; {} for the problem's own): the report
+    gives the largest relative difference from the problem's resolution on ``check_points``
+    of the sample. The optimum, the gradients and the one-at-a-time study use the problem's."""
 
     study: ClassVar[str] = "sensitivity"
 
@@ -62,14 +66,22 @@ class SensitivityConfig:
     oat_points: int = 41
     num_resamples: int = 100
     chunk: int = 4096
+    sample_resolution: Mapping[str, Any] = field(default_factory=lambda: {"n_span": 4, "n_time": 8})
+    check_points: int = 512
     seed: int = 0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "problem", check_problem(self.problem))
+        if not isinstance(self.sample_resolution, Mapping) or set(self.sample_resolution) - {"scheme", "n_span",
+                                                                                              "n_time", "n_fine"}:
+            raise ValueError("sample_resolution takes the quadrature fields scheme, n_span, n_time, n_fine; got "
+                             f"{self.sample_resolution!r}")
+        object.__setattr__(self, "sample_resolution", dict(self.sample_resolution))
+        problem_spec(self.problem, **self.sample_resolution)  # its own checks
         if self.problem.get("flat_wing"):
             raise ValueError("problem: the sensitivity study is for the 8 variables (flat_wing off)")
         object.__setattr__(self, "design", check_design(self.design))
-        for name in ("n_base", "n_fast", "oat_points", "num_resamples", "chunk"):
+        for name in ("n_base", "n_fast", "oat_points", "num_resamples", "chunk", "check_points"):
             positive_int(name, getattr(self, name))
         if self.n_base & (self.n_base - 1):
             raise ValueError(f"n_base must be a power of 2 (Sobol points), got {self.n_base}")
@@ -84,7 +96,8 @@ class SensitivityConfig:
         return {"study": self.study, "problem": dict(self.problem),
                 "design": self.design if isinstance(self.design, str) else list(self.design),
                 "n_base": self.n_base, "n_fast": self.n_fast, "radius": self.radius, "oat_points": self.oat_points,
-                "num_resamples": self.num_resamples, "chunk": self.chunk, "seed": self.seed}
+                "num_resamples": self.num_resamples, "chunk": self.chunk,
+                "sample_resolution": dict(self.sample_resolution), "check_points": self.check_points, "seed": self.seed}
 
     @classmethod
     def from_dict(cls, doc: Mapping[str, Any], source: str = "config"):
@@ -93,6 +106,10 @@ class SensitivityConfig:
     @property
     def spec(self):
         return problem_spec(self.problem)
+
+    @property
+    def sample_spec(self):
+        return problem_spec(self.problem, **self.sample_resolution)
 
 
 # ---------------------------------------------------------------------------------------- the estimators
@@ -207,6 +224,8 @@ class SensitivityStudy(Study):
         except (OSError, ValueError):
             u = None
         doc = {"problem": config.spec.identity(), "seed": config.seed, "optimum_u": u}
+        if label != "local":
+            doc.update(sample_problem=config.sample_spec.identity(), check_points=config.check_points)
         if label.endswith("sobol"):
             doc.update(n_base=config.n_base, num_resamples=config.num_resamples)
         elif label.endswith("fast"):
@@ -234,13 +253,22 @@ class SensitivityStudy(Study):
                     "n_evaluations": int(len(sweeps) + 1), "seconds": time.perf_counter() - t0}
         region, method = label.split("-")
         bounds = region_bounds(problem, x_opt, region, config.radius)
-        fn = model_outputs(problem, config.chunk)
+        sample_problem = config.sample_spec.build()
+        fn = model_outputs(sample_problem, config.chunk)
         if method == "sobol":
             df, n = sobol_indices(fn, names, bounds, config.n_base, config.seed, config.num_resamples)
         else:
             df, n = fast_indices(fn, names, bounds, config.n_fast, config.seed, config.num_resamples)
+        seconds = time.perf_counter() - t0
+        # the sample's quadrature against the problem's, on check_points Sobol points of the region
+        from wingbo.sampling import sobol
+
+        u = sobol(config.check_points, len(names), seed=config.seed + 1).numpy()
+        X = bounds[:, 0] + u * (bounds[:, 1] - bounds[:, 0])
+        coarse, fine = fn(X), model_outputs(problem, config.chunk)(X)
+        diff = {k: float(np.max(np.abs(coarse[k] / fine[k] - 1.0))) for k in ("lift_g", "power_w")}
         return {"region": region, "method": method, "bounds": bounds.tolist(), "indices": df.to_dict("records"),
-                "n_evaluations": n, "seconds": time.perf_counter() - t0}
+                "n_evaluations": n, "seconds": seconds, "resolution_difference": diff}
 
     def report(self, config: SensitivityConfig, out: Path, points: Mapping[str, dict[str, Any]]) -> dict[str, Path]:
         from wingbo.jobs.studies.figures import plot_local_sensitivity, plot_sobol
@@ -270,9 +298,13 @@ class SensitivityStudy(Study):
                 continue
             df = pd.DataFrame(s["indices"])
             half = max(df["S1_conf"].max(), df["ST_conf"].max())
+            rd = s.get("resolution_difference", {})
+            res = ", ".join(f"{k} = {v}" for k, v in config.sample_resolution.items()) or "the problem's"
             lines += [f"## Sobol indices over {what}", "",
-                      f"Saltelli sample N = {config.n_base} ({s['n_evaluations']} evaluations, {s['seconds']:.1f} s); "
-                      f"largest 95 % half-width {half:.4f}.", ""]
+                      f"Saltelli sample N = {config.n_base} ({s['n_evaluations']} evaluations, {s['seconds']:.1f} s, "
+                      f"quadrature {res}: at {config.check_points} points of the region it differs from the "
+                      f"problem's by at most {100 * rd.get('lift_g', math.nan):.2g} % in lift and "
+                      f"{100 * rd.get('power_w', math.nan):.2g} % in power); largest 95 % half-width {half:.4f}.", ""]
             lines += _indices_table(df)
             f = points.get(f"{region}-fast")
             if f is not None:
@@ -306,9 +338,12 @@ class SensitivityStudy(Study):
             lines += ["", "## One at a time, 0.8x and 1.2x of each variable (the paper's study)", "",
                       "| variable | lift 0.8x | lift 1.2x | power 0.8x | power 1.2x |", "|---|---:|---:|---:|---:|"]
             for _, r in summ.iterrows():
-                lines.append(f"| {r['variable']} | {r['lift_change_pct_0.8']:+.2f} % | {r['lift_change_pct_1.2']:+.2f} % "
-                             f"| {r['power_change_pct_0.8']:+.2f} % | {r['power_change_pct_1.2']:+.2f} % |")
-            lines += ["", "Figures: `local_sensitivity.png`, `one_at_a_time.png`.", ""]
+                hi = {k: (f"{r[f'{k}_change_pct_1.2']:+.2f} %" if math.isfinite(r[f"{k}_change_pct_1.2"]) else
+                          f"{r[f'{k}_change_pct_end']:+.2f} % (at {r['scale_end']:.3g}x)") for k in ("lift", "power")}
+                lines.append(f"| {r['variable']} | {r['lift_change_pct_0.8']:+.2f} % | {hi['lift']} "
+                             f"| {r['power_change_pct_0.8']:+.2f} % | {hi['power']} |")
+            lines += ["", "A sweep stops at a variable's physical limit (90 deg), where the value is given.", "",
+                      "Figures: `local_sensitivity.png`, `one_at_a_time.png`.", ""]
         atomic_write_text(out / "report.md", "\n".join(lines))
         files["report"] = out / "report.md"
         return files
