@@ -215,8 +215,9 @@ def test_sensitivity_study_tiny_run(tmp_path):
     r = run_study(cfg, tmp_path, isolate=False, progress=False, fsync=False)
     assert r.status == "completed"
     box = r.points["box-sobol"]["indices"]
-    f_power = next(x for x in box if x["output"] == "power_w" and x["variable"] == "f_hz")
-    assert f_power["ST"] > 0.5  # the frequency dominates the power over the Table 1 box
+    st = {x["variable"]: x["ST"] for x in box if x["output"] == "power_w"}
+    # over the Table 1 box the frequency drives the power (S_T 0.63 at N = 16384); C_theta barely (0.004)
+    assert st["f_hz"] > 0.3 and st["c_theta"] < 0.05
     for name in ("sobol_box.png", "sobol_optimum.png", "local_sensitivity.png", "one_at_a_time.png"):
         assert (tmp_path / name).is_file()
     assert "Cross-check of the totals against FAST" in (tmp_path / "report.md").read_text()
@@ -274,3 +275,17 @@ def test_a_study_resumes_after_a_kill_without_rerunning_finished_points(tmp_path
     assert f"{len(done_before)} already complete, {3 - len(done_before)} to run" in rerun.stderr
     assert json.loads(first.read_text())["finished"] == stamp  # not recomputed
     assert all((run_dir_for(out, mass_label(m), 0) / POINT_FILE).is_file() for m in (4.0, 8.0, 16.0))
+
+
+def test_the_docs_config_blocks_are_valid_study_configs():
+    import re
+    import tomllib
+
+    from wingbo.jobs.studies import STUDIES
+
+    text = (ROOT / "docs" / "studies.md").read_text()
+    blocks = re.findall(r'^```toml title="([a-z-]+)\.toml"\n(.*?)^```', text, flags=re.S | re.M)
+    assert {name for name, _ in blocks} == {"mass-sweep", "sensitivity", "robustness"}
+    for name, block in blocks:
+        cfg = STUDIES[name].config_cls.from_dict(tomllib.loads(block), source=name)
+        assert cfg.study == name

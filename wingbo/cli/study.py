@@ -33,7 +33,7 @@ examples:
   wingbo study mass-sweep --workers 2                       # 20 masses, 2 g .. 100 g
   wingbo study mass-sweep --masses 5,10,20 --budget 40
   wingbo study twist --masses 10,30,60 --workers 2
-  wingbo study sensitivity --n-base 8192 --workers 2
+  wingbo study sensitivity --n-base 16384 --workers 2
   wingbo study robustness --tolerance f_hz=0.2 --tolerance phi_m_deg=2 --alpha 0.05,0.01
   wingbo study mass-sweep --config my_sweep.toml --report-only --out data/runs/study-mass-sweep
 """

@@ -139,14 +139,15 @@ def run_one(config: Any, label: str, seed: int, out_dir: str | os.PathLike, prog
     base = {"label": label, "seed": int(seed), "run_dir": str(point_dir), "host": socket.gethostname()}
     if point_state(study, config, label, out) == "completed":
         return {**base, "action": "skipped", "status": "completed", "seconds": 0.0}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     point_dir.mkdir(parents=True, exist_ok=True)
     with single_threaded(threads):
         result = study.run_point(config, label, point_dir, out, progress=progress, fsync=fsync, callback=callback)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     write_json_atomic(point_dir / POINT_FILE, {"study": study.name, "label": label, "seed": int(seed),
                                                "config": study.point_config(config, label, out),
                                                "result": result, "seconds": round(seconds, 3),
+                                               "cpu_seconds": round(cpu, 3),
                                                "finished": utc_now_iso(), "host": socket.gethostname()},
                       fsync=fsync)
     return {**base, "action": "started", "status": "completed", "n_evaluations": result.get("n_evaluations"),

@@ -71,7 +71,7 @@ def plot_mass_sweep(t: pd.DataFrame, fit=None, sigma: float = 0.2) -> Figure:
             _plain_log(ax, "y")
             ax.set_ylabel(f"{VARIABLE_LABELS[col][0]} [mm]")
             _label(ax, name)
-        axes[2].legend(loc="upper left")
+        axes[2].legend(loc="lower right")
         pts(axes[4], t["reynolds"].to_numpy())
         re_max = (t["reynolds"] / (1.0 - t["slack_re"])).median()
         axes[4].axhline(re_max, color="tab:red", lw=0.9, ls=(0, (4, 2)), label=r"$Re_{max}$")

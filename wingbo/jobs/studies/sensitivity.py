@@ -60,8 +60,8 @@ class SensitivityConfig:
 
     problem: Mapping[str, Any] = field(default_factory=dict)
     design: Any = "auto"
-    n_base: int = 8192
-    n_fast: int = 4096
+    n_base: int = 65536
+    n_fast: int = 8192
     radius: float = 0.1
     oat_points: int = 41
     num_resamples: int = 100

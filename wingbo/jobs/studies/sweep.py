@@ -123,13 +123,15 @@ class MassSweepStudy(Study):
         table.to_csv(out / "mass_sweep.csv", index=False)
         files["table"] = out / "mass_sweep.csv"
         fit = fit_power_law(table["mass_g"], table["p_star"]) if len(table) >= 3 else None
+        regime = table[lift_only(table)]
+        fit_lift = fit_power_law(regime["mass_g"], regime["p_star"]) if 3 <= len(regime) < len(table) else None
         from wingbo.jobs.studies.figures import plot_mass_sweep
         from wingbo.plots import save_figure
 
         if len(table):
-            fig = plot_mass_sweep(table, fit, config.problem.get("sigma", 0.2))
+            fig = plot_mass_sweep(table, fit_lift or fit, config.problem.get("sigma", 0.2))
             files["figure"] = save_figure(fig, out / "mass_sweep")[0]
-        atomic_write_text(out / "report.md", mass_sweep_markdown(config, table, fit))
+        atomic_write_text(out / "report.md", mass_sweep_markdown(config, table, fit, fit_lift))
         files["report"] = out / "report.md"
         return files
 
@@ -199,16 +201,30 @@ def _bounds_short(s: str) -> str:
     return " ".join(f"{short.get(k, k)}{'↑' if v == 'upper' else '↓'}" for k, v in parts) or "–"
 
 
-def mass_sweep_markdown(config: MassSweepConfig, t: pd.DataFrame, fit) -> str:
+def lift_only(t: pd.DataFrame) -> pd.Series:
+    """The masses whose optimum flaps (phi_m > 0) with lift the only active constraint: the regime
+    where the scaling law alone shapes the wing."""
+    return (t["active_constraints"] == "lift") & (t["phi_m_deg"] > 1e-6)
+
+
+def _fit_line(name: str, fit) -> str:
+    return (f"**{name}** P* = {fit.c:.4g} m^k W/g (m in g): **k = {fit.k:.4f}**, {100 * fit.level:.0f} % interval "
+            f"[{fit.k_low:.4f}, {fit.k_high:.4f}] (log-log least squares over {fit.n} masses, t with {fit.n - 2} "
+            f"degrees of freedom; R² = {fit.r2:.4f}).")
+
+
+def mass_sweep_markdown(config: MassSweepConfig, t: pd.DataFrame, fit, fit_lift=None) -> str:
     lines = [f"# Mass sweep: minimum P* against body mass ({len(t)} of {len(config.masses_g)} masses)", ""]
     box = ", ".join(f"{k} = {v}" for k, v in config.problem.items())
     lines += [f"Problem: {box}; at each mass {config.method} with {config.budget} evaluations (seed {config.seed}), "
               f"confirmed by the reference optimiser (multi-start SLSQP, {config.n_sobol} Sobol points, "
               f"{config.n_starts} chains). P* is the better of the two.", ""]
     if fit is not None:
-        lines += [f"**Power law** P* = {fit.c:.4g} m^k W/g (m in g): **k = {fit.k:.4f}**, "
-                  f"{100 * fit.level:.0f} % interval [{fit.k_low:.4f}, {fit.k_high:.4f}] "
-                  f"(log-log least squares, t with {fit.n - 2} degrees of freedom; R² = {fit.r2:.4f}).", ""]
+        lines += [_fit_line("Power law, every mass:", fit), ""]
+    if fit_lift is not None:
+        lo, hi = t[lift_only(t)]["mass_g"].agg(["min", "max"])
+        lines += [_fit_line(f"Power law where lift is the only active constraint ({lo:g} g to {hi:g} g):", fit_lift),
+                  ""]
     if len(t):
         rel = t["relative_difference"].abs()
         ok = int((rel <= config.agreement).sum())
@@ -231,6 +247,18 @@ def mass_sweep_markdown(config: MassSweepConfig, t: pd.DataFrame, fit) -> str:
                          f"{_bounds_short(r['active_bounds'])} |")
         lines += ["", "rel. diff: the optimiser's P* over the reference optimiser's, minus 1. ↑ / ↓: the variable "
                   "is at its upper / lower bound (within 1e-6 of the unit cube).", ""]
+        flat = t[t["phi_m_deg"] <= 1e-6]
+        if len(flat):
+            lines += [f"At {', '.join(f'{m:g}' for m in flat['mass_g'])} g the optimum does not flap (φ_m = 0, Re = 0): "
+                      "with Re <= Re_max binding, pitching alone (at f of "
+                      f"{flat['f_hz'].min():.3g} to {flat['f_hz'].max():.3g} Hz) costs less power than any flapping "
+                      "wing of the box in the quasi-steady model, which credits a pitching plate with lift. Read "
+                      "these points as the limit of the model and of the box, not as a design.", ""]
+        bad = t[t["relative_difference"].abs() > config.agreement]
+        if len(bad):
+            lines += [f"Where {config.method} missed the reference optimum by more than {100 * config.agreement:g} % "
+                      f"({', '.join(f'{m:g} g' for m in bad['mass_g'])}), its {config.budget} evaluations ended in "
+                      "another basin; the reported P* is the reference optimiser's.", ""]
         re_on = t[t["active_constraints"].str.contains("reynolds")]
         if len(re_on):
             lines.append(f"Re = Re_max is active from {re_on['mass_g'].min():g} g "
