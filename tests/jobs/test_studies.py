@@ -249,7 +249,7 @@ def test_mass_sweep_and_twist_tiny_runs(tmp_path):
 
 # ---------------------------------------------------------------------------------------- resume
 @pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
 def test_a_study_resumes_after_a_kill_without_rerunning_finished_points(tmp_path, sig):
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "wingbo.cli", "study", "mass-sweep", "--masses", "4,8,16", "--budget", "20",

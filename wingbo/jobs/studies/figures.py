@@ -17,6 +17,9 @@ from wingbo.plots import COLUMN_WIDTH_IN, PAGE_WIDTH_IN, STYLE, VARIABLE_LABELS
 __all__ = ["plot_mass_sweep", "plot_twist", "plot_sobol", "plot_local_sensitivity", "plot_robustness"]
 
 
+_OUTPUT_TITLES = {"lift_g": "Lift", "power_w": "Power", "p_star": "$P^*$", "penalized": "F (penalised, P51)"}
+
+
 def _figure(width: float, height: float) -> Figure:
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
@@ -133,7 +136,7 @@ def plot_sobol(indices: pd.DataFrame, outputs: Sequence[str], title: str) -> Fig
             ax.invert_yaxis()
             ax.set_xlim(0, 1.02)
             ax.set_xlabel("index")
-            _label(ax, out)
+            _label(ax, _OUTPUT_TITLES.get(out, out))
         axes[0].legend(loc="lower right", fontsize=7)
         fig.suptitle(title, fontsize=9)
         return fig
@@ -149,7 +152,7 @@ def plot_local_sensitivity(local: pd.DataFrame, outputs: Sequence[str]) -> Figur
         w = 0.8 / len(outputs)
         for i, out in enumerate(outputs):
             d = local[local["output"] == out].set_index("variable").loc[variables]
-            ax.barh(y - 0.4 + w * (i + 0.5), d["elasticity"], w, label=out)
+            ax.barh(y - 0.4 + w * (i + 0.5), d["elasticity"], w, label=_OUTPUT_TITLES.get(out, out))
         ax.set_yticks(y, [VARIABLE_LABELS.get(v, (v, ""))[0] for v in variables])
         ax.invert_yaxis()
         ax.axvline(0.0, color="0.4", lw=0.6)
