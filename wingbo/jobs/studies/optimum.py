@@ -9,7 +9,6 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import torch
 
 from wingbo.jobs.grid.config import MethodSpec
@@ -103,10 +102,3 @@ def stored_suite_optimum(spec: HoverSpec) -> tuple[str, float, list[float]] | No
                 return name, float(ref.value), list(ref.u)
     return None
 
-
-def relative(a: float, b: float) -> float:
-    return a / b - 1.0 if b and math.isfinite(a) and math.isfinite(b) else math.nan
-
-
-def finite(values) -> np.ndarray:
-    return np.asarray([v if v is not None else np.nan for v in values], dtype=float)

@@ -19,7 +19,6 @@ Points: ``nominal``, and ``robust-a<alpha>`` per level (e.g. ``robust-a0.05``).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, ClassVar, Mapping
 
-import numpy as np
 import pandas as pd
 
 from wingbo._util.atomic_files import atomic_write_text
@@ -276,8 +275,12 @@ def twist_markdown(config: TwistConfig, t: pd.DataFrame) -> str:
              f"7 variables), each by {config.method} ({config.budget} evaluations) confirmed by the reference "
              f"optimiser. Saved: 1 - P*_twisted / P*_flat.", ""]
     if len(t):
+        agree = [f"{int((t[c].abs() <= config.agreement).sum())} of {len(t)} ({w})"
+                 for c, w in (("relative_difference", "twisted"), ("relative_difference_flat", "flat"))]
         lines += [f"Power saved by the twist: median {t['saved_pct'].median():.3g} %, from "
                   f"{t['saved_pct'].min():.3g} % to {t['saved_pct'].max():.3g} %.", "",
+                  f"{config.method} within {100 * config.agreement:g} % of the reference optimiser: "
+                  f"{' and '.join(agree)} masses; the table uses the better of the two.", "",
                   "| m [g] | P* twisted [W/g] | P* flat [W/g] | saved [%] | θ_r, θ_t twisted [deg] | θ flat [deg] |",
                   "|---:|---:|---:|---:|---:|---:|"]
         for _, r in t.iterrows():
