@@ -232,7 +232,7 @@ def test_mass_sweep_and_twist_tiny_runs(tmp_path):
     for p in r.points.values():
         assert p["objective"] <= min(p["optimiser"]["objective"], p["reference"]["objective"])
         assert p["outputs"]["slack_lift"] >= -1e-9
-    assert "**Power law**" in (tmp_path / "sweep" / "report.md").read_text()
+    assert "**Power law, every mass:** P* = " in (tmp_path / "sweep" / "report.md").read_text()
     twist = TwistConfig(**{k: v for k, v in sweep.to_dict().items() if k != "study"})
     # the twisted points are the sweep's (same labels and settings): copied, they are skipped
     import shutil
