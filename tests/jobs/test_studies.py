@@ -289,3 +289,15 @@ def test_the_docs_config_blocks_are_valid_study_configs():
     for name, block in blocks:
         cfg = STUDIES[name].config_cls.from_dict(tomllib.loads(block), source=name)
         assert cfg.study == name
+
+
+@pytest.mark.slow
+def test_a_study_on_ray_equals_the_local_one(tmp_path):
+    pytest.importorskip("ray")
+    cfg = RobustnessConfig(problem=COARSE, design=PAPER_OPTIMUM, tolerances={"f_hz": 0.2}, n_samples=128, n_crn=16,
+                           alphas=(0.1,), maxiter=5)
+    local = run_study(cfg, tmp_path / "local", workers=2, progress=False, fsync=False)
+    ray = run_study(cfg, tmp_path / "ray", backend="ray", workers=2, progress=False, fsync=False)
+    assert local.status == ray.status == "completed"
+    drop = lambda p: {k: v for k, v in p.items() if k != "seconds"}  # noqa: E731
+    assert {k: drop(v) for k, v in local.points.items()} == {k: drop(v) for k, v in ray.points.items()}

@@ -77,13 +77,16 @@ def run_grid(config: Any, out: Path, keys: Sequence[tuple[str, int]], state: Cal
              target: str, run_fn: Callable[..., dict[str, Any]], backend: str = "local", address: str | None = None,
              workers: int | None = None, isolate: bool = True, progress: bool = True, fsync: bool = True,
              log: Callable[[str], None] = lambda s: None,
-             header: Callable[[int, int], str] | None = None) -> tuple[str, list[dict[str, Any]]]:
+             header: Callable[[int, int], str] | None = None,
+             visible: Callable[[Path], bool] | None = None) -> tuple[str, list[dict[str, Any]]]:
     """Run (or resume) every point of ``keys`` that ``state`` does not call ``"completed"``.
 
     ``config``: the job's config (``to_dict()`` for the worker processes and Ray tasks);
     ``header(n_done, n_todo)``: the line logged before anything runs (None: none). Returns
     ``(status, done)``: ``completed`` | ``incomplete`` (a point failed) | ``interrupted``, and
     one result dict per point of this call (skipped ones included), in the order they finished.
+    ``visible(run_dir)``: on Ray, whether a finished point's directory is seen by the driver
+    (default: it is a runner run directory).
     Call ``check_execution`` first (the execution settings are not checked here).
     """
     from wingbo.jobs.grid.on_ray import run_on_ray
@@ -108,7 +111,8 @@ def run_grid(config: Any, out: Path, keys: Sequence[tuple[str, int]], state: Cal
             elif backend == "local":
                 status = run_in_process(run_fn, config, out, todo, progress, fsync, done, log, total)
             else:
-                status = run_on_ray(config, out, todo, address, workers, fsync, done, log, total, target=target)
+                status = run_on_ray(config, out, todo, address, workers, fsync, done, log, total, target=target,
+                                    **({"visible": visible} if visible is not None else {}))
     except KeyboardInterrupt:
         status = "interrupted"
     if status == "completed" and any(r.get("action") == "failed" for r in done):

@@ -33,10 +33,12 @@ def _task_env() -> dict[str, str]:
 
 def run_on_ray(config: Any, out: Path, todo: Sequence[tuple[str, int]], address: str | None,
                workers: int | None, fsync: bool, done: list[dict[str, Any]], log: Callable[[str], None],
-               total: int, target: str) -> str:
+               total: int, target: str, visible: Callable[[Path], bool] = is_run_dir) -> str:
     """Every (label, seed) of ``todo`` as one Ray task (at most ``workers`` in flight); a failed
     run is recorded in ``done`` and the others go on. ``config`` has ``to_dict()``, which
-    ``target`` (``"module:function"``, as for ``run_processes``) rebuilds in the task."""
+    ``target`` (``"module:function"``, as for ``run_processes``) rebuilds in the task.
+    ``visible(run_dir)``: whether a finished run's directory is seen by this driver (default: a
+    runner run directory is there), the check that the folder is shared by every node."""
     from wingbo.parallel.pool import cluster_cpus, describe_error, run_bounded
     from wingbo.parallel.ray import init_ray
 
@@ -51,7 +53,7 @@ def run_on_ray(config: Any, out: Path, todo: Sequence[tuple[str, int]], address:
         finished(failed_result(out, *item, describe_error(exc)))
 
     def on_result(item: tuple[str, int], r: dict[str, Any]) -> None:
-        if not is_run_dir(run_dir_for(out, *item)):
+        if not visible(run_dir_for(out, *item)):
             on_error(item, ConfigError(
                 f"the run was written by a worker on {r.get('host')} but {run_dir_for(out, *item)} is not visible "
                 "here: on a multi-node cluster the --out folder must be on storage shared by all nodes"))

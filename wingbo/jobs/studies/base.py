@@ -208,7 +208,8 @@ def run_study(config: Any, out_dir: str | os.PathLike, backend: str = "local", a
         f"on the {backend} backend")
     status, done = run_grid(config, out, [(label, config.seed) for label in labels],
                             lambda label, seed: point_state(study, config, label, out), STUDY_TARGET, run_one,
-                            backend, address, workers, isolate, progress, fsync, log, header)
+                            backend, address, workers, isolate, progress, fsync, log, header,
+                            visible=lambda d: (d / POINT_FILE).is_file())
     points = read_points(study, config, out)
     if status == "completed" and len(points) < len(labels):
         status = "incomplete"
