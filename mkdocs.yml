@@ -89,7 +89,7 @@ nav:
       - Datasets: datasets.md
       - Surrogates: surrogates.md
       - Convergence notebook: notebook.md
-      # - Sensitivity studies: studies.md                        (add when the page lands)
+      - Design studies: studies.md
   - Results: results.md
   - API reference:
       - Overview: reference/index.md
