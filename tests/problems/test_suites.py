@@ -24,7 +24,8 @@ NON_HOVER = [n for n in SUITE if SUITE[n].hover_spec is None]
 def test_registry_names_and_errors():
     assert problem_names() == tuple(SUITE)
     assert {"hover", "hover-10g", "hover-60g", "pressure-vessel", "welded-beam", "tension-compression-string",
-            "speed-reducer", "ackley-10d"} == set(problem_names())
+            "speed-reducer", "ackley-10d", "levy-10d", "michalewicz-5d",
+            "styblinski-tang-8d"} == set(problem_names())
     with pytest.raises(ConfigError, match="unknown problem 'nope'; choose from hover"):
         make_problem("nope")
     with pytest.raises(ConfigError, match="takes no settings"):

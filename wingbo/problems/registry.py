@@ -2,8 +2,8 @@
 
 The names are the suite's (``wingbo.problems.suites.SUITE``): ``hover``, ``hover-10g``,
 ``hover-60g``, ``pressure-vessel``, ``welded-beam``, ``tension-compression-string``,
-``speed-reducer``, ``ackley-10d``. ``wingbo benchmark --problems hover,welded-beam`` takes
-the same names.
+``speed-reducer``, ``ackley-10d``, ``levy-10d``, ``michalewicz-5d``, ``styblinski-tang-8d``.
+``wingbo benchmark --problems hover,welded-beam`` takes the same names.
 
     >>> from wingbo.problems.registry import make_problem, reference_optimum
     >>> problem = make_problem("welded-beam")              # a BoTorchProblem, 4 variables, 6 constraints

@@ -1,4 +1,4 @@
-"""The benchmark suite: the hover problem at three masses and five constrained test problems.
+"""The benchmark suite: the hover problem at three masses, five constrained test problems and three multimodal ones.
 
 Every problem is a ``Problem`` (unit cube in, objective and slacks out, slack >= 0 feasible)
 with autograd gradients on request, so ``bo-grad`` and the reference optimiser work on all of
@@ -19,6 +19,11 @@ name                           dim   constraints  what
 ``ackley-10d``                 10    2            SCBO's constrained Ackley (Eriksson & Poloczek
                                                   2021): ``sum x <= 0``, ``||x||_2 <= 5``,
                                                   box ``[-5, 10]^10``
+``levy-10d``                   10    2            Levy with SCBO's constraints, box ``[-5, 10]^10``
+``michalewicz-5d``             5     2            Michalewicz with SCBO's constraints carried to
+                                                  its box ``[0, pi]^5`` through the unit cube
+``styblinski-tang-8d``         8     2            Styblinski-Tang with SCBO's constraints, box
+                                                  ``[-5, 10]^8``
 =============================  ====  ===========  ==============================================
 
 The engineering problems are BoTorch's own torch functions, wrapped once (``BoTorchProblem``),
@@ -283,3 +288,103 @@ def reference_optimum(name: str) -> ReferenceOptimum | None:
     scale = float(doc.get("regret_scale") or abs(value))
     return ReferenceOptimum(name, value, scale, tuple(doc["u"]), doc["x"], tuple(doc["active_constraints"]),
                             doc["active_bounds"], doc["command"], doc)
+
+
+# ---------------------------------------------------------------------------------------- multimodal problems
+class SCBOConstraints(ConstrainedSyntheticTestFunction):
+    """SCBO's two constraints (those of ``ackley-10d``), carried to any box through the unit cube.
+
+    With ``u = (x - lower) / (upper - lower)`` and ``z = -5 + 15 u`` (Ackley-10's box
+    ``[-5, 10]`` mapped onto the unit cube, so that ``z = x`` there), the constraints are
+    ``sum(z) <= 0`` and ``||z||_2 <= 5``; the slacks (>= 0 feasible) are ``-sum(z)`` and
+    ``5 - ||z||_2``. In the unit cube every such problem's feasible set is the same as
+    Ackley-10's: ``mean(u) <= 1/3`` and ``||u - 1/3||_2 <= 1/3`` (a half ball; it holds about
+    8e-5 of the 10-D cube, 3e-4 of the 8-D one and 1e-2 of the 5-D one). A subclass names the function first in its
+    bases (``class ConstrainedLevy(SCBOConstraints, Levy)``) and calls ``_init`` with its box.
+    """
+
+    num_constraints = 2
+    _check_grad_at_opt = False
+
+    def _init(self, function_cls: type, dim: int, bounds: list[tuple[float, float]], noise_std: float | None,
+              negate: bool, dtype: torch.dtype) -> None:
+        function_cls.__init__(self, dim=dim, noise_std=noise_std, negate=negate, bounds=bounds, dtype=dtype)
+        self.constraint_noise_std = None
+
+    def scbo_coordinates(self, X: Tensor) -> Tensor:
+        """``... x d`` points in the box -> ``z = -5 + 15 (x - lower) / (upper - lower)`` (same shape)."""
+        lower, upper = self.bounds[0].to(X), self.bounds[1].to(X)
+        return -5.0 + 15.0 * (X - lower) / (upper - lower)
+
+    def _evaluate_slack_true(self, X: Tensor) -> Tensor:
+        z = self.scbo_coordinates(X)
+        return torch.stack([-z.sum(-1), 5.0 - torch.linalg.norm(z, dim=-1)], dim=-1)
+
+
+class ConstrainedLevy(SCBOConstraints, synthetic.Levy):
+    """Levy on SCBO's box ``[-5, 10]^d`` (there ``z = x``: ``sum x <= 0``, ``||x||_2 <= 5``).
+
+    Levy's ripples have period 4 in every coordinate; its minimiser ``x = 1`` (f = 0) has
+    ``sum x = d > 0`` and is infeasible, so the constrained optimum lies on the ``sum``
+    constraint among the ripples (``wingbo/data/optimum_levy-10d.json``).
+    """
+
+    def __init__(self, dim: int = 10, noise_std: float | None = None, negate: bool = False,
+                 bounds: list[tuple[float, float]] | None = None, dtype: torch.dtype = torch.double) -> None:
+        self._init(synthetic.Levy, dim, bounds or [(-5.0, 10.0)] * dim, noise_std, negate, dtype)
+
+
+class ConstrainedMichalewicz(SCBOConstraints, synthetic.Michalewicz):
+    """Michalewicz (m = 10) on its own box ``[0, pi]^d``; SCBO's constraints through the unit
+    cube read ``mean(x) <= pi / 3`` and ``||x - pi/3||_2 <= pi / 3``.
+
+    The function is defined on ``[0, pi]`` only (``sin x`` changes sign outside), so its box is
+    kept and the constraints are carried over. Its unconstrained minimiser (f = -4.687658 for
+    d = 5) has ``mean(x) > pi / 3`` and is infeasible; the feasible half ball holds several of
+    the narrow valleys ``i x_i^2 / pi = pi / 2 + k pi``.
+    """
+
+    def __init__(self, dim: int = 5, noise_std: float | None = None, negate: bool = False,
+                 bounds: list[tuple[float, float]] | None = None, dtype: torch.dtype = torch.double) -> None:
+        self._init(synthetic.Michalewicz, dim, bounds or [(0.0, math.pi)] * dim, noise_std, negate, dtype)
+
+
+class ConstrainedStyblinskiTang(SCBOConstraints, synthetic.StyblinskiTang):
+    """Styblinski–Tang on SCBO's box ``[-5, 10]^d`` (``z = x``: ``sum x <= 0``, ``||x||_2 <= 5``).
+
+    Each coordinate has two wells, at -2.904 (-39.17) and 2.747 (-25.03); on SCBO's box both lie
+    inside the feasible ball (on the usual ``[-5, 5]^d`` carried through the unit cube the
+    right-hand wells would be cut off, and the problem would be nearly unimodal). The
+    unconstrained minimiser ``x = -2.903534`` (f = -39.166166 d) has ``||x||_2 = 8.21 > 5`` for
+    d = 8 and is infeasible: the ``norm`` constraint decides how many coordinates can sit deep.
+    """
+
+    def __init__(self, dim: int = 8, noise_std: float | None = None, negate: bool = False,
+                 bounds: list[tuple[float, float]] | None = None, dtype: torch.dtype = torch.double) -> None:
+        self._init(synthetic.StyblinskiTang, dim, bounds or [(-5.0, 10.0)] * dim, noise_std, negate, dtype)
+
+
+def _scbo(cls: type, name: str) -> Callable[[], Problem]:
+    def build() -> Problem:
+        return BoTorchProblem(cls(), name, (), ("sum", "norm"))
+
+    return build
+
+
+#: the multimodal problems with SCBO's constraints: the suite's confirmation split (docs/benchmark.md)
+MULTIMODAL = ("levy-10d", "michalewicz-5d", "styblinski-tang-8d")
+SUITE.update({p.name: p for p in (
+    SuiteProblem("levy-10d", 10, 2, "Levy with SCBO's constraints: sum x <= 0, ||x||_2 <= 5, box [-5, 10]^10",
+                 _scbo(ConstrainedLevy, "levy-10d"), "optimum_levy-10d.json",
+                 "botorch.test_functions.Levy; constraints of Eriksson & Poloczek 2021 (SCBO)"),
+    SuiteProblem("michalewicz-5d", 5, 2, "Michalewicz (m = 10) with SCBO's constraints through the unit cube: "
+                 "mean x <= pi/3, ||x - pi/3||_2 <= pi/3, box [0, pi]^5",
+                 _scbo(ConstrainedMichalewicz, "michalewicz-5d"), "optimum_michalewicz-5d.json",
+                 "botorch.test_functions.Michalewicz; constraints of Eriksson & Poloczek 2021 (SCBO)"),
+    SuiteProblem("styblinski-tang-8d", 8, 2,
+                 "Styblinski-Tang with SCBO's constraints: sum x <= 0, ||x||_2 <= 5, box [-5, 10]^8",
+                 _scbo(ConstrainedStyblinskiTang, "styblinski-tang-8d"), "optimum_styblinski-tang-8d.json",
+                 "botorch.test_functions.StyblinskiTang; constraints of Eriksson & Poloczek 2021 (SCBO)"),
+)})
+
+__all__ += ["SCBOConstraints", "ConstrainedLevy", "ConstrainedMichalewicz", "ConstrainedStyblinskiTang", "MULTIMODAL"]
