@@ -124,3 +124,32 @@ def test_reference_optimum_is_feasible_and_unbeaten(name):
     samples = p.evaluate(_feasible_samples(p.dim, 20000, seed=7))
     assert bool(samples.feasible.all())
     assert float(samples.objective.min()) > ref.value
+
+
+def test_multimodal_benchmark_config():
+    from pathlib import Path
+
+    from wingbo.jobs.benchmark import load_benchmark_config
+
+    cfg = load_benchmark_config(Path(__file__).resolve().parents[2] / "experiments/configs/benchmark_multimodal.toml")
+    assert cfg.problems == MULTIMODAL and cfg.seeds == tuple(range(10)) and cfg.budget == 100
+    assert {"bo", "bo-grad", "optuna-gp", "cobyqa"} <= {m.method for m in cfg.methods}
+
+
+@pytest.mark.slow
+def test_benchmark_runs_them(tmp_path):
+    """``wingbo benchmark`` runs the three problems and scores them against the stored optima."""
+    import pandas as pd
+
+    from wingbo.jobs.benchmark import benchmark_config_from_dict, run_benchmark
+
+    cfg = benchmark_config_from_dict({"name": "t", "problems": list(MULTIMODAL), "methods": ["sobol"], "seeds": [0],
+                                      "budget": 64, "checkpoints": [64]})
+    res = run_benchmark(cfg, tmp_path / "out", progress=False, fsync=False, isolate=False)
+    assert res.status == "completed" and not res.failed
+    runs = pd.read_csv(tmp_path / "out" / "runs.csv").set_index("problem")
+    for name in MULTIMODAL:
+        ref = reference_optimum(name)
+        row = runs.loc[name]
+        if math.isfinite(row.best_objective):
+            assert row.regret == pytest.approx((row.best_objective - ref.value) / ref.scale) and row.regret > 0
