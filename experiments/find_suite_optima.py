@@ -23,7 +23,10 @@ Method, for every problem (``wingbo.optim.reference.find_reference_optimum``):
    to multiples of 0.0625), so gradients cannot move them; the script also scans every
    rounding cell (k1, k2) of the box (``_pressure_vessel_cells``: in a cell the problem reduces to
    one smooth variable, scanned on a fine grid) and solves the best cell with SLSQP;
-5. hover problems: the winner re-evaluated and re-polished at the converged resolution.
+5. ``styblinski-tang-8d`` only: at a KKT point on the sphere ``||x|| = 5`` every coordinate solves
+   one cubic (at most three distinct values); the script scans every two-value configuration
+   (``_styblinski_tang_two_values``) and solves the best with SLSQP;
+6. hover problems: the winner re-evaluated and re-polished at the converged resolution.
 
 The reference is the best feasible point of all of these. The file records the value, the
 design (unit cube and box), the slacks, the active constraints (|slack| <= 1e-6 of the
@@ -70,6 +73,12 @@ BOTORCH_NOTES = {
                      "(x3, the number of teeth, is continuous in BoTorch and sits on its lower bound 17).",
     "ackley-10d": "Ackley's minimum, 0 at the origin, is feasible (sum x = 0 <= 0, ||x|| = 0 <= 5): the optimum "
                   "is known analytically; the numerical checks confirm it.",
+    "levy-10d": "BoTorch's _optimal_value 0 (at x = 1) is Levy's unconstrained minimum; it is infeasible here "
+                "(sum x = 10 > 0), so the constrained optimum is higher.",
+    "michalewicz-5d": "BoTorch's _optimal_value -4.687658 is Michalewicz's unconstrained 5-D minimum; its minimiser "
+                      "has mean x = 1.43 > pi/3 and is infeasible here, so the constrained optimum is higher.",
+    "styblinski-tang-8d": "BoTorch's _optimal_value -39.166166 d (at x = -2.903534) is the unconstrained minimum; "
+                          "there ||x|| = 8.21 > 5, infeasible here, so the constrained optimum is higher.",
 }
 
 
@@ -147,6 +156,35 @@ def _pressure_vessel_cells(problem: BoTorchProblem) -> dict:
     return {"cells_scanned": len(scan), "best_cells": [{"objective": f, "k1": a, "k2": b} for f, a, b, _, _ in scan[:5]],
             "scan_best": f_scan, "best": None if best is None else {
                 "objective": best[0], "x": best[1].tolist(), "u": best[3].tolist(), "slacks": best[2].tolist()}}
+
+
+def _styblinski_tang_two_values(problem: BoTorchProblem) -> dict:
+    """Check of ``styblinski-tang-8d``: its optimum lies on the sphere ``||x||_2 = 5`` (the
+    unconstrained minimiser is outside it), where a KKT point has ``g'(x_i) = 2 lambda x_i`` for
+    the one-variable term ``g``: every coordinate solves one cubic, so it takes at most three
+    values. For k = 1 .. d - 1 coordinates at ``a`` and the others at ``b`` on the sphere
+    (``a = 5 cos t / sqrt(k)``, ``b = 5 sin t / sqrt(d - k)``), ``t`` is scanned on a fine grid
+    with ``sum x <= 0``; the best configuration is evaluated through the problem."""
+    d = problem.dim
+    t = np.linspace(0.0, 2.0 * np.pi, 200001)
+
+    def g(v):
+        return 0.5 * (v ** 4 - 16.0 * v ** 2 + 5.0 * v)
+
+    rows = []
+    for k in range(1, d):
+        a, b = 5.0 * np.cos(t) / np.sqrt(k), 5.0 * np.sin(t) / np.sqrt(d - k)
+        f = np.where(k * a + (d - k) * b <= 0.0, k * g(a) + (d - k) * g(b), np.inf)
+        i = int(np.argmin(f))
+        rows.append({"k": k, "objective": float(f[i]), "a": float(a[i]), "b": float(b[i])})
+    best = min(rows, key=lambda r: r["objective"])
+    x = torch.tensor([best["a"]] * best["k"] + [best["b"]] * (d - best["k"]), dtype=torch.float64)
+    # onto the sphere's feasible side (the grid point can sit a rounding error outside)
+    x = x * (5.0 * (1.0 - 1e-12) / float(x.norm()))
+    u = ((x - problem.lower) / (problem.upper - problem.lower)).reshape(1, -1)
+    o = problem.evaluate(u)
+    return {"configurations": rows, "best": {"objective": float(o.objective[0]), "u": u[0].tolist(),
+                                             "feasible": bool(o.feasible[0])}}
 
 
 def _de_constrained(problem, popsize: int, maxiter: int, seed: int) -> dict:
@@ -230,6 +268,11 @@ def compute(name: str, quick: bool, n_starts: int, seed: int) -> dict:
         doc["exact_check_rounding_cells"] = cells
         if cells["best"] is not None:
             candidates.append(("rounding_cells", np.asarray(cells["best"]["u"]), cells["best"]["objective"]))
+    if name == "styblinski-tang-8d":
+        two = _styblinski_tang_two_values(problem)
+        doc["exact_check_two_value_configurations"] = two
+        if two["best"]["feasible"]:
+            candidates.append(("two_value_configurations", np.asarray(two["best"]["u"]), two["best"]["objective"]))
     how, u_best, _ = min(candidates, key=lambda c: c[2])
     o = problem.evaluate(torch.as_tensor(u_best).reshape(1, -1))
     assert bool(o.feasible[0]), f"{name}: the chosen reference point is not feasible"
