@@ -242,7 +242,7 @@ def test_cli_bad_toml_and_missing_package(capsys, tmp_path, monkeypatch):
 def test_cli_list(capsys):
     assert main(["benchmark", "--list"]) == 0
     out = capsys.readouterr().out
-    assert "pressure-vessel" in out and "f* = 5633.95" in out and "optuna-tpe" in out
+    assert "pressure-vessel" in out and "f* = 6059.71" in out and "optuna-tpe" in out
 
 
 def test_regret_cells_are_always_in_percent():

@@ -11,14 +11,14 @@ import torch
 
 from wingbo.optim.bo import BayesianOptimizer, BOConfig, GradientBayesianOptimizer
 from wingbo.optim.bo.acquisition import botorch_constraints
-from wingbo.optim.bo.model import bilog
+from wingbo.optim.bo.model import FIT_JITTERS, bilog
+from wingbo.optim.bo.strategies import AskState
 from wingbo.optim.registry import make_optimizer
 from wingbo.problems.base import FunctionProblem, KnownConstraint, Outcome, Problem
 from wingbo.sampling import sobol
 
 # cheap acquisition settings: the tests check behaviour, not performance
-FAST = dict(num_restarts=2, raw_samples=64, mc_samples=32, acq_maxiter=30, fit_maxiter=40, warm_fit_maxiter=10,
-            known_eta=None)
+FAST = dict(num_restarts=2, raw_samples=64, mc_samples=32, warm_fit_maxiter=10)
 
 
 class Toy(Problem):
@@ -80,15 +80,15 @@ def test_bo_beats_sobol_at_equal_budget_across_seeds():
     assert sorted(bo_regret)[1] < 0.5 * sorted(sobol_regret)[1]
 
 
-@pytest.mark.parametrize("tr_infeasible, phase", [(True, "feasibility-tr"), (False, "feasibility")])
-def test_all_infeasible_start_uses_the_feasibility_phase(tr_infeasible, phase):
+@pytest.mark.parametrize("trust_region, phase", [(True, "feasibility-tr"), (False, "feasibility")])
+def test_all_infeasible_start_uses_the_feasibility_phase(trust_region, phase):
     # feasible only in the box [0.86, 0.94]^2 (0.64 % of the square); by default (SCBO) the
     # feasibility search keeps a trust region around the least-violating point
     def fn(x):
         return x.sum(-1), torch.stack([0.04 - (x[:, 0] - 0.9).abs(), 0.04 - (x[:, 1] - 0.9).abs()], -1)
 
     p = FunctionProblem(fn, [0, 0], [1, 1], constraint_names=["a", "b"])
-    opt = BayesianOptimizer.from_problem(p, seed=0, n_init=5, tr_infeasible=tr_infeasible, **FAST)
+    opt = BayesianOptimizer.from_problem(p, seed=0, n_init=5, trust_region=trust_region, **FAST)
     _run(opt, p, 5)
     assert not opt.data.feasible.any()
     u = opt.ask(1)
@@ -104,15 +104,15 @@ def test_failed_gp_fit_falls_back_to_sobol_and_records_it(monkeypatch):
     opt = _run(BayesianOptimizer.from_problem(p, seed=0, n_init=6, **FAST), p, 6)
     calls = []
 
-    def broken(self, X, Y, warm=None, optimise=True, endgame=False):
+    def broken(X, Y, cfg, warm=None):
         calls.append(warm is not None)
         raise NotPSDError("forced failure")
 
-    monkeypatch.setattr(BayesianOptimizer, "_fit_model", broken)
+    monkeypatch.setattr("wingbo.optim.bo.proposal.fit_gp", broken)
     u = opt.ask(1)
     info = opt.last_ask_info
     assert info["fallback"] == "sobol" and "NotPSDError" in info["reason"]
-    assert info["fit_attempts"] == 1 + len(opt.cfg.fit_jitters) == len(calls)
+    assert info["fit_attempts"] == 1 + len(FIT_JITTERS) == len(calls) and calls[0] and not any(calls[1:])
     assert u.shape == (1, 3) and bool(((u >= 0) & (u <= 1)).all())
     opt.tell(u, p.evaluate(u))  # the run goes on
     monkeypatch.undo()
@@ -178,13 +178,16 @@ def test_sign_convention_and_bilog():
 
 
 def test_config_validation_and_options():
-    with pytest.raises(ValueError):
-        BOConfig(acquisition="ei")
-    with pytest.raises(TypeError, match="unexpected"):
+    with pytest.raises(ValueError, match="init_design must be one of"):
+        BOConfig.from_options(init_design="halton")
+    with pytest.raises(ValueError, match="tr_length_min <= tr_length_init"):
+        BOConfig.from_options(tr_length_init=1e-3)
+    with pytest.raises(TypeError, match="unexpected option 'nonsense'"):
         BayesianOptimizer.from_problem(Toy(), seed=0, nonsense=1)
-    opt = BayesianOptimizer.from_problem(Toy(), seed=0, use_known_constraints=False)
-    assert opt._modelled == (0, 1)
-    assert BayesianOptimizer.from_problem(Toy(), seed=0)._modelled == (0,)
+    cfg = BOConfig.from_options(n_init=7, tr_length_min=0.01, eta=0.1)
+    assert (cfg.design.n_init, cfg.trust_region.tr_length_min, cfg.acquisition.eta) == (7, 0.01, 0.1)
+    assert BOConfig.from_options(**cfg.options()) == cfg
+    assert BayesianOptimizer.from_problem(Toy(), seed=0)._modelled == (0,)  # the known constraint is not modelled
 
 
 @pytest.mark.slow  # two short bo-grad runs
@@ -240,24 +243,19 @@ def _symmetric_toy() -> FunctionProblem:
 @pytest.mark.parametrize("nudge", [0.01, 0.0])
 def test_polish_chain_starts_off_a_symmetry_plane(nudge):
     """A chain whose start lies on a plane where every partial in x2 is exactly 0 is moved
-    ``polish_nudge`` off it first (its first ask, with ``nudged`` in the ask info) and reaches
-    the optimum; without the nudge SLSQP never moves x2 and ends at the slice's saddle."""
-    from wingbo.optim.base import ObservedData
-    from wingbo.optim.bo.polish import Polish
-
+    ``nudge`` off it first (its first ask, with ``nudged`` in the ask info) and reaches the
+    optimum; without the nudge SLSQP never moves x2 and ends at the slice's saddle."""
     problem = _symmetric_toy()
-    polish = Polish(3, 1, BOConfig(polish=True, polish_nudge=nudge))
-    data = ObservedData(3, 1)
+    opt = make_optimizer("bo-grad", problem, seed=0, **{"polish.nudge": nudge})
+    polish, data = opt.strategies[0], opt.data
 
     def tell(u):
-        out = problem.evaluate(u, with_gradients=True)
-        data.add(u, out)
-        polish.tell(u, out)
+        opt.tell(u, problem.evaluate(u, with_gradients=True))
 
     tell(torch.tensor([[0.5, 0.5, 0.0], [0.9, 0.9, 0.5], [0.1, 0.2, 0.0]], dtype=torch.float64))
     asked, infos = [], []
     for _ in range(60):
-        points, info = polish.next_points(1, [], data, len(data), set())
+        points, info = polish.propose(AskState(opt, 1))
         if not points:
             break
         asked.append(points[0])
@@ -272,7 +270,6 @@ def test_polish_chain_starts_off_a_symmetry_plane(nudge):
         assert all("nudged" not in i for i in infos[1:])
         assert best[1] == pytest.approx(0.0, abs=1e-7)
         assert float(data.u[best[0], 2]) == pytest.approx(2 ** -0.5, abs=1e-3)
-        assert polish.next_points(1, [], data, len(data) + 50, set())[0] == []  # no chain from a visited point
     else:
         assert chain.nudged == () and chain.x0 == (0.5, 0.5, 0.0)
         assert all(float(u[2]) == 0.0 for u in asked)  # the chain never left the plane
@@ -280,101 +277,7 @@ def test_polish_chain_starts_off_a_symmetry_plane(nudge):
 
 
 def test_polish_nudge_must_be_below_half():
-    with pytest.raises(ValueError, match=r"polish_nudge must be in \[0, 0.5\), got 0.5"):
-        BOConfig(polish_nudge=0.5)
+    from wingbo.optim.bo.strategies import PolishConfig
 
-
-def test_bo_grad_runs_no_polish_on_a_piecewise_constant_objective_without_the_cell_search():
-    """The objective rounds x0 (as BoTorch's PressureVessel rounds its thicknesses): its
-    autograd gradient in x0 is 0 everywhere, so with ``polish_quantised`` off no polish chain
-    runs and the asks say why; the same objective without the rounding is polished."""
-
-    def make(rounded: bool):
-        def fn(x):
-            x0 = torch.round(x[:, 0] * 8) / 8 if rounded else x[:, 0]
-            f = (x0 - 0.7) ** 2 + (x[:, 1] - 0.6) ** 2 + (x[:, 2] - 0.2) ** 2
-            return f, (1.0 - x[:, 0] - x[:, 1]).unsqueeze(-1)
-
-        return FunctionProblem(fn, lower=[0, 0, 0], upper=[1, 1, 1], constraint_names=["sum"])
-
-    phases = {}
-    for rounded in (True, False):
-        problem = make(rounded)
-        opt = make_optimizer("bo-grad", problem, seed=0, n_init=6, polish_quantised=False, **FAST)
-        seen, infos = [], []
-        while opt.n_told < 14:
-            u = opt.ask(1)
-            seen.append(opt.last_ask_info["phase"])
-            infos.append(opt.last_ask_info)
-            opt.tell(u, problem.evaluate(u, with_gradients=True))
-        phases[rounded] = seen
-        if rounded:
-            assert opt.polish.memo.objective_zero_coordinates() == [0]
-            assert infos[-1]["polish"] == ("off: the objective's gradient is exactly 0 in coordinate(s) [0] at "
-                                           "every told point (piecewise constant there)")
-    assert "polish" not in phases[True] and "polish" in phases[False]
-    # with no polish possible the initial design goes on to BO's 2 (d + 1) = 8 points
-    assert phases[True][:8] == ["init"] * 8 and phases[True].count("init") == 8
-    assert phases[False][:6] == ["init"] * 6 and phases[False].count("init") == 6
-
-
-def test_bo_grad_init_goes_on_to_bo_size_only_when_no_polish_can_run():
-    """``polish_off_init``: the 6 points asked first stay the first 6 of the extended design
-    (a Sobol prefix: the same as bo's 8-point design), and without the option it stays at 6."""
-
-    def fn(x):
-        return torch.round(x[:, 0] * 8) / 8 + x[:, 1], (1.0 - x[:, 0] - x[:, 1]).unsqueeze(-1)
-
-    problem = FunctionProblem(fn, lower=[0, 0, 0], upper=[1, 1, 1], constraint_names=["sum"])
-    for extend in (True, False):
-        opt = make_optimizer("bo-grad", problem, seed=3, n_init=6, polish_off_init=extend, **FAST)
-        first = opt.initial_design().clone()
-        while opt.n_told < 9:
-            u = opt.ask(1)
-            opt.tell(u, problem.evaluate(u, with_gradients=True))
-        assert opt.n_init == (8 if extend else 6) and opt.config()["n_init_resolved"] == 6
-        design = opt.initial_design()
-        assert torch.equal(design[:6], first) and torch.equal(opt.data.u[:opt.n_init], design)
-        if extend:
-            bo = make_optimizer("bo", problem, seed=3, **FAST)
-            assert torch.equal(design, bo.initial_design())
-
-
-def test_restoration_step_makes_a_nearly_feasible_chain_point_feasible():
-    """``Polish.restoration_point``: from the chains' best point below the best feasible one
-    whose violations are within ``RESTORE_TOL`` of the slack's spread, the least-norm Newton step
-    onto the violated constraint (here linear: x0 + x1 >= 1.2, exact) lands as far inside as the
-    point was outside, plus the margin; a bound the step would cross is held; no such point:
-    None."""
-    from wingbo.optim.base import ObservedData
-    from wingbo.optim.bo.polish import RESTORE_TOL, Polish
-    from wingbo.optim.slsqp import point_key
-
-    def outcome(u):  # min x0 + 2 x1 s.t. x0 + x1 - 1.2 >= 0
-        u = torch.as_tensor(u, dtype=torch.float64).reshape(-1, 2)
-        n = u.shape[0]
-        return Outcome(objective=u[:, 0] + 2 * u[:, 1], slacks=(u.sum(-1) - 1.2).reshape(n, 1),
-                       failed=torch.zeros(n, dtype=torch.bool),
-                       objective_grad=torch.tensor([[1.0, 2.0]], dtype=torch.float64).expand(n, 2),
-                       slack_grad=torch.ones(n, 1, 2, dtype=torch.float64))
-
-    cfg = BOConfig(polish=True, polish_restore=True)
-    polish, data = Polish(2, 1, cfg), ObservedData(2, 1)
-    told = torch.tensor([[0.9, 0.9], [0.2, 0.2], [0.7, 0.5 - 2e-4], [0.3, 0.3]], dtype=torch.float64)
-    out = outcome(told)
-    data.add(told, out)
-    polish.tell(told, out)
-    assert polish.restoration_point(data) is None  # no chain point yet
-    polish.visited |= {point_key(told[i].numpy()) for i in (1, 2)}  # (0.2, 0.2): too infeasible
-    assert 2e-4 / float(data.slacks.std()) <= RESTORE_TOL < 0.8 / float(data.slacks.std())
-    x = polish.restoration_point(data)
-    assert float(x.sum() - 1.2) == pytest.approx(2e-4 + cfg.polish_margin, rel=1e-9)
-    half = (4e-4 + cfg.polish_margin) / 2  # along the gradient (1, 1)
-    assert x.tolist() == pytest.approx([0.7 + half, 0.5 - 2e-4 + half], abs=1e-12)
-    edge = torch.tensor([[1.0, 0.2 - 2e-4]], dtype=torch.float64)  # x0 at its bound: x1 moves alone
-    data.add(edge, outcome(edge))
-    polish.tell(edge, outcome(edge))
-    polish.visited.add(point_key(edge[0].numpy()))
-    polish.visited.discard(point_key(told[2].numpy()))
-    x = polish.restoration_point(data)
-    assert x.tolist() == pytest.approx([1.0, 0.2 + 2e-4 + cfg.polish_margin], abs=1e-12)
+    with pytest.raises(ValueError, match=r"0 <= nudge < 0.5"):
+        PolishConfig(nudge=0.5)

@@ -69,13 +69,11 @@ PROBLEMS: dict[str, Callable[[], Problem]] = {"function": Quad, "hover": _hover}
 
 
 # ---------------------------------------------------------------------------------------- cases
-_BO_FAST = {"num_restarts": 2, "raw_samples": 32, "mc_samples": 16, "acq_maxiter": 10, "fit_maxiter": 30,
-            "warm_fit_maxiter": 10, "n_init": 4}
+_BO_FAST = {"num_restarts": 2, "raw_samples": 32, "mc_samples": 16, "warm_fit_maxiter": 10, "n_init": 4}
 #: cheap options per method and problem (a method not named here runs with its defaults)
 CHEAP: dict[str, dict[str, dict[str, Any]]] = {
     "bo": {"function": _BO_FAST, "hover": _BO_FAST},
-    "bo-grad": {"function": {**_BO_FAST, "polish_after": 4, "polish_max_evals": 4},
-                "hover": {**_BO_FAST, "polish_after": 4, "polish_max_evals": 4}},
+    "bo-grad": {"function": {**_BO_FAST, "polish.max_evals": 4}, "hover": {**_BO_FAST, "polish.max_evals": 4}},
     "cand": {"function": {"n_init": 6, "n_candidates_per_dim": 50},
              "hover": {"n_init": 16, "n_candidates_per_dim": 20}},
     "reference": {"function": {"n_init": 8, "n_starts": 2}, "hover": {"n_init": 8, "n_starts": 2}},
@@ -137,11 +135,9 @@ def _case(method: str, problem: str, **extra: Any) -> Case:
 #: every registered method on every problem (the peers on the function problem only: they see nothing but
 #: the Problem protocol, and tests/optim/test_peers.py runs them on a suite problem), and BO variants
 CASES = [_case(m, p) for m in METHODS for p in PROBLEMS if m not in PEERS or p == "function"]
-CASES += [_case("bo", "function", trust_region=False), _case("bo", "function", acquisition="qlognei"),
-          _case("bo", "function", gp_mean="linear"),
-          # bo's default local search (COBYLA) from the first BO ask on (local_search_after = 0): its replay in the
-          # state round trip and the runner's resume
-          _case("bo", "function", local_search_after=0)]
+CASES += [_case("bo", "function", trust_region=False),
+          # bo's local search (COBYLA) from the first BO ask on: its replay in the state round trip and the runner's resume
+          _case("bo", "function", **{"local-search.after": 0})]
 
 
 def params(cases: list[Case], also_slow: frozenset[str] = frozenset()) -> list:

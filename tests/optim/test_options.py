@@ -8,7 +8,7 @@ import pytest
 
 from wingbo.cli import main
 from wingbo.errors import OptionError
-from wingbo.optim.bo import BOConfig
+from wingbo.optim.bo import BayesianOptimizer, BOConfig
 from wingbo.optim.options import check_options, describe_type
 from wingbo.optim.registry import make_optimizer
 from wingbo.problems.base import FunctionProblem
@@ -22,8 +22,8 @@ PROBLEM = FunctionProblem(lambda x: (x.sum(-1), x), lower=[0, 0], upper=[1, 1], 
     ("bo", "n_init", "abc", "an integer or null"),
     ("bo", "trust_region", "maybe", "true or false"),
     ("bo", "eta", True, "a number"),
-    ("bo", "acquisition", 3, "a string"),
-    ("bo", "fit_jitters", ["a"], "a list of numbers"),
+    ("bo", "init_design", 3, "a string"),
+    ("bo", "without", [1], "a list of strings"),
     ("cand", "n_init", 2.5, "an integer"),
     ("sobol", "scramble", 1, "true or false"),
     ("reference", "n_starts", "2", "an integer"),
@@ -35,11 +35,11 @@ def test_a_value_of_the_wrong_type_names_option_value_and_type(method, key, valu
 
 
 def test_values_are_converted_to_the_declared_type():
-    opts = check_options(BOConfig, {"eta": 1, "fit_jitters": [1e-6, 1], "n_init": None}, "bo")
-    assert opts == {"eta": 1.0, "fit_jitters": (1e-6, 1.0), "n_init": None}
+    opts = check_options(BayesianOptimizer, {"eta": 1, "without": ["polish"], "n_init": None}, "bo")
+    assert opts == {"eta": 1.0, "without": ("polish",), "n_init": None}
     assert isinstance(opts["eta"], float)
     opt = make_optimizer("bo", PROBLEM, seed=0, eta=1, n_init=4)
-    assert opt.cfg.eta == 1.0 and opt.n_init == 4
+    assert opt.cfg.acquisition.eta == 1.0 and opt.n_init == 4
     with pytest.raises(OptionError, match="unknown option 'etta'"):
         make_optimizer("bo", PROBLEM, seed=0, etta=1)
     assert describe_type(int | None) == "an integer or null"
@@ -54,11 +54,28 @@ def test_the_cli_refuses_before_making_a_run_directory(tmp_path, capsys):
     assert not run_dir.exists()
 
 
-FAST = {"num_restarts": 2, "raw_samples": 32, "fit_maxiter": 30, "n_init": 4}
+FAST = {"num_restarts": 2, "raw_samples": 32, "warm_fit_maxiter": 10, "n_init": 4}
+
+
+def test_bo_config_has_at_most_20_options_each_with_a_one_line_docstring():
+    import ast
+    import inspect
+
+    from wingbo.optim.bo import config
+
+    assert len(BOConfig().options()) <= 20
+    tree = ast.parse(inspect.getsource(config))
+    for cls in (n for n in tree.body if isinstance(n, ast.ClassDef) and n.name.endswith("Config") and n.name != "BOConfig"):
+        body = cls.body
+        for i, node in enumerate(body):
+            if isinstance(node, ast.AnnAssign):
+                doc = body[i + 1]
+                assert isinstance(doc, ast.Expr) and isinstance(doc.value, ast.Constant), node.target.id
+                assert doc.value.value.strip() and "\n" not in doc.value.value, node.target.id
 
 
 def test_a_run_started_under_other_defaults_resumes_with_its_stored_settings(tmp_path):
-    # "acquisition='qlogei'" stands for a default of an older version: the run is started with
+    # "tr_length_init=0.6" stands for a default of an older version: the run is started with
     # it, but its recorded options ({}) do not say so; run.json's optimiser settings do
     from wingbo.errors import RunConfigError
     from wingbo.optim.registry import make_resumed_optimizer
@@ -66,183 +83,52 @@ def test_a_run_started_under_other_defaults_resumes_with_its_stored_settings(tmp
     from wingbo.runner import RunOptions, run
 
     opts = RunOptions(method="bo", config={"options": {}})
-    old = make_optimizer("bo", PROBLEM, seed=0, acquisition="qlogei", **FAST)
+    old = make_optimizer("bo", PROBLEM, seed=0, tr_length_init=0.6, **FAST)
     run(PROBLEM, old, 6, tmp_path / "r", progress=False, fsync=False, options=opts)
     stored = read_metadata(tmp_path / "r")["optimizer"]
     with pytest.raises(RunConfigError, match="holds a different run"):
         run(PROBLEM, make_optimizer("bo", PROBLEM, seed=0, **FAST), 8, tmp_path / "r", progress=False,
             fsync=False, options=opts)
     resumed, pinned = make_resumed_optimizer("bo", PROBLEM, 0, FAST, stored)
-    assert pinned == {"acquisition": "qlogei"}
+    assert pinned == {"tr_length_init": 0.6}
     run(PROBLEM, resumed, 8, tmp_path / "r", progress=False, fsync=False, options=opts)
-    whole = make_optimizer("bo", PROBLEM, seed=0, acquisition="qlogei", **FAST)
+    whole = make_optimizer("bo", PROBLEM, seed=0, tr_length_init=0.6, **FAST)
     run(PROBLEM, whole, 8, tmp_path / "w", progress=False, fsync=False, options=opts)
     cols = ["u0", "u1", "objective"]
     assert read_run(tmp_path / "r")[cols].equals(read_run(tmp_path / "w")[cols])
     # a new run, or settings that match, pin nothing
     assert make_resumed_optimizer("bo", PROBLEM, 0, FAST, None)[1] == {}
-    assert make_resumed_optimizer("bo", PROBLEM, 0, {**FAST, "acquisition": "qlogei"}, stored)[1] == {}
+    assert make_resumed_optimizer("bo", PROBLEM, 0, {**FAST, "tr_length_init": 0.6}, stored)[1] == {}
 
 
-def test_legacy_defaults_are_the_changed_defaults():
-    from dataclasses import asdict
-
-    from wingbo.optim.bo.config import LEGACY_DEFAULTS
-
-    now, legacy = asdict(BOConfig()), asdict(BOConfig(**LEGACY_DEFAULTS))
-    assert {k for k in now if now[k] != legacy[k]} == set(LEGACY_DEFAULTS)
-
-
-# ------------------------------------------------------------ runs started before an option existed
-def _short(v, limit=120):
-    """The runner's rendering of a stored / current value in its refusal message."""
-    s = repr(v)
-    return s if len(s) <= limit else s[:limit] + "..."
-
-
-def _refusal(run_dir, stored, now):
-    return (f"{run_dir} holds a different run (optimizer: stored {_short(stored)}, now {_short(now)}); "
-            "use another run directory")
-
-
-@pytest.fixture(scope="module")
-def before_after_run(tmp_path_factory):
-    """A bo run on the disk problem (nothing feasible in its first points) of 5 evaluations, 4 of
-    them the initial design, started as the version before ``feasibility_exploit_after`` would
-    have: with its "before" value 0, and a ``run.json`` whose ``optimizer`` lacks the key."""
-    from tests.optim.test_bo_feasibility_step import _disk
-    from wingbo.records import RUN_FILE
-    from wingbo.runner import RunOptions, run
-
-    problem, run_dir = _disk(), tmp_path_factory.mktemp("before") / "r"
-    opts = RunOptions(method="bo", config={"options": {}})
-    run(problem, make_optimizer("bo", problem, seed=0, feasibility_exploit_after=0, **FAST), 5, run_dir,
-        progress=False, fsync=False, options=opts)
-    meta = json.loads((run_dir / RUN_FILE).read_text())
-    del meta["optimizer"]["feasibility_exploit_after"]
-    (run_dir / RUN_FILE).write_text(json.dumps(meta))
-    return problem, run_dir, opts
-
-
-def _copy(run_dir, tmp_path):
-    import shutil
-
-    shutil.copytree(run_dir, tmp_path / "r")
-    return tmp_path / "r"
-
-
-def test_a_run_started_before_an_option_existed_resumes_with_its_before_value(before_after_run, tmp_path):
-    from wingbo.optim.registry import make_resumed_optimizer
-    from wingbo.records import read_metadata, read_run
-    from wingbo.runner import run
-
-    problem, base, opts = before_after_run
-    run_dir = _copy(base, tmp_path)
-    stored = read_metadata(run_dir)["optimizer"]
-    assert "feasibility_exploit_after" not in stored and BOConfig().feasibility_exploit_after == 10
-    resumed, pinned = make_resumed_optimizer("bo", problem, 0, FAST, stored)
-    assert pinned == {"feasibility_exploit_after": 0}
-    assert resumed.cfg.feasibility_exploit_after == 0
-    run(problem, resumed, 7, run_dir, progress=False, fsync=False, options=opts)
-    whole = make_optimizer("bo", problem, seed=0, feasibility_exploit_after=0, **FAST)
-    run(problem, whole, 7, tmp_path / "w", progress=False, fsync=False, options=opts)
-    df, ref = read_run(run_dir), read_run(tmp_path / "w")
-    cols = ["u0", "u1", "objective", "slack_disk", "phase"]
-    assert df[cols].equals(ref[cols])
-    # the value mattered: the second BO ask, the first after the resume, is the feasibility step
-    # (with this version's 10 it would wait for ten failed asks)
-    assert not df.feasible.iloc[:6].astype(bool).any()
-    assert json.loads(df.ask_info.iloc[5])["step"] == "feasibility-exploit"
-    assert read_metadata(run_dir)["optimizer"] == stored  # the stored settings stay as they were
-
-
-def test_a_missing_option_given_with_another_value_is_still_refused(before_after_run, tmp_path):
+@pytest.mark.parametrize("version", [None, 1, 3])
+def test_a_run_of_another_format_version_is_refused_in_one_line_naming_it(version):
     from wingbo.errors import RunConfigError
     from wingbo.optim.registry import make_resumed_optimizer
-    from wingbo.records import read_metadata
-    from wingbo.runner import run
 
-    problem, base, opts = before_after_run
-    run_dir = _copy(base, tmp_path)
-    stored = read_metadata(run_dir)["optimizer"]
-    # given explicitly, the option is not pinned, and 10 is not the behaviour the run started with
-    opt, pinned = make_resumed_optimizer("bo", problem, 0, {**FAST, "feasibility_exploit_after": 10}, stored)
-    assert pinned == {}
+    stored = dict(make_optimizer("bo", PROBLEM, seed=0, **FAST).config())
+    if version is None:
+        del stored["format_version"]  # the settings of a run from before the format had a version
+    else:
+        stored["format_version"] = version
     with pytest.raises(RunConfigError) as info:
-        run(problem, opt, 7, run_dir, progress=False, fsync=False, options=opts)
-    assert str(info.value) == _refusal(run_dir, stored, opt.config())
-    # given at its before value, it resumes
-    opt, pinned = make_resumed_optimizer("bo", problem, 0, {**FAST, "feasibility_exploit_after": 0}, stored)
-    assert pinned == {}
-    assert run(problem, opt, 6, run_dir, progress=False, fsync=False, options=opts).n_evaluations == 6
+        make_resumed_optimizer("bo", PROBLEM, 0, FAST, stored)
+    assert str(info.value) == (f"this run was written by bo's format version {version or 1}; this wingbo reads "
+                               "version 2 only: start a new run")
+    opt = make_optimizer("bo", PROBLEM, seed=0, **FAST)
+    state = opt.state_dict()
+    state["extra"]["format_version"] = version or 1
+    with pytest.raises(RunConfigError, match=f"this state was written by bo's format version {version or 1};"):
+        make_optimizer("bo", PROBLEM, seed=0, **FAST).load_state_dict(state)
 
 
-def test_a_missing_option_without_a_before_value_is_still_refused(before_after_run, tmp_path):
-    from wingbo.errors import RunConfigError
-    from wingbo.optim.bo.config import OPTIONS_BEFORE_ADDED
-    from wingbo.optim.registry import make_resumed_optimizer
-    from wingbo.records import RUN_FILE, read_metadata
-    from wingbo.runner import run
-
-    problem, base, opts = before_after_run
-    run_dir = _copy(base, tmp_path)
-    # a run from before 6075bc6 (bo-grad's convergence check): no value of it reproduces that
-    assert "converge_kkt_tol" not in OPTIONS_BEFORE_ADDED
-    meta = json.loads((run_dir / RUN_FILE).read_text())
-    del meta["optimizer"]["converge_kkt_tol"]
-    (run_dir / RUN_FILE).write_text(json.dumps(meta))
-    stored = read_metadata(run_dir)["optimizer"]
-    opt, pinned = make_resumed_optimizer("bo", problem, 0, FAST, stored)
-    assert pinned == {"feasibility_exploit_after": 0}
-    with pytest.raises(RunConfigError) as info:
-        run(problem, opt, 7, run_dir, progress=False, fsync=False, options=opts)
-    assert str(info.value) == _refusal(run_dir, stored, opt.config())
-
-
-def test_options_before_added_are_bo_options_with_valid_values():
-    from dataclasses import fields
-
-    from wingbo.optim.baselines import SobolSearch
-    from wingbo.optim.bo import BayesianOptimizer, GradientBayesianOptimizer
-    from wingbo.optim.bo.config import LEGACY_DEFAULTS, OPTIONS_BEFORE_ADDED
-
-    names = {f.name for f in fields(BOConfig)}
-    assert set(OPTIONS_BEFORE_ADDED) <= names
-    for key, value in OPTIONS_BEFORE_ADDED.items():
-        assert getattr(BOConfig(**{key: value}), key) == value
-    BOConfig(**OPTIONS_BEFORE_ADDED)  # and all of them at once
-    # the defaults before the screens were these options' "off" too
-    shared = set(LEGACY_DEFAULTS) & set(OPTIONS_BEFORE_ADDED)
-    assert len(shared) == 13 and all(LEGACY_DEFAULTS[k] == OPTIONS_BEFORE_ADDED[k] for k in shared)
-    # the classes' hook: the table, and the one config() entry added with known_elimination
-    for cls in (BayesianOptimizer, GradientBayesianOptimizer):
-        assert dict(cls.options_before_added) == {**OPTIONS_BEFORE_ADDED, "known_eliminated": None}
-    assert "known_eliminated" in make_optimizer("bo", PROBLEM, seed=0).config()
-    assert dict(SobolSearch.options_before_added) == {}
-
-
-def test_a_run_from_before_the_suite_options_resumes_with_every_before_value(tmp_path):
-    # started between 6075bc6 and a86c408 (2026-12-16): the defaults then (LEGACY_DEFAULTS) and
-    # none of the options added since, nor known_eliminated, in its run.json
-    from wingbo.optim.bo.config import LEGACY_DEFAULTS, OPTIONS_BEFORE_ADDED
-    from wingbo.optim.registry import make_resumed_optimizer
-    from wingbo.records import RUN_FILE, read_metadata, read_run
-    from wingbo.runner import RunOptions, run
-
-    old = {**LEGACY_DEFAULTS, **OPTIONS_BEFORE_ADDED}
-    fast = {**FAST, "mc_samples": 16, "acq_maxiter": 10}  # qLogEI's Monte Carlo: a cheaper one
-    opts = RunOptions(method="bo", config={"options": {}})
-    run(PROBLEM, make_optimizer("bo", PROBLEM, seed=0, **old, **fast), 5, tmp_path / "r", progress=False,
-        fsync=False, options=opts)
-    meta = json.loads((tmp_path / "r" / RUN_FILE).read_text())
-    for key in [*OPTIONS_BEFORE_ADDED, "known_eliminated"]:
-        del meta["optimizer"][key]
-    (tmp_path / "r" / RUN_FILE).write_text(json.dumps(meta))
-    resumed, pinned = make_resumed_optimizer("bo", PROBLEM, 0, fast, read_metadata(tmp_path / "r")["optimizer"])
-    now = BOConfig()
-    assert pinned == {k: v for k, v in old.items() if getattr(now, k) != v}
-    run(PROBLEM, resumed, 6, tmp_path / "r", progress=False, fsync=False, options=opts)
-    run(PROBLEM, make_optimizer("bo", PROBLEM, seed=0, **old, **fast), 6, tmp_path / "w", progress=False,
-        fsync=False, options=opts)
-    cols = ["u0", "u1", "objective"]
-    assert read_run(tmp_path / "r")[cols].equals(read_run(tmp_path / "w")[cols])
+def test_strategy_options_and_without():
+    opt = make_optimizer("bo", PROBLEM, seed=0, **{"local-search.after": 0, "without": ["feasibility-step"]})
+    assert [s.name for s in opt.strategies] == ["local-search", "endgame-exploit"]
+    assert opt.strategies[0].cfg.after == 0 and opt.config()["strategies"]["local-search"]["after"] == 0
+    with pytest.raises(OptionError, match="option local-search.after='x': expected an integer"):
+        make_optimizer("bo", PROBLEM, seed=0, **{"local-search.after": "x"})
+    with pytest.raises(OptionError, match="has no strategy \\['polish'\\]"):
+        make_optimizer("bo", PROBLEM, seed=0, without=["polish"])
+    with pytest.raises(OptionError, match="unknown option 'polish.gap'"):
+        make_optimizer("bo", PROBLEM, seed=0, **{"polish.gap": 3})

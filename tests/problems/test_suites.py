@@ -48,12 +48,14 @@ def test_problem_shapes_and_gradients(name):
     assert out.objective.shape == (6,) and out.slacks.shape == (6, p.n_constraints)
     assert out.objective_grad.shape == (6, p.dim) and out.slack_grad.shape == (6, p.n_constraints, p.dim)
     assert set(p.design_columns(u)) == set(p.variable_names)
-    if name == "pressure-vessel":  # the objective is piecewise constant in x1, x2 (BoTorch rounds them)
-        assert torch.all(out.objective_grad[:, :2] == 0)
+    if name == "pressure-vessel":  # x1, x2 are declared steps: rounded for objective and slacks alike
+        assert torch.all(out.objective_grad[:, :2] == 0) and torch.all(out.slack_grad[:, :, :2] == 0)
     # autograd gradients w.r.t. the unit cube against central differences
     h = 1e-6
     i = 0
     for j in range(p.dim):
+        if name == "pressure-vessel" and j < 2:  # a step variable: no derivative to check
+            continue
         e = torch.zeros(1, p.dim, dtype=torch.float64)
         e[0, j] = h
         x = u[i:i + 1].clamp(2 * h, 1 - 2 * h)
@@ -61,9 +63,8 @@ def test_problem_shapes_and_gradients(name):
         g = p.evaluate(x, with_gradients=True)
         fd_s = (hi.slacks - lo.slacks)[0] / (2 * h)
         torch.testing.assert_close(g.slack_grad[0, :, j], fd_s, rtol=1e-4, atol=1e-6 * (1 + fd_s.abs().max()))
-        if name != "pressure-vessel" or j >= 2:
-            fd = float(hi.objective[0] - lo.objective[0]) / (2 * h)
-            assert float(g.objective_grad[0, j]) == pytest.approx(fd, rel=1e-4, abs=1e-6 * (1 + abs(fd)))
+        fd = float(hi.objective[0] - lo.objective[0]) / (2 * h)
+        assert float(g.objective_grad[0, j]) == pytest.approx(fd, rel=1e-4, abs=1e-6 * (1 + abs(fd)))
 
 
 @pytest.mark.parametrize("name", list(BOTORCH))
@@ -76,6 +77,8 @@ def test_values_and_slacks_are_botorchs_own(name):
     torch.testing.assert_close(p.raw_bounds, fn.bounds.double())
     u = sobol(64, p.dim, seed=1)
     x = fn.bounds[0] + (fn.bounds[1] - fn.bounds[0]) * u
+    for j, step in p.variable_steps.items():  # declared steps: BoTorch's function on the grid points
+        x[:, j] = torch.round(x[:, j] / step) * step
     out = p.evaluate(u)
     ok = ~out.failed
     torch.testing.assert_close(out.objective[ok], fn.evaluate_true(x)[ok], rtol=1e-12, atol=0)
@@ -117,11 +120,12 @@ def test_reference_optima_are_stored_and_reproduce(name):
 
 
 def test_botorch_quoted_optima_are_for_other_variants():
-    """PressureVessel's 6059.95 and WeldedBeamSO's 1.728 are for other variants: in BoTorch's own
-    functions and bounds the project's reference optima are lower (feasible points, checked above)."""
+    """WeldedBeamSO's 1.728 is for another variant: in BoTorch's own function and bounds the
+    project's reference optimum is lower (a feasible point, checked above)."""
     from botorch.test_functions.synthetic import PressureVessel, SpeedReducer, TensionCompressionString, WeldedBeamSO
 
-    assert reference_optimum("pressure-vessel").value < PressureVessel._optimal_value - 100
+    # with its declared steps pressure-vessel is Coello Coello's problem: BoTorch's figure, to its digits
+    assert reference_optimum("pressure-vessel").value == pytest.approx(PressureVessel._optimal_value, rel=1e-4)
     assert reference_optimum("welded-beam").value < WeldedBeamSO._optimal_value - 0.1
     # the other two agree with BoTorch's figure (to its printed digits)
     assert reference_optimum("speed-reducer").value == pytest.approx(SpeedReducer._optimal_value, rel=1e-7)

@@ -81,7 +81,10 @@ NOT_OPTIONS = ("self", "dim", "n_constraints", "seed", "known_constraints", "raw
 
 
 def option_types(source: Any) -> dict[str, Any]:
-    """``{option: annotation}`` of a config dataclass, or of a constructor's keyword parameters."""
+    """``{option: annotation}`` of a class's ``option_fields()``, of a config dataclass, or of a
+    constructor's keyword parameters."""
+    if callable(getattr(source, "option_fields", None)):
+        return dict(source.option_fields())
     if dataclasses.is_dataclass(source):
         hints = typing.get_type_hints(source)
         return {f.name: hints.get(f.name, Any) for f in dataclasses.fields(source)}

@@ -22,8 +22,8 @@ __all__ = ["METHODS", "REQUIRES", "PEERS", "make_optimizer", "make_resumed_optim
            "missing_dependency", "UnknownMethodError", "MethodUnavailableError", "OptionError"]
 
 METHODS: dict[str, str] = {
-    "bo": "wingbo.optim.bo:BayesianOptimizer",
-    "bo-grad": "wingbo.optim.bo:GradientBayesianOptimizer",
+    "bo": "wingbo.optim.bo.presets:BayesianOptimizer",  # the presets of wingbo.optim.bo.presets
+    "bo-grad": "wingbo.optim.bo.presets:GradientBayesianOptimizer",
     "cand": "wingbo.optim.cand:CANDOptimizer",
     "sobol": "wingbo.optim.baselines:SobolSearch",
     "random": "wingbo.optim.baselines:RandomSearch",
@@ -102,7 +102,9 @@ def make_optimizer(method: str, problem: Problem, seed: int = 0, **options: Any)
 def make_resumed_optimizer(method: str, problem: Problem, seed: int, options: Mapping[str, Any],
                            stored: Mapping[str, Any] | None) -> tuple[Optimizer, dict[str, Any]]:
     """``make_optimizer``, for resuming a run whose stored optimiser settings (``run.json``'s
-    ``optimizer``: ``Optimizer.config()``) are ``stored`` (None: a new run).
+    ``optimizer``: ``Optimizer.config()``) are ``stored`` (None: a new run). A class with a
+    ``migrate_settings(stored)`` first brings them to its format (or refuses them, naming their
+    format version).
 
     Every option not in ``options`` whose stored value differs from the value this version
     would use (its default changed since the run started) is pinned to the stored value; every
@@ -118,6 +120,8 @@ def make_resumed_optimizer(method: str, problem: Problem, seed: int, options: Ma
     if not stored:
         return opt, {}
     cls = optimizer_class(method)
+    if callable(getattr(cls, "migrate_settings", None)):
+        stored = cls.migrate_settings(stored)
     names = option_types(getattr(cls, "options_source", None) or cls)
     before = getattr(cls, "options_before_added", None) or {}
     now = jsonable(opt.config())

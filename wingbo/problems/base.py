@@ -145,6 +145,15 @@ class Problem(ABC):
         return ()
 
     @property
+    def variable_steps(self) -> Mapping[int, float]:
+        """The declared step variables: ``{variable index: step}``, the variable taking only the
+        values ``lower + k step`` of its box (raw units; an integer variable: step 1 from an
+        integer lower bound), as Ax's integer parameters and Optuna's ``step`` declare them.
+        ``evaluate`` rounds such a variable onto its grid; optimisers that read the declaration
+        (bo) propose grid points only. Default: none."""
+        return {}
+
+    @property
     def raw_bounds(self) -> Tensor:
         """``2 x d`` box in the problem's own (display) units; the unit cube maps affinely onto
         it. Optimisers that work in raw units (the paper's CAND) use it; default the unit cube."""

@@ -69,16 +69,20 @@ class BoTorchProblem(Problem):
         name: the problem's name (records, tables).
         variable_names: ``d`` names for the record columns (default ``x1 .. xd``, BoTorch's).
         constraint_names: one per constraint (default ``c1 .. cm``).
+        steps: the declared step variables ``{index: step}`` (raw units, from the lower bound;
+            ``Problem.variable_steps``).
 
-    ``evaluate(u)`` maps ``n x d`` unit-cube points onto the box, calls
+    ``evaluate(u)`` maps ``n x d`` unit-cube points onto the box (the step variables rounded
+    onto their grids, so that the objective and the constraints see the same value), calls
     ``function.evaluate_true`` (``n``) and ``function.evaluate_slack_true`` (``n x m``); with
     ``with_gradients=True`` it adds their autograd gradients w.r.t. ``u``. Non-finite values
     mark the row failed (NaN outcomes, a message), as in ``FunctionProblem``.
     """
 
     def __init__(self, function: Any, name: str, variable_names: Sequence[str] = (),
-                 constraint_names: Sequence[str] = ()) -> None:
+                 constraint_names: Sequence[str] = (), steps: Mapping[int, float] | None = None) -> None:
         self.function = function
+        self.steps = {int(j): float(v) for j, v in (steps or {}).items()}
         self.name = name
         bounds = function.bounds.detach().to(dtype=torch.float64, device="cpu")
         self.lower, self.upper = bounds[0].clone(), bounds[1].clone()
@@ -93,9 +97,17 @@ class BoTorchProblem(Problem):
     def raw_bounds(self) -> Tensor:
         return torch.stack([self.lower, self.upper])
 
+    @property
+    def variable_steps(self) -> Mapping[int, float]:
+        return dict(self.steps)
+
     def to_box(self, u: Tensor) -> Tensor:
-        """``... x d`` unit-cube points -> the box (exactly within it: BoTorch checks the bounds)."""
+        """``... x d`` unit-cube points -> the box (exactly within it: BoTorch checks the bounds),
+        each step variable rounded to its nearest grid value in the box."""
         x = self.lower + (self.upper - self.lower) * u
+        for j, step in self.steps.items():
+            k = torch.round((x[..., j] - self.lower[j]) / step).clamp(0, math.floor((self.upper[j] - self.lower[j]) / step))
+            x = torch.cat([x[..., :j], (self.lower[j] + k * step).unsqueeze(-1), x[..., j + 1:]], -1)
         x = torch.where(x > self.upper, self.upper, x)
         return torch.where(x < self.lower, self.lower, x)
 
@@ -142,7 +154,7 @@ class BoTorchProblem(Problem):
     def describe(self) -> dict:
         return {"name": self.name, "dim": self.dim, "constraints": list(self.constraint_names),
                 "variables": list(self.variable_names), "bounds": self.raw_bounds.tolist(),
-                "botorch_function": type(self.function).__name__}
+                "botorch_function": type(self.function).__name__, **({"steps": self.steps} if self.steps else {})}
 
 
 # ---------------------------------------------------------------------------------------- SCBO's Ackley
@@ -168,9 +180,10 @@ class ConstrainedAckley(Ackley, ConstrainedSyntheticTestFunction):
 
 
 # ---------------------------------------------------------------------------------------- the suite
-def _botorch(cls_name: str, name: str, variables: Sequence[str], constraints: Sequence[str]) -> Callable[[], Problem]:
+def _botorch(cls_name: str, name: str, variables: Sequence[str], constraints: Sequence[str],
+            steps: Mapping[int, float] | None = None) -> Callable[[], Problem]:
     def build() -> Problem:
-        return BoTorchProblem(getattr(synthetic, cls_name)(), name, variables, constraints)
+        return BoTorchProblem(getattr(synthetic, cls_name)(), name, variables, constraints, steps)
 
     return build
 
@@ -213,9 +226,10 @@ SUITE: dict[str, SuiteProblem] = {p.name: p for p in (
     SuiteProblem("hover-60g", 8, 2, "hover problem, scaling-law box at 60 g (sigma 0.2), Re <= 13000",
                  _hover(space="scaling-law", mass_g=60.0), "optimum_hover-60g.json", "this project",
                  {"space": "scaling-law", "mass_g": 60.0}),
-    SuiteProblem("pressure-vessel", 4, 4, "pressure vessel design (BoTorch PressureVessel, its bounds)",
+    SuiteProblem("pressure-vessel", 4, 4, "pressure vessel design (BoTorch PressureVessel, its bounds; the "
+                 "thicknesses Ts, Th in steps of 1/16)",
                  _botorch("PressureVessel", "pressure-vessel", ("Ts", "Th", "R", "L"),
-                          ("shell_thickness", "head_thickness", "volume", "length")),
+                          ("shell_thickness", "head_thickness", "volume", "length"), {0: 0.0625, 1: 0.0625}),
                  "optimum_pressure-vessel.json", "botorch.test_functions.PressureVessel (Coello Coello 2002)"),
     SuiteProblem("welded-beam", 4, 6, "welded beam design (BoTorch WeldedBeamSO, its bounds)",
                  _botorch("WeldedBeamSO", "welded-beam", ("h", "l", "t", "b"),

@@ -1,12 +1,14 @@
-"""Constrained Bayesian optimisation on BoTorch/GPyTorch, split by role as BoTorch is.
+"""Constrained Bayesian optimisation on BoTorch/GPyTorch: a small core and strategies that compose.
 
-``config`` (``BOConfig``), ``model`` (the GP: data transforms, fit, hyperparameters),
-``acquisition`` (the BoTorch glue: constraint sign, acquisition functions, their
-optimisation), ``trust_region`` (``TrustRegion``), ``polish`` (bo-grad's SLSQP chains) and
-``optimizer`` (``BayesianOptimizer``, ``GradientBayesianOptimizer``: the pieces composed).
+``config`` (``BOConfig``: the core's options), ``model`` (the GPs), ``acquisition`` (the BoTorch
+glue: constraint sign, acquisition functions, their optimisation; declared step variables via
+``discrete``), ``trust_region``, ``proposal`` (one BO ask), ``strategies`` (one module per
+mechanism beyond the core), ``optimizer`` (``BayesianOptimizer``: core + strategies, ask/tell/state)
+and ``presets`` (``bo``, ``bo-grad``: the registry's names).
 """
 
 from wingbo.optim.bo.config import BOConfig
-from wingbo.optim.bo.optimizer import BayesianOptimizer, GradientBayesianOptimizer
+from wingbo.optim.bo.optimizer import BayesianOptimizer
+from wingbo.optim.bo.presets import GradientBayesianOptimizer
 
 __all__ = ["BOConfig", "BayesianOptimizer", "GradientBayesianOptimizer"]

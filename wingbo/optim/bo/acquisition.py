@@ -1,25 +1,23 @@
 """BoTorch glue of BO: the constraint sign, the acquisition functions, their optimisation.
 
-Acquisition. ``qLogExpectedImprovement`` (default) or ``qLogNoisyExpectedImprovement`` of
-the (negated: BoTorch maximises) objective, weighted by the probability of feasibility
-through BoTorch's ``constraints=`` callables. Sign convention, converted in one place
-(``botorch_constraints``): our slacks are >= 0 feasible, BoTorch's callables are <= 0
-feasible, so each callable is ``-slack / scale``, where ``scale`` is the standard deviation
-of that modelled slack over the data: the sigmoid temperature ``eta`` then means "a
-fraction of the slack's spread" whatever the slack's units. Known constraints (e.g. the
-hover problem's Re, a closed form of the design) are not modelled: their exact slack
-enters the acquisition as the same smoothed indicator, ``log sigmoid(slack / (scale
-eta))`` added to the log acquisition (``_KnownConstraintWeighted``), and the qLogNEI
-baseline keeps only points that satisfy them. While no feasible point is known the
-acquisition is the (log) probability of feasibility (``qLogProbabilityOfFeasibility`` plus
-the known-constraint terms).
+Acquisition. The analytic ``LogConstrainedExpectedImprovement`` of the (negated: BoTorch
+maximises) objective for one point (on ``model.FastPosterior``), ``qLogExpectedImprovement`` with
+the probability of feasibility through BoTorch's ``constraints=`` callables for greedy batches;
+while no feasible point is known, the (log) probability of feasibility alone. Sign convention,
+converted in one place (``botorch_constraints``): our slacks are >= 0 feasible, BoTorch's
+callables are <= 0 feasible, so each callable is ``-slack / scale``, ``scale`` the standard
+deviation of that modelled slack over the data: the sigmoid temperature ``eta`` then means "a
+fraction of the slack's spread" whatever the slack's units. Known constraints (closed forms of
+the design, e.g. the hover problem's Re) are not modelled: their exact slack enters as the
+smoothed indicator ``log sigmoid(slack / (scale eta))`` added to the log acquisition.
 
-Optimisation (``optimize_acquisition``). Raw candidates from a scrambled Sobol draw in the
-box plus the given starts, the best ``num_restarts`` of them improved by L-BFGS-B
-(``gen_candidates_scipy``); the best candidate that is not a told or pending point wins.
-``posterior_mean_optimum`` is the exploitation step: the GP's own constrained optimum, by
-SLSQP on the posterior mean; ``posterior_mean_most_feasible`` is its feasibility-phase twin:
-the point the GP's mean slacks predict most feasible (up to a margin).
+Optimisation (``optimize_acquisition``). Raw candidates from a scrambled Sobol draw in the box
+plus the given starts, the best ``num_restarts`` of them improved by L-BFGS-B
+(``gen_candidates_scipy``); on a problem with declared step variables every candidate is rounded
+onto the grid and scored there (BoTorch's ``optimize_acqf`` ``post_processing_func`` pattern);
+the best candidate that is not a told or pending point wins. ``posterior_mean_optimum`` is the
+GP's own constrained optimum, by SLSQP on the posterior mean; ``posterior_mean_most_feasible``
+its feasibility-phase twin: the point the GP's mean slacks predict most feasible (up to a margin).
 
 Every function here that may touch the global RNG is called by the optimiser inside
 ``botorch.utils.sampling.manual_seed``; the QMC samplers and raw candidates are seeded
@@ -35,11 +33,15 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from wingbo.optim.bo.config import BOConfig
+from wingbo.optim.bo.config import AcquisitionConfig
+from wingbo.optim.bo.discrete import StepGrid
 from wingbo.optim.slsqp import point_key
 
 __all__ = ["botorch_constraints", "make_acquisition", "optimize_acquisition", "posterior_mean_most_feasible",
-           "posterior_mean_optimum", "posterior_mean_slacks", "thompson_point"]
+           "posterior_mean_optimum"]
+
+#: L-BFGS-B iterations and line-search steps per iteration of the acquisition's optimisation
+ACQ_MAXITER, ACQ_MAXLS = 40, 10
 
 
 def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list[Callable[[Tensor], Tensor]]:
@@ -49,8 +51,7 @@ def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list
     functions): ``c(Y) <= 0`` feasible. So ``c(Y) = -Y[..., j] / scale_j`` for model output
     column ``j``; dividing by the slack's std makes ``eta`` a fraction of its spread.
     ``botorch_constraint_bounds`` gives the same constraints in the analytic acquisition
-    functions' form; the known constraints enter scipy's SLSQP as ``slack - margin >= 0``,
-    which is already our sign (``hard_constraints``).
+    functions' form.
     """
     return [(lambda Y, j=int(j), s=float(s): -Y[..., j] / s) for j, s in zip(columns, scales)]
 
@@ -60,36 +61,6 @@ def botorch_constraint_bounds(columns: Sequence[int]) -> dict[int, tuple[float |
     feasible when ``lower <= Y_j <= upper``): ``{j: (0, None)}`` for model output column ``j``
     (see ``botorch_constraints``)."""
     return {int(j): (0.0, None) for j in columns}
-
-
-#: margin of the known constraints in the acquisition's optimisation (SLSQP may end a hair
-#: outside an active constraint; a strict ``slack >= 0`` test would call that infeasible)
-HARD_MARGIN = 1e-9
-
-
-def hard_constraints(fns: Sequence[Callable[[Tensor], Tensor]]) -> list[tuple[Callable[[Tensor], Tensor], bool]]:
-    """The known constraints as BoTorch/scipy nonlinear inequality constraints: ``(fn, True)``
-    with ``fn(x) = slack(x) - HARD_MARGIN >= 0`` feasible (scipy's ``ineq`` sign is ours) for a
-    ``d`` point ``x`` (intra-point)."""
-    return [(lambda x, fn=fn: fn(x) - HARD_MARGIN, True) for fn in fns]
-
-
-def posterior_mean_slacks(model, n_slacks: int) -> list[Callable[[Tensor], Tensor]]:
-    """The GP's posterior means of the modelled slacks (outputs ``1..n_slacks``) as exact-slack
-    callables (``... x d`` -> ``...``, >= 0 predicted feasible; differentiable), for
-    ``optimize_acquisition``'s ``hard`` (``BOConfig.constraint_infill == "mean"``). The
-    transforms of the slacks keep their sign, so >= 0 on the model's scale is >= 0 on the
-    problem's. One posterior per call and slack (a handful of slacks: no cache needed)."""
-    from wingbo.optim.bo.model import FastPosterior
-
-    fast = FastPosterior(model) if FastPosterior.supports(model) else None
-
-    def mean(X: Tensor, j: int) -> Tensor:
-        flat = X.reshape(-1, X.shape[-1])
-        m = fast(flat)[0] if fast is not None else model.posterior(flat.unsqueeze(-2)).mean.reshape(flat.shape[0], -1)
-        return m[:, j].reshape(X.shape[:-1])
-
-    return [(lambda X, j=j: mean(X, j)) for j in range(1, 1 + n_slacks)]
 
 
 def _known_indicator(X: Tensor, fns: Sequence[Callable[[Tensor], Tensor]], scales: Sequence[float],
@@ -154,27 +125,21 @@ def _make_fast_analytic(model, feasibility: bool, n_slacks: int, best_f: float |
     return _FastLogCEI()
 
 
-def make_acquisition(model, cfg: BOConfig, feasibility: bool, slack_scales: Sequence[float],
+def make_acquisition(model, cfg: AcquisitionConfig, feasibility: bool, slack_scales: Sequence[float],
                      known_fns: Sequence[Callable[[Tensor], Tensor]], known_scales: Sequence[float], seed: int,
-                     X_pending: Tensor | None, best_f: float | None = None, X_baseline: Tensor | None = None):
+                     X_pending: Tensor | None, best_f: float | None = None):
     """The log acquisition function (``b x q x d`` -> ``b``) of one BO proposal.
 
     model: the GP, outputs ``[objective, modelled slacks...]`` (transformed, see
     ``wingbo.optim.bo.model``); feasibility: no feasible point known yet (log probability of
-    feasibility instead of improvement); slack_scales: the std of each modelled slack
-    column; known_fns, known_scales: the known constraints' exact slacks (``... x d`` ->
-    ``...``) and their std over the data, entering as smoothed indicators (pass none when the
-    optimiser takes them as hard constraints, ``cfg.known_constraints == "hard"``); seed: of
-    the QMC sampler; X_pending: ``p x d`` points asked but not told (or None); best_f: the
-    best feasible transformed objective (to minimise); X_baseline: ``n x d`` baseline points
-    (qLogNEI).
-
-    ``cfg.acquisition == "logei"`` without pending points: the analytic ``LogExpectedImprovement``
-    (``LogConstrainedExpectedImprovement`` with modelled constraints) and the analytic
-    ``LogProbabilityOfFeasibility`` in the feasibility phase: exact for one point and much cheaper
-    than the MC forms, which it falls back to (qLogEI) for greedy batches.
+    feasibility instead of improvement); slack_scales: the std of each modelled slack column;
+    known_fns, known_scales: the known constraints' exact slacks (``... x d`` -> ``...``) and
+    their std over the data, entering as smoothed indicators; seed: of the QMC sampler;
+    X_pending: ``p x d`` points asked but not told (or None): then qLogEI (greedy batches), else
+    the analytic LogEI / LogCEI / log PoF; best_f: the best feasible transformed objective (to
+    minimise).
     """
-    from botorch.acquisition import qLogExpectedImprovement, qLogNoisyExpectedImprovement
+    from botorch.acquisition import qLogExpectedImprovement
     from botorch.acquisition.analytic import (LogConstrainedExpectedImprovement, LogExpectedImprovement,
                                               LogProbabilityOfFeasibility)
     from botorch.acquisition.logei import qLogProbabilityOfFeasibility
@@ -182,7 +147,7 @@ def make_acquisition(model, cfg: BOConfig, feasibility: bool, slack_scales: Sequ
     from botorch.sampling import SobolQMCNormalSampler
 
     columns = range(1, 1 + len(slack_scales))
-    analytic = cfg.acquisition == "logei" and X_pending is None
+    analytic = X_pending is None
     if analytic and (not feasibility or len(slack_scales)) and _fast_ok(model):
         base = _make_fast_analytic(model, feasibility, len(slack_scales), best_f)
     elif analytic:
@@ -202,32 +167,22 @@ def make_acquisition(model, cfg: BOConfig, feasibility: bool, slack_scales: Sequ
                     if cons else None)
         else:
             objective = GenericMCObjective(lambda Yc, X=None: -Yc[..., 0])
-            if cfg.acquisition in ("qlogei", "logei"):
-                base = qLogExpectedImprovement(model, best_f=None if best_f is None else -best_f, sampler=sampler,
-                                               objective=objective, constraints=cons or None, eta=cfg.eta,
-                                               X_pending=X_pending)
-            else:
-                base = qLogNoisyExpectedImprovement(model, X_baseline=X_baseline, sampler=sampler,
-                                                    objective=objective, constraints=cons or None, eta=cfg.eta,
-                                                    X_pending=X_pending, prune_baseline=True, cache_root=False)
-    return _make_known_weighted(model, base, known_fns, known_scales,
-                                cfg.known_eta if cfg.known_eta is not None else cfg.eta)
+            base = qLogExpectedImprovement(model, best_f=None if best_f is None else -best_f, sampler=sampler,
+                                           objective=objective, constraints=cons or None, eta=cfg.eta,
+                                           X_pending=X_pending)
+    return _make_known_weighted(model, base, known_fns, known_scales, cfg.known_eta)
 
 
 def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], seed: int, avoid: Sequence[Tensor],
-                         observed: Tensor, cfg: BOConfig,
-                         hard: Sequence[Callable[[Tensor], Tensor]] = ()) -> tuple[Tensor | None, float]:
+                         observed: Tensor, cfg: AcquisitionConfig,
+                         grid: StepGrid | None = None) -> tuple[Tensor | None, float]:
     """The maximiser ``d`` of ``acq`` in the box ``[lb, ub]`` (``d`` each) and its value.
 
     ``cfg.raw_samples`` scrambled Sobol points (``seed``) and ``starts`` (clipped to the box)
-    are scored, the best ``cfg.num_restarts`` improved by L-BFGS-B; the best candidate more
-    than 1e-8 (inf-norm) from every point of ``avoid`` and 1e-10 from every row of
-    ``observed`` (``n x d``) wins. (None, NaN) when no finite candidate is left.
-
-    ``hard``: exact slacks (``... x d`` -> ``...``, >= 0 feasible) that every candidate must
-    satisfy (the known constraints): only raw points that satisfy them are scored, and SLSQP
-    with them as nonlinear constraints (``hard_constraints``) replaces L-BFGS-B, so that the
-    maximiser can lie on, and move along, an active known constraint.
+    are scored, the best ``cfg.num_restarts`` improved by L-BFGS-B; with a ``grid`` every
+    candidate is then rounded onto it and scored again there; the best candidate more than 1e-8
+    (inf-norm) from every point of ``avoid`` and 1e-10 from every row of ``observed`` (``n x d``)
+    wins. (None, NaN) when no finite candidate is left.
     """
     from botorch.generation.gen import gen_candidates_scipy
 
@@ -238,37 +193,25 @@ def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], 
         raw = torch.cat([raw, torch.minimum(torch.maximum(torch.stack(list(starts)), lb), ub)])
     with torch.no_grad():
         vals = torch.cat([acq(chunk.unsqueeze(-2)) for chunk in raw.split(256)])
-        if hard:
-            ok = torch.stack([fn(raw) for fn in hard], -1).ge(HARD_MARGIN).all(-1)
-            vals = torch.where(ok, vals, torch.full_like(vals, -float("inf")))
     vals = torch.where(torch.isfinite(vals), vals, torch.full_like(vals, -float("inf")))
     top = torch.argsort(vals, descending=True)[: cfg.num_restarts]
-    top = top[torch.isfinite(vals[top])] if hard else top
-    if not len(top):
-        return None, float("nan")
     ic = raw[top].unsqueeze(-2)
-    opts: dict = {"maxiter": cfg.acq_maxiter}
-    kw: dict = {}
-    if hard:  # one SLSQP per start (BoTorch's nonlinear constraints need that)
-        kw["nonlinear_inequality_constraints"] = hard_constraints(hard)
-        opts["max_optimization_problem_aggregation_size"] = 1
-    else:
-        opts["maxls"] = cfg.acq_maxls
     # ABNORMAL line searches are common and harmless here; BoTorch re-enables its own warnings
     # with simplefilter("always"), so record them (and drop them) instead of filtering
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("ignore")
-        cands, cvals = gen_candidates_scipy(ic, acq, lower_bounds=lb, upper_bounds=ub, options=opts, **kw)
+        cands, cvals = gen_candidates_scipy(ic, acq, lower_bounds=lb, upper_bounds=ub,
+                                            options={"maxiter": ACQ_MAXITER, "maxls": ACQ_MAXLS})
     cands = cands.detach().reshape(-1, dim)
     cvals = cvals.detach().reshape(-1)
     # the raw starts compete too (L-BFGS-B can only improve them, but keep them as a safety net)
     allc = torch.cat([cands, raw[top]])
     allv = torch.cat([cvals, vals[top]])
-    allv = torch.where(torch.isfinite(allv), allv, torch.full_like(allv, -float("inf")))
-    if hard:
+    if grid:
+        allc = grid.round(allc)
         with torch.no_grad():
-            ok = torch.stack([fn(allc) for fn in hard], -1).ge(0.0).all(-1)
-        allv = torch.where(ok, allv, torch.full_like(allv, -float("inf")))
+            allv = acq(allc.unsqueeze(-2)).reshape(-1)
+    allv = torch.where(torch.isfinite(allv), allv, torch.full_like(allv, -float("inf")))
     for i in torch.argsort(allv, descending=True).tolist():
         x = allc[i].clamp(0.0, 1.0)
         if not torch.isfinite(allv[i]):
@@ -315,51 +258,6 @@ class _MeanValues:
             grads = torch.stack([torch.autograd.grad(o, x, retain_graph=True)[0].reshape(-1) for o in outs])
             self.cache[kx] = (vals.detach().numpy().astype(np.float64), grads.detach().numpy().astype(np.float64))
         return self.cache[kx]
-
-
-def thompson_point(model, lb: Tensor, ub: Tensor, center: Tensor | None, slack_scales: Sequence[float],
-                   known_fns: Sequence[Callable[[Tensor], Tensor]], known_scales: Sequence[float],
-                   avoid: Sequence[Tensor], observed: Tensor, seed: int,
-                   n_candidates: int) -> tuple[Tensor | None, float]:
-    """SCBO's constrained Thompson sampling (Eriksson & Poloczek 2021, Section 3; BoTorch's SCBO
-    tutorial): one joint posterior sample of every output over ``n_candidates`` candidates in
-    ``[lb, ub]`` (``d`` each; around ``center``, each coordinate replaced by a Sobol point's with
-    probability min(1, 20 / d), at least one: SCBO's perturbation); the candidate whose sampled
-    slacks (columns 1:, and the known constraints' exact slacks) are all >= 0 with the lowest
-    sampled objective, or, when none is, the one of least sampled violation (each slack over its
-    scale). Returns ``(x, sampled objective)``, ``x`` (``d``) new (not in ``avoid`` nor
-    ``observed``), or ``(None, nan)`` when every candidate is a told or pending point.
-
-    By hand rather than BoTorch's ``ConstrainedMaxPosteriorSampling``: that class takes one model
-    per constraint in BoTorch's sign (<= 0 feasible) and no exact known slacks, where bo's GP is one
-    batched model of ``[objective, slacks]``; the sampling itself is BoTorch's (``rsample``, under
-    the caller's ``manual_seed``)."""
-    d = lb.numel()
-    sob = torch.quasirandom.SobolEngine(d, scramble=True, seed=seed).draw(n_candidates, dtype=torch.float64)
-    X = lb + (ub - lb) * sob
-    if center is not None:
-        gen = torch.Generator().manual_seed(seed)
-        mask = torch.rand(n_candidates, d, generator=gen, dtype=torch.float64) <= min(1.0, 20.0 / d)
-        none = ~mask.any(-1)
-        mask[none, torch.randint(0, d, (int(none.sum()),), generator=gen)] = True
-        X = torch.where(mask, X, center.expand(n_candidates, d))
-    X = X[_new_rows(X, avoid, observed)]
-    if X.shape[0] == 0:
-        return None, float("nan")
-    with torch.no_grad():
-        Y = model.posterior(X).rsample(torch.Size([1]))[0]  # n x (1 + modelled slacks)
-    viol = torch.zeros(X.shape[0], dtype=torch.float64)
-    for j, sc in enumerate(slack_scales):
-        viol += (-Y[:, 1 + j] / sc).clamp(min=0.0)
-    for fn, sc in zip(known_fns, known_scales):
-        viol += (-fn(X) / sc).clamp(min=0.0)
-    ok = viol <= 0.0
-    if ok.any():
-        obj = torch.where(ok, Y[:, 0], torch.tensor(float("inf"), dtype=torch.float64))
-        i = int(torch.argmin(obj))
-    else:
-        i = int(torch.argmin(viol))
-    return X[i], float(Y[i, 0])
 
 
 def _new_rows(X: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> Tensor:

@@ -1,9 +1,9 @@
 """The GP of BO: its training data, its fit (warm start, jitter retries), its hyperparameters.
 
 Model. One batched ``SingleTaskGP`` with independent outputs: the objective (optionally
-``log``) and every constraint slack that is not a known closed-form constraint (optionally
-``bilog`` = sign(s) log(1 + |s|), which keeps the sign and so the feasible set, and
-compresses large margins). Double precision, inputs normalised (``Normalize``), outputs
+``log``) and every constraint slack that is not a known closed-form constraint, as
+``bilog(s / unit)`` (bilog = sign(s) log(1 + |s|), unit = the median |s|: it keeps the sign and
+so the feasible set, and compresses large margins whatever the slack's units). Double precision, inputs normalised (``Normalize``), outputs
 standardised (``Standardize``), hyperparameters by ``fit_gpytorch_mll``. Failed rows are
 imputed with the worst observed values (objective: max, slacks: min).
 
@@ -27,7 +27,7 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.base import ObservedData
-from wingbo.optim.bo.config import BOConfig
+from wingbo.optim.bo.config import ModelConfig
 
 __all__ = ["bilog", "slack_scale", "total_violation", "TrainingData", "training_data", "fit_gp", "hyperparameters", "fit_errors",
            "with_jitter_retries", "FastPosterior"]
@@ -106,23 +106,19 @@ def compress_low_tail(y: Tensor, ok: Tensor, feasible: Tensor, margin: float) ->
     return out
 
 
-#: with ``log_floor``, objective values <= 0 become this fraction of the smallest positive one
+#: objective values <= 0 (at infeasible points only) become this fraction of the smallest positive one
 LOG_FLOOR_FRACTION = 1e-3
 
 
 def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bool,
-                  constraint_transform: str, objective_tail: float | None = None,
-                  log_floor: bool = False, scale_rows: int | None = None) -> TrainingData:
-    """``TrainingData`` of the told points: the objective (``log`` when ``log_objective``
-    and every usable objective is > 0; with ``log_floor`` also when only infeasible points
-    have values <= 0: those are floored at ``LOG_FLOOR_FRACTION`` x the smallest positive
-    value before the log, so they stay just below every positive value instead of turning the
-    log off for the rest of the run), the slack columns ``modelled`` (``bilog`` when
-    ``constraint_transform == "bilog"``, ``bilog(s / slack_scale(s))`` for ``"bilog-scaled"``,
-    the scale over the first ``scale_rows`` rows only when given),
-    with the objective's low tail compressed (``compress_low_tail``) when ``objective_tail`` is
-    given; failed or non-finite rows get the worst usable values (objective: max, slacks: min;
-    zeros while no row is usable)."""
+                  objective_tail: float | None = None) -> TrainingData:
+    """``TrainingData`` of the told points: the objective (``log`` when ``log_objective`` and every
+    usable objective is > 0, or when only infeasible points have values <= 0: those are floored at
+    ``LOG_FLOOR_FRACTION`` x the smallest positive value first, as P* = 0 at f = 0 on the hover
+    problem), its low tail compressed (``compress_low_tail``) when ``objective_tail`` is given, and
+    the slack columns ``modelled`` as ``bilog(s / slack_scale(s))`` (unit-free); failed or
+    non-finite rows get the worst usable values (objective: max, slacks: min; zeros while no row
+    is usable)."""
     ok = ~data.failed & torch.isfinite(data.objective)
     if modelled:
         ok = ok & torch.isfinite(data.slacks[:, list(modelled)]).all(-1)
@@ -130,9 +126,7 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
     positive = ok & (obj > 0)
     use_log = log_objective and bool(positive[ok].all())
     floor = 1e-300
-    if log_objective and log_floor and not use_log and positive.any() and bool(positive[ok & data.feasible].all()):
-        # P* = 0 at f = 0 (hover), cost 0 at zero thickness (pressure-vessel): infeasible points
-        # whose raw values would otherwise make the GP model the plain objective for good
+    if log_objective and not use_log and positive.any() and bool(positive[ok & data.feasible].all()):
         use_log, floor = True, LOG_FLOOR_FRACTION * float(obj[positive].min())
     n_floored = 0
     if use_log:
@@ -140,18 +134,8 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
         obj = torch.log(obj.clamp(min=floor))
     if objective_tail is not None:
         obj = compress_low_tail(obj, ok, data.feasible, objective_tail)
-    cols = [obj]
-    units = slack_units(data.slacks[:, list(modelled)], ok, scale_rows) if constraint_transform == "bilog-scaled" \
-        else None
-    for c, j in enumerate(modelled):
-        s = data.slacks[:, j]
-        if constraint_transform == "bilog":
-            cols.append(bilog(s))
-        elif constraint_transform == "bilog-scaled":
-            cols.append(bilog(s / units[c]))
-        else:
-            cols.append(s.clone())
-    Y = torch.stack(cols, -1)
+    units = slack_units(data.slacks[:, list(modelled)], ok)
+    Y = torch.stack([obj] + [bilog(data.slacks[:, j] / units[c]) for c, j in enumerate(modelled)], -1)
     if (~ok).any():
         worst = (torch.cat([Y[ok, :1].max(0).values, Y[ok, 1:].min(0).values]) if ok.any()
                  else torch.zeros(Y.shape[1], dtype=Y.dtype))
@@ -159,100 +143,44 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
     return TrainingData(data.u.clone(), Y, use_log, n_floored)
 
 
-def fit_gp(X: Tensor, Y: Tensor, cfg: BOConfig, warm: dict[str, Tensor] | None = None, optimise: bool = True):
-    """The batched independent-output ``SingleTaskGP`` on ``X`` ``n x d``, ``Y`` ``n x k``, in
-    eval mode.
+#: L-BFGS-B iterations of a cold fit (from the default hyperparameters)
+FIT_MAXITER = 200
+#: relative tolerance that ends a warm-started fit early
+WARM_FIT_FTOL = 1e-7
+#: Cholesky jitters of the retries after a failed fit (``with_jitter_retries``)
+FIT_JITTERS = (1e-6, 1e-4)
 
-    ``warm``: hyperparameters (``hyperparameters``' output) to start from, then
-    ``cfg.warm_fit_maxiter`` L-BFGS-B iterations (``cfg.fit_maxiter`` from the defaults);
-    ``optimise=False`` keeps ``warm`` as they are (only conditioning on the data). Without
-    usable ``warm`` hyperparameters the fit always optimises. ``cfg.fixed_noise``: a fixed
-    noise variance, relative to each output's variance (so, in the standardised units the GP
-    sees, ``cfg.fixed_noise`` itself). GPyTorch rounds a fixed noise below
-    ``gpytorch.settings.min_fixed_noise`` (1e-6 in float64) up to it, with a warning; the model is
-    built with that floor lowered to ``cfg.fixed_noise``, so that a smaller value takes effect.
-    ``cfg.infer_noise == "always"``: instead, each output's noise variance (standardised units)
-    is a hyperparameter, >= ``cfg.inferred_noise_min``, fitted with the others (cold start: 1e-2);
-    ``"slacks"``: only the slacks' (columns 1:), the objective's fixed at ``cfg.fixed_noise``.
-    """
+
+def fit_gp(X: Tensor, Y: Tensor, cfg: ModelConfig, warm: dict[str, Tensor] | None = None):
+    """The batched independent-output ``SingleTaskGP`` on ``X`` ``n x d``, ``Y`` ``n x k``, in
+    eval mode, with the fixed noise variance ``cfg.fixed_noise`` x each output's variance
+    (GPyTorch's floor of 1e-6 on fixed noises lowered to it, so that a smaller value takes
+    effect). ``warm``: hyperparameters (``hyperparameters``' output) to start from, then
+    ``cfg.warm_fit_maxiter`` L-BFGS-B iterations to ``WARM_FIT_FTOL`` (``FIT_MAXITER`` from the
+    defaults, also when ``warm`` does not fit the model's shapes)."""
     import gpytorch
     from botorch.fit import fit_gpytorch_mll
     from botorch.models import SingleTaskGP
     from botorch.models.transforms import Normalize, Standardize
     from gpytorch.mlls import ExactMarginalLogLikelihood
 
-    kw: dict[str, Any] = {}
-    floor = gpytorch.settings.min_fixed_noise.value(Y.dtype)
-    m = Y.shape[-1]
-    infer = cfg.infer_noise == "always" or (cfg.infer_noise == "slacks" and m > 1)
-    if infer:
-        from gpytorch.constraints import GreaterThan, Interval
-        from gpytorch.likelihoods import GaussianLikelihood
-
-        # no prior: the marginal likelihood alone sets each output's noise above the floor
-        # (BoTorch's default likelihood bounds it below at 1e-4 with a LogNormal prior)
-        if cfg.infer_noise == "always":
-            # noise = floor + exp(raw), not GPyTorch's softplus, whose gradient vanishes at small noises
-            bound = GreaterThan(cfg.inferred_noise_min, transform=torch.exp, inv_transform=torch.log)
-        else:
-            # the objective's noise pinned at fixed_noise (a width-1e-6 interval), the slacks' in
-            # [floor, 1]; the sigmoid's gradient at small noises is the noise, as exp's
-            fixed = cfg.fixed_noise if cfg.fixed_noise is not None else 1e-6
-            lo = torch.full((m, 1), cfg.inferred_noise_min, dtype=Y.dtype)
-            hi = torch.ones(m, 1, dtype=Y.dtype)
-            lo[0], hi[0] = fixed, fixed * (1.0 + 1e-6)
-            bound = Interval(lo, hi)
-        kw["likelihood"] = GaussianLikelihood(batch_shape=torch.Size([m]) if m > 1 else torch.Size(),
-                                              noise_constraint=bound)
-    elif cfg.fixed_noise is not None:
-        kw["train_Yvar"] = torch.full_like(Y, cfg.fixed_noise) * Y.var(0, keepdim=True).clamp(min=1e-12)
-        # at most fixed_noise: a value at or above GPyTorch's floor is rounded as it always was
-        floor = min(floor, cfg.fixed_noise)
-    if cfg.gp_mean == "linear":
-        from gpytorch.means import LinearMean
-
-        mean = LinearMean(X.shape[-1], batch_shape=torch.Size([m]) if m > 1 else torch.Size())
-        # GPyTorch starts the trend at a standard normal draw; a cold fit starts at 0 instead,
-        # so that it begins from the constant-mean model (the constant mean's start) and not
-        # from an arbitrary slope
-        mean.weights.data.zero_()
-        mean.bias.data.zero_()
-        kw["mean_module"] = mean.to(X)
+    yvar = torch.full_like(Y, cfg.fixed_noise) * Y.var(0, keepdim=True).clamp(min=1e-12)
+    floor = min(gpytorch.settings.min_fixed_noise.value(Y.dtype), cfg.fixed_noise)
     with gpytorch.settings.min_fixed_noise(float_value=floor, double_value=floor, half_value=floor):
-        model = SingleTaskGP(X, Y, input_transform=Normalize(X.shape[-1]),
-                             outcome_transform=Standardize(Y.shape[-1]), **kw)
-    if infer:
-        # cold start at 1e-2: from a small noise, L-BFGS-B ends a noisy output at a short
-        # lengthscale that interpolates the noise (a worse local optimum of the likelihood;
-        # tests/optim/test_bo_models.py); a smooth output still falls to the floor from there
-        start = torch.full_like(model.likelihood.noise, max(1e-2, 10.0 * cfg.inferred_noise_min))
-        if cfg.infer_noise == "slacks":
-            start[0] = fixed * (1.0 + 5e-7)
-        model.likelihood.noise = start
-    options: dict[str, Any] = {"maxiter": cfg.fit_maxiter}
+        model = SingleTaskGP(X, Y, train_Yvar=yvar, input_transform=Normalize(X.shape[-1]),
+                             outcome_transform=Standardize(Y.shape[-1]))
+    options: dict[str, Any] = {"maxiter": FIT_MAXITER}
     if warm:
         own = model.state_dict()
         if all(k in own and own[k].shape == v.shape for k, v in warm.items()):
             model.load_state_dict(warm, strict=False)
-            options = {"maxiter": cfg.warm_fit_maxiter}
-            if cfg.warm_fit_ftol is not None:
-                options.update(ftol=cfg.warm_fit_ftol, factr=None)
-        else:
-            optimise = True
-    else:
-        optimise = True
-    if optimise:
-        mll = ExactMarginalLogLikelihood(model.likelihood, model)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            # warnings (e.g. ABNORMAL line search) keep the parameters reached instead of
-            # triggering BoTorch's retries from prior samples (5 fits for one); exceptions still retry
-            kwargs: dict[str, Any] = {"options": options}
-            if infer and cfg.infer_noise == "slacks":
-                # the sigmoid enforces the per-output interval; BoTorch's per-element fit cannot
-                # take a tensor of raw bounds (the interval's, inverse-transformed: +-inf anyway)
-                kwargs["bounds"] = {"likelihood.noise_covar.raw_noise": (None, None)}
-            fit_gpytorch_mll(mll, optimizer_kwargs=kwargs, warning_handler=lambda w: True)
+            options = {"maxiter": cfg.warm_fit_maxiter, "ftol": WARM_FIT_FTOL, "factr": None}
+    mll = ExactMarginalLogLikelihood(model.likelihood, model)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        # warnings (e.g. ABNORMAL line search) keep the parameters reached instead of
+        # triggering BoTorch's retries from prior samples (5 fits for one); exceptions still retry
+        fit_gpytorch_mll(mll, optimizer_kwargs={"options": options}, warning_handler=lambda w: True)
     model.eval()
     return model
 
@@ -318,7 +246,7 @@ class FastPosterior:
     ``Standardize`` outcome transform. Differentiable in ``X``.
 
     Supports the model ``fit_gp`` builds (``SingleTaskGP``: ``Normalize`` inputs, ``Standardize``
-    outputs, ``ConstantMean`` or ``LinearMean``, ``RBFKernel`` (optionally inside a
+    outputs, ``ConstantMean``, ``RBFKernel`` (optionally inside a
     ``ScaleKernel``), Gaussian or fixed-noise likelihood); ``supports(model)`` says whether a model is of that form (otherwise
     use BoTorch's acquisition functions).
     """
@@ -346,16 +274,8 @@ class FastPosterior:
             noise = noise.reshape(k, n) if noise.numel() == k * n else noise.reshape(-1, 1).expand(k, n)
             K = self._kernel(self.Z, self.Z) + torch.diag_embed(noise)
             self.L = psd_safe_cholesky(K)
-            mean = model.mean_module
-            if hasattr(mean, "weights"):  # LinearMean on the normalised inputs: c + x w
-                self.w = mean.weights.detach().reshape(k, d, 1).clone()
-                self.c = mean.bias.detach().reshape(k, 1).clone()
-                prior = self.c + (X.detach() @ self.w).squeeze(-1)  # k x n
-            else:
-                self.w = None
-                self.c = mean.constant.detach().reshape(-1, 1).expand(k, 1).clone()
-                prior = self.c
-            self.alpha = torch.cholesky_solve((y.detach() - prior).unsqueeze(-1), self.L)  # k x n x 1
+            self.c = model.mean_module.constant.detach().reshape(-1, 1).expand(k, 1).clone()
+            self.alpha = torch.cholesky_solve((y.detach() - self.c).unsqueeze(-1), self.L)  # k x n x 1
             tf = model.input_transform
             self.offset, self.coef = tf.offset.detach().reshape(d), tf.coefficient.detach().reshape(d)
             ot = model.outcome_transform
@@ -369,13 +289,13 @@ class FastPosterior:
             from botorch.models.transforms import Normalize, Standardize
             from gpytorch.kernels import RBFKernel, ScaleKernel
             from gpytorch.likelihoods import FixedNoiseGaussianLikelihood, GaussianLikelihood
-            from gpytorch.means import ConstantMean, LinearMean
+            from gpytorch.means import ConstantMean
         except ImportError:  # pragma: no cover
             return False
         kern = model.covar_module.base_kernel if isinstance(model.covar_module, ScaleKernel) else model.covar_module
         mean = model.mean_module
         return (type(model) is SingleTaskGP and type(kern) is RBFKernel
-                and (type(mean) is ConstantMean or (type(mean) is LinearMean and mean.bias is not None))
+                and type(mean) is ConstantMean
                 and type(model.likelihood) in (FixedNoiseGaussianLikelihood, GaussianLikelihood)
                 and type(getattr(model, "input_transform", None)) is Normalize
                 and type(getattr(model, "outcome_transform", None)) is Standardize
@@ -391,8 +311,7 @@ class FastPosterior:
         """Mean and variance, ``b x k`` each, at ``b x d`` points (unit cube, as the training data)."""
         Xn = ((X - self.offset) / self.coef).unsqueeze(0)  # 1 x b x d
         Kx = self._kernel(Xn / self.ls, self.Z)  # k x b x n
-        prior = self.c if self.w is None else self.c + (Xn @ self.w).squeeze(-1)  # k x 1 or k x b
-        mean = prior + (Kx @ self.alpha).squeeze(-1)  # k x b
+        mean = self.c + (Kx @ self.alpha).squeeze(-1)  # k x b
         v = torch.linalg.solve_triangular(self.L, Kx.transpose(-1, -2), upper=False)  # k x n x b
         var = self.scale.reshape(-1, 1) - v.pow(2).sum(-2)
         return (mean * self.ystd.unsqueeze(-1) + self.ymean.unsqueeze(-1)).transpose(0, 1), \

@@ -1,19 +1,13 @@
-"""bo's ruggedness test: the share of the objective's variance that a GP fitted with an inferred
-noise puts into that noise (``BOConfig.local_search_rugged_noise``, ``LocalSearch``).
+"""The ruggedness test of ``LocalSearch`` (``RuggedTrigger``): the share of the objective's
+variance that a GP fitted with an inferred noise puts into that noise.
 
-The objectives are deterministic, so any noise such a GP infers is structure it cannot resolve
-at the data's density: ripples (Ackley-10's cosine term) or a misfit that more data remove
-(a smooth objective's). Measured on the suite's records of bo (docs/results_log.md, 2026-12-18, the
-ruggedness test): at 70 told points Ackley-10's share is 3.1e-3 to 1.6e-2 on each of 20 seeds;
-from 70 points on, hover's and hover-60g's stay below 1e-3, and the engineering problems' sit at
-BoTorch's floor of the noise, 1e-4. Up to 60 points the two groups overlap (hover-60g up to 2e-2
-at 50 points, 3.3e-3 at 60).
-
-The fit is BoTorch's own ``SingleTaskGP`` with its default priors and likelihood (noise
-inferred, at least 1e-4), outputs standardised, at most ``FIT_MAXITER`` iterations, on every
-told point with a finite objective (unit cube): a fixed recipe, independent of bo's own model
-options, so the test means the same on every run. It starts from the default hyperparameters
-each time, so it is a function of the told data alone (replay and resume see the same value).
+The objectives are deterministic, so any noise such a GP infers is structure it cannot resolve at
+the data's density: ripples (Ackley's cosine term) or a misfit that more data remove (a smooth
+objective's); from about 70 told points on the two separate (docs/bo.md). The fit is BoTorch's
+own ``SingleTaskGP`` with its default priors and likelihood (noise inferred, at least 1e-4),
+outputs standardised, at most ``FIT_MAXITER`` iterations, on every told point with a finite
+objective (unit cube), from the default hyperparameters each time: a fixed recipe, a function
+of the told data alone, so replay and resume see the same value.
 """
 
 from __future__ import annotations
@@ -26,10 +20,8 @@ from wingbo.optim.base import ObservedData
 
 __all__ = ["objective_noise_share", "FIT_MAXITER"]
 
-#: L-BFGS-B iterations of the fit. Uncapped, a smooth objective's fit runs on for 20-60 s at 100-200
-#: points here, pushing the noise down its floor through GPyTorch's softplus; at 100 the shares at
-#: screen 74's tests are within 10 % of the uncapped ones on Ackley-10 (3.1e-3 against 3.2e-3 at
-#: the lowest) and below 1e-3 on the smooth problems as before, in about 0.5 s a test
+#: L-BFGS-B iterations of the fit: uncapped, a smooth objective's fit runs on for tens of seconds
+#: pushing the noise down its floor, for a share that changes by less than 10 %
 FIT_MAXITER = 100
 
 

@@ -1,0 +1,279 @@
+"""bo's derivative-free local search (``LocalSearch``): chains of COBYLA (or COBYQA) from the best
+feasible point, once the trust region has restarted ``after`` times.
+
+A restart means the region's local search has converged where it is (its side fell below
+``tr_length_min`` around the incumbent). Then a *chain* of the scipy solver starts from the best
+feasible point and takes the asks until it ends. A chain that improved the best by more than
+``rechain`` (relative) is followed at once by another from its best (a fresh interpolation set
+around it); otherwise BO resumes, and a new chain starts at a later restart only from a best
+feasible point that no chain has visited. Nothing runs without the trust region.
+
+Why a model-based local solver after BO: bo's GPs carry a fixed noise (1e-6 of each output's
+variance), so their constrained optimum resolves an active constraint only to a fraction of the
+slack's spread; the solvers' linear models interpolate the told values exactly and converge onto
+the active set (COBYLA needs d + 1 points to build them).
+
+With a ``RuggedTrigger`` (opt-in), a chain also starts before that restart when the ruggedness
+test (``ruggedness.objective_noise_share``) finds the objective rugged: COBYQA at a large radius,
+whose quadratic models see a bowl through ripples that bo's GP cannot resolve.
+
+A chain is the solver on the objective divided by ``|f(x0)|`` and the slacks divided by their std
+over the told points when it started, constraints ``slack / spread >= margin``, box ``[0, 1]^d``,
+final radius 1e-9; declared step variables are held at the start's values (the solver runs in the
+others). It is replayed from its start at each ask on a memo of the told values
+(``wingbo.optim.slsqp.ValueMemo``): the first untold point it asks for is the ask, so resume needs
+no state beyond the chain's start and scales. It ends when the solver returns, after ``max_evals``
+points, or after ``patience`` points without a better feasible one beyond its first model's.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from wingbo.optim.base import ObservedData
+from wingbo.optim.bo.strategies.base import AskState, Strategy
+from wingbo.optim.bo.strategies.ruggedness import objective_noise_share
+from wingbo.optim.slsqp import ChainStop, NeedEvaluation, ValueMemo, point_key
+
+__all__ = ["LocalChain", "LocalSearch", "LocalSearchConfig", "RuggedTrigger"]
+
+#: the solvers' final trust-region radius (unit cube): far below any tolerance the suite measures
+FINAL_RADIUS = 1e-9
+#: the ruggedness test's cadence in told points: each test is a GP fit (0.1-1 s)
+RUGGED_TEST_EVERY = 5
+
+
+@dataclass(frozen=True)
+class RuggedTrigger:
+    """Start a COBYQA chain before the ``after``-th restart when the objective looks rugged."""
+
+    noise: float = 2e-3
+    """The noise share (of the objective's variance) from which the objective counts as rugged."""
+    after: int = 70
+    """Test from this many told points on (every 5th): before it smooth and rugged overlap."""
+    radius: float = 0.2
+    """The COBYQA chain's initial radius (unit cube): large enough to step over the ripples."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.noise < 1 or self.after < 3 or not 0 < self.radius < 0.5:
+            raise ValueError(f"need 0 < noise < 1, after >= 3 and 0 < radius < 0.5, got {self}")
+
+
+@dataclass(frozen=True)
+class LocalSearchConfig:
+    solver: str = "cobyla"
+    """'cobyla' (linear models: the engineering optima are vertices of their active sets) or 'cobyqa'."""
+    after: int = 2
+    """The trust region's restarts before the first chain (the first restart comes too early on hover)."""
+    radius: float = 1e-3
+    """The solver's initial radius (unit cube): a refinement of BO's incumbent, not a new search."""
+    max_evals: int = 60
+    """Points per chain at most."""
+    patience: int = 60
+    """End a chain after this many points without a better feasible one (after its first model's)."""
+    margin: float = 1e-12
+    """Constraints slack / spread >= margin: the solvers approach an active constraint from outside."""
+    rechain: float = 1e-3
+    """A chain that improved the best by more than this (relative) is followed at once by another."""
+    rugged: RuggedTrigger | None = None
+    """The ruggedness test's trigger (None: off)."""
+
+    def __post_init__(self) -> None:
+        if self.solver not in ("cobyla", "cobyqa"):
+            raise ValueError(f"solver must be 'cobyla' or 'cobyqa', got {self.solver!r}")
+        if self.after < 0 or self.max_evals < 1 or self.patience < 1:
+            raise ValueError("need after >= 0, max_evals >= 1 and patience >= 1")
+        if not (0 < self.radius < 0.5 and self.margin >= 0 and self.rechain >= 0):
+            raise ValueError("need 0 < radius < 0.5, margin >= 0 and rechain >= 0")
+
+
+@dataclass
+class LocalChain:
+    """One chain: its start ``x0`` (``d``), the objective's and each slack's scale fixed at its
+    start (``fscale``, ``spread``: the replay must see the same function each time), the trust
+    region's restarts then, the objective at ``x0``, the solver and its initial radius, whether
+    it ended (why, and ``n_told`` then), and whether it improved the best."""
+
+    x0: tuple[float, ...]
+    fscale: float
+    spread: tuple[float, ...]
+    restarts: int
+    f0: float
+    radius: float
+    solver: str
+    done: bool = False
+    improved: bool = False
+    reason: str = ""
+    end: int = -1
+
+
+@dataclass
+class LocalSearch(Strategy):
+    """The chains and the memo of told values they replay on."""
+
+    cfg: LocalSearchConfig = field(default_factory=LocalSearchConfig)
+    name = "local-search"
+
+    def __post_init__(self) -> None:
+        self.memo: ValueMemo | None = None
+        self.chains: list[LocalChain] = []
+        self.visited: set[bytes] = set()  # every point a chain has asked for
+        # the ruggedness test's share per told count (None: no fit): a function of the data, not state
+        self.rugged_shares: dict[int, float | None] = {}
+
+    def _memo(self, m: int) -> ValueMemo:
+        if self.memo is None:
+            self.memo = ValueMemo(m)
+        return self.memo
+
+    def wants(self, state: AskState) -> bool:
+        return state.opt.cfg.trust_region.trust_region
+
+    def observe(self, opt, u: Tensor, outcome) -> None:
+        if opt.cfg.trust_region.trust_region:
+            self._memo(opt.n_constraints).add(u, outcome)
+
+    def _new_chain(self, state: AskState) -> LocalChain | None:
+        """A chain from the best feasible point (see the module docstring), or None."""
+        cfg, data, restarts = self.cfg, state.data, state.opt.trust_region.restarts
+        last = self.chains[-1] if self.chains else None
+        rugged = False
+        if restarts >= cfg.after:
+            radius, solver = cfg.radius, cfg.solver
+        elif self._rugged_turn(data):  # the test itself (a GP fit) waits for the cheap checks below
+            radius, solver, rugged = cfg.rugged.radius, "cobyqa", True
+        else:
+            return None
+        best = data.best_feasible()
+        if best is None:
+            return None
+        x0 = data.u[best[0]].numpy()
+        if any(point_key(np.asarray(c.x0)) == point_key(x0) for c in self.chains):
+            return None
+        if last is not None and not last.improved and (restarts <= last.restarts or point_key(x0) in self.visited):
+            return None
+        if rugged and not self._rugged(data):
+            return None
+        ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
+        sl = data.slacks[ok]
+        spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
+        return LocalChain(tuple(x0.tolist()), abs(float(best[1])) or 1.0, tuple(float(s) for s in spread), restarts,
+                          float(best[1]), radius=radius, solver=solver)
+
+    def _rugged_turn(self, data: ObservedData) -> bool:
+        r = self.cfg.rugged
+        return r is not None and len(data) >= r.after and (len(data) - r.after) % RUGGED_TEST_EVERY == 0
+
+    def _rugged(self, data: ObservedData) -> bool:
+        n = len(data)
+        if n not in self.rugged_shares:
+            self.rugged_shares[n] = objective_noise_share(data)
+        share = self.rugged_shares[n]
+        return share is not None and share >= self.cfg.rugged.noise
+
+    def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool],
+                free: list[int] | None) -> tuple[np.ndarray | None, str]:
+        """Re-run ``chain`` on the memo: ``(x, "")`` for the next point to ask, ``(None, reason)``
+        when it ended, ``(None, "pending")`` while it waits on an asked point. ``free``: the
+        coordinates the solver moves (None: all)."""
+        from scipy.optimize import Bounds, NonlinearConstraint, minimize
+
+        cfg, memo = self.cfg, self.memo
+        n_model_points = 2 * len(chain.x0) + 1 if chain.solver == "cobyqa" else len(chain.x0) + 1
+        spread = np.asarray(chain.spread)
+        start = point_key(np.asarray(chain.x0))
+        seen: dict[bytes, None] = {}  # the chain's told points but its start
+        best = [math.inf, 0]  # best feasible objective so far, and the chain's point count then
+
+        def lookup(x: np.ndarray) -> tuple[float, np.ndarray]:
+            x = np.clip(np.asarray(x, dtype=np.float64), 0.0, 1.0)
+            key = point_key(x)
+            rec = memo.rows.get(key)
+            if rec is None:
+                if is_pending(x):
+                    raise ChainStop("pending")
+                if len(seen) >= cfg.max_evals:
+                    raise ChainStop("max_evals")
+                if len(seen) - max(best[1], n_model_points) >= cfg.patience:
+                    raise ChainStop("patience")
+                raise NeedEvaluation(x.copy())
+            obj, sl = rec
+            if key not in seen:  # the start is never in ``seen`` but counts for the best
+                if key != start:
+                    seen[key] = None
+                if math.isfinite(obj) and (sl >= 0).all() and obj < best[0]:
+                    best[0], best[1] = obj, len(seen)
+            return obj / chain.fscale, sl / spread
+
+        x0 = np.asarray(chain.x0)
+        embed, x_start = (lambda z: z), x0
+        if free is not None:
+            def embed(z: np.ndarray) -> np.ndarray:
+                x = x0.copy()
+                x[free] = z
+                return x
+            x_start = x0[free]
+        cons = [NonlinearConstraint(lambda z: lookup(embed(z))[1], cfg.margin, np.inf)] if memo.m else []
+        if chain.solver == "cobyqa":
+            options = {"maxfev": 10 * cfg.max_evals, "initial_tr_radius": chain.radius,
+                       "final_tr_radius": FINAL_RADIUS, "disp": False}
+        else:
+            options = {"maxiter": 10 * cfg.max_evals, "rhobeg": chain.radius, "tol": FINAL_RADIUS, "disp": False}
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = minimize(lambda z: lookup(embed(z))[0], x_start, method=chain.solver.upper(),
+                               bounds=Bounds(0.0, 1.0), constraints=cons, options=options)
+        except NeedEvaluation as need:
+            return need.x, ""
+        except ChainStop as stop:
+            return None, stop.reason
+        return None, f"{chain.solver}: {res.message}"
+
+    def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
+        """At most one point (a chain's next point depends on the last one's value); none when
+        no chain may run now or the active one waits on a pending point."""
+        opt = state.opt
+        self._memo(opt.n_constraints)
+        keys_already = {point_key(a.numpy()) for a in state.already}
+        is_pending = lambda x: point_key(x) in opt._pending or point_key(x) in keys_already  # noqa: E731
+        free = opt.grid.free if opt.grid else None
+        try:
+            while True:
+                chain = next((c for c in self.chains if not c.done), None)
+                if chain is None:
+                    chain = self._new_chain(state)
+                    if chain is None:
+                        return [], []
+                    self.chains.append(chain)
+                x, reason = self._replay(chain, is_pending, free)
+                if x is not None:
+                    self.visited.add(point_key(x))
+                    return [torch.as_tensor(x, dtype=torch.float64)], [{"phase": "local",
+                                                                        "chain": self.chains.index(chain)}]
+                if reason == "pending":
+                    return [], []
+                best = state.data.best_feasible()
+                chain.done, chain.reason, chain.end = True, reason, opt.n_told
+                chain.improved = best is not None and best[1] < chain.f0 - self.cfg.rechain * chain.fscale
+        finally:
+            if len(state.data) in self.rugged_shares:
+                state.notes["rugged_noise"] = self.rugged_shares[len(state.data)]
+
+    def state_dict(self, data: ObservedData) -> dict[str, Any]:
+        """``chains`` and ``visited`` (the memo is rebuilt from the told data)."""
+        return {"chains": [asdict(c) for c in self.chains], "visited": sorted(self.visited)}
+
+    def load_state_dict(self, state: dict[str, Any], data: ObservedData) -> None:
+        self.chains = [LocalChain(**{**c, "x0": tuple(c["x0"]), "spread": tuple(c["spread"])})
+                       for c in state.get("chains", [])]
+        self.visited = set(state.get("visited", []))
+        self.memo = ValueMemo(data.m)
+        self.memo.rebuild(data)
