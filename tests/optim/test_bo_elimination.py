@@ -1,5 +1,5 @@
 """Known-constraint elimination (``wingbo.optim.bo.elimination.KnownElimination`` and
-``BOConfig.known_elimination``): detection of the monotone coordinate, the root, the maps
+on in bo whenever a known constraint is monotone): detection of the monotone coordinate, the root, the maps
 between the problem's cube and BO's search cube, and a BO run that proposes only points that
 satisfy the eliminated constraint."""
 
@@ -226,8 +226,7 @@ class Wedge(Problem):
 
 
 def _opt(p: Problem, **kw) -> BayesianOptimizer:
-    return BayesianOptimizer.from_problem(p, seed=0, n_init=5, known_elimination=True, acquisition="logei",
-                                          **{**FAST, **kw})
+    return BayesianOptimizer.from_problem(p, seed=0, n_init=5, **{**FAST, **kw})
 
 
 @pytest.fixture(scope="module")
@@ -253,9 +252,7 @@ def wedge_run():
 def test_bo_with_elimination_proposes_only_points_on_the_feasible_side(wedge_run):
     p, opt, phases, asks, _outs, _state = wedge_run
     cfg = opt.config()
-    assert cfg["known_elimination"] is True
     assert cfg["known_eliminated"] == {"constraint": 1, "coordinate": 0}
-    assert cfg["known_constraints_used"] == [1]
     assert phases[:5] == ["init"] * 5
     bo = [u for u, ph in zip(asks, phases) if ph != "init"]
     assert len(bo) == 3 and all(ph in ("tr", "bo") for ph in phases[5:]), phases
@@ -271,19 +268,11 @@ def test_bo_with_elimination_proposes_only_points_on_the_feasible_side(wedge_run
     assert opt.data.best_feasible() is not None
 
 
-def test_bo_elimination_is_on_by_default_and_needs_known_constraints():
+def test_bo_elimination_is_on_whenever_a_known_constraint_is_monotone():
     p = Wedge()
-    assert BayesianOptimizer.from_problem(p, seed=0, n_init=5, **FAST).config()["known_eliminated"] == {
-        "constraint": 1, "coordinate": 0}
-    assert BayesianOptimizer.from_problem(p, seed=0, n_init=5, known_elimination=False,
-                                          **FAST).config()["known_eliminated"] is None
-    off = BayesianOptimizer.from_problem(p, seed=0, n_init=5, known_elimination=True, use_known_constraints=False,
-                                         **FAST)
-    assert off.config()["known_eliminated"] is None
-    assert off.config()["known_constraints_used"] == []
-    # the problem without elimination: the initial design is the plain Sobol design (not mapped)
-    plain = BayesianOptimizer.from_problem(p, seed=0, n_init=5, known_elimination=False, **FAST).initial_design()
-    assert bool((_known(plain) < 0).any())
+    opt = BayesianOptimizer.from_problem(p, seed=0, n_init=5, **FAST)
+    assert opt.config()["known_eliminated"] == {"constraint": 1, "coordinate": 0}
+    assert bool((_known(opt.initial_design()) >= 0).all())  # the design is mapped into the feasible side
 
 
 def test_bo_with_elimination_state_round_trip_gives_identical_asks(wedge_run):

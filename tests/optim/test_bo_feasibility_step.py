@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from tests.optim.test_bo import FAST
-from wingbo.optim.bo import BOConfig
-from wingbo.optim.bo.config import LEGACY_DEFAULTS
+from wingbo.optim.bo.config import ModelConfig
+from wingbo.optim.bo.strategies import FeasibilityStepConfig
 from wingbo.optim.bo.acquisition import posterior_mean_most_feasible
 from wingbo.optim.bo.model import fit_gp
 from wingbo.optim.registry import make_optimizer
@@ -39,7 +39,7 @@ def _disk() -> FunctionProblem:
 
 def _model(X: torch.Tensor):
     Y = torch.stack([X.sum(-1), _disk_slack(X)], -1)
-    return fit_gp(X, Y, BOConfig(fit_maxiter=50)), Y
+    return fit_gp(X, Y, ModelConfig()), Y
 
 
 def test_the_most_feasible_point_lies_inside_a_region_the_data_surround():
@@ -70,7 +70,7 @@ def test_the_step_walks_the_violation_down_from_outside_the_data():
 
 def test_without_modelled_slacks_there_is_no_step():
     X = torch.rand(10, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
-    model = fit_gp(X, X.sum(-1, keepdim=True), BOConfig(fit_maxiter=20))
+    model = fit_gp(X, X.sum(-1, keepdim=True), ModelConfig())
     assert posterior_mean_most_feasible(model, torch.zeros(2, dtype=torch.float64), torch.ones(2, dtype=torch.float64),
                                         [X[0]], [], X, [], [], margin=0.1) is None
 
@@ -79,8 +79,7 @@ def test_without_modelled_slacks_there_is_no_step():
 @pytest.mark.parametrize("seed,after", [(0, 0), (1, 1)])  # seed 1: a feasibility phase of 4 asks
 def test_the_step_alternates_in_the_feasibility_phase_only(tmp_path, seed, after):
     problem = _disk()
-    opt = make_optimizer("bo", problem, seed=seed, n_init=4, **FAST, feasibility_exploit_every=2,
-                         feasibility_exploit_after=after)
+    opt = make_optimizer("bo", problem, seed=seed, n_init=4, **FAST, **{"feasibility-step.after": after})
     run(problem, opt, 20, tmp_path / "r", progress=False, fsync=False)
     df = read_run(tmp_path / "r")
     rows = [(r.phase, json.loads(r.ask_info).get("step")) for r in df.itertuples() if r.phase != "init"]
@@ -95,27 +94,16 @@ def test_the_step_alternates_in_the_feasibility_phase_only(tmp_path, seed, after
 
 
 def test_the_defaults_take_the_optimum_step_after_ten_failed_asks_in_bo_only():
-    cfg = BOConfig()
-    assert (cfg.feasibility_exploit_every, cfg.feasibility_step, cfg.feasibility_exploit_after) == (2, "optimum", 10)
-    assert BOConfig(**LEGACY_DEFAULTS).feasibility_exploit_every == 0
     problem = _disk()
-    assert make_optimizer("bo", problem, seed=0).cfg.feasibility_exploit_every == 2
-    assert make_optimizer("bo-grad", problem, seed=0).cfg.feasibility_exploit_every == 0
-
-
-def test_feasibility_exploit_every_and_margin_are_checked():
-    with pytest.raises(ValueError, match=r"feasibility_exploit_every must be >= 0, got -1"):
-        BOConfig(feasibility_exploit_every=-1)
-    with pytest.raises(ValueError, match=r"feasibility_exploit_after must be >= 0, got -2"):
-        BOConfig(feasibility_exploit_after=-2)
-    with pytest.raises(ValueError, match=r"feasibility_margin must be > 0, got 0"):
-        BOConfig(feasibility_margin=0)
-    with pytest.raises(ValueError, match=r"feasibility_step must be 'most-feasible' or 'optimum', got 'best'"):
-        BOConfig(feasibility_step="best")
+    step = next(s for s in make_optimizer("bo", problem, seed=0).strategies if s.name == "feasibility-step")
+    assert (step.cfg.every, step.cfg.after, step.cfg.margin) == (2, 10, 0.1)
+    assert "feasibility-step" not in [s.name for s in make_optimizer("bo-grad", problem, seed=0).strategies]
+    with pytest.raises(ValueError, match=r"need every >= 1, after >= 0 and margin > 0"):
+        FeasibilityStepConfig(margin=0)
 
 
 def test_the_optimum_step_tries_the_constrained_mean_optimum_first(tmp_path, monkeypatch):
-    import wingbo.optim.bo.optimizer as bo_module
+    import wingbo.optim.bo.strategies.model_steps as bo_module
 
     calls = []
     real_feas = bo_module.posterior_mean_most_feasible
@@ -131,7 +119,7 @@ def test_the_optimum_step_tries_the_constrained_mean_optimum_first(tmp_path, mon
     monkeypatch.setattr(bo_module, "posterior_mean_optimum", optimum)
     monkeypatch.setattr(bo_module, "posterior_mean_most_feasible", most_feasible)
     problem = _disk()
-    opt = make_optimizer("bo", problem, seed=0, n_init=4, **FAST, feasibility_exploit_every=1, feasibility_exploit_after=0,
-                         feasibility_step="optimum", exploit_every=0)
+    opt = make_optimizer("bo", problem, seed=0, n_init=4, **FAST, without=["endgame-exploit"],
+                         **{"feasibility-step.every": 1, "feasibility-step.after": 0})
     run(problem, opt, 6, tmp_path / "r", progress=False, fsync=False)
     assert calls[:2] == ["optimum", "most-feasible"]

@@ -1,4 +1,4 @@
-"""bo's ruggedness test (``wingbo.optim.bo.ruggedness``, ``BOConfig.local_search_rugged_*``): the
+"""The ruggedness trigger of bo's local search (``LocalSearchConfig.rugged_noise``, ``strategies.ruggedness``): the
 objective GP's inferred noise share, and the COBYQA chain it starts."""
 
 from __future__ import annotations
@@ -10,12 +10,11 @@ import math
 import pytest
 import torch
 
-from tests.optim.test_bo import FAST
 from wingbo.optim.base import ObservedData
-from wingbo.optim.bo import BOConfig
-from wingbo.optim.bo.local_search import RUGGED_TEST_EVERY, LocalSearch
-from wingbo.optim.bo.ruggedness import objective_noise_share
-from wingbo.optim.registry import make_optimizer
+from wingbo.optim.bo import BayesianOptimizer, BOConfig
+from wingbo.optim.bo.strategies import AskState, LocalSearch, LocalSearchConfig
+from wingbo.optim.bo.strategies.local_search import RUGGED_TEST_EVERY
+from wingbo.optim.bo.strategies.ruggedness import objective_noise_share
 from wingbo.problems.base import FunctionProblem
 from wingbo.records import read_run
 from wingbo.runner import run
@@ -46,14 +45,13 @@ def _data(problem: FunctionProblem, n: int) -> ObservedData:
 
 
 def test_the_noise_share_tells_ripples_from_a_bowl():
-    threshold = BOConfig().local_search_rugged_noise
-    assert threshold == 2e-3
+    threshold = 2e-3  # the documented opt-in value
     bowl = [objective_noise_share(_data(BOWL, n)) for n in (20, 40, 70)]
     ripples = [objective_noise_share(_data(RIPPLES, n)) for n in (20, 40, 70)]
     # a smooth objective's misfit dies out as the data grow; the ripples' does not
     assert bowl[0] > bowl[1] > bowl[2] and bowl[1] < threshold
     assert ripples[1] > 4 * threshold and ripples[2] > 10 * ripples[1]
-    # at 20 points the two are alike (why the test waits for data: local_search_rugged_after)
+    # at 20 points the two are alike (why the test waits for data: rugged_after)
     assert bowl[0] > threshold and ripples[0] > threshold
     # a function of the told data alone
     assert objective_noise_share(_data(RIPPLES, 40)) == ripples[1]
@@ -69,68 +67,77 @@ def test_the_noise_share_is_none_without_data_to_fit():
     assert objective_noise_share(data) is None
 
 
-def test_the_ruggedness_options_are_validated():
-    with pytest.raises(ValueError, match=r"^need 0 < local_search_rugged_noise < 1 or None, got 0.0$"):
-        BOConfig(local_search_rugged_noise=0.0)
-    with pytest.raises(ValueError, match=r"^need local_search_rugged_after >= 3 and 0 < local_search_rugged_radius "
-                                         r"< 0.5, got 2, 0.2$"):
-        BOConfig(local_search_rugged_after=2)
-    with pytest.raises(ValueError, match=r"^need local_search_rugged_after >= 3 and 0 < local_search_rugged_radius "
-                                         r"< 0.5, got 70, 0.5$"):
-        BOConfig(local_search_rugged_radius=0.5)
-    cfg = BOConfig()
-    assert (cfg.local_search_rugged_noise, cfg.local_search_rugged_after, cfg.local_search_rugged_radius) == (2e-3, 70, 0.2)
-    assert make_optimizer("bo", BOWL).cfg.local_search_rugged_noise == 2e-3
+def test_the_ruggedness_options_are_validated_and_off_in_bo():
+    with pytest.raises(ValueError, match=r"^need 0 < rugged_noise < 1 \(or None\), rugged_after >= 3"):
+        LocalSearchConfig(rugged_noise=0.0)
+    with pytest.raises(ValueError, match=r"^need 0 < rugged_noise < 1 \(or None\), rugged_after >= 3"):
+        LocalSearchConfig(rugged_after=2)
+    c = LocalSearchConfig()
+    assert (c.rugged_noise, c.rugged_after, c.rugged_radius) == (None, 70, 0.2)
+
+
+def _rugged(noise: float = 2e-3, after: int = 70) -> dict:
+    return {"rugged_noise": noise, "rugged_after": after}
+
+
+def _opt(problem, n: int, rugged: dict | None, **options):
+    """bo with only the local search (its trigger ``rugged``), told ``n`` Sobol points of ``problem``."""
+    opt = BayesianOptimizer(DIM, 1, seed=0, config=BOConfig.from_options(**options),
+                            strategies=[LocalSearch(LocalSearchConfig(**(rugged or {})))])
+    if n:
+        u = sobol(n, DIM, seed=0)
+        opt.tell(u, problem.evaluate(u))
+    return opt, opt.strategies[0]
+
+
+def _ask(opt, ls, restarts: int = 0):
+    opt.trust_region.restarts = restarts
+    return ls.propose(AskState(opt, 1))
 
 
 def test_a_rugged_objective_starts_a_cobyqa_chain_at_the_test_and_a_bowl_does_not():
-    cfg = BOConfig(local_search_rugged_after=40)
-    data = _data(RIPPLES, 40)
+    trig = _rugged(after=40)
+    opt, ls = _opt(RIPPLES, 40, trig)
+    data = opt.data
     x0 = data.u[data.best_feasible()[0]]
-    ls = LocalSearch(DIM, 1, cfg)
-    ls.tell(data.u, RIPPLES.evaluate(data.u))
-    pts, infos = ls.next_points(1, [], data, len(data), {}, restarts=0, length=0.8)
+    pts, infos = _ask(opt, ls)
     chain = ls.chains[0]
-    assert ls.rugged_shares[40] >= cfg.local_search_rugged_noise
+    assert ls.rugged_shares[40] >= trig["rugged_noise"]
     assert (chain.solver, chain.radius, chain.x0) == ("cobyqa", 0.2, tuple(x0.tolist()))
     assert infos == [{"phase": "local", "chain": 0}]
     # COBYQA's first interpolation point: its start moved by the initial radius in one coordinate
-    # (less where the box is nearer than that)
     step = (pts[0] - x0).abs()
     assert int((step > 1e-12).sum()) == 1 and 0.0 < float(step.max()) <= 0.2 + 1e-12
-    # the chain and its shares survive nothing but the data: a fresh search from the state asks the same
-    fresh = LocalSearch(DIM, 1, cfg)
-    fresh.load_state_dict(copy.deepcopy(ls.state_dict()), data)
-    (again,), _ = fresh.next_points(1, [], data, len(data), {}, restarts=0, length=0.8)
+    # the chain survives on the data alone: a fresh search from the state asks the same
+    fresh_opt, fresh = _opt(RIPPLES, 40, trig)
+    fresh.load_state_dict(copy.deepcopy(ls.state_dict(data)), fresh_opt.data)
+    (again,), _ = _ask(fresh_opt, fresh)
     assert torch.equal(again, pts[0]) and fresh.chains == ls.chains and not fresh.rugged_shares
 
-    bowl = _data(BOWL, 40)
-    smooth = LocalSearch(DIM, 1, cfg)
-    smooth.tell(bowl.u, BOWL.evaluate(bowl.u))
-    assert smooth.next_points(1, [], bowl, len(bowl), {}, restarts=0, length=0.8) == ([], [])
-    assert not smooth.chains and smooth.rugged_shares[40] < cfg.local_search_rugged_noise
+    bowl_opt, smooth = _opt(BOWL, 40, trig)
+    assert _ask(bowl_opt, smooth) == ([], [])
+    assert not smooth.chains and smooth.rugged_shares[40] < trig["rugged_noise"]
 
 
 @pytest.mark.parametrize("case", ["between turns", "before after", "off", "after the restarts"])
 def test_the_test_runs_only_on_its_turns(case):
     n = {"between turns": 40 + RUGGED_TEST_EVERY - 1, "before after": 39}.get(case, 40)
-    cfg = BOConfig(local_search_rugged_after=40, local_search_rugged_noise=None if case == "off" else 2e-3)
-    data = _data(RIPPLES, n)
-    ls = LocalSearch(DIM, 1, cfg)
-    ls.tell(data.u, RIPPLES.evaluate(data.u))
-    restarts = 2 if case == "after the restarts" else 0
-    pts, _ = ls.next_points(1, [], data, len(data), {}, restarts=restarts, length=0.8)
+    opt, ls = _opt(RIPPLES, n, None if case == "off" else _rugged(after=40))
+    pts, _ = _ask(opt, ls, restarts=2 if case == "after the restarts" else 0)
     assert not ls.rugged_shares  # no fit
-    if case == "after the restarts":  # the refinement chain (local_search_after = 2), untested
-        assert pts and (ls.chains[0].solver, ls.chains[0].radius) == ("cobyla", cfg.local_search_radius)
+    if case == "after the restarts":  # the refinement chain (after = 2), untested
+        assert pts and (ls.chains[0].solver, ls.chains[0].radius) == ("cobyla", ls.cfg.radius)
     else:
         assert pts == [] and not ls.chains
 
 
 @pytest.mark.slow  # two short bo runs
 def test_a_bo_run_hands_a_rugged_objective_to_the_chain_and_resumes_exactly(tmp_path):
-    options = dict(n_init=12, **FAST, local_search_rugged_after=15)
-    run(RIPPLES, make_optimizer("bo", RIPPLES, seed=0, **options), 26, tmp_path / "full", progress=False, fsync=False)
+    def make():
+        return _opt(RIPPLES, 0, _rugged(after=15), n_init=12, num_restarts=2, raw_samples=64, mc_samples=32,
+                    warm_fit_maxiter=10)[0]
+
+    run(RIPPLES, make(), 26, tmp_path / "full", progress=False, fsync=False)
     df = read_run(tmp_path / "full")
     infos = [json.loads(a) for a in df["ask_info"]]
     tested = [i for i, a in enumerate(infos) if "rugged_noise" in a]
@@ -138,8 +145,8 @@ def test_a_bo_run_hands_a_rugged_objective_to_the_chain_and_resumes_exactly(tmp_
     assert infos[15]["rugged_noise"] >= 2e-3 and infos[15]["phase"] == "local"
     assert all(a["phase"] != "local" for a in infos[:15])
     # interrupted inside the chain and resumed: the same samples
-    run(RIPPLES, make_optimizer("bo", RIPPLES, seed=0, **options), 19, tmp_path / "cut", progress=False, fsync=False)
-    run(RIPPLES, make_optimizer("bo", RIPPLES, seed=0, **options), 26, tmp_path / "cut", progress=False, fsync=False)
+    run(RIPPLES, make(), 19, tmp_path / "cut", progress=False, fsync=False)
+    run(RIPPLES, make(), 26, tmp_path / "cut", progress=False, fsync=False)
     cut = read_run(tmp_path / "cut")
     ucols = [c for c in df.columns if c.startswith("u") and c[1:].isdigit()]
     assert torch.equal(torch.tensor(cut[ucols].to_numpy()), torch.tensor(df[ucols].to_numpy()))

@@ -187,7 +187,7 @@ class SLSQPChain:
     the chain has visited (None: never). Such steps come from a line search that has stalled,
     e.g. on an infeasible linearisation: measured on PressureVessel, 30 evaluations at steps
     of 1e-13 to 1e-16, none of them better. ``fixed``: coordinates held at ``x0``'s values
-    (SLSQP runs in the others; the quantised-coordinate search of ``wingbo.optim.quantised``).
+    (SLSQP runs in the others: bo-grad holds the declared step variables).
     ``scale_slacks``: divide each slack by the norm of its gradient at ``x0`` (free
     coordinates), so that SLSQP sees every constraint in unit-cube distance and ``margin`` is
     a distance; slacks of very different sizes otherwise leave SLSQP's steps a hair outside

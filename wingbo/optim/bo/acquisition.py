@@ -1,27 +1,13 @@
 """BoTorch glue of BO: the constraint sign, the acquisition functions, their optimisation.
 
-Acquisition. The analytic ``LogConstrainedExpectedImprovement`` of the (negated: BoTorch
-maximises) objective for one point (on ``model.FastPosterior``), ``qLogExpectedImprovement`` with
-the probability of feasibility through BoTorch's ``constraints=`` callables for greedy batches;
-while no feasible point is known, the (log) probability of feasibility alone. Sign convention,
-converted in one place (``botorch_constraints``): our slacks are >= 0 feasible, BoTorch's
-callables are <= 0 feasible, so each callable is ``-slack / scale``, ``scale`` the standard
-deviation of that modelled slack over the data: the sigmoid temperature ``eta`` then means "a
-fraction of the slack's spread" whatever the slack's units. Known constraints (closed forms of
-the design, e.g. the hover problem's Re) are not modelled: their exact slack enters as the
-smoothed indicator ``log sigmoid(slack / (scale eta))`` added to the log acquisition.
-
-Optimisation (``optimize_acquisition``). Raw candidates from a scrambled Sobol draw in the box
-plus the given starts, the best ``num_restarts`` of them improved by L-BFGS-B
-(``gen_candidates_scipy``); on a problem with declared step variables every candidate is rounded
-onto the grid and scored there (BoTorch's ``optimize_acqf`` ``post_processing_func`` pattern);
-the best candidate that is not a told or pending point wins. ``posterior_mean_optimum`` is the
-GP's own constrained optimum, by SLSQP on the posterior mean; ``posterior_mean_most_feasible``
-its feasibility-phase twin: the point the GP's mean slacks predict most feasible (up to a margin).
-
-Every function here that may touch the global RNG is called by the optimiser inside
-``botorch.utils.sampling.manual_seed``; the QMC samplers and raw candidates are seeded
-explicitly.
+The analytic log constrained EI on ``model.FastPosterior`` for one point, ``qLogExpectedImprovement``
+for greedy batches, the (log) probability of feasibility while nothing is feasible. Our slacks are
+>= 0 feasible, BoTorch's ``constraints=`` callables <= 0: ``botorch_constraints`` converts, the one
+place that does. Known constraints enter as smoothed indicators ``log sigmoid(slack / (scale eta))``.
+``optimize_acquisition``: Sobol raw points plus starts, the best improved by L-BFGS-B, rounded onto
+the declared step grid (BoTorch's ``post_processing_func`` pattern) and the best new one kept.
+``posterior_mean_optimum`` / ``posterior_mean_most_feasible``: the model steps' SLSQP on the mean.
+Everything that may touch the global RNG runs under the caller's ``manual_seed``.
 """
 
 from __future__ import annotations
@@ -89,12 +75,6 @@ def _make_known_weighted(model, base, fns, scales, eta):
     return _KnownConstraintWeighted()
 
 
-def _fast_ok(model) -> bool:
-    from wingbo.optim.bo.model import FastPosterior
-
-    return FastPosterior.supports(model)
-
-
 def _make_fast_analytic(model, feasibility: bool, n_slacks: int, best_f: float | None):
     """``LogConstrainedExpectedImprovement`` (``LogExpectedImprovement`` without modelled
     constraints; ``LogProbabilityOfFeasibility`` in the feasibility phase) of the objective to
@@ -140,25 +120,14 @@ def make_acquisition(model, cfg: AcquisitionConfig, feasibility: bool, slack_sca
     minimise).
     """
     from botorch.acquisition import qLogExpectedImprovement
-    from botorch.acquisition.analytic import (LogConstrainedExpectedImprovement, LogExpectedImprovement,
-                                              LogProbabilityOfFeasibility)
     from botorch.acquisition.logei import qLogProbabilityOfFeasibility
     from botorch.acquisition.objective import GenericMCObjective
     from botorch.sampling import SobolQMCNormalSampler
 
     columns = range(1, 1 + len(slack_scales))
-    analytic = X_pending is None
-    if analytic and (not feasibility or len(slack_scales)) and _fast_ok(model):
-        base = _make_fast_analytic(model, feasibility, len(slack_scales), best_f)
-    elif analytic:
-        bounds = botorch_constraint_bounds(columns)
-        if feasibility:
-            base = LogProbabilityOfFeasibility(model, bounds) if bounds else None
-        elif bounds:
-            base = LogConstrainedExpectedImprovement(model, best_f=best_f, objective_index=0, constraints=bounds,
-                                                     maximize=False)
-        else:
-            base = LogExpectedImprovement(model, best_f=best_f, maximize=False)
+    if X_pending is None:  # feasibility without modelled slacks: the known constraints' indicators alone
+        base = _make_fast_analytic(model, feasibility, len(slack_scales), best_f) if (
+            not feasibility or len(slack_scales)) else None
     else:
         cons = botorch_constraints(columns, slack_scales)
         sampler = SobolQMCNormalSampler(sample_shape=torch.Size([cfg.mc_samples]), seed=seed)

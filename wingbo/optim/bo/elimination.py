@@ -1,29 +1,17 @@
-"""Known-constraint elimination (``BOConfig.known_elimination``): BO searches a cube in which one
-known constraint holds by construction.
+"""Known-constraint elimination: BO searches a cube in which one known constraint holds by
+construction.
 
-A known constraint (``KnownConstraint``: an exact, cheap slack ``c(u)``, >= 0 feasible) that is
-monotone in one coordinate ``u_j`` over the whole cube defines, for the other coordinates, the
-feasible interval of ``u_j``: ``[0, r(u_-j)]`` when ``c`` decreases in ``u_j`` (``[r, 1]`` when it
-increases), ``r`` the root of ``c`` in ``u_j`` (1 or 0 when ``c`` keeps one sign). BO then models,
-proposes and keeps its trust region in the *search cube* of ``v``, with ``v_-j = u_-j`` and
-``v_j`` the position inside that interval: ``u_j = v_j r`` (or ``r + v_j (1 - r)``). Every point of
-the search cube satisfies the constraint, and an optimum on the constraint (the hover problem's
-Re = Re_max) lies on the face ``v_j = 1``, where a box search finds it as easily as a bound. The
-problem, the records and the optimiser's data stay in the problem's cube ``u``; only the BO
-proposals are mapped (``to_problem``), and the told points are mapped back (``to_search``) to fit
-the GP (a told point outside the interval, from a gradient chain or a run resumed with other
-settings, gets ``v_j > 1`` or ``< 0``: the GP takes it where it is; the initial design is mapped
-into the interval like every proposal).
+A known constraint ``c(u)`` (exact, cheap; >= 0 feasible) that is monotone in one coordinate
+``u_j`` over the whole cube defines the feasible interval of ``u_j`` for the other coordinates:
+``[0, r(u_-j)]`` when ``c`` decreases in ``u_j`` (``[r, 1]`` when it increases), ``r`` its root in
+``u_j`` (bisection, 60 halvings, on the feasible side). BO models, proposes and keeps its trust
+region in the *search cube* ``v``: ``v_-j = u_-j``, ``u_j = v_j r`` (or ``r + v_j (1 - r)``), so an
+optimum on the constraint (the hover problem's Re = Re_max) lies on the face ``v_j = 1``. Records
+and data stay in the problem's cube; told points are mapped back to fit the GP.
 
 Detection (``KnownElimination.detect``): on 256 scrambled Sobol points and 9 values of each
-coordinate, the first known constraint that is monotone in some coordinate (every difference of
-one sign, within 1e-12) is eliminated in the coordinate where it changes most (the largest mean
-|c(u_j = 0) - c(u_j = 1)|; ties within 1 %: the lower index). The hover problem: Re
-(proportional to f phi_m R2 c_bar, with f and phi_m from 0: a tie), in the frequency f
-(``HoverSpec.reparametrise_re`` does the same as a problem option, for any optimiser).
-
-The root is found by bisection (60 halvings, vectorised over the points), returned on the
-feasible side, so that ``v_j = 1`` maps onto a feasible point.
+coordinate, the first known constraint monotone in some coordinate (within 1e-12) is eliminated
+in the coordinate where it changes most (ties within 1 %: the lower index).
 """
 
 from __future__ import annotations

@@ -1,19 +1,11 @@
-"""The GP of BO: its training data, its fit (warm start, jitter retries), its hyperparameters.
+"""The GPs of BO: their training data, their fit (warm start, jitter retries), their hyperparameters.
 
-Model. One batched ``SingleTaskGP`` with independent outputs: the objective (optionally
-``log``) and every constraint slack that is not a known closed-form constraint, as
-``bilog(s / unit)`` (bilog = sign(s) log(1 + |s|), unit = the median |s|: it keeps the sign and
-so the feasible set, and compresses large margins whatever the slack's units). Double precision, inputs normalised (``Normalize``), outputs
-standardised (``Standardize``), hyperparameters by ``fit_gpytorch_mll``. Failed rows are
-imputed with the worst observed values (objective: max, slacks: min).
-
-Warm start. The first fit starts from the default hyperparameters; later fits start from the
-previous fit's (``hyperparameters``), which the optimiser keeps in its state, so a refit
-after ``load_state_dict`` is the same fit.
-
-Robustness. A failed fit (Cholesky / NotPSD / ModelFittingError / any error in the fit or
-in the use of the model: ``fit_errors``) is retried with more jitter
-(``with_jitter_retries``); the caller decides what to do when every try fails.
+One batched ``SingleTaskGP`` with independent outputs: the objective (log, low tail compressed) and
+every slack that is not a known constraint, as ``bilog(s / median|s|)``; double precision,
+``Normalize`` inputs, ``Standardize`` outputs, a fixed noise. Failed rows get the worst observed
+values. Fits start from the previous fit's hyperparameters (kept in the optimizer's state, so a
+refit after a resume is the same fit); a failed fit is retried with more jitter
+(``with_jitter_retries``). ``FastPosterior``: the same posterior in plain torch, for the acquisition.
 """
 
 from __future__ import annotations

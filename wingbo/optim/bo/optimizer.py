@@ -25,7 +25,7 @@ from wingbo.optim.bo.config import FORMAT_VERSION, BOConfig, option_fields
 from wingbo.optim.bo.discrete import StepGrid
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import total_violation
-from wingbo.optim.bo.proposal import TABU_RADIUS, bo_points
+from wingbo.optim.bo.proposal import bo_points, region_center
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 from wingbo.optim.bo.trust_region import TrustRegion
 from wingbo.optim.slsqp import point_key
@@ -240,31 +240,8 @@ class BayesianOptimizer(Optimizer):
         the initial design's slacks)."""
         return total_violation(self.data, self.n_init)
 
-    def _tabu_slack(self, X: Tensor) -> Tensor:
-        """``...``: the max-norm distance of search-cube points ``X`` (``... x d``) to the nearest
-        tabu centre less ``TABU_RADIUS`` (>= 0: outside every ball)."""
-        centres = torch.tensor(self.trust_region.tabu, dtype=X.dtype, device=X.device)
-        return (X.unsqueeze(-2) - centres).abs().amax(-1).amin(-1) - TABU_RADIUS
-
     def _region_center(self) -> tuple[int | None, float | None, float | None]:
-        """The trust region's centre row, the epoch's best feasible objective (None: none) and,
-        while none is feasible, the epoch's least total violation (else None); the epoch: the
-        told rows from ``epoch_start`` on (all of them while its first point is untold).
-        (None, None, None) while no row is usable; a relocated epoch with none: the run's best."""
-        n = len(self.data)
-        start = self.trust_region.epoch_start if self.trust_region.epoch_start < n else 0
-        rows = torch.arange(start, n)
-        feas = self.data.feasible[rows]
-        if feas.any():
-            obj = torch.where(feas, self.data.objective[rows], torch.tensor(float("inf"), dtype=torch.float64))
-            i = int(rows[torch.argmin(obj)])
-            return i, float(self.data.objective[i]), None
-        v = self._violation()[rows]
-        if torch.isfinite(v).any():
-            j = int(torch.argmin(v))
-            return int(rows[j]), None, float(v[j])
-        best = self.data.best_feasible()
-        return (None, None, None) if best is None else (best[0], best[1], None)
+        return region_center(self)
 
     # ------------------------------------------------------------------ tell
     def _tell(self, u: Tensor, outcome: Outcome) -> None:

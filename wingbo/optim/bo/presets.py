@@ -16,15 +16,13 @@ from typing import Any, Callable
 
 from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.bo.optimizer import BayesianOptimizer
-from wingbo.optim.bo.strategies import (EndgameExploit, FeasibilityStep, LocalSearch, LocalSearchConfig, Polish,
-                                        RuggedTrigger, Strategy)
+from wingbo.optim.bo.strategies import EndgameExploit, FeasibilityStep, LocalSearch, Polish, Strategy
 
 __all__ = ["PRESETS", "preset_strategies", "preset_config", "GradientBayesianOptimizer"]
 
 #: preset name -> (its strategies, its core options given the dimension)
 PRESETS: dict[str, tuple[Callable[[], list[Strategy]], Callable[[int], dict[str, Any]]]] = {
-    "bo": (lambda: [LocalSearch(LocalSearchConfig(rugged=RuggedTrigger())), EndgameExploit(), FeasibilityStep()],
-           lambda d: {}),
+    "bo": (lambda: [LocalSearch(), EndgameExploit(), FeasibilityStep()], lambda d: {}),
     "bo-grad": (lambda: [Polish()], lambda d: {"n_init": d + 2}),
 }
 

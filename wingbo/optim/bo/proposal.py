@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from wingbo.optim.bo.optimizer import BayesianOptimizer
     from wingbo.optim.bo.strategies.base import AskState
 
-__all__ = ["AskContext", "bo_points"]
+__all__ = ["AskContext", "bo_points", "region_center"]
 
 
 @dataclass
@@ -162,7 +162,7 @@ def _context(opt: "BayesianOptimizer", model, phase: str, center: Tensor | None,
         lb, ub = opt.trust_region.bounds(model, center)
     starts = []
     if phase == "relocate":  # the acquisition's optimum outside the exhausted centres' balls
-        known_fns, known_scales = known_fns + [opt._tabu_slack], known_scales + [TABU_RADIUS]
+        known_fns, known_scales = known_fns + [lambda X: tabu_slack(opt, X)], known_scales + [TABU_RADIUS]
     elif phase == "tr" and opt.trust_region.epoch_start > 0:
         starts = [center]  # a relocated region: its own centre, not the run's best points
     elif feas.any():
@@ -199,3 +199,30 @@ def _acquisition_point(opt: "BayesianOptimizer", ctx: AskContext, j: int, seed: 
                                                     "reason": "no distinct candidate",
                                                     "fit_seconds": ctx.t_fit if j == 0 else 0.0}
     return x, {"phase": ctx.phase, "acq_value": val, "fit_seconds": ctx.t_fit if j == 0 else 0.0}
+
+
+def tabu_slack(opt: "BayesianOptimizer", X: Tensor) -> Tensor:
+    """``...``: the max-norm distance of search-cube points ``X`` (``... x d``) to the nearest
+    tabu centre less ``TABU_RADIUS`` (>= 0: outside every ball)."""
+    centres = torch.tensor(opt.trust_region.tabu, dtype=X.dtype, device=X.device)
+    return (X.unsqueeze(-2) - centres).abs().amax(-1).amin(-1) - TABU_RADIUS
+
+def region_center(opt: "BayesianOptimizer") -> tuple[int | None, float | None, float | None]:
+    """The trust region's centre row, the epoch's best feasible objective (None: none) and,
+    while none is feasible, the epoch's least total violation (else None); the epoch: the
+    told rows from ``epoch_start`` on (all of them while its first point is untold).
+    (None, None, None) while no row is usable; a relocated epoch with none: the run's best."""
+    n = len(opt.data)
+    start = opt.trust_region.epoch_start if opt.trust_region.epoch_start < n else 0
+    rows = torch.arange(start, n)
+    feas = opt.data.feasible[rows]
+    if feas.any():
+        obj = torch.where(feas, opt.data.objective[rows], torch.tensor(float("inf"), dtype=torch.float64))
+        i = int(rows[torch.argmin(obj)])
+        return i, float(opt.data.objective[i]), None
+    v = opt._violation()[rows]
+    if torch.isfinite(v).any():
+        j = int(torch.argmin(v))
+        return int(rows[j]), None, float(v[j])
+    best = opt.data.best_feasible()
+    return (None, None, None) if best is None else (best[0], best[1], None)

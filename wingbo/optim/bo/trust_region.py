@@ -1,27 +1,12 @@
-"""The SCBO-style trust region of BO (``TrustRegionConfig``).
+"""The SCBO-style trust region of BO (``TrustRegionConfig``; docs/bo.md).
 
-A box centred on the best feasible point (while none is feasible: the least-violating one),
-side ``length`` in the unit cube scaled per dimension by the objective GP's lengthscales (TuRBO
-weights, geometric mean 1), clipped to the cube. After each told batch that holds region
-points: an improvement of the best by more than ``tr_success_threshold`` (relative; the total
-violation while nothing is feasible) is a success, anything else a failure; ``tr_success_tol``
-successes in a row double the side (up to ``tr_length_max``), ``tr_failure_tol`` failures in a
-row (default ``ceil(max(4, d) / q)``) halve it, and a non-improving batch with a region point
-within ``tr_duplicate_tol`` of an earlier point halves it at once (the acquisition has collapsed
-onto the data). Below ``tr_length_min`` (while nothing is feasible: below
-``tr_infeasible_length_min``) the region restarts at ``tr_length_init``, the data kept.
-
-Epochs and relocation. The region's history is an *epoch*: the told rows from ``epoch_start`` on
-(0: all). ``exhausted(center)`` marks a local optimum tabu: the next BO ask maximises the
-acquisition over the whole box outside every tabu centre's max-norm ball (phase ``relocate``),
-and a new epoch begins with that point (``begin_epoch``), its region centred on the epoch's own
-best and counting successes against it, so that it can descend into another basin while the
-incumbent is better.
-
-Confirmation (``confirm``, the polish's convergence check): the region is re-centred on a KKT
-point at a given side; every non-improving told batch of region points halves it (failure
-tolerance 1); below ``tr_length_min`` it is ``collapsed`` until ``reopen``. An improvement ends
-the confirmation.
+A box around the incumbent (while nothing is feasible: the least-violating point), sides scaled by
+the objective GP's lengthscales (geometric mean 1), clipped to the cube; successes double it,
+failures halve it, below its minimum it restarts with the data kept. ``exhausted`` marks a local
+optimum tabu and makes the next BO ask relocate (phase ``relocate``: outside the tabu balls); a new
+*epoch* (the told rows from ``epoch_start`` on) then has its own best. ``confirm`` re-centres it on a
+KKT point for the polish's convergence check: every failure halves it, and below the minimum it is
+``collapsed`` until ``reopen``.
 """
 
 from __future__ import annotations

@@ -65,7 +65,7 @@ class EgoboxOptimizer(Optimizer):
 
     name = "egobox"
     options_source = EgoboxConfig
-    #: runs recorded before these options existed (2026-12-17) ran on egobox's defaults
+    #: runs recorded before these options existed ran on egobox's defaults
     options_before_added = MappingProxyType({"infill_optimizer": "cobyla", "cstr_infill": False})
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0, known_constraints=(),

@@ -1,29 +1,15 @@
-"""bo's derivative-free local search (``LocalSearch``): chains of COBYLA (or COBYQA) from the best
-feasible point, once the trust region has restarted ``after`` times.
+"""bo's derivative-free local search (``LocalSearch``; docs/bo.md): COBYLA chains from the best
+feasible point once the trust region has restarted ``after`` times.
 
-A restart means the region's local search has converged where it is (its side fell below
-``tr_length_min`` around the incumbent). Then a *chain* of the scipy solver starts from the best
-feasible point and takes the asks until it ends. A chain that improved the best by more than
-``rechain`` (relative) is followed at once by another from its best (a fresh interpolation set
-around it); otherwise BO resumes, and a new chain starts at a later restart only from a best
-feasible point that no chain has visited. Nothing runs without the trust region.
-
-Why a model-based local solver after BO: bo's GPs carry a fixed noise (1e-6 of each output's
-variance), so their constrained optimum resolves an active constraint only to a fraction of the
-slack's spread; the solvers' linear models interpolate the told values exactly and converge onto
-the active set (COBYLA needs d + 1 points to build them).
-
-With a ``RuggedTrigger`` (opt-in), a chain also starts before that restart when the ruggedness
-test (``ruggedness.objective_noise_share``) finds the objective rugged: COBYQA at a large radius,
-whose quadratic models see a bowl through ripples that bo's GP cannot resolve.
-
-A chain is the solver on the objective divided by ``|f(x0)|`` and the slacks divided by their std
-over the told points when it started, constraints ``slack / spread >= margin``, box ``[0, 1]^d``,
-final radius 1e-9; declared step variables are held at the start's values (the solver runs in the
-others). It is replayed from its start at each ask on a memo of the told values
-(``wingbo.optim.slsqp.ValueMemo``): the first untold point it asks for is the ask, so resume needs
-no state beyond the chain's start and scales. It ends when the solver returns, after ``max_evals``
-points, or after ``patience`` points without a better feasible one beyond its first model's.
+A chain takes the asks until it ends; one that improved the best by more than ``rechain`` is
+followed at once by another from its best, otherwise BO resumes and a new chain starts at a later
+restart from a best point no chain has visited. With ``rugged_noise`` (opt-in) a COBYQA chain also
+starts early when the ruggedness test (``ruggedness``) finds the objective rugged. A chain is the
+solver on the objective over ``|f(x0)|`` and the slacks over their spread, constraints
+``slack / spread >= margin``, the declared step variables held; it is replayed from its start on
+the told values at each ask (``slsqp.ValueMemo``), so resume needs only its start and scales. It
+ends when the solver returns, after ``max_evals`` points, or ``patience`` points without a better
+one beyond its first model's (d + 1 for COBYLA, 2 d + 1 for COBYQA).
 """
 
 from __future__ import annotations
@@ -42,28 +28,12 @@ from wingbo.optim.bo.strategies.base import AskState, Strategy
 from wingbo.optim.bo.strategies.ruggedness import objective_noise_share
 from wingbo.optim.slsqp import ChainStop, NeedEvaluation, ValueMemo, point_key
 
-__all__ = ["LocalChain", "LocalSearch", "LocalSearchConfig", "RuggedTrigger"]
+__all__ = ["LocalChain", "LocalSearch", "LocalSearchConfig"]
 
 #: the solvers' final trust-region radius (unit cube): far below any tolerance the suite measures
 FINAL_RADIUS = 1e-9
 #: the ruggedness test's cadence in told points: each test is a GP fit (0.1-1 s)
 RUGGED_TEST_EVERY = 5
-
-
-@dataclass(frozen=True)
-class RuggedTrigger:
-    """Start a COBYQA chain before the ``after``-th restart when the objective looks rugged."""
-
-    noise: float = 2e-3
-    """The noise share (of the objective's variance) from which the objective counts as rugged."""
-    after: int = 70
-    """Test from this many told points on (every 5th): before it smooth and rugged overlap."""
-    radius: float = 0.2
-    """The COBYQA chain's initial radius (unit cube): large enough to step over the ripples."""
-
-    def __post_init__(self) -> None:
-        if not 0 < self.noise < 1 or self.after < 3 or not 0 < self.radius < 0.5:
-            raise ValueError(f"need 0 < noise < 1, after >= 3 and 0 < radius < 0.5, got {self}")
 
 
 @dataclass(frozen=True)
@@ -82,8 +52,12 @@ class LocalSearchConfig:
     """Constraints slack / spread >= margin: the solvers approach an active constraint from outside."""
     rechain: float = 1e-3
     """A chain that improved the best by more than this (relative) is followed at once by another."""
-    rugged: RuggedTrigger | None = None
-    """The ruggedness test's trigger (None: off)."""
+    rugged_noise: float | None = None
+    """Opt-in (None: off): start a COBYQA chain early when the noise share of the objective reaches this."""
+    rugged_after: int = 70
+    """Run the ruggedness test from this many told points on (every 5th): before, smooth and rugged overlap."""
+    rugged_radius: float = 0.2
+    """The rugged chain's initial radius (unit cube): large enough to step over the ripples."""
 
     def __post_init__(self) -> None:
         if self.solver not in ("cobyla", "cobyqa"):
@@ -92,6 +66,9 @@ class LocalSearchConfig:
             raise ValueError("need after >= 0, max_evals >= 1 and patience >= 1")
         if not (0 < self.radius < 0.5 and self.margin >= 0 and self.rechain >= 0):
             raise ValueError("need 0 < radius < 0.5, margin >= 0 and rechain >= 0")
+        if ((self.rugged_noise is not None and not 0 < self.rugged_noise < 1) or self.rugged_after < 3
+                or not 0 < self.rugged_radius < 0.5):
+            raise ValueError("need 0 < rugged_noise < 1 (or None), rugged_after >= 3 and 0 < rugged_radius < 0.5")
 
 
 @dataclass
@@ -148,7 +125,7 @@ class LocalSearch(Strategy):
         if restarts >= cfg.after:
             radius, solver = cfg.radius, cfg.solver
         elif self._rugged_turn(data):  # the test itself (a GP fit) waits for the cheap checks below
-            radius, solver, rugged = cfg.rugged.radius, "cobyqa", True
+            radius, solver, rugged = cfg.rugged_radius, "cobyqa", True
         else:
             return None
         best = data.best_feasible()
@@ -168,15 +145,16 @@ class LocalSearch(Strategy):
                           float(best[1]), radius=radius, solver=solver)
 
     def _rugged_turn(self, data: ObservedData) -> bool:
-        r = self.cfg.rugged
-        return r is not None and len(data) >= r.after and (len(data) - r.after) % RUGGED_TEST_EVERY == 0
+        c = self.cfg
+        return (c.rugged_noise is not None and len(data) >= c.rugged_after
+                and (len(data) - c.rugged_after) % RUGGED_TEST_EVERY == 0)
 
     def _rugged(self, data: ObservedData) -> bool:
         n = len(data)
         if n not in self.rugged_shares:
             self.rugged_shares[n] = objective_noise_share(data)
         share = self.rugged_shares[n]
-        return share is not None and share >= self.cfg.rugged.noise
+        return share is not None and share >= self.cfg.rugged_noise
 
     def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool],
                 free: list[int] | None) -> tuple[np.ndarray | None, str]:

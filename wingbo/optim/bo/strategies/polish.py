@@ -1,30 +1,13 @@
-"""bo-grad's gradient polish (``Polish``): SLSQP chains on the evaluator's gradients, and the
-convergence check at their ends.
+"""bo-grad's gradient polish (``Polish``; docs/bo.md): SLSQP chains on the evaluator's gradients,
+and the convergence check at their ends.
 
-BO runs the global phase; a chain is SLSQP (``jac=True``) on the autograd gradients of the
-objective (plain, divided by its value at the start: with log P* SLSQP heads for f -> 0 and
-stalls) and the slacks, in the unit cube, from the best feasible point (in a relocated epoch of
-the trust region: the epoch's best), the declared step variables held. It runs in ask/tell form
-by replay (``wingbo.optim.slsqp.SLSQPChain``): every told point is memoised with its gradients,
-SLSQP is re-run from its start at each ask, and the first untold point it needs is the ask. When
-a chain ends, BO resumes; a new chain starts ``gap`` evaluations later, only from a best point
-that no chain has visited.
-
-Symmetry planes. Where the objective's and every slack's partial in a coordinate are exactly 0 at
-the start, SLSQP (first order, its BFGS Hessian starts at the identity) never moves that
-coordinate, and the stationary point of the slice may be a saddle of the whole problem (the
-wing's G(t) is even in C_theta: every partial in C_theta is 0 at C_theta = 0). Such coordinates
-are moved ``nudge`` towards the centre first.
-
-Convergence. When a chain ends at the best feasible point and that point satisfies the KKT
-conditions (stationarity residual, relative to the objective's gradient, <= ``kkt_tol``, with the
-constraints whose slack <= ``active_tol`` and the bounds it touches active, multipliers >= 0), the
-trust region is re-centred on it at side ``confirm_length`` and halved after every non-improving
-proposal (``TrustRegion.confirm``); when it collapses without an improvement the run has
-converged (``convergence``: the runner's ``Converged`` stop). A run that goes on (budget left)
-relocates: the KKT point goes tabu and the region moves to the acquisition's maximiser outside
-the tabu balls (``TrustRegion.reopen``), where the next chain starts from the new epoch's best; a
-chain that ends at a KKT point there relocates again (a multi-start on the gradients).
+A chain is SLSQP (``jac=True``) on the objective over its start value and the slacks, from the
+best feasible point (a relocated epoch's best), the declared step variables held, replayed in
+ask/tell form (``slsqp.SLSQPChain``); the next starts ``gap`` evaluations after the last ended, from
+a point no chain has visited. A start on a symmetry plane (every partial in a coordinate exactly 0)
+is moved ``nudge`` off it. A chain that ends at a KKT point starts the trust region's confirmation
+(``TrustRegion.confirm``); its collapse is convergence (``convergence``), and a run that goes on
+relocates away from the KKT point (``begin_ask``), where the next chain starts.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The ruggedness test of ``LocalSearch`` (``RuggedTrigger``): the share of the objective's
+"""The ruggedness test of ``LocalSearch`` (``LocalSearchConfig.rugged_noise``): the share of the objective's
 variance that a GP fitted with an inferred noise puts into that noise.
 
 The objectives are deterministic, so any noise such a GP infers is structure it cannot resolve at
