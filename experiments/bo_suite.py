@@ -1,7 +1,7 @@
 """BO ablations on the problem suite: variants of ``bo`` / ``bo-grad`` x problems x seeds.
 
     .venv/bin/python experiments/bo_suite.py \
-        --config experiments/configs/bo_screen1.toml --workers 2
+        --config my_ablation.toml --workers 2
     .venv/bin/python experiments/bo_suite.py --config ... --report-only
 
 Config (TOML)::

@@ -193,14 +193,14 @@ def test_a_run_started_under_other_defaults_resumes_with_them_and_says_so(tmp_pa
     args = ["optimize", "--method", "bo", "--n-init", "3", "--run-dir", str(run_dir), "--no-progress",
             "--n-span", "4", "--n-time", "8", "--option", "num_restarts=1", "--option", "raw_samples=16"]
     assert main([*args, "--budget", "3"]) == 0
-    # what an older version, whose default acquisition was qLogEI, would have stored
+    # what an older version, whose default tr_length_init was 0.6, would have stored
     meta = json.loads((run_dir / "run.json").read_text())
-    meta["optimizer"]["acquisition"] = "qlogei"
+    meta["optimizer"]["tr_length_init"] = 0.6
     (run_dir / "run.json").write_text(json.dumps(meta))
     capsys.readouterr()
     assert main([*args, "--budget", "4"]) == 0
     err = capsys.readouterr().err
     assert (f"wingbo optimize: {run_dir} was started with other defaults; resuming it with its stored settings "
-            "acquisition='qlogei'") in err
-    assert read_metadata(run_dir)["optimizer"]["acquisition"] == "qlogei"
+            "tr_length_init=0.6") in err
+    assert read_metadata(run_dir)["optimizer"]["tr_length_init"] == 0.6
     assert read_run(run_dir)["eval_index"].tolist() == [0, 1, 2, 3]

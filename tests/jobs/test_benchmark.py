@@ -35,7 +35,7 @@ def test_config_files_load():
         cfg = load_benchmark_config(CONFIGS / name)
         assert benchmark_config_from_dict(cfg.to_dict()) == cfg
     ackley = load_benchmark_config(CONFIGS / "benchmark_ackley20.toml")
-    assert ackley.method("bo-descent").options["local_search_length_solver"] == "cobyqa"
+    assert ackley.method("bo-rugged").options["local-search.rugged_noise"] == 2e-3
 
 
 @pytest.mark.parametrize("doc, message", [

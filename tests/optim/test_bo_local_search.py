@@ -4,7 +4,6 @@ told values."""
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 

@@ -4,14 +4,13 @@ constraints, the trust region while nothing is feasible."""
 
 from __future__ import annotations
 
-from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
 from wingbo.optim.base import ObservedData
-from wingbo.optim.bo import BayesianOptimizer, BOConfig
+from wingbo.optim.bo import BayesianOptimizer
 from wingbo.optim.bo.acquisition import botorch_constraint_bounds, make_acquisition
 from wingbo.optim.bo.config import AcquisitionConfig, ModelConfig, TrustRegionConfig
 from wingbo.optim.bo.model import FastPosterior, bilog, fit_gp, slack_scale, training_data

@@ -57,6 +57,7 @@ class CentreOnce(Strategy):
         self.done = bool(state.get("done", False))
 
 
+@pytest.mark.slow  # three short bo runs through the runner
 def test_bo_core_plus_a_user_strategy_runs_through_the_runner_and_resumes(tmp_path):
     problem = _quad()
 
@@ -121,6 +122,7 @@ class Stepped(Problem):
         return Outcome(f, (1.5 - u[:, 1]).unsqueeze(-1), torch.zeros(u.shape[0], dtype=torch.bool))
 
 
+@pytest.mark.slow  # a short bo run
 def test_bo_proposes_only_grid_points_of_declared_step_variables():
     problem = Stepped()
     opt = make_optimizer("bo", problem, seed=0, **FAST)

@@ -109,16 +109,19 @@ class Polish(Strategy):
         return (f"the polish ended at a KKT point (evaluation {self.kkt['eval_index']}, {self.kkt['check']}) and "
                 f"the trust region around it collapsed below {opt.cfg.trust_region.tr_length_min:g} without improvement")
 
-    def _off_symmetry_planes(self, x0: np.ndarray) -> tuple[np.ndarray, tuple[int, ...]]:
-        """``x0`` moved ``nudge`` towards 0.5 in every coordinate in which the objective's and every
-        slack's partial are exactly 0 there, and those coordinates."""
+    def _off_symmetry_planes(self, x0: np.ndarray, fixed: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, ...]]:
+        """``x0`` moved ``nudge`` towards 0.5 in every coordinate but ``fixed`` (the step variables,
+        whose partials are 0 everywhere) in which the objective's and every slack's partial are
+        exactly 0 there, and those coordinates."""
         rec = self.memo.get(x0)
         if rec is None or self.cfg.nudge <= 0:
             return x0, ()
         _obj, og, _sl, sg, bad = rec
         if bad or not (np.isfinite(og).all() and np.isfinite(sg).all()):
             return x0, ()
-        frozen = np.flatnonzero((og == 0) & (sg == 0).all(axis=0))
+        flat = (og == 0) & (sg == 0).all(axis=0)
+        flat[list(fixed)] = False
+        frozen = np.flatnonzero(flat)
         if frozen.size == 0:
             return x0, ()
         x = x0.copy()
@@ -149,7 +152,7 @@ class Polish(Strategy):
                                                         for ch in self.chains):
                     break
                 start_key = point_key(x0)
-                x0, nudged = self._off_symmetry_planes(x0)
+                x0, nudged = self._off_symmetry_planes(x0, fixed)
                 if nudged:  # no second chain from the same told start
                     self.visited.add(start_key)
                 self.chains.append(PolishChain(tuple(x0.tolist()), nudged=nudged))
