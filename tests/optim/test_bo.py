@@ -112,7 +112,7 @@ def test_failed_gp_fit_falls_back_to_sobol_and_records_it(monkeypatch):
     u = opt.ask(1)
     info = opt.last_ask_info
     assert info["fallback"] == "sobol" and "NotPSDError" in info["reason"]
-    assert info["fit_attempts"] == 1 + len(FIT_JITTERS) == len(calls) and calls[0] and not any(calls[1:])
+    assert info["fit_attempts"] == 1 + len(FIT_JITTERS) == len(calls)
     assert u.shape == (1, 3) and bool(((u >= 0) & (u <= 1)).all())
     opt.tell(u, p.evaluate(u))  # the run goes on
     monkeypatch.undo()

@@ -64,6 +64,7 @@ def _drive(opt, ls, problem, restarts: int, most: int = 200) -> int:
     raise AssertionError(f"the chain did not end within {most} points")
 
 
+@pytest.mark.slow  # chains to the optimum, replayed at every ask
 @pytest.mark.parametrize("solver", ["cobyqa", "cobyla"])
 def test_a_chain_converges_onto_the_active_constraint_and_ends(solver):
     problem = _quadratic()

@@ -83,9 +83,11 @@ def test_bo_core_plus_a_user_strategy_runs_through_the_runner_and_resumes(tmp_pa
 def test_a_preset_less_one_strategy():
     problem = _quad()
     full = make_optimizer("bo", problem, seed=0)
-    assert [s.name for s in full.strategies] == ["local-search", "endgame-exploit", "feasibility-step"]
+    assert [s.name for s in full.strategies] == ["local-search", "step-neighbours", "endgame-exploit",
+                                                 "feasibility-step"]
     less = make_optimizer("bo", problem, seed=0, without=["local-search"])
-    assert [s.name for s in less.strategies] == ["endgame-exploit", "feasibility-step"]
+    assert [s.name for s in less.strategies] == ["step-neighbours", "endgame-exploit", "feasibility-step"]
+    assert not full.strategies[1].wants(AskState(full, 1))  # no step variables: never
     grad = make_optimizer("bo-grad", problem, seed=0)
     assert [s.name for s in grad.strategies] == ["polish"] and grad.wants_gradients and grad.n_init == 4
     assert not make_optimizer("bo-grad", problem, seed=0, without=["polish"]).wants_gradients
@@ -148,3 +150,18 @@ def test_pressure_vessel_declares_its_thicknesses():
     assert on[0, :2].tolist() == pytest.approx([0.08125, 0.04375], abs=1e-15)
     a, b = p.evaluate(u), p.evaluate(on)  # the problem rounds them for objective and slacks alike
     assert torch.equal(a.objective, b.objective) and torch.allclose(a.slacks, b.slacks, rtol=1e-12)
+
+
+def test_step_neighbours_start_one_grid_step_from_the_incumbent():
+    problem = Stepped()
+    opt = make_optimizer("bo", problem, seed=0, **FAST)
+    u = torch.tensor([[0.4, 0.2], [0.6, 0.9], [0.0, 0.5], [1.0, 0.1]], dtype=torch.float64)
+    opt.tell(u, problem.evaluate(u))  # the incumbent: x0 = 2 (u0 = 0.4)
+    sn = opt.strategies[1]
+    assert sn.name == "step-neighbours" and sn.wants(AskState(opt, 1))
+    opt.trust_region.restarts = 1
+    assert sn.propose(AskState(opt, 1)) == ([], [])  # before the second restart: nothing
+    opt.trust_region.restarts = 2
+    (x,), (info,) = sn.propose(AskState(opt, 1))
+    assert x.tolist() == pytest.approx([0.2, 0.2]) and info == {"phase": "local", "chain": 0}
+    assert sn.chains[0].x0 == pytest.approx((0.2, 0.2)) and sn.chains[0].radius == 0.05

@@ -124,7 +124,7 @@ def test_a_run_of_another_format_version_is_refused_in_one_line_naming_it(versio
 
 def test_strategy_options_and_without():
     opt = make_optimizer("bo", PROBLEM, seed=0, **{"local-search.after": 0, "without": ["feasibility-step"]})
-    assert [s.name for s in opt.strategies] == ["local-search", "endgame-exploit"]
+    assert [s.name for s in opt.strategies] == ["local-search", "step-neighbours", "endgame-exploit"]
     assert opt.strategies[0].cfg.after == 0 and opt.config()["strategies"]["local-search"]["after"] == 0
     with pytest.raises(OptionError, match="option local-search.after='x': expected an integer"):
         make_optimizer("bo", PROBLEM, seed=0, **{"local-search.after": "x"})

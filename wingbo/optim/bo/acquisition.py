@@ -238,7 +238,7 @@ def _new_rows(X: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> Tensor:
     return ((X[:, None, :] - known[None]).abs().amax(-1) > 1e-7).all(-1)
 
 
-def _is_new(x: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> bool:
+def is_new(x: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> bool:
     """Whether ``x`` (``d``) lies more than 1e-7 (inf-norm) from every point of ``avoid`` and row
     of ``observed``."""
     return bool(_new_rows(x.reshape(1, -1), avoid, observed)[0])
@@ -337,4 +337,4 @@ def _multistart_slsqp(objective, z0s: Sequence[np.ndarray], bounds, constraints,
     if best is None:
         return None
     xt = torch.as_tensor(best[1], dtype=torch.float64)
-    return xt if _is_new(xt, avoid, observed) else None
+    return xt if is_new(xt, avoid, observed) else None

@@ -243,6 +243,10 @@ class BayesianOptimizer(Optimizer):
     def _region_center(self) -> tuple[int | None, float | None, float | None]:
         return region_center(self)
 
+    def data_keys(self) -> set[bytes]:
+        """The ``point_key`` of every told point."""
+        return {point_key(row) for row in self.data.u.numpy()}
+
     # ------------------------------------------------------------------ tell
     def _tell(self, u: Tensor, outcome: Outcome) -> None:
         phases = [self._pending.pop(point_key(row), None) for row in u.numpy()]

@@ -1,6 +1,7 @@
 """The registry's bo methods, in one place: each is bo's core plus a list of strategies.
 
-* ``bo``: the core, the end-game model step, the feasibility step and the COBYLA local search.
+* ``bo``: the core, the COBYLA local search, its chains from the neighbouring grid values of
+  declared step variables, the end-game model step and the feasibility step.
 * ``bo-grad``: the core from d + 2 initial points (the polish needs a start, not a global model)
   and the gradient polish with its convergence check; no model steps (its chains do the local
   work) and no derivative-free local search.
@@ -17,12 +18,13 @@ from typing import Any, Callable
 from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.bo.optimizer import BayesianOptimizer
 from wingbo.optim.bo.strategies import EndgameExploit, FeasibilityStep, LocalSearch, Polish, Strategy
+from wingbo.optim.bo.strategies.step_neighbours import StepNeighbours
 
 __all__ = ["PRESETS", "preset_strategies", "preset_config", "GradientBayesianOptimizer"]
 
 #: preset name -> (its strategies, its core options given the dimension)
 PRESETS: dict[str, tuple[Callable[[], list[Strategy]], Callable[[int], dict[str, Any]]]] = {
-    "bo": (lambda: [LocalSearch(), EndgameExploit(), FeasibilityStep()], lambda d: {}),
+    "bo": (lambda: [LocalSearch(), StepNeighbours(), EndgameExploit(), FeasibilityStep()], lambda d: {}),
     "bo-grad": (lambda: [Polish()], lambda d: {"n_init": d + 2}),
 }
 

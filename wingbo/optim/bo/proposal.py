@@ -19,7 +19,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from wingbo.optim.bo.acquisition import _is_new, make_acquisition, optimize_acquisition
+from wingbo.optim.bo.acquisition import is_new, make_acquisition, optimize_acquisition
 from wingbo.optim.bo.model import FIT_JITTERS, TrainingData, fit_gp, hyperparameters, training_data, with_jitter_retries
 
 if TYPE_CHECKING:
@@ -109,7 +109,7 @@ def _propose(opt: "BayesianOptimizer", k: int, pending: list[Tensor], seed: int,
                 if s.wants(state):
                     p, i = s.propose(state)
                     x = opt.grid.round(p[0]) if p and opt.grid else (p[0] if p else None)
-                    if x is not None and opt.grid and not _is_new(x, pending, X_all):
+                    if x is not None and opt.grid and not is_new(x, pending, X_all):
                         x = None
                     if x is not None:
                         info = {"phase": phase, **i[0], "fit_seconds": ctx.t_fit}
