@@ -35,7 +35,7 @@ def test_config_files_load():
         cfg = load_benchmark_config(CONFIGS / name)
         assert benchmark_config_from_dict(cfg.to_dict()) == cfg
     ackley = load_benchmark_config(CONFIGS / "benchmark_ackley20.toml")
-    assert ackley.method("bo-descent").options["local_search_length_solver"] == "cobyqa"
+    assert ackley.method("bo-rugged").options["local-search.rugged_noise"] == 2e-3
 
 
 @pytest.mark.parametrize("doc, message", [
@@ -242,7 +242,7 @@ def test_cli_bad_toml_and_missing_package(capsys, tmp_path, monkeypatch):
 def test_cli_list(capsys):
     assert main(["benchmark", "--list"]) == 0
     out = capsys.readouterr().out
-    assert "pressure-vessel" in out and "f* = 5633.95" in out and "optuna-tpe" in out
+    assert "pressure-vessel" in out and "f* = 6059.71" in out and "optuna-tpe" in out
 
 
 def test_regret_cells_are_always_in_percent():
