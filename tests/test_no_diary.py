@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: folders not cleaned yet, to be emptied once their owners' branches are merged: bo's code is
 #: being restructured on another branch, which rewrites its docstrings
-NOT_YET_CLEANED: tuple[str, ...] = ("wingbo/optim/bo/",)
+NOT_YET_CLEANED: tuple[str, ...] = ()
 
 PATTERNS = {
     "a screen number": re.compile(r"\bscreens? \d", re.I),
