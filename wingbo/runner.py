@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import io
 import math
 import os
 import sys
@@ -58,7 +57,7 @@ import pandas as pd
 import pyarrow as pa
 import torch
 
-from wingbo._util.atomic_files import atomic_write_bytes, make_writable_dir
+from wingbo._util.atomic_files import make_writable_dir
 from wingbo._util.interrupts import deferred_interrupt
 from wingbo._util.jsonio import jsonable, write_json_atomic
 from wingbo._util.pause import PausePoint
@@ -69,12 +68,12 @@ from wingbo.optim.base import Optimizer
 from wingbo.problems.base import Problem
 from wingbo.records import (CHECKPOINT_FILE, RUN_FILE, RecordSchema, RunRecorder, best_feasible_row, best_so_far,
                             is_run_dir, outcome_from_frame, read_metadata, read_run, repair_hint)
+from wingbo.records.checkpoint import CHECKPOINT_VERSION, ToldDigest, check_checkpoint, load_checkpoint, save_checkpoint
 from wingbo.records.lock import run_dir_lock
 from wingbo.termination import Budget, RunState, Termination, describe_all
 
 __all__ = ["run", "RunOptions", "RunSummary", "new_run_id", "CHECKPOINT_VERSION"]
 
-CHECKPOINT_VERSION = 1
 
 
 # ---------------------------------------------------------------------------------------- summary
@@ -154,19 +153,11 @@ def new_run_id(method: str, seed: int) -> str:
 
 
 def _save_checkpoint(path: Path, optimizer: Optimizer, n_told: int, iteration: int,
-                     pending: dict[str, Any] | None, fsync: bool) -> None:
-    buf = io.BytesIO()
-    torch.save({"version": CHECKPOINT_VERSION, "optimizer_name": optimizer.name, "n_told": int(n_told),
-                "iteration": int(iteration), "pending": pending, "optimizer": optimizer.state_dict()}, buf)
+                     pending: dict[str, Any] | None, fsync: bool, run_id: str, digest: ToldDigest) -> None:
+    state = {"optimizer_name": optimizer.name, "n_told": int(n_told), "iteration": int(iteration),
+             "pending": pending, "optimizer": optimizer.state_dict()}
     with deferred_interrupt():
-        atomic_write_bytes(path, buf.getvalue(), fsync=fsync)
-
-
-def _load_checkpoint(path: Path) -> dict[str, Any] | None:
-    if not path.is_file():
-        return None
-    # our own file (a pickle, like any torch checkpoint): only resume run directories you trust
-    return torch.load(path, map_location="cpu", weights_only=False)
+        save_checkpoint(path, state, run_id=run_id, digest=digest, fsync=fsync)
 
 
 def _check_resume(meta: Mapping[str, Any], expected: Mapping[str, Any], budget: int, run_dir: Path,
@@ -296,6 +287,7 @@ class _Loop:
         self.resume_hint = opts.resume_hint or f"call run() again with run_dir={str(run_dir)!r}"
         self.best_curve: list[float] = []  # best feasible objective after each told evaluation
         self.n_told = 0
+        self.digest = ToldDigest()  # of the told evaluations, stored in every checkpoint
         self.iteration = 0
         self.pending: dict[str, Any] | None = None
         # the pending batch's recorded rows: positions, arrow tables written now, frames read on resume
@@ -316,7 +308,15 @@ class _Loop:
         ckpt = None
         fresh = self.opt.state_dict()
         try:
-            ckpt = _load_checkpoint(self.ckpt_path)
+            ckpt = load_checkpoint(self.ckpt_path)
+        except Exception as exc:  # unreadable: rebuild from the records
+            warnings.warn(f"{self.ckpt_path}: cannot read the optimiser checkpoint ({type(exc).__name__}: {exc}); "
+                          "replaying the records instead", RuntimeWarning, stacklevel=3)
+        if ckpt is not None:  # a checkpoint of another run, or of other records, is never used
+            n = int(ckpt.get("n_told", 0))
+            check_checkpoint(self.ckpt_path, ckpt, self.rec.run_id, df[df["eval_index"] < n] if len(df) else df,
+                             self.problem.dim, self.rec.schema.constraint_names, self.run_dir)
+        try:
             if ckpt is not None:
                 if ckpt.get("optimizer_name") != self.opt.name:
                     raise ValueError(f"checkpoint is for optimiser {ckpt.get('optimizer_name')!r}")
@@ -328,12 +328,15 @@ class _Loop:
             self.opt.load_state_dict(fresh)  # undo a partial load
         if ckpt is None:
             self._replay(df)
+            self.digest = ToldDigest.of_frame(df[df["eval_index"] < self.n_told] if len(df) else df,
+                                              self.problem.dim, self.rec.schema.constraint_names)
         else:
             self.n_told, self.iteration, self.pending = int(ckpt["n_told"]), int(ckpt["iteration"]), ckpt["pending"]
             told = df[df["eval_index"] < self.n_told]
             if len(told) != self.n_told:
                 raise RecordsError(f"{self.run_dir}: the checkpoint has {self.n_told} told evaluations but the "
                                    f"records hold {len(told)} of them; {repair_hint(self.run_dir)}")
+            self.digest = ToldDigest.of_frame(told, self.problem.dim, self.rec.schema.constraint_names)
             hi = self.n_told + (self.pending["u"].shape[0] if self.pending else 0)
             if (df["eval_index"] >= hi).any():
                 raise RecordsError(f"{self.run_dir}: records beyond the checkpoint's pending batch "
@@ -481,7 +484,8 @@ class _Loop:
         u = torch.as_tensor(u, dtype=torch.float64).reshape(q, self.problem.dim).clone()
         self.pending = {"iteration": self.iteration, "start": self.n_told, "u": u, "ask_seconds": ask_seconds,
                         "ask_info": jsonable(dict(self.opt.last_ask_info or {}))}
-        _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, self.pending, self.fsync)
+        _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, self.pending, self.fsync,
+                         self.rec.run_id, self.digest)
 
     def _evaluate_pending(self) -> None:
         p = self.pending
@@ -535,6 +539,8 @@ class _Loop:
             raise RecordsError(f"iteration {p['iteration']}: recorded positions {rows['batch_position'].tolist()}")
         outcome = outcome_from_frame(rows, schema)
         self.opt.tell(p["u"], outcome)
+        self.digest.update(np.arange(start, start + q), p["u"].numpy(), outcome.objective.numpy(),
+                           outcome.slacks.numpy(), outcome.failed.numpy())
         best = self.best_curve[-1] if self.best_curve else math.inf
         for ok, obj in zip(outcome.feasible.tolist(), outcome.objective.tolist()):
             if ok:
@@ -544,7 +550,8 @@ class _Loop:
         self.iteration = int(p["iteration"]) + 1
         self.pending = None
         self.pending_done, self.pending_tables, self.pending_frames = set(), [], []
-        _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, None, self.fsync)
+        _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, None, self.fsync, self.rec.run_id,
+                         self.digest)
 
 
 def _span(iters: list[int]) -> str:

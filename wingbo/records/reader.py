@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import torch
 from torch import Tensor
@@ -32,7 +34,7 @@ from wingbo.problems.base import Outcome
 from wingbo.records.schema import RecordSchema
 
 __all__ = ["repair_hint", "RUN_FILE", "SCHEMA_FILE", "PARTS_DIR", "CHECKPOINT_FILE", "is_run_dir", "read_metadata", "read_schema",
-           "part_files", "read_table", "read_run", "outcome_from_frame"]
+           "part_files", "is_part_name", "run_identity", "foreign_rows", "read_table", "read_run", "outcome_from_frame"]
 
 RUN_FILE = "run.json"
 SCHEMA_FILE = "schema.json"
@@ -71,22 +73,64 @@ def read_schema(run_dir: str | os.PathLike) -> RecordSchema | None:
         raise RecordsError(f"{path}: unreadable record schema ({exc})") from None
 
 
+#: the name of a part the recorder writes: ``<first eval_index>-<last eval_index>.parquet``
+PART_NAME = re.compile(r"^\d{8}-\d{8}\.parquet$")
+
+
+def is_part_name(name: str) -> bool:
+    """Whether ``name`` is a name the recorder gives its parts (others are strays: a copy made by
+    hand, a file from elsewhere; they are read if their rows are the run's, and quarantined when the
+    parts are merged)."""
+    return bool(PART_NAME.match(name))
+
+
+def run_identity(run_dir: str | os.PathLike) -> str | None:
+    """The run id stored in ``run.json`` (None when there is no readable metadata or no id)."""
+    try:
+        meta = read_metadata(run_dir)
+    except RecordsError:
+        return None
+    rid = meta.get("run_id")
+    return str(rid) if rid is not None else None
+
+
+def foreign_rows(table: pa.Table, run_id: str | None) -> str | None:
+    """The first run id in ``table``'s ``run_id`` column that is not ``run_id`` (None when every row
+    is the run's, or when there is nothing to compare)."""
+    if run_id is None or "run_id" not in table.column_names or table.num_rows == 0:
+        return None
+    ids = set(pc.unique(table.column("run_id")).to_pylist())
+    others = sorted(str(i) for i in ids if i != run_id)
+    return others[0] if others else None
+
+
 def part_files(run_dir: Path) -> list[Path]:
-    """Finished parts, in name order; hidden/temporary files (``.*``) are ignored."""
-    parts = run_dir / PARTS_DIR
+    """Finished parts, the recorder's in name order, then any stray ``.parquet`` file (so that a
+    row the recorder wrote wins over a copy); hidden/temporary files (``.*``) are ignored."""
+    parts = Path(run_dir) / PARTS_DIR
     if not parts.is_dir():
         return []
-    return sorted(p for p in parts.iterdir()
-                  if p.is_file() and p.suffix == ".parquet" and not p.name.startswith("."))
+    return sorted((p for p in parts.iterdir() if p.is_file() and p.suffix == ".parquet" and not p.name.startswith(".")),
+                  key=lambda p: (not is_part_name(p.name), p.name))
 
 
-def read_table(run_dir: Path) -> pa.Table | None:
+def read_table(run_dir: Path, run_id: str | None = None) -> pa.Table | None:
+    """Every part of ``run_dir`` as one arrow table (None when there is none). A part whose rows
+    carry another run id than ``run_id`` (default: the one in ``run.json``) is refused
+    (``RecordsError`` with the repair hint): a file copied in from another run never mixes
+    with the run's own rows."""
+    run_id = run_identity(run_dir) if run_id is None else run_id
     tables = []
     for p in part_files(run_dir):
         try:
-            tables.append(pq.read_table(p))
+            table = pq.read_table(p)
         except (pa.ArrowException, OSError) as exc:
             raise RecordsError(f"{p}: unreadable record part ({first_line(exc)}); {repair_hint(run_dir)}") from None
+        other = foreign_rows(table, run_id)
+        if other is not None:
+            raise RecordsError(f"{p}: rows of another run ({other}), not of this one ({run_id}); "
+                               f"{repair_hint(run_dir)}")
+        tables.append(table)
     if not tables:
         return None
     return pa.concat_tables(tables, promote_options="default")
@@ -116,8 +160,27 @@ def read_run(run_dir: str | os.PathLike) -> pd.DataFrame:
     else:
         df = schema.to_pandas(table)
     if "eval_index" in df.columns and len(df):
-        df = df.sort_values("eval_index", kind="stable").drop_duplicates("eval_index", keep="first")
+        df = df.sort_values("eval_index", kind="stable")
+        _check_duplicates(df, run_dir)
+        df = df.drop_duplicates("eval_index", keep="first")
     return df.reset_index(drop=True)
+
+
+def _check_duplicates(df: pd.DataFrame, run_dir: Path) -> None:
+    """Rows recorded twice (a merge interrupted between its write and its clean-up, a part copied
+    by hand) must agree on the point and its objective; otherwise ``RecordsError``."""
+    dup = df["eval_index"].duplicated(keep=False)
+    if not dup.any():
+        return
+    cols = [c for c in df.columns if c.startswith("u") and c[1:].isdigit()] + ["objective"]
+    rows = df.loc[dup, ["eval_index", *[c for c in cols if c in df.columns]]]
+    vals = rows.drop(columns="eval_index").to_numpy(dtype=np.float64, na_value=np.nan)
+    first = rows.groupby("eval_index", sort=False).transform("first").to_numpy(dtype=np.float64, na_value=np.nan)
+    differ = ~((vals == first) | (np.isnan(vals) & np.isnan(first))).all(axis=1)
+    if differ.any():
+        i = int(rows["eval_index"].to_numpy()[np.flatnonzero(differ)[0]])
+        raise RecordsError(f"{run_dir}: evaluation {i} is recorded twice with different values; "
+                           f"{repair_hint(run_dir)}")
 
 
 def outcome_from_frame(rows: pd.DataFrame, schema: RecordSchema) -> Outcome:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -26,7 +27,8 @@ from wingbo._util.jsonio import dumps, write_json_atomic
 from wingbo._util.provenance import utc_now_iso
 from wingbo.errors import RecordsError, RecordValidationError
 from wingbo.problems.base import Outcome, Problem
-from wingbo.records.reader import PARTS_DIR, RUN_FILE, SCHEMA_FILE, part_files, read_metadata, read_run, read_schema, read_table
+from wingbo.records.quarantine import move_to_quarantine, quarantine_folder
+from wingbo.records.reader import PARTS_DIR, RUN_FILE, SCHEMA_FILE, is_part_name, part_files, read_metadata, read_run, read_schema, read_table
 from wingbo.records.schema import RecordSchema
 
 __all__ = ["RunRecorder"]
@@ -179,10 +181,13 @@ class RunRecorder:
     # ------------------------------------------------------------------ compaction
     def compact(self) -> Path | None:
         """Merge all parts into one (crash-safe: the merged part is written atomically before
-        the small parts are removed; a reader de-duplicates in between). Returns its path."""
+        the small parts are removed; a reader de-duplicates in between). Returns its path.
+        A file in ``parts/`` that the recorder did not name (a hand-made copy) has its rows merged
+        and is moved to the quarantine, never deleted."""
         files = self.part_files()
         if len(files) <= 1:
             return files[0] if files else None
+        read_run(self.run_dir)  # refuses foreign rows and evaluations recorded twice with different values
         raw = read_table(self.run_dir)
         assert raw is not None
         arrays = []
@@ -198,9 +203,20 @@ class RunRecorder:
         buf = pa.BufferOutputStream()
         pq.write_table(table, buf)
         atomic_write_bytes(path, buf.getvalue().to_pybytes(), fsync=self.fsync)
+        strays = [p for p in files if p != path and not is_part_name(p.name)]
         for p in files:
-            if p != path:
-                _silent_unlink(p)
+            if p != path and is_part_name(p.name):
+                _silent_unlink(p)  # its rows are in the merged part
+        if strays:  # a file the recorder did not write: its rows are merged, the file itself is kept aside
+            folder = quarantine_folder(self.run_dir)
+            moved = [{"file": str(p.relative_to(self.run_dir)), "reason": "not a part the recorder wrote (its rows "
+                      "are merged)", "to": str(move_to_quarantine(self.run_dir, p, folder).relative_to(self.run_dir))}
+                     for p in strays]
+            meta = read_metadata(self.run_dir) if (self.run_dir / RUN_FILE).is_file() else None
+            if meta is not None:
+                self.update_metadata(quarantined=list(meta.get("quarantined") or []) + moved)
+            warnings.warn(f"{self.parts_dir}: moved {', '.join(m['file'] for m in moved)} (not written by the "
+                          f"recorder; its rows are in the merged part) to {folder}", RuntimeWarning, stacklevel=2)
         if self.fsync:
             fsync_dir(self.parts_dir)
         return path

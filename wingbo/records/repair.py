@@ -5,11 +5,14 @@ hand edit can: a truncated part, a part copied in from elsewhere, a checkpoint a
 records. ``repair_run(run_dir)`` (``wingbo runs repair DIR``)
 
 1. moves every part that cannot be read, or whose rows do not belong to the run (another
-   run id, the wrong columns), into ``DIR/quarantine/<UTC time>/``;
+   run id, the wrong columns, an evaluation that an earlier part records with other values),
+   into ``DIR/quarantine/<UTC time>/``;
 2. keeps the longest prefix of evaluations ``0 .. k-1`` that is complete in what remains;
    parts with rows beyond it are quarantined too (a part that straddles the cut is
    rewritten with its rows below ``k``, the original quarantined);
-3. quarantines the optimiser checkpoint: without it the runner rebuilds the optimiser by
+3. quarantines the optimiser checkpoint when anything else was moved, or when it belongs to
+   another run or to other evaluations than the records hold (its run id or told digest
+   differ; see ``records.checkpoint``): without it the runner rebuilds the optimiser by
    replaying the kept records (it asks again and checks the same points come back), so the
    resumed run makes exactly the asks of an uninterrupted one and re-evaluates the lost
    evaluations;
@@ -20,9 +23,7 @@ Nothing is deleted: the quarantine keeps every file that was moved.
 
 from __future__ import annotations
 
-import datetime as _dt
 import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,7 +35,10 @@ from wingbo._util.atomic_files import atomic_write_bytes
 from wingbo._util.provenance import utc_now_iso
 from wingbo.errors import RecordsError
 from wingbo.records.lock import run_dir_lock
-from wingbo.records.reader import CHECKPOINT_FILE, PARTS_DIR, is_run_dir, part_files, read_metadata, read_schema
+from wingbo.records.checkpoint import checkpoint_problem, load_checkpoint
+from wingbo.records.quarantine import QUARANTINE_DIR, move_to_quarantine, quarantine_folder
+from wingbo.records.reader import (CHECKPOINT_FILE, PARTS_DIR, is_run_dir, part_files, read_metadata, read_run,
+                                   read_schema)
 from wingbo.records.recorder import RunRecorder
 
 __all__ = ["repair_run", "RepairReport", "QUARANTINE_DIR"]
@@ -76,28 +80,24 @@ def repair_run(run_dir: str | os.PathLike) -> RepairReport:
     schema = read_schema(run_dir)
     if schema is None:
         raise RecordsError(f"{run_dir}: no schema.json; the records cannot be checked (not repairable here)")
-    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    quarantine = run_dir / QUARANTINE_DIR / stamp
+    quarantine = quarantine_folder(run_dir)
     report = RepairReport(run_dir, 0, 0)
 
     def move(path: Path, why: str) -> None:
-        quarantine.mkdir(parents=True, exist_ok=True)
-        rel = path.relative_to(run_dir)
-        target = quarantine / rel
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.move(str(path), str(target))
-        report.quarantined.append((str(rel), why))
+        move_to_quarantine(run_dir, path, quarantine)
+        report.quarantined.append((str(path.relative_to(run_dir)), why))
         report.quarantine = quarantine
 
     with run_dir_lock(run_dir):
         tables: dict[Path, pa.Table] = {}
+        seen: dict[int, tuple[tuple[float, ...], str]] = {}  # eval_index -> (point and objective, part)
         for path in part_files(run_dir):
             try:
                 table = pq.read_table(path)
             except (pa.ArrowException, OSError) as exc:
                 move(path, f"unreadable: {type(exc).__name__}")
                 continue
-            why = _foreign(table, schema.names, meta.get("run_id"))
+            why = _foreign(table, schema.names, meta.get("run_id")) or _disagrees(table, seen, path.name)
             if why:
                 move(path, why)
                 continue
@@ -124,6 +124,10 @@ def repair_run(run_dir: str | os.PathLike) -> RepairReport:
         ckpt = run_dir / CHECKPOINT_FILE
         if ckpt.exists() and report.changed:
             move(ckpt, "the optimiser state is rebuilt from the kept records")
+        elif ckpt.exists():
+            why = _checkpoint_foreign(ckpt, run_dir, meta.get("run_id"), schema)
+            if why:
+                move(ckpt, why + "; the optimiser state is rebuilt from the records")
         if report.changed:
             recorder = RunRecorder(run_dir, schema, run_id=meta["run_id"], method=meta.get("method", ""),
                                    seed=int(meta.get("seed", 0)))
@@ -133,6 +137,36 @@ def repair_run(run_dir: str | os.PathLike) -> RepairReport:
                             "moved": [{"file": f, "reason": r} for f, r in report.quarantined]})
             recorder.update_metadata(status="repaired", n_evaluations=k, repairs=repairs, stop_reason=None)
     return report
+
+
+def _checkpoint_foreign(ckpt: Path, run_dir: Path, run_id: str | None, schema) -> str | None:
+    """Why the checkpoint cannot be used with the run's records (None when it can)."""
+    try:
+        state = load_checkpoint(ckpt)
+    except Exception as exc:  # noqa: BLE001 - any unreadable checkpoint is set aside
+        return f"unreadable: {type(exc).__name__}"
+    if state is None:
+        return None
+    df = read_run(run_dir)
+    n = int(state.get("n_told", 0))
+    return checkpoint_problem(state, run_id, df[df["eval_index"] < n] if len(df) else df, schema.dim,
+                              schema.constraint_names)
+
+
+def _disagrees(table: pa.Table, seen: dict[int, tuple[tuple[float, ...], str]], name: str) -> str | None:
+    """Why a part's rows contradict rows of an earlier part (the same eval_index, another point or
+    objective); records the part's rows in ``seen`` when they do not."""
+    cols = [c for c in table.column_names if c.startswith("u") and c[1:].isdigit()] + ["objective"]
+    ids = table.column("eval_index").to_pylist()
+    vals = np.column_stack([np.asarray(table.column(c).to_pylist(), dtype=np.float64) for c in cols
+                            if c in table.column_names]) if ids else np.empty((0, 0))
+    rows = {int(i): tuple(np.where(np.isnan(v), np.inf, v).tolist()) for i, v in zip(ids, vals)}
+    for i, v in rows.items():
+        if i in seen and seen[i][0] != v:
+            return f"evaluation {i} differs from its row in {seen[i][1]}"
+    for i, v in rows.items():
+        seen.setdefault(i, (v, name))
+    return None
 
 
 def _foreign(table: pa.Table, names: tuple[str, ...], run_id: str | None) -> str | None:
