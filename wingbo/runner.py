@@ -62,7 +62,7 @@ from wingbo._util.interrupts import deferred_interrupt
 from wingbo._util.jsonio import jsonable, write_json_atomic
 from wingbo._util.pause import PausePoint
 from wingbo._util.provenance import package_versions, utc_now_iso
-from wingbo.errors import RecordsError, RunConfigError
+from wingbo.errors import RecordsError, RunConfigError, storage_full
 from wingbo.evaluators import Evaluator, as_evaluator
 from wingbo.optim.base import Optimizer
 from wingbo.problems.base import Problem
@@ -425,6 +425,9 @@ class _Loop:
             status = "interrupted"
         except OSError as exc:  # the disk: full, gone read-only, ...
             self._record_failure(exc)
+            full = storage_full(exc)
+            if full is not None:
+                raise full from None
             raise RecordsError(f"{self.run_dir}: cannot write the records ({exc.strerror or exc}); what is on "
                                f"disk is intact; to resume: {self.resume_hint}") from None
         except BaseException as exc:

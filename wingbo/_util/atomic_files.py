@@ -5,7 +5,8 @@
 folder (``.<name>.<pid>-<random>.tmp``), optionally fsyncs it, renames it over ``path``
 (``os.replace``, atomic on POSIX and Windows) and fsyncs the folder so that the rename itself
 survives a power cut. A failure or a kill at any point leaves either the old file or the new
-one, never a partial file; the temporary file is removed on an exception.
+one, never a partial file; the temporary file is removed on an exception. A write stopped by a
+full disk, a quota or the file-size limit raises ``wingbo.errors.StorageFullError`` naming the file.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import os
 import uuid
 from pathlib import Path
 from typing import Callable
+
+from wingbo.errors import storage_full
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "fsync_dir", "make_writable_dir"]
 
@@ -51,11 +54,14 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], None], fsync: 
         if fsync:
             _fsync_file(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        full = storage_full(exc, path)
+        if full is not None and full is not exc:
+            raise full from None
         raise
     if fsync:
         fsync_dir(parent)

@@ -61,6 +61,14 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a write the library did not wrap: a full disk is still one line
+        from wingbo.errors import storage_full
+
+        full = storage_full(exc)
+        if full is None:
+            raise
+        print(f"{command}: error: {full}", file=sys.stderr)
+        return 2
 
 
 def _one_line_warnings(command: str) -> None:

@@ -22,6 +22,7 @@ import os
 import socket
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -31,6 +32,8 @@ import torch
 from wingbo._util.atomic_files import make_writable_dir
 from wingbo._util.pause import PausePoint
 from wingbo._util.threads import torch_threads
+from wingbo.records.lock import folder_lock
+from wingbo.records.quarantine import move_to_quarantine, quarantine_folder
 from wingbo.errors import ConfigError, DatasetError, EvaluationError
 from wingbo.jobs.dataset.compute import compute_chunk
 from wingbo.jobs.dataset.config import DatasetConfig
@@ -111,6 +114,14 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
         raise DatasetError(f"{out}: exists and is not a folder")
     make_writable_dir(out, DatasetError, "dataset folder")
 
+    # one writer at a time: a second command on the same folder is refused (the lock of run directories)
+    with folder_lock(out, "dataset folder", DatasetError, DatasetError):
+        return _make_locked(config, out, identity, device, backend, address, workers, progress, threads, on_chunk)
+
+
+def _make_locked(config: DatasetConfig, out: Path, identity: dict, device: torch.device, backend: str,
+                 address: str | None, workers: int | None, progress: bool, threads: int | None,
+                 on_chunk: ChunkCallback | None) -> DatasetSummary:
     runs: list[dict] = []
     created = utc_now_iso()
     if (out / CARD_NAME).exists():
@@ -129,6 +140,13 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
                                "give an empty or new folder")
     remove_temporary_files(out)
     todo = [k for k in range(config.n_chunks) if not _chunk_is_valid(config, out, k)]
+    stale = [out / part_name(k) for k in todo if (out / part_name(k)).exists()]
+    if stale:  # a damaged or foreign part is recomputed; the file itself is kept aside, never overwritten
+        folder = quarantine_folder(out)
+        for p in stale:
+            move_to_quarantine(out, p, folder)
+        warnings.warn(f"{out}: moved {', '.join(p.name for p in stale)} (not a valid part of this dataset) to "
+                      f"{folder}; recomputing", RuntimeWarning, stacklevel=3)
     done_rows = config.n - sum(config.chunk_range(k)[1] - config.chunk_range(k)[0] for k in todo)
     write_card(out, build_card(config, "running", done_rows, runs, created))
 
