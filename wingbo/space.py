@@ -208,6 +208,9 @@ class ParameterSpace:
                 f"designs must have shape (..., {self.dim}) with columns {list(self.columns)}, got {tuple(x.shape)}")
         if not x.is_floating_point():
             raise TypeError(f"designs must be a floating-point tensor, got {x.dtype}")
+        if x.dtype in (torch.float16, torch.bfloat16):  # refused, not upcast: the caller chose the precision
+            raise TypeError(f"designs in {x.dtype} are not supported: half precision puts the lift about 3 % off; "
+                            "pass float32 or float64 (designs.double())")
 
     def physical_problems(self, x_display: Tensor) -> list[str]:
         """One message per design (``... x d`` flattened to rows): '' when the design is

@@ -18,7 +18,26 @@ import numpy as np
 
 from wingbo._util.atomic_files import atomic_write_bytes
 
-__all__ = ["jsonable", "dumps", "write_json_atomic"]
+__all__ = ["jsonable", "dumps", "write_json_atomic", "loads_strict", "DuplicateKeyError"]
+
+
+class DuplicateKeyError(ValueError):
+    """A JSON object with a key given twice (``json`` would silently keep the last value)."""
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise DuplicateKeyError(f"key {k!r} appears twice in one object (each key must appear once)")
+        out[k] = v
+    return out
+
+
+def loads_strict(text: str) -> Any:
+    """``json.loads`` that refuses an object with a repeated key (``DuplicateKeyError``, a
+    ``ValueError``): a design file whose ``f_hz`` appears twice is an error, not its last value."""
+    return json.loads(text, object_pairs_hook=_no_duplicates)
 
 
 def jsonable(obj: Any) -> Any:

@@ -13,7 +13,7 @@ from wingbo.errors import DeviceError, WingboError
 from wingbo.problems.hover_spec import DTYPES, SCHEMES, SPACES, HoverSpec
 
 __all__ = ["CommandError", "one_line_errors", "add_model_options", "spec_from_args", "problem_from_args",
-           "device_from_args", "grid_exit_status", "MODEL_ARGS"]
+           "device_from_args", "grid_exit_status", "check_output_file", "MODEL_ARGS"]
 
 #: the model options (``HoverSpec`` fields) that ``add_model_options`` defines, device included
 MODEL_ARGS = ("mass_g", "re_max", "space", "sigma", "scheme", "n_span", "n_time", "dtype", "device")
@@ -68,6 +68,32 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
     h = parser.add_argument_group("hardware")
     h.add_argument("--device", default=d.device, help="torch device: cpu (default), cuda or cuda:N")
     h.add_argument("--dtype", choices=DTYPES, default=d.dtype, help=f"precision (default {d.dtype})")
+
+
+def check_output_file(path: str | None, flag: str, inputs: tuple[str | None, ...] = ()) -> None:
+    """Check an output file before any long work starts: ``CommandError`` when it is one of the
+    ``inputs`` (it would overwrite them), a folder, or in a folder that does not exist or is not
+    writable. None: nothing to check."""
+    import os
+    from pathlib import Path
+
+    if path is None:
+        return
+    p = Path(path)
+    for other in inputs:
+        if other is not None and Path(other).exists() and p.exists() and os.path.samefile(p, other):
+            raise CommandError(f"{flag} {path} is the input file {other}; write the results to another file")
+        if other is not None and p.resolve() == Path(other).resolve():
+            raise CommandError(f"{flag} {path} is the input file {other}; write the results to another file")
+    if p.is_dir():
+        raise CommandError(f"{flag} {path}: is a folder; give a file name")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise CommandError(f"{flag} {path}: the folder {parent} does not exist; create it first or choose another "
+                           "path (checked before the work starts)")
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise CommandError(f"{flag} {path}: not writable (no permission or a read-only file system); choose "
+                           "another path (checked before the work starts)")
 
 
 def device_from_args(name: str) -> torch.device:

@@ -11,7 +11,7 @@ import pandas as pd
 import torch
 
 from wingbo.cli.common import add_model_options, problem_from_args
-from wingbo.cli.common import CommandError
+from wingbo.cli.common import CommandError, check_output_file
 from wingbo.cli.tables import parse_design, read_designs, write_table
 from wingbo.problems.hover import HoverProblem, OUTPUT_COLUMNS
 from wingbo.space import COLUMNS, PAPER_OPTIMUM, DesignError
@@ -76,6 +76,7 @@ def _warn_out_of_bounds(problem: HoverProblem, table: pd.DataFrame) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    check_output_file(args.output, "--output", (args.input,))
     problem = problem_from_args(args)
     if args.input:
         designs = read_designs(args.input, problem.space)

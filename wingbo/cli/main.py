@@ -1,4 +1,4 @@
-"""The ``wingbo`` command: ``wingbo evaluate``, ``wingbo bench``, ``wingbo optimize``, ``wingbo runs``, ...
+"""The ``wingbo`` command: ``wingbo evaluate``, ``wingbo speed``, ``wingbo optimize``, ``wingbo runs``, ...
 
 Each subcommand lives in its own module exposing ``register(subparsers)``; this file only
 dispatches.
@@ -15,7 +15,9 @@ from wingbo.errors import WingboError
 __all__ = ["main", "build_parser"]
 
 #: the commands, in --help order; command NAME lives in module wingbo.cli.NAME (its ``register``)
-COMMANDS = ("evaluate", "optimize", "runs", "reproduce", "compare", "benchmark", "dataset", "surrogates", "bench")
+COMMANDS = ("evaluate", "optimize", "runs", "reproduce", "compare", "benchmark", "dataset", "surrogates", "speed")
+#: other names of commands: name -> the module that registers it
+ALIASES = {"bench": "speed"}
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -34,6 +36,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
     first = next((a for a in (argv or []) if not a.startswith("-")), None)
+    first = ALIASES.get(first, first)
     for name in (first,) if first in COMMANDS else COMMANDS:
         importlib.import_module(f"wingbo.cli.{name}").register(sub)
     return parser

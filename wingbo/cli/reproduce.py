@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from wingbo.cli.common import CommandError
+from wingbo.errors import WingboError
 
 __all__ = ["register", "DEFAULT_OUT"]
 
@@ -50,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--best-design", metavar="FILE", default=None,
                    help="JSON file with the best design (display units); default wingbo/data/reference_optimum.json "
                         "if present, else a built-in search")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines (the files written are still listed)")
     p.add_argument("--formats", default="png,svg", metavar="LIST",
                    help="figure formats, comma-separated: png, svg, pdf (default png,svg)")
     p.set_defaults(func=_run)
@@ -79,17 +81,23 @@ def _run(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if v is not None and v < 2:
             raise CommandError(f"--{name.replace('_', '-')} must be >= 2, got {v}")
-    if args.best_design is not None and not Path(args.best_design).is_file():
-        raise CommandError(f"--best-design: no such file: {args.best_design}")
+    best = None
+    if args.best_design is not None:  # read and checked before anything is computed or created
+        from wingbo.jobs.reproduce.search import load_best_design_file
+
+        try:
+            best = load_best_design_file(args.best_design)
+        except WingboError as exc:
+            raise CommandError(f"--best-design {exc}") from None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {out} exists and is not a folder")
     resolution = _resolution(args)
-    say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    say = (lambda s: None) if args.no_progress else (lambda s: print(s, file=sys.stderr, flush=True))  # noqa: E731
     t0 = time.perf_counter()
     try:
         result = reproduce(out, resolution=resolution, sensitivity_points=args.sensitivity_points,
-                           contour_points=args.contour_points, best_design=args.best_design, quick=args.quick,
+                           contour_points=args.contour_points, best_design=best, quick=args.quick,
                            formats=formats, progress=say)
     except FileNotFoundError as exc:
         raise CommandError(str(exc)) from None

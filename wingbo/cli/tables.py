@@ -51,7 +51,14 @@ def _read_raw(path: Path) -> pd.DataFrame:
                 return pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True, index_col=False)
         if fmt == ".parquet":
             return pd.read_parquet(path)
-        return pd.read_json(path, orient="records", dtype=False)
+        from wingbo._util.jsonio import loads_strict
+
+        records = loads_strict(path.read_text())  # a key given twice is refused, as a CSV column given twice is
+        if isinstance(records, dict):
+            records = [records]
+        if not isinstance(records, list) or not all(isinstance(r, dict) for r in records):
+            raise ValueError("expected a list of objects, one per design (or one object)")
+        return pd.DataFrame.from_records(records)
     except pd.errors.EmptyDataError:
         raise CommandError(f"{path}: the file is empty (no header and no rows)") from None
     except (pd.errors.ParserWarning, pd.errors.ParserError) as exc:

@@ -23,6 +23,7 @@ from typing import Any, Mapping
 import torch
 from torch import Tensor
 
+from wingbo._util.seeds import as_seed
 from wingbo.problems.base import KnownConstraint, Outcome
 
 __all__ = ["Optimizer", "ObservedData"]
@@ -107,7 +108,7 @@ class Optimizer(ABC):
                  known_constraints: tuple[KnownConstraint, ...] = ()) -> None:
         if dim < 1:
             raise ValueError(f"dim must be >= 1, got {dim}")
-        self.dim, self.n_constraints, self.seed = dim, n_constraints, int(seed)
+        self.dim, self.n_constraints, self.seed = dim, n_constraints, as_seed(seed)
         self.known_constraints = tuple(known_constraints)
         self.generator = torch.Generator().manual_seed(self.seed)
         self.data = ObservedData(dim, n_constraints)

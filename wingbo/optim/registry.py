@@ -14,7 +14,8 @@ from typing import Any, Mapping
 
 from wingbo._util.jsonio import jsonable
 from wingbo.problems.base import Problem
-from wingbo.errors import MethodUnavailableError, OptionError, UnknownMethodError
+from wingbo._util.seeds import as_seed
+from wingbo.errors import ConfigError, MethodUnavailableError, OptionError, UnknownMethodError
 from wingbo.optim.base import Optimizer
 from wingbo.optim.options import check_options, option_types
 
@@ -86,6 +87,10 @@ def make_optimizer(method: str, problem: Problem, seed: int = 0, **options: Any)
     does not accept, or invalid option values reported by the method).
     """
     cls = optimizer_class(method)
+    if problem is None or not hasattr(problem, "dim") or not hasattr(problem, "evaluate"):
+        raise ConfigError(f"make_optimizer({method!r}, ...): problem must be a wingbo Problem (e.g. "
+                          f"wingbo.HoverProblem()), got {type(problem).__name__}")
+    seed = as_seed(seed)
     why = missing_dependency(method)
     if why is not None:
         raise MethodUnavailableError(why)

@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 
 from wingbo.constants import DEFAULT_CONSTANTS, PhysicalConstants
-from wingbo.errors import first_line
+from wingbo.errors import ConfigError, ResourceError, first_line
 from wingbo.space import TABLE1_SPACE, ParameterSpace
 from wingbo.physics.components import Components
 from wingbo.physics.fast import fast_cycle_means
@@ -30,7 +30,33 @@ from wingbo.physics.kinematics import flapping, pitch_amplitude, pitch_shape
 from wingbo.physics.quadrature import GaussQuarterTime, MidpointTime, UniformTime
 from wingbo.physics.compile_support import prepare_for_compile
 
-__all__ = ["Resolution", "UBETEvaluator", "UBETResult", "UBETHistoryResult", "evaluate"]
+__all__ = ["Resolution", "UBETEvaluator", "UBETResult", "UBETHistoryResult", "evaluate", "memory_per_design",
+           "DEFAULT_MAX_MEMORY_GB"]
+
+#: the default working-memory limit of one evaluator call [GiB] (``UBETEvaluator(max_memory_gb=...)``)
+DEFAULT_MAX_MEMORY_GB = 8.0
+#: tensors of one span x time node that the cycle means hold at once (calibrated: about 30 kB per
+#: design at the default 6 x 20 Gauss resolution in float64, 6 x 80 nodes)
+_FIELDS_PER_NODE = 8
+#: tensors per node that ``histories`` returns or holds (every force and power component)
+_HISTORY_FIELDS = 48
+
+
+def _time_nodes(res: "Resolution") -> int:
+    """Time nodes of one design: the Gauss scheme's four mirrored quarters (its refinement of the
+    sign changes included), the midpoint rule's samples of one period."""
+    return 4 * res.n_time * (1 + res.n_fine // 2) if res.scheme == "gauss" else res.n_time
+
+
+def memory_per_design(res: "Resolution", itemsize: int = 8) -> int:
+    """Working memory of one design's cycle means at resolution ``res`` [bytes] (an upper estimate
+    used by the memory guard; ``itemsize`` 8 for float64, 4 for float32)."""
+    return _FIELDS_PER_NODE * res.n_span * _time_nodes(res) * itemsize
+
+
+def _node_memory(res: "Resolution") -> int:
+    """Memory of building the Gauss-Legendre rules (a dense eigenproblem: 8 n^2 bytes, three times)."""
+    return 3 * 8 * (res.n_span ** 2 + (res.n_time ** 2 if res.scheme == "gauss" else 0))
 
 Scheme = Literal["gauss", "midpoint"]
 
@@ -57,7 +83,7 @@ class Resolution:
     ``n_time`` Gauss nodes on the first quarter period (two panels), mirrored; where a power
     component changes sign between two Gauss nodes, its positive part is integrated on
     ``n_fine`` sub-segments of that node segment. Defaults 6 x 20, n_fine = 4: <= 0.1 % error
-    over the whole Table 1 box (``wingbo bench`` measures it; 0.077 % worst of 2048 Sobol
+    over the whole Table 1 box (``wingbo speed`` measures it; 0.077 % worst of 2048 Sobol
     designs; n_fine = 2, 4, 8 and 16 give the same worst case, 1 does not).
 
     scheme "midpoint" (reference): ``n_span`` equal elements x ``n_time`` samples over the
@@ -73,11 +99,11 @@ class Resolution:
 
     def __post_init__(self) -> None:
         if self.scheme not in ("gauss", "midpoint"):
-            raise ValueError(f"scheme must be 'gauss' or 'midpoint', got {self.scheme!r}")
+            raise ConfigError(f"scheme must be 'gauss' or 'midpoint', got {self.scheme!r}")
         if not (isinstance(self.n_span, int) and self.n_span >= 1):
-            raise ValueError(f"n_span must be an integer >= 1, got {self.n_span!r}")
+            raise ConfigError(f"n_span must be an integer >= 1, got {self.n_span!r}")
         if not (isinstance(self.n_time, int) and self.n_time >= 2 and self.n_time % 2 == 0):
-            raise ValueError(f"n_time must be an even integer >= 2, got {self.n_time!r}")
+            raise ConfigError(f"n_time must be an even integer >= 2, got {self.n_time!r}")
         if not (isinstance(self.n_fine, int) and self.n_fine >= 1):
             raise ValueError(f"n_fine must be an integer >= 1, got {self.n_fine!r}")
         if not (1 <= self.newton_min_iter <= self.newton_max_iter):
@@ -90,7 +116,7 @@ class Resolution:
 
     @classmethod
     def converged(cls) -> "Resolution":
-        """A Gauss resolution converged far below 0.1 % (used as truth by ``wingbo bench``)."""
+        """A Gauss resolution converged far below 0.1 % (used as truth by ``wingbo speed``)."""
         return cls(n_span=32, n_time=400, n_fine=256)
 
 
@@ -199,15 +225,38 @@ class UBETEvaluator:
         compile: run the fast scheme through ``torch.compile`` (CPU: needs a C++ compiler;
             the first call compiles for 10-90 s). Same numbers to rounding (~1e-15); worth it
             for long batch jobs (datasets), not for a few calls. Gauss scheme only.
+        max_memory_gb: the working-memory limit of one call [GiB] (default 8). A resolution
+            whose single design would need more is refused at construction (``ResourceError``,
+            before anything is allocated); a batch is evaluated in chunks that fit (fewer than
+            ``chunk_size`` designs when the resolution is fine), and ``histories`` refuses a
+            batch that would not fit. The estimate is ``memory_per_design``.
+
+    An empty batch (``0 x 8``) gives results of shape ``(0,)``. Half precision (float16,
+    bfloat16) is refused (``TypeError``): it puts the lift about 3 % off; use float32 or float64.
     """
 
     def __init__(self, resolution: Resolution | None = None, constants: PhysicalConstants | None = None,
                  space: ParameterSpace | None = None, validate: bool = True, chunk_size: int = 4096,
-                 compile: bool = False) -> None:
+                 compile: bool = False, max_memory_gb: float = DEFAULT_MAX_MEMORY_GB) -> None:
         if chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+        if resolution is not None and not isinstance(resolution, Resolution):
+            raise ConfigError(f"resolution must be a wingbo Resolution (e.g. Resolution(n_span=6, n_time=20)), "
+                              f"got {resolution!r}")
+        if not (isinstance(max_memory_gb, (int, float)) and max_memory_gb > 0):
+            raise ConfigError(f"max_memory_gb must be a positive number, got {max_memory_gb!r}")
         self.compile = bool(compile)
         self.resolution = resolution or Resolution()
+        self.max_memory_gb = float(max_memory_gb)
+        per_design = memory_per_design(self.resolution)
+        fixed = _node_memory(self.resolution)
+        limit = self.max_memory_gb * 2**30
+        if per_design + fixed > limit:  # refused before anything is allocated
+            res = self.resolution
+            raise ResourceError(f"resolution {res.n_span} x {res.n_time} ({res.scheme}) needs about "
+                                f"{(per_design + fixed) / 2**30:,.1f} GiB for a single design, over the limit of "
+                                f"{self.max_memory_gb:g} GiB; lower n_span/n_time (--n-span, --n-time), or raise "
+                                "the limit (UBETEvaluator(max_memory_gb=...))")
         self.constants = constants or DEFAULT_CONSTANTS
         self.space = space or TABLE1_SPACE
         self.validate = validate
@@ -217,11 +266,14 @@ class UBETEvaluator:
     def evaluate(self, designs: Tensor) -> UBETResult:
         """Cycle means for designs ``... x 8`` in display units -> ``UBETResult`` of shape ``...``."""
         flat, batch_shape = self._prepare(designs)
+        if flat.shape[0] == 0:
+            return self._empty(flat, batch_shape)
         x_si = self.space.to_si(flat)
-        if x_si.shape[0] <= self.chunk_size:
+        chunk = self._chunk(flat.dtype)
+        if x_si.shape[0] <= chunk:
             result = self._evaluate_si(x_si)
         else:
-            parts = [self._evaluate_si(chunk) for chunk in x_si.split(self.chunk_size)]
+            parts = [self._evaluate_si(c) for c in x_si.split(chunk)]
             result = UBETResult(**{
                 f.name: (torch.cat([getattr(p, f.name) for p in parts]) if f.name not in _SCALAR_FIELDS
                          else (max(getattr(p, f.name) for p in parts) if f.name == "newton_iterations"
@@ -239,9 +291,15 @@ class UBETEvaluator:
         from the evaluator's resolution unless ``n_span`` is given (Gauss-in-beta rule).
         """
         flat, batch_shape = self._prepare(designs)
-        design = WingDesign.from_si(self.space.to_si(flat))
         res = self.resolution
-        span = span_grid(design.planform, n_span or max(res.n_span, 12), "gauss")
+        ns = n_span or max(res.n_span, 12)
+        need = flat.shape[0] * ns * (n_time + 1) * _HISTORY_FIELDS * flat.element_size() + 8 * ns * ns
+        if need > self.max_memory_gb * 2**30:
+            raise ResourceError(f"histories of {flat.shape[0]} design(s) at {ns} span x {n_time + 1} time nodes need "
+                                f"about {need / 2**30:,.1f} GiB, over the limit of {self.max_memory_gb:g} GiB; ask "
+                                "for fewer designs or nodes at a time")
+        design = WingDesign.from_si(self.space.to_si(flat))
+        span = span_grid(design.planform, ns, "gauss")
         grid = UniformTime.build(n_time, flat)
         h = wing_histories(design, span, grid.sin_tau, grid.cos_tau, self.constants, False,
                            res.newton_min_iter, res.newton_max_iter)
@@ -274,6 +332,20 @@ class UBETEvaluator:
         return 0.5 * math.pi - theta_rm * shape.value.abs()
 
     # ------------------------------------------------------------------ private
+    def _chunk(self, dtype: torch.dtype) -> int:
+        """Designs per internal chunk: ``chunk_size``, fewer where the memory limit needs it."""
+        itemsize = torch.finfo(dtype).bits // 8
+        room = self.max_memory_gb * 2**30 - _node_memory(self.resolution)
+        return max(1, min(self.chunk_size, int(room // memory_per_design(self.resolution, itemsize))))
+
+    def _empty(self, flat: Tensor, batch_shape: torch.Size) -> UBETResult:
+        """The result of an empty batch: every tensor of shape ``batch_shape`` (one element is 0)."""
+        probe = self.space.to_si(self.space.bounds(flat.dtype, flat.device).mean(0).reshape(1, -1))
+        one = self._evaluate_si(probe)
+        return UBETResult(**{f.name: (getattr(one, f.name)[:0].reshape(batch_shape)
+                                      if f.name not in _SCALAR_FIELDS else getattr(one, f.name))
+                             for f in fields(UBETResult)})
+
     def _prepare(self, designs: Tensor) -> tuple[Tensor, torch.Size]:
         self.space.check_shape(designs)
         if self.validate:

@@ -85,7 +85,9 @@ def load_reference_optimum(path: str | Path) -> tuple[list[float], float | None,
     """(design in display units, stored P* [W/g] or None, the raw JSON) from a reference
     optimum file. Accepted layouts: ``{"design": {"r0_mm": ..., ...}, "p_star_w_per_g": ...}``,
     ``{"design": [8 numbers], ...}``, or any nesting holding such a design."""
-    raw = json.loads(Path(path).read_text())
+    from wingbo._util.jsonio import loads_strict
+
+    raw = loads_strict(Path(path).read_text())
     design = _find_design(raw)
     if design is None:
         raise ValueError(f"{path}: no design found (expected a dict with the columns {list(COLUMNS)} "

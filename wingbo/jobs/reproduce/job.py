@@ -47,7 +47,7 @@ from wingbo.jobs.reproduce.compute import main_table, model_check, pitch_maps, s
 from wingbo.jobs.reproduce.config import (DEFAULT_SIZES, QUICK_RESOLUTION, QUICK_SIZES, REPORT_RESOLUTION,
                                           SENSITIVITY_RANGE, load_paper_values)
 from wingbo.jobs.reproduce.report import report_markdown
-from wingbo.jobs.reproduce.search import BestDesign, resolve_best_design
+from wingbo.jobs.reproduce.search import BestDesign, load_best_design_file, resolve_best_design
 from wingbo.physics import Resolution
 from wingbo.problems.hover import HoverProblem
 from wingbo.space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE
@@ -124,6 +124,8 @@ def reproduce(out_dir: str | Path, resolution: Resolution | None = None, sensiti
     dpi = dpi or (150 if quick else 300)
     data_dir = Path(data_dir or DATA_DIR)
     out = Path(out_dir)
+    if isinstance(best_design, (str, Path)):  # checked before any computation and before OUT is created
+        best_design = load_best_design_file(best_design)
     out.mkdir(parents=True, exist_ok=True)
 
     paper = load_paper_values(data_dir)

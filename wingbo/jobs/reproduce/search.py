@@ -16,7 +16,7 @@ import torch
 
 from wingbo.jobs.reproduce.config import load_reference_optimum
 from wingbo.problems.hover import HoverProblem
-from wingbo.space import COLUMNS, PAPER_OPTIMUM
+from wingbo.space import COLUMNS, PAPER_OPTIMUM, TABLE1_SPACE
 
 __all__ = ["BestDesign", "search_best_design", "resolve_best_design"]
 
@@ -99,6 +99,31 @@ def search_best_design(problem: HoverProblem, polish_problem: HoverProblem | Non
             f"{n_paper + n_multi + n_polish} evaluations, {seconds:.1f} s. A short search: the model's true "
             "optimum may be (slightly) better.")
     return BestDesign(tuple(float(v) for v in x), "built-in search", desc, None, seconds, details)
+
+
+def load_best_design_file(path: str | Path) -> BestDesign:
+    """The design of a best-design JSON file (``load_reference_optimum`` layouts), checked to be
+    physically meaningful; ``ConfigError`` naming the file for anything wrong with it (missing,
+    not JSON, a key given twice, no design, a meaningless value)."""
+    from wingbo._util.jsonio import DuplicateKeyError
+    from wingbo.errors import ConfigError, DesignError
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such best-design file" + (" (a folder)" if path.is_dir() else ""))
+    try:
+        x, p, _ = load_reference_optimum(path)
+        TABLE1_SPACE.validate_physical(torch.tensor([x], dtype=torch.float64))
+    except DuplicateKeyError as exc:
+        raise ConfigError(f"{path}: not a usable best-design file: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{path}: not a usable best-design file: not valid JSON ({exc})") from None
+    except DesignError as exc:
+        raise ConfigError(f"{path}: not a usable best-design file: {str(exc).partition(': ')[2] or exc}") from None
+    except (ValueError, TypeError, UnicodeDecodeError, OSError) as exc:
+        msg = str(exc)
+        raise ConfigError(f"{path}: not a usable best-design file: {msg.removeprefix(f'{path}: ')}") from None
+    return BestDesign(tuple(x), "given", f"the design in {path.name}", p)
 
 
 def resolve_best_design(best_design, data_dir: Path, problem: HoverProblem, polish: HoverProblem | None,

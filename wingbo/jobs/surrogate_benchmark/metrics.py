@@ -1,5 +1,5 @@
 """Test metrics of a hover surrogate, as the surrogate-modelling literature reports them, with
-the relative-error floors of ``wingbo bench``: lift relative to ``max(|true|, 0.1 g)``, power
+the relative-error floors of ``wingbo speed``: lift relative to ``max(|true|, 0.1 g)``, power
 relative to ``max(true, 1 mW)`` (P* relative to ``max(true, 1 mW / mass_g)``).
 
 Per quantity (``lift``, ``power``, ``p_star``): the median and 95th percentile of the relative

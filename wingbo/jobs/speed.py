@@ -1,6 +1,6 @@
 """Benchmarks of the evaluator: throughput, peak memory, gradient cost and accuracy.
 
-Used by ``wingbo bench``. Timings are noisy on a shared machine, so every throughput is
+Used by ``wingbo speed``. Timings are noisy on a shared machine, so every throughput is
 reported with a baseline measured in the same run (the plain midpoint scheme of docs/model.md §8)
 and as a ratio to it; each figure is the median of several repeats (the best is shown too).
 """
@@ -11,6 +11,7 @@ import json
 import multiprocessing as mp
 import resource
 import statistics
+import sys
 import time
 from dataclasses import asdict, dataclass
 
@@ -170,13 +171,28 @@ def accuracy(resolution: Resolution | None = None, truth: Resolution | None = No
             "nonconverged": int(a.nonconverged.sum() + b.nonconverged.sum())}
 
 
-def run_benchmark(device: str = "cpu", quick: bool = False, out=print) -> dict:
-    """The full ``wingbo bench`` report; prints as it goes and returns the numbers."""
+def run_speed(device: str = "cpu", quick: bool = False, out=print, progress: bool = False) -> dict:
+    """The full ``wingbo speed`` report; prints as it goes and returns the numbers. ``progress``:
+    a tqdm bar on stderr over the measurements (elapsed time and an estimate of the rest)."""
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        n_steps = 2 + (0 if quick else 1) + 1 + 1 + 2
+        bar = tqdm(total=n_steps, unit="step", desc="wingbo speed", file=sys.stderr, dynamic_ncols=True, leave=False)
+    try:
+        return _run_speed(device, quick, out, (lambda: bar.update(1)) if bar is not None else (lambda: None))
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _run_speed(device: str, quick: bool, out, step) -> dict:
     repeats = 3 if quick else 5
     sizes = (1, 64, 1024) if quick else (1, 64, 1024, 16384)
     report: dict = {"device": device, "date": time.strftime("%Y-%m-%d"), "torch": torch.__version__,
                     "threads": torch.get_num_threads()}
-    out(f"wingbo bench  ({time.strftime('%Y-%m-%d %H:%M')}, torch {torch.__version__}, device {device}, "
+    out(f"wingbo speed  ({time.strftime('%Y-%m-%d %H:%M')}, torch {torch.__version__}, device {device}, "
         f"{torch.get_num_threads()} threads)")
     out("\nThroughput at the default resolution (median of repeats; best in brackets; fresh process per batch)")
     out(f"  {'scheme':<15}{'resolution':<12}{'dtype':<9}{'batch':>7}{'designs/s':>14}{'(best)':>12}{'peak MB':>10}"
@@ -196,7 +212,9 @@ def run_benchmark(device: str = "cpu", quick: bool = False, out=print) -> dict:
                     f"{r.warmup_s:.0f} s)")
         except Exception as exc:  # noqa: BLE001 -- report, do not stop the benchmark
             out(f"  (compile=True not available here: {type(exc).__name__}: {first_line(exc, '')[:120]})")
+        step()
     base = throughput((64,), Resolution.reference(), "float64", device, repeats)[0]
+    step()
     rows.append(base)
     out(f"  {base.scheme:<15}{base.resolution:<12}{base.dtype:<9}{base.batch:>7}{base.designs_per_s_median:>14,.1f}"
         f"{base.designs_per_s_best:>12,.1f}{base.peak_memory_mb:>10.1f}   <- baseline (plain midpoint rules, docs/model.md §8)")
@@ -205,13 +223,16 @@ def run_benchmark(device: str = "cpu", quick: bool = False, out=print) -> dict:
         f"{fast1024.designs_per_s_median / base.designs_per_s_median:,.0f}x")
     report["throughput"] = [asdict(r) for r in rows]
     g = gradient_cost(device=device, repeats=repeats)
+    step()
     report["gradient"] = g
     out(f"\nGradients (autograd, lift and power w.r.t. all 8 inputs, batch {g['batch']}, float64): "
         f"forward+backward = {g['ratio']:.2f} x forward "
         f"({g['forward_backward_s'] * 1e3:.1f} ms vs {g['forward_s'] * 1e3:.1f} ms)")
     out("\nAccuracy on 256 fixed Sobol designs over the whole Table 1 box, against Resolution.converged()")
     acc = accuracy(device=device)
+    step()
     acc_ref = accuracy(Resolution.reference(), device=device, n=64 if quick else 256)
+    step()
     report["accuracy"] = {"default": acc, "midpoint_100x600": acc_ref}
     for label, a in (("default gauss 6x20", acc), ("midpoint 100x600", acc_ref)):
         out(f"  {label:<20} max rel. error: lift {a['max_rel_err_lift'] * 100:.4f} %, power "
@@ -220,5 +241,7 @@ def run_benchmark(device: str = "cpu", quick: bool = False, out=print) -> dict:
 
 
 def save_report(report: dict, path: str) -> None:
-    with open(path, "w") as fh:
-        json.dump(report, fh, indent=1)
+    """Write the report as JSON, atomically (a full disk: ``StorageFullError`` naming the file)."""
+    from wingbo._util.atomic_files import atomic_write_text
+
+    atomic_write_text(path, json.dumps(report, indent=1))
