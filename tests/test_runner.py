@@ -23,7 +23,7 @@ from wingbo.optim.baselines import RandomSearch, SobolSearch
 from wingbo.optim.registry import OptionError, make_optimizer
 from wingbo.problems.base import FunctionProblem, Outcome
 from wingbo.records import CHECKPOINT_FILE, PARTS_DIR, RUN_FILE, read_metadata, read_run
-from wingbo.errors import RunConfigError
+from wingbo.errors import EvaluationError, RunConfigError
 from wingbo.runner import run
 
 from tests.helpers import InterruptAfter
@@ -123,9 +123,22 @@ def test_failed_rows_are_recorded_and_told(tmp_path):
     np.testing.assert_array_equal(opt.data.u.numpy(), df[["u0", "u1", "u2"]].to_numpy())
     # a whole batch raising inside the function is recorded too
     bad = FunctionProblem(lambda x: 1 / 0, lower=[0, 0], upper=[1, 1], constraint_names=["c"])
-    run(bad, SobolSearch.from_problem(bad), 3, tmp_path / "g", progress=False, fsync=False)
+    with pytest.raises(EvaluationError, match=r"all 3 evaluations so far failed \(first: ZeroDivisionError"):
+        run(bad, SobolSearch.from_problem(bad), 3, tmp_path / "g", progress=False, fsync=False)
     dg = read_run(tmp_path / "g")
     assert dg["failed"].all() and dg["message"].str.contains("ZeroDivisionError").all()
+    assert read_metadata(tmp_path / "g")["status"] == "failed"
+
+
+def test_a_problem_that_always_raises_stops_with_a_clear_error_not_best_nan(tmp_path):
+    bad = FunctionProblem(lambda x: 1 / 0, lower=[0, 0], upper=[1, 1], constraint_names=["c"])
+    with pytest.raises(EvaluationError) as info:
+        run(bad, RandomSearch.from_problem(bad, seed=0), 50, tmp_path / "g", batch_size=4, progress=False,
+            fsync=False)
+    assert str(info.value) == (f"{tmp_path / 'g'}: all 12 evaluations so far failed (first: ZeroDivisionError: "
+                               "division by zero); the problem cannot be evaluated as it stands: fix it, then start a "
+                               "new run (the records are kept)")
+    assert len(read_run(tmp_path / "g")) == 12  # stopped after 3 batches of 4, not after the budget of 50
 
 
 @pytest.mark.parametrize("cls", [SobolSearch, RandomSearch, LocalSearch])

@@ -62,7 +62,7 @@ from wingbo._util.interrupts import deferred_interrupt
 from wingbo._util.jsonio import jsonable, write_json_atomic
 from wingbo._util.pause import PausePoint
 from wingbo._util.provenance import package_versions, utc_now_iso
-from wingbo.errors import RecordsError, RunConfigError, storage_full
+from wingbo.errors import EvaluationError, RecordsError, RunConfigError, storage_full
 from wingbo.evaluators import Evaluator, as_evaluator
 from wingbo.optim.base import Optimizer
 from wingbo.problems.base import Problem
@@ -72,7 +72,11 @@ from wingbo.records.checkpoint import CHECKPOINT_VERSION, ToldDigest, check_chec
 from wingbo.records.lock import run_dir_lock
 from wingbo.termination import Budget, RunState, Termination, describe_all
 
-__all__ = ["run", "RunOptions", "RunSummary", "new_run_id", "CHECKPOINT_VERSION"]
+__all__ = ["run", "RunOptions", "RunSummary", "new_run_id", "CHECKPOINT_VERSION", "ALL_FAILED_LIMIT"]
+
+#: a run stops with ``EvaluationError`` when its first evaluations all failed, this many of them
+#: (or the whole budget, if smaller)
+ALL_FAILED_LIMIT = 10
 
 
 
@@ -288,6 +292,8 @@ class _Loop:
         self.best_curve: list[float] = []  # best feasible objective after each told evaluation
         self.n_told = 0
         self.digest = ToldDigest()  # of the told evaluations, stored in every checkpoint
+        self.n_failed_told = 0
+        self.first_failure: str | None = None
         self.iteration = 0
         self.pending: dict[str, Any] | None = None
         # the pending batch's recorded rows: positions, arrow tables written now, frames read on resume
@@ -408,6 +414,10 @@ class _Loop:
             df = self.restore()
             told = df[df["eval_index"] < self.n_told] if len(df) else df
             self.best_curve = best_so_far(told).tolist()
+            if len(told):
+                failed = told["failed"].to_numpy(dtype=bool)
+                self.n_failed_told = int(failed.sum())
+                self.first_failure = str(told["message"].to_numpy()[failed][0]) if failed.any() else None
             feas = df[df["feasible"].to_numpy(dtype=bool)] if len(df) else df
             if len(feas):
                 self.best = float(np.nanmin(feas["objective"].to_numpy(dtype=float)))
@@ -550,11 +560,26 @@ class _Loop:
                 best = min(best, obj)
             self.best_curve.append(best)
         self.n_told = start + q
+        self.n_failed_told += int(outcome.failed.sum())
+        if self.first_failure is None and bool(outcome.failed.any()):
+            self.first_failure = outcome.message(int(torch.nonzero(outcome.failed)[0]))
         self.iteration = int(p["iteration"]) + 1
         self.pending = None
         self.pending_done, self.pending_tables, self.pending_frames = set(), [], []
         _save_checkpoint(self.ckpt_path, self.opt, self.n_told, self.iteration, None, self.fsync, self.rec.run_id,
                          self.digest)
+        self._check_not_all_failed()
+
+    def _check_not_all_failed(self) -> None:
+        """``EvaluationError`` when every evaluation so far failed and there are at least
+        ``ALL_FAILED_LIMIT`` of them (or the whole budget): the problem cannot be evaluated, and
+        spending the budget would only record more failures (a run never "completes" with every
+        row failed and no best point)."""
+        n = self.n_told
+        if n and self.n_failed_told == n and n >= min(ALL_FAILED_LIMIT, self.budget):
+            raise EvaluationError(f"{self.run_dir}: all {n} evaluations so far failed (first: {self.first_failure}); "
+                                  "the problem cannot be evaluated as it stands: fix it, then start a new run (the "
+                                  "records are kept)")
 
 
 def _span(iters: list[int]) -> str:

@@ -11,7 +11,35 @@ import json
 import math
 from typing import Any, Mapping
 
-__all__ = ["dumps"]
+__all__ = ["dumps", "read_config_file"]
+
+
+def read_config_file(path, what: str = "config") -> dict[str, Any]:
+    """The TOML document of a config file; ``wingbo.errors.ConfigError`` (one line naming the
+    file) for a missing file, a folder, a file that is not text or not TOML, and an empty
+    document (which would otherwise silently mean "all the defaults")."""
+    import tomllib
+    from pathlib import Path
+
+    from wingbo.errors import ConfigError
+
+    p = Path(path)
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such {what} file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a folder, not a {what} file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text (TOML) file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read the {what} file ({exc.strerror or exc})") from None
+    if not doc:
+        raise ConfigError(f"{p}: the {what} file holds no settings (empty); write the settings, or leave "
+                          "--config out for the default")
+    return doc
 
 
 def _value(v: Any) -> str:

@@ -86,7 +86,7 @@ def check_output_file(path: str | None, flag: str, inputs: tuple[str | None, ...
         if other is not None and p.resolve() == Path(other).resolve():
             raise CommandError(f"{flag} {path} is the input file {other}; write the results to another file")
     if p.is_dir():
-        raise CommandError(f"{flag} {path}: is a folder; give a file name")
+        raise CommandError(f"{flag} {path}: is a directory; give a file name")
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         raise CommandError(f"{flag} {path}: the folder {parent} does not exist; create it first or choose another "

@@ -223,6 +223,9 @@ def _optimize(args: argparse.Namespace) -> int:
         flag = "--" + k.replace("_", "-")
         if given is _UNSET:
             setattr(args, k, getattr(base, k))
+        elif (k in ("n_span", "n_time") and stored_problem.get(k, 0) is None
+              and given == getattr(base.resolution(), k)):
+            setattr(args, k, None)  # the stored run's default resolution, given explicitly: the same problem
         elif k in stored_problem and stored_problem[k] != given:
             raise CommandError(f"{where} was run with {flag} {stored_problem[k]!r}, not {given!r}; leave "
                                f"{flag} out to resume it, or use another --run-dir")

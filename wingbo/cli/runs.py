@@ -23,7 +23,8 @@ examples:
   wingbo runs repair runs/bo-s0-20261216     # quarantine damaged parts, keep the consistent records
 
 A run that cannot be read is reported on its own line (on stderr) and the others are listed;
-the exit status is 0 unless --strict. "repair" keeps the longest complete prefix of a run's
+the exit status is 0 unless --strict. A run with a gap in its eval_index (a lost part) is
+flagged in its status and by a warning line. "repair" keeps the longest complete prefix of a run's
 evaluations, moves every damaged or inconsistent file (and the optimiser checkpoint) into
 DIR/quarantine/, and marks the run repaired; rerunning its wingbo optimize (or compare)
 command then resumes it exactly, re-evaluating the lost evaluations. Nothing is deleted.
@@ -41,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run directories, or folders that contain run directories; or 'repair' followed by run "
                         "directories (a folder literally named repair: write ./repair)")
     r.add_argument("--format", choices=("table", "csv", "json"), default="table", help="output format (default table)")
-    r.add_argument("--strict", action="store_true", help="exit with status 2 when a run cannot be read")
+    r.add_argument("--strict", action="store_true", help="exit with status 2 when a run cannot be read or has a gap in its evaluations")
     r.set_defaults(func=_runs)
     one_line_errors(r, "runs")
 
@@ -76,8 +77,14 @@ def runs_table(dirs: list[str | Path]) -> tuple[pd.DataFrame, list[tuple[Path, s
                      "budget": s["budget"], "feasible_fraction": s["feasible_fraction"], "best": s["best_objective"],
                      "best_eval_index": s["best_eval_index"], **s["design"],
                      "seconds_per_iteration": s["seconds_per_iteration"], "status": s["status"],
-                     "stop_reason": s["stop_reason"], "run_dir": str(p), "problem": s["problem"]})
+                     "stop_reason": s["stop_reason"], "run_dir": str(p), "problem": s["problem"],
+                     "missing": _ranges(s["missing"])})
     return pd.DataFrame(rows), bad
+
+
+def _ranges(gaps: list[tuple[int, int]]) -> str:
+    """``[(3, 4), (9, 9)]`` -> ``"3-4, 9"`` ('' for none)."""
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in gaps)
 
 
 def _repair(dirs: list[str]) -> int:
@@ -97,7 +104,11 @@ def _runs(args: argparse.Namespace) -> int:
     table, bad = runs_table(args.dirs)
     for p, why in bad:
         print(f"wingbo runs: unreadable run {p}: {why}", file=sys.stderr)
-    status = 2 if (bad and args.strict) else 0
+    gappy = table[table["missing"] != ""] if len(table) else table
+    for _, row in gappy.iterrows():
+        print(f"wingbo runs: warning: {row['run_dir']}: evaluation(s) {row['missing']} missing (a gap in eval_index); "
+              f"to keep its consistent records and resume: wingbo runs repair {row['run_dir']}", file=sys.stderr)
+    status = 2 if ((bad or len(gappy)) and args.strict) else 0
     if not len(table):
         return status
     if args.format == "csv":
@@ -113,6 +124,8 @@ def _runs(args: argparse.Namespace) -> int:
     show["feasible_fraction"] = [f"{100 * v:.0f}%" if math.isfinite(v) else "-" for v in table["feasible_fraction"]]
     # None (not stopped by a rule) may arrive as NaN once pandas has built the column
     show["stop_reason"] = [r.split(":")[0] if isinstance(r, str) and r else "-" for r in table["stop_reason"]]
+    show["status"] = [f"{st} (gap: {m})" if m else st for st, m in zip(table["status"], table["missing"])]
+    show = show.drop(columns=["missing"])
     show = show.rename(columns={"evaluations": "evals", "feasible_fraction": "feasible",
                                 "best": "best P* [W/g]" if hover else "best objective",
                                 "seconds_per_iteration": "s/iter", "stop_reason": "stopped by"})

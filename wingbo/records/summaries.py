@@ -41,9 +41,28 @@ def best_so_far(df: pd.DataFrame, objective: str = "objective") -> np.ndarray:
     return np.minimum.accumulate(np.where(feasible_mask(df, objective), obj, np.inf))
 
 
+def missing_evaluations(df) -> list[tuple[int, int]]:
+    """Gaps in a run's ``eval_index`` (a run records ``0 .. n-1``): ``[(first, last), ...]`` of
+    the missing ranges below the largest recorded index (empty for a healthy run)."""
+    if not len(df):
+        return []
+    ids = np.unique(df["eval_index"].to_numpy(dtype=np.int64))
+    present = np.zeros(int(ids.max()) + 1, dtype=bool)
+    present[ids[ids >= 0]] = True
+    gaps, start = [], None
+    for i, ok in enumerate(present.tolist()):
+        if not ok and start is None:
+            start = i
+        elif ok and start is not None:
+            gaps.append((start, i - 1))
+            start = None
+    return gaps
+
+
 def summarize_run(run_dir: str | os.PathLike) -> dict[str, Any]:
     """One line of ``wingbo runs``: method, seed, evaluations, feasible fraction, the best
-    feasible objective and its design, and the mean time per iteration (ask + evaluations)."""
+    feasible objective and its design, the mean time per iteration (ask + evaluations), and
+    ``missing``: the gaps in its eval_index (``missing_evaluations``)."""
     meta = read_metadata(run_dir)
     df = read_run(run_dir)
     schema = read_schema(run_dir)
@@ -56,6 +75,7 @@ def summarize_run(run_dir: str | os.PathLike) -> dict[str, Any]:
         "failed": int(df["failed"].sum()) if n else 0,
         "best_objective": math.nan, "best_eval_index": None, "design": {},
         "seconds_per_iteration": math.nan, "stop_reason": meta.get("stop_reason"),
+        "missing": missing_evaluations(df),
     }
     if n:
         best = best_feasible_row(df)

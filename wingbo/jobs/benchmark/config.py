@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -161,18 +160,10 @@ def benchmark_config_from_dict(doc: Mapping[str, Any], source: str = "config") -
 
 def load_benchmark_config(path: str | os.PathLike) -> BenchmarkConfig:
     """Read a benchmark config from a TOML file."""
+    from wingbo._util.toml import read_config_file
+
     p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such config file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{p}: is a folder, not a config file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a text (TOML) file") from None
-    return benchmark_config_from_dict(doc, source=str(p))
+    return benchmark_config_from_dict(read_config_file(p), source=str(p))
 
 
 def check_benchmark(config: BenchmarkConfig) -> None:

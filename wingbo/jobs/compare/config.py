@@ -9,7 +9,6 @@ import json
 import math
 import os
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -214,14 +213,10 @@ def config_from_dict(doc: Mapping[str, Any], source: str = "config") -> CompareC
 
 def load_config(path: str | os.PathLike) -> CompareConfig:
     """Read a comparison config from a TOML file (``tomllib``)."""
+    from wingbo._util.toml import read_config_file
+
     p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such config file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    return config_from_dict(doc, source=str(p))
+    return config_from_dict(read_config_file(p), source=str(p))
 
 
 def check_methods(config: CompareConfig) -> None:
