@@ -227,7 +227,12 @@ def _optimize(args: argparse.Namespace) -> int:
               and given == getattr(base.resolution(), k)):
             setattr(args, k, None)  # the stored run's default resolution, given explicitly: the same problem
         elif k in stored_problem and stored_problem[k] != given:
-            raise CommandError(f"{where} was run with {flag} {stored_problem[k]!r}, not {given!r}; leave "
+            was = stored_problem[k]
+            if was is None and k in ("n_span", "n_time"):
+                was = f"the default {getattr(base.resolution(), k)}"
+            else:
+                was = repr(was)
+            raise CommandError(f"{where} was run with {flag} {was}, not {given!r}; leave "
                                f"{flag} out to resume it, or use another --run-dir")
     device_from_args(args.device)
     spec = replace(base, **{k: getattr(args, k) for k in _PROBLEM_ARGS}, device=args.device)
