@@ -3,6 +3,11 @@
 Permissions must really be denied, which root ignores: as root the commands run as the user
 ``nobody`` through ``setpriv`` (util-linux); without root they run as they are; where neither
 is possible the tests are skipped with the reason.
+
+``nobody`` may not be able to read the clone (a clone under root's home or in a 0700 folder), so
+the ``wingbo`` package is copied into the test's own world-readable folder and imported from
+there; where ``nobody`` cannot run this Python interpreter with its packages at all, the tests
+are skipped with the reason.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ pytestmark = pytest.mark.slow  # each case starts wingbo as another user: the fu
 
 FAST = ["--n-span", "4", "--n-time", "8"]
 NOBODY = 65534
+PACKAGE = Path(__file__).resolve().parents[2] / "wingbo"
 
 
 def _prefix() -> list[str]:
@@ -34,14 +40,23 @@ def _prefix() -> list[str]:
 
 @pytest.fixture
 def world():
-    """A folder every user may traverse, with a writable home and a read-only folder ``ro``."""
+    """A folder every user may traverse, with a copy of the package (``src``), a writable home
+    and a read-only folder ``ro``."""
     base = Path(tempfile.mkdtemp(prefix="wingbo-ro-"))
     base.chmod(0o755)
+    src = base / "src"
+    shutil.copytree(PACKAGE, src / "wingbo", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    for p in (src, *src.rglob("*")):
+        p.chmod(0o755 if p.is_dir() else 0o644)
     home = base / "home"
     home.mkdir(mode=0o777)
     home.chmod(0o777)
     ro = base / "ro"
     ro.mkdir()
+    why = _cannot_run(home)
+    if why:
+        shutil.rmtree(base, ignore_errors=True)
+        pytest.skip(why)
     yield base, home, ro
     for p in (ro, *ro.rglob("*")):
         if p.is_dir():
@@ -49,10 +64,25 @@ def world():
     shutil.rmtree(base, ignore_errors=True)
 
 
+def _env(home: Path) -> dict[str, str]:
+    return {**os.environ, "HOME": str(home), "MPLCONFIGDIR": str(home / "mpl"), "TMPDIR": str(home),
+            "PYTHONPATH": str(home.parent / "src"), "PYTHONDONTWRITEBYTECODE": "1"}
+
+
+def _cannot_run(home: Path) -> str | None:
+    """Why the other user cannot run wingbo from the copy (None when it can)."""
+    p = subprocess.run([*_prefix(), sys.executable, "-c", "import torch, pandas, wingbo.cli; print(wingbo.__file__)"],
+                       capture_output=True, text=True, env=_env(home), cwd=home, timeout=300)
+    if p.returncode != 0 or not p.stdout.strip().startswith(str(home.parent / "src")):
+        last = (p.stderr.strip().splitlines() or ["no output"])[-1]
+        return (f"the user nobody cannot run {sys.executable} with wingbo's packages (the interpreter or its "
+                f"site-packages are not readable by other users): {last}")
+    return None
+
+
 def wingbo(home: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "HOME": str(home), "MPLCONFIGDIR": str(home / "mpl"), "TMPDIR": str(home)}
     return subprocess.run([*_prefix(), sys.executable, "-m", "wingbo.cli", *map(str, args)], capture_output=True,
-                          text=True, env=env, cwd=home, timeout=300)
+                          text=True, env=_env(home), cwd=home, timeout=300)
 
 
 def one_error_line(p: subprocess.CompletedProcess, *words: str) -> str:

@@ -92,8 +92,8 @@ def check_output_file(path: str | None, flag: str, inputs: tuple[str | None, ...
         raise CommandError(f"{flag} {path}: the folder {parent} does not exist; create it first or choose another "
                            "path (checked before the work starts)")
     if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise CommandError(f"{flag} {path}: not writable (no permission or a read-only file system); choose "
-                           "another path (checked before the work starts)")
+        raise CommandError(f"{flag} {path}: cannot write there (no permission or a read-only file system); "
+                           "choose another path (checked before the work starts)")
 
 
 def device_from_args(name: str) -> torch.device:
