@@ -145,7 +145,7 @@ def test_the_common_flags_agree_across_commands():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices
     flags = {name: {o for a in p._actions for o in a.option_strings} for name, p in sub.items()}
-    for name in ("optimize", "dataset", "reproduce", "compare", "benchmark", "speed"):
+    for name in ("evaluate", "optimize", "dataset", "reproduce", "compare", "benchmark", "speed"):
         assert "--no-progress" in flags[name], name
     for name in ("evaluate", "optimize", "dataset", "speed"):
         assert "--device" in flags[name], name
@@ -182,3 +182,17 @@ def test_resuming_with_the_default_resolution_given_explicitly_is_accepted(tmp_p
     assert main([*base, "--budget", "3", "--n-span", "6", "--n-time", "20"]) == 0  # the defaults, spelled out
     [line] = one_line(capsys, [*base, "--budget", "4", "--n-span", "7"])
     assert line.startswith(f"wingbo optimize: error: {d} was run with --n-span the default 6, not 7")
+
+
+def test_a_large_table_is_evaluated_in_chunks_under_a_bar_with_the_same_values(monkeypatch, capsys):
+    import numpy as np
+    import pandas as pd
+
+    import wingbo.cli.evaluate as ev
+    from wingbo.problems.hover import HoverProblem
+
+    monkeypatch.setattr(ev, "PROGRESS_CHUNK", 3)
+    problem = HoverProblem()
+    d = pd.DataFrame([list(PAPER_OPTIMUM)] * 7, columns=list(COLUMNS)) * np.linspace(0.98, 1.02, 7)[:, None]
+    pd.testing.assert_frame_equal(ev.evaluate_table(problem, d, progress=True), ev.evaluate_table(problem, d))
+    assert "wingbo evaluate:" in capsys.readouterr().err

@@ -46,16 +46,38 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--design", metavar="V1,...,V8", help="one design as 8 comma-separated numbers in column order")
     p.add_argument("--output", "-o", metavar="FILE",
                    help="write results here (.csv, .parquet or .json by extension); default: print to the terminal")
+    p.add_argument("--no-progress", action="store_true",
+                   help=f"no progress bar (shown for tables of more than {PROGRESS_CHUNK} designs)")
     add_model_options(p)
     p.set_defaults(func=_run)
 
 
-def evaluate_table(problem: HoverProblem, designs: pd.DataFrame) -> pd.DataFrame:
-    """Inputs (display-unit columns) -> inputs + ``in_bounds`` + every ``OUTPUT_COLUMNS`` column."""
+#: designs per call when a large table is evaluated with a progress bar
+PROGRESS_CHUNK = 16384
+
+
+def evaluate_table(problem: HoverProblem, designs: pd.DataFrame, progress: bool = False) -> pd.DataFrame:
+    """Inputs (display-unit columns) -> inputs + ``in_bounds`` + every ``OUTPUT_COLUMNS`` column.
+    ``progress``: for more than ``PROGRESS_CHUNK`` designs, evaluate them in chunks of that size
+    under a tqdm bar on stderr (designs/s and an estimate of the time left); the values do not
+    depend on it."""
     x = torch.tensor(designs[list(COLUMNS)].to_numpy(dtype=float), dtype=torch.float64)
-    res = problem.evaluate_designs(x)
     out = designs.reset_index(drop=True).copy()
     out["in_bounds"] = problem.space.in_bounds(x).numpy()
+    if progress and x.shape[0] > PROGRESS_CHUNK:
+        from tqdm.auto import tqdm
+
+        cols: dict[str, list] = {}
+        with tqdm(total=x.shape[0], unit="design", unit_scale=True, desc="wingbo evaluate", file=sys.stderr,
+                  dynamic_ncols=True, leave=False) as bar:
+            for chunk in x.split(PROGRESS_CHUNK):
+                for name, values in problem.output_columns(problem.evaluate_designs(chunk)).items():
+                    cols.setdefault(name, []).append(np.asarray(values))
+                bar.update(chunk.shape[0])
+        for name, parts in cols.items():
+            out[name] = np.concatenate(parts)
+        return out
+    res = problem.evaluate_designs(x)
     for name, values in problem.output_columns(res).items():
         out[name] = values
     return out
@@ -88,7 +110,7 @@ def _run(args: argparse.Namespace) -> int:
         problem.space.validate_physical(torch.tensor(designs.to_numpy(dtype=float)))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            table = evaluate_table(problem, designs)
+            table = evaluate_table(problem, designs, progress=not args.no_progress)
     except DesignError as exc:
         msg = str(exc)
         if args.design and msg.startswith("row "):  # one design: no (0-based) row number

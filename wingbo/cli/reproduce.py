@@ -14,6 +14,9 @@ __all__ = ["register", "DEFAULT_OUT"]
 
 DEFAULT_OUT = "results/reproduction"
 
+#: the first words of the progress line that ends each stage of the report
+_STAGES = ("Table 2 design", "sensitivity study", "pitch-amplitude maps", "best design", "figures written")
+
 _EPILOG = """
 writes into --out (created):
   report.md             paper values next to ours, the best design, the sensitivity table, figures
@@ -93,7 +96,19 @@ def _run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {out} exists and is not a folder")
     resolution = _resolution(args)
-    say = (lambda s: None) if args.no_progress else (lambda s: print(s, file=sys.stderr, flush=True))  # noqa: E731
+    bar = None
+    if args.no_progress:
+        say = lambda s: None  # noqa: E731
+    else:  # a bar over the report's stages (elapsed time and an estimate), with each stage's line above it
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(_STAGES), unit="stage", desc="wingbo reproduce", file=sys.stderr, dynamic_ncols=True,
+                   leave=False)
+
+        def say(s: str) -> None:
+            bar.write(s, file=sys.stderr)
+            if s.startswith(_STAGES) and not s.startswith("best design: no "):
+                bar.update(1)
     t0 = time.perf_counter()
     try:
         result = reproduce(out, resolution=resolution, sensitivity_points=args.sensitivity_points,
@@ -105,6 +120,9 @@ def _run(args: argparse.Namespace) -> int:
         raise CommandError(f"cannot write to {out}: {exc.strerror}") from None
     except ValueError as exc:
         raise CommandError(str(exc)) from None
+    finally:
+        if bar is not None:
+            bar.close()
     seconds = time.perf_counter() - t0
     print(f"wrote {len(result.files)} files to {out}/ in {seconds:.1f} s:")
     for name in sorted(result.files):
