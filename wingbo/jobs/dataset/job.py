@@ -114,14 +114,15 @@ def make_dataset(config: DatasetConfig, out_dir: str | os.PathLike, backend: str
         raise DatasetError(f"{out}: exists and is not a folder")
     make_writable_dir(out, DatasetError, "dataset folder")
 
+    _check_folder(out, identity)  # a folder that is refused is left as it is (not even a lock file)
     # one writer at a time: a second command on the same folder is refused (the lock of run directories)
     with folder_lock(out, "dataset folder", DatasetError, DatasetError):
         return _make_locked(config, out, identity, device, backend, address, workers, progress, threads, on_chunk)
 
 
-def _make_locked(config: DatasetConfig, out: Path, identity: dict, device: torch.device, backend: str,
-                 address: str | None, workers: int | None, progress: bool, threads: int | None,
-                 on_chunk: ChunkCallback | None) -> DatasetSummary:
+def _check_folder(out: Path, identity: dict) -> tuple[list[dict], str]:
+    """``DatasetError`` unless ``out`` is empty or holds this dataset (same settings and format);
+    returns the card's runs and creation time (none and now for a new dataset). Reads only."""
     runs: list[dict] = []
     created = utc_now_iso()
     if (out / CARD_NAME).exists():
@@ -138,6 +139,13 @@ def _make_locked(config: DatasetConfig, out: Path, identity: dict, device: torch
             raise DatasetError(f"{out}: the folder is not empty and holds no {CARD_NAME} "
                                f"(found {', '.join(sorted(foreign)[:3])}{', ...' if len(foreign) > 3 else ''}); "
                                "give an empty or new folder")
+    return runs, created
+
+
+def _make_locked(config: DatasetConfig, out: Path, identity: dict, device: torch.device, backend: str,
+                 address: str | None, workers: int | None, progress: bool, threads: int | None,
+                 on_chunk: ChunkCallback | None) -> DatasetSummary:
+    runs, created = _check_folder(out, identity)  # again under the lock: the folder may have changed
     remove_temporary_files(out)
     todo = [k for k in range(config.n_chunks) if not _chunk_is_valid(config, out, k)]
     stale = [out / part_name(k) for k in todo if (out / part_name(k)).exists()]
