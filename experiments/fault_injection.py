@@ -203,12 +203,13 @@ def main() -> int:
     def interrupted(name: str) -> Path:
         """A run stopped part-way (killed until it has a few parts)."""
         d = out / name
-        while True:
-            kill_after(wingbo(*opt_args, "--run-dir", d), rng.uniform(3.0, 8.0))
+        for attempt in range(100):  # later attempts wait longer (a busy machine starts slowly)
+            kill_after(wingbo(*opt_args, "--run-dir", d), rng.uniform(3.0, 8.0) + 3.0 * attempt)
             parts = list((d / "parts").glob("*.parquet")) if (d / "parts").is_dir() else []
             if len(parts) >= 2 or (d / "run.json").is_file() and json.loads((d / "run.json").read_text()).get(
                     "status") == "completed":
                 return d
+        return d
 
     def refused_repaired_resumed(kind: str, d: Path, words: tuple[str, ...], faults: int = 1) -> None:
         first = run_quiet(wingbo(*opt_args, "--run-dir", d))

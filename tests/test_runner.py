@@ -110,6 +110,7 @@ def test_budget_and_batch_truncation(tmp_path):
     assert len(list((tmp_path / "a" / PARTS_DIR).glob("*.parquet"))) == 1  # compacted
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_failed_rows_are_recorded_and_told(tmp_path):
     problem = toy_problem()
     opt = RandomSearch.from_problem(problem, seed=1)
@@ -142,6 +143,7 @@ def test_a_problem_that_always_raises_stops_with_a_clear_error_not_best_nan(tmp_
 
 
 @pytest.mark.parametrize("cls", [SobolSearch, RandomSearch, LocalSearch])
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_same_seed_same_samples(tmp_path, cls):
     _run(tmp_path, "a", cls, seed=5)
     _run(tmp_path, "b", cls, seed=5)
@@ -150,6 +152,7 @@ def test_same_seed_same_samples(tmp_path, cls):
     assert not _samples(tmp_path / "a")[["u0"]].equals(_samples(tmp_path / "c")[["u0"]])
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_sobol_batches_follow_one_sequence(tmp_path):
     _run(tmp_path, "q1", SobolSearch, batch_size=1, budget=12)
     _run(tmp_path, "q5", SobolSearch, batch_size=5, budget=12)
@@ -165,6 +168,7 @@ def test_progress_bar(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------------------------- Ctrl-C and resume
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_ctrl_c_stops_cleanly_and_resume_matches(tmp_path, capsys):
     ref = _run(tmp_path, "ref")
     s = _run(tmp_path, "x", evaluator=InterruptAfter(8))
@@ -178,6 +182,7 @@ def test_ctrl_c_stops_cleanly_and_resume_matches(tmp_path, capsys):
     assert s2.best_eval_index == ref.best_eval_index and s2.best_objective == ref.best_objective
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_resume_without_checkpoint_replays(tmp_path):
     _run(tmp_path, "ref")
     _run(tmp_path, "x", evaluator=InterruptAfter(11))
@@ -188,6 +193,7 @@ def test_resume_without_checkpoint_replays(tmp_path):
     pd.testing.assert_frame_equal(_samples(tmp_path / "x"), _samples(tmp_path / "ref"))
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_resume_refuses_a_different_run_and_extends_the_budget(tmp_path):
     _run(tmp_path, "x", budget=9)
     with pytest.raises(RunConfigError, match="seed"):
@@ -229,6 +235,7 @@ class LocalSearchWithStep0NoTable(LocalSearchWithStep0):
     options_before_added = {}
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_resume_accepts_an_option_added_since_at_its_before_value_only(tmp_path):
     problem = toy_problem()
     _run(tmp_path, "x", budget=9)  # the older version: its run.json has no step0

@@ -92,6 +92,7 @@ class ConvergesAfter(SobolSearch):
         return f"told {self.n_told} >= {self.after}" if self.n_told >= self.after else None
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_runner_stops_on_a_criterion_and_records_why(tmp_path):
     p = problem()
     ref = run(p, SobolSearch.from_problem(p, seed=0), 40, tmp_path / "full", progress=False, fsync=False)
@@ -107,6 +108,7 @@ def test_runner_stops_on_a_criterion_and_records_why(tmp_path):
     pd.testing.assert_frame_equal(samples(tmp_path / "t"), samples(tmp_path / "full").iloc[: first + 1])
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_batches_stop_after_the_whole_batch(tmp_path):
     p = problem()
     s = run(p, ConvergesAfter(p.dim, p.n_constraints, seed=0, after=7), 40, tmp_path / "b", batch_size=3,
@@ -114,6 +116,7 @@ def test_batches_stop_after_the_whole_batch(tmp_path):
     assert s.n_evaluations == 9 and s.stop_reason == "converged: told 9 >= 7"
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_stopped_run_rerun_does_nothing_and_a_larger_budget_extends_it(tmp_path):
     p = problem()
     opt = lambda: ConvergesAfter(p.dim, p.n_constraints, seed=0, after=5)  # noqa: E731
@@ -128,6 +131,7 @@ def test_a_stopped_run_rerun_does_nothing_and_a_larger_budget_extends_it(tmp_pat
     pd.testing.assert_frame_equal(samples(tmp_path / "r"), samples(tmp_path / "plain"))
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_resume_after_an_interrupt_stops_where_an_uninterrupted_run_does(tmp_path):
     p = problem()
     rule = [Stall(6, 1e-3)]

@@ -261,6 +261,7 @@ def test_input_columns_in_any_order(capsys, tmp_path):
     pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "ra.parquet"), pd.read_parquet(tmp_path / "rb.parquet"))
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_batch_equals_rows_evaluated_alone(capsys, tmp_path):
     designs = design_frame(DESIGNS + [with_cell([PAPER_OPTIMUM], 0, "L_mm", OUT_OF_BOX_L)[0]])
     src = write_designs(designs, tmp_path / "batch.csv")

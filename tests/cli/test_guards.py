@@ -35,6 +35,7 @@ def test_a_resolution_that_would_exhaust_memory_is_refused_before_allocation(cap
         UBETEvaluator(Resolution(n_span=64, n_time=400), max_memory_gb=0.001)
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_large_batch_is_chunked_under_the_memory_limit_with_the_same_values():
     x = torch.tensor([PAPER_OPTIMUM] * 5, dtype=torch.float64) * torch.linspace(0.97, 1.03, 5).unsqueeze(-1)
     small = UBETEvaluator(max_memory_gb=2.5e-4)  # room for 2 designs per chunk
@@ -155,6 +156,7 @@ def test_the_common_flags_agree_across_commands():
         assert "--out" in flags[name], name
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_runs_flags_a_gap_in_eval_index(tmp_path, capsys):
     from wingbo.optim.baselines import RandomSearch
     from wingbo.problems.base import FunctionProblem
@@ -175,6 +177,7 @@ def test_runs_flags_a_gap_in_eval_index(tmp_path, capsys):
     assert main(["runs", "--strict", str(d)]) == 2
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_resuming_with_the_default_resolution_given_explicitly_is_accepted(tmp_path, capsys):
     d = tmp_path / "r"
     base = ["optimize", "--method", "sobol", "--no-progress", "--quiet", "--run-dir", str(d)]

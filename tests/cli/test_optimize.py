@@ -57,6 +57,7 @@ def test_parse_option():
         parse_option("=3")
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_tiny_sobol_run_resume_and_runs_table(tmp_path, capsys):
     run_dir = tmp_path / "sob"
     rc = main(["optimize", "--method", "sobol", "--budget", "8", "--seed", "2", "--run-dir", str(run_dir),
@@ -97,6 +98,7 @@ def test_tiny_sobol_run_resume_and_runs_table(tmp_path, capsys):
     assert rows[0]["method"] == "sobol" and rows[0]["evaluations"] == 10
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_runs_table_with_a_finished_and_an_interrupted_run(tmp_path, capsys):
     """A run stopped by its budget next to one still going (no stop reason) lists both (the
     column of reasons mixes text and None, which pandas turns into NaN)."""
@@ -139,6 +141,7 @@ def test_default_run_dir_under_runs_root(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("method", ["bo", "cand"])
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_n_init_is_one_option_name_for_every_method(method, tmp_path, capsys):
     run_dir = tmp_path / method
     assert main(["optimize", "--method", method, "--n-init", "16", "--budget", "16", "--run-dir", str(run_dir),
@@ -152,6 +155,7 @@ def test_n_init_is_one_option_name_for_every_method(method, tmp_path, capsys):
     assert "n_init" in capsys.readouterr().err and not (tmp_path / "s").exists()
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_corrupt_checkpoint_is_one_warning_line_and_the_run_resumes(tmp_path, capsys):
     run_dir = tmp_path / "r"
     args = ["optimize", "--method", "random", "--run-dir", str(run_dir), "--no-progress", "--quiet",
@@ -188,6 +192,7 @@ def test_stop_rules_on_the_command_line(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_run_started_under_other_defaults_resumes_with_them_and_says_so(tmp_path, capsys):
     run_dir = tmp_path / "r"
     args = ["optimize", "--method", "bo", "--n-init", "3", "--run-dir", str(run_dir), "--no-progress",

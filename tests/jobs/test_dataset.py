@@ -55,6 +55,7 @@ def test_row_count_parts_and_index(small_dataset):
     assert not list(out.glob(".*.tmp"))
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_schema_names_dtypes_and_values(small_dataset):
     out, _ = small_dataset
     config = DatasetConfig(**SMALL, seed=7)
@@ -106,6 +107,7 @@ def test_dataset_card(small_dataset):
 
 # ----------------------------------------------------------------------------- sampling and determinism
 @pytest.mark.parametrize("chunk", [3, 64, 1000])
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_sobol_chunks_equal_one_long_draw(chunk):
     config = DatasetConfig(n=1000, chunk_size=chunk, seed=3)
     got = np.concatenate([sample_chunk(config, k) for k in range(config.n_chunks)])
@@ -134,6 +136,7 @@ def test_lhs_is_a_latin_hypercube_of_all_rows_whatever_the_chunks():
 
 
 @pytest.mark.parametrize("sampler", ["sobol", "lhs", "uniform"])
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_determinism_by_seed(tmp_path, sampler):
     cfg = dict(n=40, chunk_size=16, batch_size=16, sampler=sampler)
     make_dataset(DatasetConfig(**cfg, seed=1), tmp_path / "a", progress=False)
@@ -145,6 +148,7 @@ def test_determinism_by_seed(tmp_path, sampler):
     assert (a[list(COLUMNS)].to_numpy() != c[list(COLUMNS)].to_numpy()).all(axis=1).mean() > 0.9
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_values_do_not_depend_on_torch_threads(tmp_path):
     config = DatasetConfig(n=96, chunk_size=64, batch_size=32, seed=9)
     make_dataset(config, tmp_path / "t1", progress=False, threads=1)
@@ -179,6 +183,7 @@ def _kill_after(n_chunks):
     return hook
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_resume_after_interruption(tmp_path, small_dataset):
     ref_dir, _ = small_dataset
     config = DatasetConfig(**SMALL, seed=7)
@@ -314,6 +319,7 @@ def test_old_format_is_refused_with_how_to_proceed(tmp_path):
         read_dataset(old)
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_foreign_parts_are_refused_and_resume_replaces_them(tmp_path, small_dataset):
     ref_dir, _ = small_dataset
     other = tmp_path / "other"
@@ -377,6 +383,7 @@ def test_read_dataset_columns(small_dataset):
 
 
 # ----------------------------------------------------------------------------- histories, gradients
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_histories_and_gradients(tmp_path):
     n_hist = 256
     config = DatasetConfig(n=6, chunk_size=4, batch_size=2, histories=n_hist, gradients=True, seed=5,
@@ -422,6 +429,7 @@ def test_histories_and_gradients(tmp_path):
         assert ad_power == pytest.approx(fd_power, rel=1e-4, abs=1e-6 * scale_p), col
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_memory_bounded_by_chunk_and_batch(tmp_path, monkeypatch):
     calls = []
     original = HoverProblem.evaluate_designs
@@ -483,6 +491,7 @@ def test_cli(tmp_path, capsys, monkeypatch):
     assert main(["dataset", "--n", "0"]) == 2
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_cli_warns_once_for_a_sub_box_outside_the_optimisation_box(tmp_path, capsys):
     args = ["dataset", "--n", "8", "--chunk-size", "8", "--no-progress"]
     assert main([*args, "--out", str(tmp_path / "in"), "--bounds", "f=5:25"]) == 0

@@ -30,6 +30,7 @@ FIELDS = ["lift", "lift_translational", "lift_added_mass", "power", "power_aero"
 
 @pytest.mark.parametrize("res", [Resolution(), Resolution(n_span=10, n_time=30, scheme="midpoint")],
                          ids=["gauss", "midpoint"])
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_batch_equals_one_by_one(res):
     ev = UBETEvaluator(res)
     batch = ev.evaluate(X)

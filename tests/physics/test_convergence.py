@@ -68,6 +68,7 @@ def _decreasing(seq):
     return all(b < a for a, b in zip(seq, seq[1:]))
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_gauss_converges_in_span(chi_star, truth):
     # n_time = 40, n_fine = 64 is converged in time to ~1e-12
     lift, power = _errors(chi_star, truth, [Resolution(n_span=n, n_time=40, n_fine=64) for n in (2, 3, 4, 6, 10)])
@@ -94,6 +95,7 @@ def test_gauss_converges_in_n_fine(chi_star, truth):
 
 
 # ----------------------------------------------------------------------------- midpoint scheme
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_midpoint_converges_in_span(chi_star, truth):
     """O(N^-1.5) (docs/model.md §8): doubling N cuts the error by ~2^1.5 = 2.8 (the lift converges
     spectrally in time, so M = 200 does not limit it)."""
@@ -105,6 +107,7 @@ def test_midpoint_converges_in_span(chi_star, truth):
     assert lift[-1] < 1e-4
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_midpoint_converges_in_time(chi_star, truth):
     """Powers converge at about second order in time (positive-part kinks, docs/model.md §8)."""
     power, pitch_i = _errors(chi_star, truth,
@@ -116,6 +119,7 @@ def test_midpoint_converges_in_time(chi_star, truth):
     assert power[0] > 50 * power[-1] and power[-1] < 2e-4, power
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_midpoint_and_gauss_agree_at_high_resolution(chi_star, truth):
     r = UBETEvaluator(Resolution(n_span=200, n_time=800, scheme="midpoint")).evaluate(chi_star)
     for name in ("lift", "power", "power_aero", "power_inertial", "power_pitch_rot", "lift_added_mass"):
@@ -123,6 +127,7 @@ def test_midpoint_and_gauss_agree_at_high_resolution(chi_star, truth):
 
 
 # ----------------------------------------------------------------------------- default accuracy
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_default_resolution_within_0p1_percent_of_converged(converged_evaluator):
     """docs/model.md §8: the default resolution is within 0.1 % (floors 0.1 g, 1 mW) of converged,
     here on 8 random designs of the accuracy box (the 256-design check is a benchmark)."""

@@ -50,11 +50,13 @@ def gradcheck(fn, x):
 
 @pytest.mark.parametrize("output", ["lift", "power"])
 @pytest.mark.parametrize("point", list(POINTS))
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_gradcheck_default_resolution(point, output):
     x = torch.tensor([POINTS[point]], dtype=F64, requires_grad=True)
     assert gradcheck(lambda x: getattr(EV.evaluate(x), output), x)
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_gradcheck_batch_and_all_power_components():
     """One call over a batch of designs: the Jacobian is block diagonal and each block
     matches finite differences, for the power split too."""
@@ -130,6 +132,7 @@ def test_gradient_at_f_zero_is_zero_and_correct():
     assert float(r.lift) / h < 1e-4 * float(EV.evaluate(torch.tensor([design(f=1.0)], dtype=F64)).lift)
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_gradient_at_c_theta_zero():
     """Every output is even in C_theta, so d/dC_theta = 0 at 0; the other derivatives are
     smooth there and match central differences."""

@@ -78,6 +78,7 @@ def test_reynolds_number_p10():
 
 
 @pytest.mark.parametrize("re", [100.0, RE_OPT, 1e5])
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_solver_converges_on_theta_kappa_grid_and_matches_bisection(re):
     c = coeffs(re)
     psi, sol = solve(THETA, KAPPA, c)
@@ -100,6 +101,7 @@ def test_solver_converges_on_theta_kappa_grid_and_matches_bisection(re):
     assert float((r13.abs() / scale13).max()) < 1e-9
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_root_is_unique_in_zero_theta():
     """docs/model.md §4.2: over theta in (0, 90) deg and kappa in [1e-3, 1e2] g has one sign change
     on [0, theta] (g(0) = kappa C_L(theta) > 0 > g(theta)). At theta = 90 deg g(0) = 0
@@ -186,6 +188,7 @@ def test_special_cases_zero_theta_and_negative_lift_slope():
     assert float(psi.abs().max()) == 0.0 and int(sol.nonconverged.sum()) == 0
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_float32_solver():
     c = force_coefficients(torch.tensor(RE_OPT, dtype=torch.float32).reshape(1, 1, 1))
     th = THETA.float().expand(1, KAPPA.shape[1], -1)

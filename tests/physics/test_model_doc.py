@@ -17,6 +17,7 @@ name of another Markdown document (e.g. "CAND_BASELINE.md §3") is that document
 
 from __future__ import annotations
 
+import pytest
 import io
 import re
 import tokenize
@@ -121,6 +122,7 @@ def missing_tags(cited: dict[tuple[str, str], list[str]], doc: str) -> list[str]
 
 
 # ---- tests -------------------------------------------------------------------------------
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_every_tag_cited_in_the_package_is_in_the_model_document():
     cited = cited_tags()
     # the scan sees the package's citations at all (guards against a regex that matches nothing)

@@ -64,6 +64,7 @@ def result(request, chi_star, converged_at_optimum):
 
 
 @pytest.mark.parametrize("name", list(REF))
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_cycle_mean_values(result, name):
     value = float(getattr(result, name))
     assert value == pytest.approx(REF[name], rel=REL), name
@@ -142,6 +143,7 @@ def test_rho_s_linearity_of_inertial_power(chi_star):
 
 @pytest.mark.parametrize("res", [Resolution(n_span=40, n_time=80, scheme="midpoint"), Resolution.reference()],
                          ids=["midpoint-40x80", "reference-100x600"])
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_midpoint_schemes_at_optimum(res, chi_star):
     """docs/model.md §8: at chi* alone, midpoint N=40, M=80 already gives 0.1 % (F and P_m)."""
     r = UBETEvaluator(res).evaluate(chi_star)

@@ -31,6 +31,7 @@ X = designs(5, 11)
 
 
 # ----------------------------------------------------------------------------- zero means
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_rotational_and_inertial_vertical_means_vanish_midpoint():
     """The reference path integrates every component; R and I average to zero (docs/model.md §6)."""
     r = UBETEvaluator(Resolution(n_span=40, n_time=200, scheme="midpoint")).evaluate(X)

@@ -143,6 +143,7 @@ def central_fd(hp, u, h=1e-6):
     return obj, sl
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_gradients_match_finite_differences(hp):
     u = torch.cat([u_of(design()), torch.tensor([[0.4, 0.6, 0.5, 0.3, 0.55, 0.45, 0.7, 0.35],
                                                  [0.8, 0.2, 0.9, 0.6, 0.3, 0.2, 0.5, 0.8]], dtype=F64)])

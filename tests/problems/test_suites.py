@@ -39,6 +39,7 @@ def test_registry_names_and_errors():
 
 
 @pytest.mark.parametrize("name", NON_HOVER)
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_problem_shapes_and_gradients(name):
     p = make_problem(name)
     entry = suite_problem(name)

@@ -44,6 +44,7 @@ def quarantined(run_dir):
     return sorted(p.name for p in (run_dir / QUARANTINE_DIR).rglob("*") if p.is_file())
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_foreign_part_overlapping_the_runs_own_is_refused_then_quarantined(tmp_path, capsys):
     ref, other, d = tmp_path / "ref", tmp_path / "other", tmp_path / "d"
     go(ref)
@@ -65,6 +66,7 @@ def test_a_foreign_part_overlapping_the_runs_own_is_refused_then_quarantined(tmp
     pd.testing.assert_frame_equal(read_run(d)[COLUMNS], read_run(ref)[COLUMNS])
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_foreign_part_in_place_of_one_of_the_runs_own_is_refused(tmp_path):
     ref, other, d = tmp_path / "ref", tmp_path / "other", tmp_path / "d"
     go(ref)
@@ -80,6 +82,7 @@ def test_a_foreign_part_in_place_of_one_of_the_runs_own_is_refused(tmp_path):
     pd.testing.assert_frame_equal(read_run(d)[COLUMNS], read_run(ref)[COLUMNS])
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_stray_copy_in_parts_is_merged_and_quarantined_not_deleted(tmp_path):
     ref, d = tmp_path / "ref", tmp_path / "d"
     go(ref)
@@ -94,6 +97,7 @@ def test_a_stray_copy_in_parts_is_merged_and_quarantined_not_deleted(tmp_path):
     pd.testing.assert_frame_equal(read_run(d)[COLUMNS], read_run(ref)[COLUMNS])
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_an_evaluation_recorded_twice_with_different_values_is_refused(tmp_path):
     d = tmp_path / "d"
     go(d, stop_after=6)
@@ -108,6 +112,7 @@ def test_an_evaluation_recorded_twice_with_different_values_is_refused(tmp_path)
         "evaluation 2 differs from its row in 00000002-00000002.parquet")
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_checkpoint_of_another_run_is_refused_then_quarantined(tmp_path, capsys):
     ref, other, d = tmp_path / "ref", tmp_path / "other", tmp_path / "d"
     go(ref)

@@ -41,6 +41,7 @@ def damage(run_dir, eval_index: int) -> str:
     return part.name
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_damaged_middle_part_is_repaired_and_the_run_resumes_exactly(tmp_path):
     ref = tmp_path / "ref"
     go(ref)
@@ -65,6 +66,7 @@ def test_a_damaged_middle_part_is_repaired_and_the_run_resumes_exactly(tmp_path)
     assert repair_run(d).changed is False  # a healthy run: nothing to do
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_a_part_from_another_run_is_quarantined(tmp_path):
     a, b = tmp_path / "a", tmp_path / "b"
     go(a, budget=4)
