@@ -70,6 +70,7 @@ def test_gradcheck_batch_and_all_power_components():
     assert torch.autograd.gradcheck(outputs, (x,), eps=1e-6, atol=1e-8, rtol=1e-4)
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_gradcheck_midpoint_scheme():
     ev = UBETEvaluator(Resolution(n_span=16, n_time=40, scheme="midpoint"))
     x = torch.tensor([POINTS["optimum"]], dtype=F64, requires_grad=True)

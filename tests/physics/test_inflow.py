@@ -223,6 +223,7 @@ def _elementwise(fn, x):
     return d
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_gradcheck_solve_inflow():
     c = coeffs(RE_OPT)
 

@@ -23,6 +23,7 @@ def _designs(f, n=16, seed=0):
     return f.bounds[0] + (f.bounds[1] - f.bounds[0]) * torch.rand(n, 8, dtype=torch.float64, generator=g)
 
 
+@pytest.mark.slow  # several seconds: the full tier keeps it, the quick tier stays the edit loop
 def test_test_function_equals_hover_problem():
     f = HoverTestFunction()
     p = HoverProblem()
