@@ -163,7 +163,7 @@ def main() -> int:
     tally = {"runs": 0, "faults": 0, "survived": 0, "lost": 0, "duplicated": 0, "differ": 0, "mixed": 0}
     log: list[dict] = []
 
-    def record(kind: str, faults: int, checks: list[dict[str, int]], ok_extra: bool = True) -> None:
+    def record(kind: str, faults: int, checks: list[dict[str, int]], ok_extra: bool = True, note: str = "") -> None:
         bad = {k: sum(c.get(k, 0) for c in checks) for k in ("lost", "duplicated", "differ", "mixed")}
         ok = ok_extra and not any(bad.values())
         tally["runs"] += 1
@@ -171,8 +171,8 @@ def main() -> int:
         tally["survived"] += faults if ok else 0
         for k, v in bad.items():
             tally[k] += v
-        log.append({"kind": kind, "faults": faults, "ok": ok, **bad})
-        print(f"  {kind}: {faults} fault(s), {'ok' if ok else 'FAILED'} {bad}", flush=True)
+        log.append({"kind": kind, "faults": faults, "ok": ok, **bad, "note": note})
+        print(f"  {kind}: {faults} fault(s), {'ok' if ok else 'FAILED'} {bad}{' ' + note if note else ''}", flush=True)
 
     def concurrent(r: int) -> None:
         """Two writers on one run directory."""
@@ -257,7 +257,9 @@ def main() -> int:
             ref = ref_ds if winners[0] == 0 else read_dataset(out / "ref-ds-s1")
             checks.append(compare_runs(read_dataset(d), ref, "design_index"))
             ok = ok and json.loads((d / "dataset_card.json").read_text())["settings"]["seed"] == winners[0]
-        record("concurrent-dataset", 1, checks, ok)
+        record("concurrent-dataset", 1, checks, ok,
+               f"(seed {winners[0] if winners else '-'} won; the other: "
+               f"{next((ln for e in refused for ln in e.splitlines() if 'error:' in ln), '-')[:120]})")
 
     def file_size(r: int) -> None:
         for kind, args_, sizes, ref, key, flag in (("optimize", opt_args, sizes_opt, ref_opt, "eval_index", "--run-dir"),
@@ -268,7 +270,9 @@ def main() -> int:
             p = run_quiet(wingbo(*args_, flag, d))
             got = read_run(d) if kind == "optimize" else read_dataset(d)
             ok = (first.returncode == 0 or one_line_exit_2(first, "cannot write")) and p.returncode == 0
-            record(f"file-size-{kind}", 1, [compare_runs(got, ref, key)], ok)
+            errs = [ln for ln in first.stderr.splitlines() if "error:" in ln]
+            record(f"file-size-{kind}", 1, [compare_runs(got, ref, key)], ok,
+                   f"(limit {limit} B: exit {first.returncode}{'; ' + errs[0][:160] if errs else ''})")
 
     for r in range(args.rounds):
         print(f"round {r + 1}/{args.rounds}", flush=True)
