@@ -224,7 +224,8 @@ def main() -> int:
         d = interrupted(f"foreign-part-{r}")
         other = sorted((out / "ref-opt-s1" / "parts").glob("*.parquet"))[0]
         own = sorted((d / "parts").glob("*.parquet"))
-        name = rng.choice(own).name if rng.random() < 0.5 else other.name
+        name = rng.choice(own).name if own and rng.random() < 0.5 else other.name
+        (d / "parts").mkdir(parents=True, exist_ok=True)
         shutil.copy(other, d / "parts" / name)
         refused_repaired_resumed("foreign-part", d, ("rows of another run", "wingbo runs repair"))
 

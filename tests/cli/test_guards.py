@@ -199,3 +199,15 @@ def test_a_large_table_is_evaluated_in_chunks_under_a_bar_with_the_same_values(m
     d = pd.DataFrame([list(PAPER_OPTIMUM)] * 7, columns=list(COLUMNS)) * np.linspace(0.98, 1.02, 7)[:, None]
     pd.testing.assert_frame_equal(ev.evaluate_table(problem, d, progress=True), ev.evaluate_table(problem, d))
     assert "wingbo evaluate:" in capsys.readouterr().err
+
+
+def test_a_run_killed_before_its_metadata_leaves_only_the_lock_and_starts_again(tmp_path, capsys):
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / ".lock").write_text("")  # a kill between taking the lock and writing run.json
+    assert main(["optimize", "--method", "sobol", "--budget", "2", "--no-progress", "--quiet", "--run-dir", str(d),
+                 *FAST]) == 0
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    [line] = one_line(capsys, ["optimize", "--method", "sobol", "--run-dir", tmp_path / "other", *FAST])
+    assert "exists, is not empty and is not a wingbo run directory" in line

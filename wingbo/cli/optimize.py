@@ -201,7 +201,7 @@ def _optimize(args: argparse.Namespace) -> int:
                 stored = read_metadata(run_dir)
             except RecordsError as exc:
                 raise CommandError(str(exc)) from None
-        elif any(run_dir.iterdir()):
+        elif any(p.name != ".lock" for p in run_dir.iterdir()):  # a run killed before run.json: only its lock
             raise CommandError(f"--run-dir {run_dir}: exists, is not empty and is not a wingbo run directory")
     where = run_dir or Path(".")
     cfg = (stored or {}).get("config") or {}
