@@ -1,4 +1,4 @@
-"""The ``wingbo`` command: ``wingbo evaluate``, ``wingbo bench``, ``wingbo optimize``, ``wingbo runs``, ...
+"""The ``wingbo`` command: ``wingbo evaluate``, ``wingbo speed``, ``wingbo optimize``, ``wingbo runs``, ...
 
 Each subcommand lives in its own module exposing ``register(subparsers)``; this file only
 dispatches.
@@ -16,7 +16,9 @@ __all__ = ["main", "build_parser"]
 
 #: the commands, in --help order; command NAME lives in module wingbo.cli.NAME (its ``register``)
 COMMANDS = ("evaluate", "optimize", "runs", "reproduce", "compare", "benchmark", "study", "dataset", "surrogates",
-            "bench")
+            "speed")
+#: other names of commands: name -> the module that registers it
+ALIASES = {"bench": "speed"}
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -38,6 +40,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"wingbo {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_OneLineParser)
     first = next((a for a in (argv or []) if not a.startswith("-")), None)
+    first = ALIASES.get(first, first)
     for name in (first,) if first in COMMANDS else COMMANDS:
         importlib.import_module(f"wingbo.cli.{name}").register(sub)
     return parser
@@ -65,6 +68,14 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{command}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a write the library did not wrap: a full disk is still one line
+        from wingbo.errors import storage_full
+
+        full = storage_full(exc)
+        if full is None:
+            raise
+        print(f"{command}: error: {full}", file=sys.stderr)
+        return 2
 
 
 def _one_line_warnings(command: str) -> None:

@@ -201,7 +201,7 @@ def _optimize(args: argparse.Namespace) -> int:
                 stored = read_metadata(run_dir)
             except RecordsError as exc:
                 raise CommandError(str(exc)) from None
-        elif any(run_dir.iterdir()):
+        elif any(p.name != ".lock" for p in run_dir.iterdir()):  # a run killed before run.json: only its lock
             raise CommandError(f"--run-dir {run_dir}: exists, is not empty and is not a wingbo run directory")
     where = run_dir or Path(".")
     cfg = (stored or {}).get("config") or {}
@@ -223,8 +223,16 @@ def _optimize(args: argparse.Namespace) -> int:
         flag = "--" + k.replace("_", "-")
         if given is _UNSET:
             setattr(args, k, getattr(base, k))
+        elif (k in ("n_span", "n_time") and stored_problem.get(k, 0) is None
+              and given == getattr(base.resolution(), k)):
+            setattr(args, k, None)  # the stored run's default resolution, given explicitly: the same problem
         elif k in stored_problem and stored_problem[k] != given:
-            raise CommandError(f"{where} was run with {flag} {stored_problem[k]!r}, not {given!r}; leave "
+            was = stored_problem[k]
+            if was is None and k in ("n_span", "n_time"):
+                was = f"the default {getattr(base.resolution(), k)}"
+            else:
+                was = repr(was)
+            raise CommandError(f"{where} was run with {flag} {was}, not {given!r}; leave "
                                f"{flag} out to resume it, or use another --run-dir")
     device_from_args(args.device)
     spec = replace(base, **{k: getattr(args, k) for k in _PROBLEM_ARGS}, device=args.device)

@@ -8,10 +8,14 @@ import time
 from pathlib import Path
 
 from wingbo.cli.common import CommandError
+from wingbo.errors import WingboError
 
 __all__ = ["register", "DEFAULT_OUT"]
 
 DEFAULT_OUT = "results/reproduction"
+
+#: the first words of the progress line that ends each stage of the report
+_STAGES = ("Table 2 design", "sensitivity study", "pitch-amplitude maps", "best design", "figures written")
 
 _EPILOG = """
 writes into --out (created):
@@ -50,6 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--best-design", metavar="FILE", default=None,
                    help="JSON file with the best design (display units); default wingbo/data/reference_optimum.json "
                         "if present, else a built-in search")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines (the files written are still listed)")
     p.add_argument("--formats", default="png,svg", metavar="LIST",
                    help="figure formats, comma-separated: png, svg, pdf (default png,svg)")
     p.set_defaults(func=_run)
@@ -79,17 +84,35 @@ def _run(args: argparse.Namespace) -> int:
         v = getattr(args, name)
         if v is not None and v < 2:
             raise CommandError(f"--{name.replace('_', '-')} must be >= 2, got {v}")
-    if args.best_design is not None and not Path(args.best_design).is_file():
-        raise CommandError(f"--best-design: no such file: {args.best_design}")
+    best = None
+    if args.best_design is not None:  # read and checked before anything is computed or created
+        from wingbo.jobs.reproduce.search import load_best_design_file
+
+        try:
+            best = load_best_design_file(args.best_design)
+        except WingboError as exc:
+            raise CommandError(f"--best-design {exc}") from None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {out} exists and is not a folder")
     resolution = _resolution(args)
-    say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    bar = None
+    if args.no_progress:
+        say = lambda s: None  # noqa: E731
+    else:  # a bar over the report's stages (elapsed time and an estimate), with each stage's line above it
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(_STAGES), unit="stage", desc="wingbo reproduce", file=sys.stderr, dynamic_ncols=True,
+                   leave=False)
+
+        def say(s: str) -> None:
+            bar.write(s, file=sys.stderr)
+            if s.startswith(_STAGES) and not s.startswith("best design: no "):
+                bar.update(1)
     t0 = time.perf_counter()
     try:
         result = reproduce(out, resolution=resolution, sensitivity_points=args.sensitivity_points,
-                           contour_points=args.contour_points, best_design=args.best_design, quick=args.quick,
+                           contour_points=args.contour_points, best_design=best, quick=args.quick,
                            formats=formats, progress=say)
     except FileNotFoundError as exc:
         raise CommandError(str(exc)) from None
@@ -97,6 +120,9 @@ def _run(args: argparse.Namespace) -> int:
         raise CommandError(f"cannot write to {out}: {exc.strerror}") from None
     except ValueError as exc:
         raise CommandError(str(exc)) from None
+    finally:
+        if bar is not None:
+            bar.close()
     seconds = time.perf_counter() - t0
     print(f"wrote {len(result.files)} files to {out}/ in {seconds:.1f} s:")
     for name in sorted(result.files):
