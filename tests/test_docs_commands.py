@@ -16,7 +16,7 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 #: commands the pages name that another branch adds (the speed benchmark's new name); the
 #: integrator empties this once that branch is merged
-PENDING_COMMANDS: frozenset[str] = frozenset({"speed"})
+PENDING_COMMANDS: frozenset[str] = frozenset()
 
 
 def command_lines() -> list:
