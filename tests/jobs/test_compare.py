@@ -94,7 +94,7 @@ def test_a_null_option_in_toml_is_none(tmp_path):
     assert config_from_dict(cfg.to_dict()) == cfg
     check_methods(cfg)  # the option's type (float or None) accepts it
     opt = make_optimizer("bo", cfg.problem.build(), seed=0, **cfg.methods[0].options)
-    assert opt.cfg.objective_tail is None and opt.cfg.log_objective is False
+    assert opt.cfg.model.objective_tail is None and opt.cfg.model.log_objective is False
     with pytest.raises(ConfigError, match=r"^config: methods\[0\]: options must be a table, got 3$"):
         config_from_dict({"methods": [{"name": "bo", "options": 3}]})
 

@@ -268,8 +268,11 @@ def test_a_study_resumes_after_a_kill_without_rerunning_finished_points(tmp_path
     os.killpg(proc.pid, sig)  # the driver and its worker, as a terminal's Ctrl-C or a kill would
     proc.wait(timeout=120)
     stamp = json.loads(first.read_text())["finished"]
+    # how many points the kill left finished depends on the machine's speed (one, usually; all
+    # three on a fast machine, whose in-flight points finish cleanly on Ctrl-C): the test asserts
+    # what holds in every case, that the rerun skips each finished point and computes the rest
     done_before = [m for m in (4.0, 8.0, 16.0) if (run_dir_for(out, mass_label(m), 0) / POINT_FILE).is_file()]
-    assert len(done_before) < 3
+    assert 1 <= len(done_before) <= 3
     rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr
     assert f"{len(done_before)} already complete, {3 - len(done_before)} to run" in rerun.stderr
@@ -301,3 +304,11 @@ def test_a_study_on_ray_equals_the_local_one(tmp_path):
     assert local.status == ray.status == "completed"
     drop = lambda p: {k: v for k, v in p.items() if k != "seconds"}  # noqa: E731
     assert {k: drop(v) for k, v in local.points.items()} == {k: drop(v) for k, v in ray.points.items()}
+
+
+def test_a_point_without_a_feasible_optimiser_result_reads_as_infinite():
+    """wingbo's JSON stores inf as "inf": the sweep's table reads it back as a float."""
+    from wingbo.jobs.studies.sweep import _number
+
+    assert _number("inf") == math.inf and _number("-inf") == -math.inf and math.isnan(_number(None))
+    assert _number(0.5) == 0.5

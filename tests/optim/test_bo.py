@@ -71,7 +71,7 @@ def test_bo_beats_sobol_at_equal_budget_across_seeds():
     p, budget = Toy(), 15
     bo_regret, sobol_regret = [], []
     for seed in range(3):
-        opt = _run(BayesianOptimizer.from_problem(p, seed=seed, n_init=8, refit_every=2, **FAST), p, budget)
+        opt = _run(BayesianOptimizer.from_problem(p, seed=seed, n_init=8, **FAST), p, budget)
         bo_regret.append(opt.data.best_feasible()[1] - F_STAR)
         out = p.evaluate(sobol(budget, p.dim, seed=seed))
         sobol_regret.append(_best(out.objective, out.feasible) - F_STAR)

@@ -161,6 +161,12 @@ class TwistStudy(MassSweepStudy):
 _DESIGN = ("r0_mm", "L_mm", "C_R_mm", "f_hz", "phi_m_deg", "theta_root_deg", "theta_tip_deg", "c_theta")
 
 
+def _number(v) -> float:
+    """A value of a point file as a float: wingbo's JSON stores +-inf as "inf" / "-inf" and NaN as
+    null (``wingbo._util.jsonio``)."""
+    return math.nan if v is None else float(v)
+
+
 def sweep_table(config: MassSweepConfig, points: Mapping[str, dict[str, Any]], wing: str) -> pd.DataFrame:
     """One row per finished mass of ``wing`` (``twisted`` | ``flat``): P*, both optimisers' values,
     the design, the outputs, the active set and the box's L and C_R bounds."""
@@ -173,8 +179,9 @@ def sweep_table(config: MassSweepConfig, points: Mapping[str, dict[str, Any]], w
         box = p["box"]
         stored = stored_suite_optimum(problem_spec(config.problem, mass_g=m, flat_wing=wing == "flat"))
         rows.append({
-            "mass_g": m, "p_star": p["objective"], "optimiser_p_star": p["optimiser"]["objective"],
-            "reference_p_star": p["reference"]["objective"], "relative_difference": p["relative_difference"],
+            "mass_g": m, "p_star": _number(p["objective"]), "optimiser_p_star": _number(p["optimiser"]["objective"]),
+            "reference_p_star": _number(p["reference"]["objective"]),
+            "relative_difference": _number(p["relative_difference"]),
             "best_by": p["best_by"], **{c: p["design"][c] for c in _DESIGN},
             "reynolds": o["reynolds"], "lift_total_g": o["lift_total_g"], "power_w": o["power_w"],
             "aspect_ratio": o["aspect_ratio"], "wing_mass_g": o["wing_mass_g"],
