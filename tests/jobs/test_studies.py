@@ -1,15 +1,9 @@
 """The design studies: their statistics on cases with known answers, the flat-wing variant, the
-chance constraint, tiny runs of each study, and resume after a kill or Ctrl-C."""
+chance constraint and tiny runs of each study (resume and Ray: test_studies_runs.py)."""
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,10 +11,8 @@ import pytest
 import torch
 
 from wingbo.errors import ConfigError
-from wingbo.jobs.grid.config import run_dir_for
 from wingbo.jobs.studies import (MassSweepConfig, RobustnessConfig, SensitivityConfig, TwistConfig, fit_power_law,
                                  run_study, study_report, wilson_interval)
-from wingbo.jobs.studies.base import POINT_FILE
 from wingbo.jobs.studies.config import default_masses, mass_label
 from wingbo.jobs.studies.robustness import monte_carlo
 from wingbo.jobs.studies.sensitivity import elasticities, sobol_indices
@@ -247,39 +239,6 @@ def test_mass_sweep_and_twist_tiny_runs(tmp_path):
     assert "saved [%]" in (tmp_path / "twist" / "report.md").read_text()
 
 
-# ---------------------------------------------------------------------------------------- resume
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
-def test_a_study_resumes_after_a_kill_without_rerunning_finished_points(tmp_path, sig):
-    out = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "wingbo.cli", "study", "mass-sweep", "--masses", "4,8,16", "--budget", "20",
-           "--space", "scaling-law", "--out", str(out), "--no-progress"]
-    cfg = tmp_path / "c.toml"
-    cfg.write_text('n_sobol = 64\nn_starts = 2\n[problem]\nspace = "scaling-law"\nn_span = 4\nn_time = 8\n')
-    cmd += ["--config", str(cfg)]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    first = run_dir_for(out, mass_label(4.0), 0) / POINT_FILE
-    deadline = time.monotonic() + 300
-    while not first.is_file() and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert first.is_file(), proc.stderr.read() if proc.poll() is not None else "no point finished in time"
-    os.killpg(proc.pid, sig)  # the driver and its worker, as a terminal's Ctrl-C or a kill would
-    proc.wait(timeout=120)
-    stamp = json.loads(first.read_text())["finished"]
-    # how many points the kill left finished depends on the machine's speed (one, usually; all
-    # three on a fast machine, whose in-flight points finish cleanly on Ctrl-C): the test asserts
-    # what holds in every case, that the rerun skips each finished point and computes the rest
-    done_before = [m for m in (4.0, 8.0, 16.0) if (run_dir_for(out, mass_label(m), 0) / POINT_FILE).is_file()]
-    assert 1 <= len(done_before) <= 3
-    rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
-    assert rerun.returncode == 0, rerun.stderr
-    assert f"{len(done_before)} already complete, {3 - len(done_before)} to run" in rerun.stderr
-    assert json.loads(first.read_text())["finished"] == stamp  # not recomputed
-    assert all((run_dir_for(out, mass_label(m), 0) / POINT_FILE).is_file() for m in (4.0, 8.0, 16.0))
-
-
 def test_the_docs_config_blocks_are_valid_study_configs():
     import re
     import tomllib
@@ -292,18 +251,6 @@ def test_the_docs_config_blocks_are_valid_study_configs():
     for name, block in blocks:
         cfg = STUDIES[name].config_cls.from_dict(tomllib.loads(block), source=name)
         assert cfg.study == name
-
-
-@pytest.mark.slow
-def test_a_study_on_ray_equals_the_local_one(tmp_path):
-    pytest.importorskip("ray")
-    cfg = RobustnessConfig(problem=COARSE, design=PAPER_OPTIMUM, tolerances={"f_hz": 0.2}, n_samples=128, n_crn=16,
-                           alphas=(0.1,), maxiter=5)
-    local = run_study(cfg, tmp_path / "local", workers=2, progress=False, fsync=False)
-    ray = run_study(cfg, tmp_path / "ray", backend="ray", workers=2, progress=False, fsync=False)
-    assert local.status == ray.status == "completed"
-    drop = lambda p: {k: v for k, v in p.items() if k != "seconds"}  # noqa: E731
-    assert {k: drop(v) for k, v in local.points.items()} == {k: drop(v) for k, v in ray.points.items()}
 
 
 def test_a_point_without_a_feasible_optimiser_result_reads_as_infinite():
