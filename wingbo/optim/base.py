@@ -24,7 +24,7 @@ import torch
 from torch import Tensor
 
 from wingbo._util.seeds import as_seed
-from wingbo.problems.base import KnownConstraint, Outcome
+from wingbo.problems.base import KnownConstraint, KnownObjective, Outcome
 
 __all__ = ["Optimizer", "ObservedData"]
 
@@ -32,14 +32,16 @@ __all__ = ["Optimizer", "ObservedData"]
 class ObservedData:
     """All points told so far and their outcomes (float64, CPU).
 
-    ``u``: ``n x d``; ``objective``: ``n``; ``slacks``: ``n x m``; ``failed``: ``n`` bool;
-    ``penalized``: ``n`` (NaN where the problem defines no penalty).
+    ``u``: ``n x d``; ``objective``: ``n`` (the first objective); ``objectives``: ``n x k``
+    (every objective); ``slacks``: ``n x m``; ``failed``: ``n`` bool; ``penalized``: ``n`` (NaN
+    where the problem defines no penalty).
     """
 
-    def __init__(self, dim: int, n_constraints: int) -> None:
-        self.dim, self.m = dim, n_constraints
+    def __init__(self, dim: int, n_constraints: int, n_objectives: int = 1) -> None:
+        self.dim, self.m, self.k = dim, n_constraints, n_objectives
         self.u = torch.empty(0, dim, dtype=torch.float64)
         self.objective = torch.empty(0, dtype=torch.float64)
+        self.objectives = torch.empty(0, n_objectives, dtype=torch.float64)
         self.slacks = torch.empty(0, n_constraints, dtype=torch.float64)
         self.failed = torch.empty(0, dtype=torch.bool)
         self.penalized = torch.empty(0, dtype=torch.float64)
@@ -51,9 +53,12 @@ class ObservedData:
         u = torch.as_tensor(u, dtype=torch.float64).reshape(-1, self.dim)
         if u.shape[0] != outcome.n:
             raise ValueError(f"tell: {u.shape[0]} points but {outcome.n} outcomes")
+        if outcome.n_objectives != self.k:
+            raise ValueError(f"tell: the optimiser has {self.k} objective(s), the outcomes {outcome.n_objectives}")
         pen = outcome.penalized if outcome.penalized is not None else torch.full((outcome.n,), float("nan"))
         self.u = torch.cat([self.u, u])
         self.objective = torch.cat([self.objective, outcome.objective.double()])
+        self.objectives = torch.cat([self.objectives, outcome.objective_values.double()])
         self.slacks = torch.cat([self.slacks, outcome.slacks.double().reshape(u.shape[0], self.m)])
         self.failed = torch.cat([self.failed, outcome.failed.bool()])
         self.penalized = torch.cat([self.penalized, pen.double()])
@@ -75,12 +80,16 @@ class ObservedData:
         return i, float(obj[i])
 
     def state_dict(self) -> dict[str, Tensor]:
-        return {"u": self.u, "objective": self.objective, "slacks": self.slacks, "failed": self.failed,
-                "penalized": self.penalized}
+        out = {"u": self.u, "objective": self.objective, "slacks": self.slacks, "failed": self.failed,
+               "penalized": self.penalized}
+        if self.k > 1:
+            out["objectives"] = self.objectives
+        return out
 
     def load_state_dict(self, state: dict[str, Tensor]) -> None:
         for k in ("u", "objective", "slacks", "failed", "penalized"):
             setattr(self, k, state[k].clone())
+        self.objectives = state["objectives"].clone() if self.k > 1 else self.objective.unsqueeze(-1).clone()
 
 
 class Optimizer(ABC):
@@ -91,11 +100,15 @@ class Optimizer(ABC):
         n_constraints: number of constraint slacks.
         seed: seed of this optimiser's own ``torch.Generator``.
         known_constraints: closed-form constraints the optimiser may use directly.
+        n_objectives: number of objectives (``> 1`` only for ``multi_objective`` optimisers).
+        known_objectives: closed-form objectives the optimiser may use directly.
     """
 
     name: str = "optimizer"
     #: whether the runner should evaluate with ``with_gradients=True`` for this optimiser
     wants_gradients: bool = False
+    #: whether it optimises problems of several objectives (``Problem.n_objectives > 1``)
+    multi_objective: bool = False
     #: ``config()`` entries added since this optimiser's runs were first recorded, each with the
     #: value under which it behaves as before the entry existed: a resumed run whose stored
     #: settings (``run.json``'s ``optimizer``) lack one is pinned to it
@@ -105,13 +118,18 @@ class Optimizer(ABC):
     options_before_added: Mapping[str, Any] = MappingProxyType({})
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,
-                 known_constraints: tuple[KnownConstraint, ...] = ()) -> None:
+                 known_constraints: tuple[KnownConstraint, ...] = (), n_objectives: int = 1,
+                 known_objectives: tuple[KnownObjective, ...] = ()) -> None:
         if dim < 1:
             raise ValueError(f"dim must be >= 1, got {dim}")
+        if n_objectives < 1 or (n_objectives > 1 and not self.multi_objective):
+            raise ValueError(f"{self.name} optimises one objective, got n_objectives = {n_objectives}")
         self.dim, self.n_constraints, self.seed = dim, n_constraints, as_seed(seed)
+        self.n_objectives = n_objectives
         self.known_constraints = tuple(known_constraints)
+        self.known_objectives = tuple(known_objectives)
         self.generator = torch.Generator().manual_seed(self.seed)
-        self.data = ObservedData(dim, n_constraints)
+        self.data = ObservedData(dim, n_constraints, n_objectives)
         self.n_asked = 0
         self.n_told = 0
         self.last_ask_info: dict[str, Any] = {}

@@ -19,7 +19,7 @@ from wingbo.errors import ConfigError, MethodUnavailableError, OptionError, Unkn
 from wingbo.optim.base import Optimizer
 from wingbo.optim.options import check_options, option_types
 
-__all__ = ["METHODS", "REQUIRES", "PEERS", "make_optimizer", "make_resumed_optimizer", "optimizer_class",
+__all__ = ["METHODS", "REQUIRES", "PEERS", "MULTI_OBJECTIVE", "make_optimizer", "make_resumed_optimizer", "optimizer_class",
            "missing_dependency", "UnknownMethodError", "MethodUnavailableError", "OptionError"]
 
 METHODS: dict[str, str] = {
@@ -44,6 +44,9 @@ METHODS: dict[str, str] = {
 REQUIRES: dict[str, str] = {"optuna-tpe": "optuna", "optuna-gp": "optuna", "ax": "ax", "cma": "cma",
                             "egobox": "egobox"}
 
+
+#: the methods that optimise several objectives (their classes set ``multi_objective = True``)
+MULTI_OBJECTIVE: tuple[str, ...] = ()
 
 #: the peer methods (adapters over other libraries), in registry order
 PEERS: tuple[str, ...] = ("optuna-tpe", "optuna-gp", "ax", "cma", "cobyqa", "cobyla", "de", "egobox")
@@ -90,6 +93,10 @@ def make_optimizer(method: str, problem: Problem, seed: int = 0, **options: Any)
     if problem is None or not hasattr(problem, "dim") or not hasattr(problem, "evaluate"):
         raise ConfigError(f"make_optimizer({method!r}, ...): problem must be a wingbo Problem (e.g. "
                           f"wingbo.HoverProblem()), got {type(problem).__name__}")
+    if getattr(problem, "n_objectives", 1) > 1 and not getattr(cls, "multi_objective", False):
+        raise ConfigError(f"method {method!r} optimises one objective; problem {problem.name!r} has "
+                          f"{problem.n_objectives} ({', '.join(problem.objective_names)}): choose one of "
+                          f"{', '.join(MULTI_OBJECTIVE) or '(none installed)'}")
     seed = as_seed(seed)
     why = missing_dependency(method)
     if why is not None:

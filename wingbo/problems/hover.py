@@ -30,8 +30,8 @@ from wingbo.physics.aero import reynolds_number
 from wingbo.physics.geometry import Planform
 from wingbo._util.devices import dtype_of, resolve_device
 from wingbo.errors import ConfigError, DesignError
-from wingbo.problems.base import KnownConstraint, Outcome, Problem
-from wingbo.problems.hover_spec import HoverSpec
+from wingbo.problems.base import KnownConstraint, KnownObjective, Outcome, Problem
+from wingbo.problems.hover_spec import OBJECTIVES, HoverSpec
 from wingbo.space import TABLE1_SPACE, ParameterSpace
 
 __all__ = ["HoverProblem", "HoverResult", "OUTPUT_COLUMNS"]
@@ -89,6 +89,10 @@ OUTPUT_COLUMNS: dict[str, str] = {
 }
 
 
+#: descriptions of the objective columns that are not output columns
+_OBJECTIVE_COLUMNS = {"tip_radius_mm": "tip radius R = r0 + L [mm]", "f_hz": "flapping frequency f [Hz]"}
+
+
 class HoverProblem(Problem):
     """The paper's hover problem, built from a ``HoverSpec`` (Table 1 box, 30 g by default).
 
@@ -111,7 +115,7 @@ class HoverProblem(Problem):
 
     name = "hover"
     constraint_names = ("lift", "reynolds")
-    column_descriptions = OUTPUT_COLUMNS
+    column_descriptions = {**OUTPUT_COLUMNS, **_OBJECTIVE_COLUMNS}
 
     def __init__(self, spec: HoverSpec | None = None, **fields_: Any) -> None:
         spec = spec if spec is not None else HoverSpec()
@@ -139,6 +143,9 @@ class HoverProblem(Problem):
         self.evaluator = UBETEvaluator(spec.resolution(), self.constants, self.space, compile=spec.compile)
         self.device = resolve_device(spec.device)
         self.dtype = dtype_of(spec.dtype)
+        # objective_names: the record columns of spec.objectives (P* first when it is one of them)
+        self.objective_names = tuple(OBJECTIVES[o] for o in spec.objectives) if len(spec.objectives) > 1 \
+            else ("objective",)
 
     # ------------------------------------------------------------------ physics -> problem
     @property
@@ -223,6 +230,34 @@ class HoverProblem(Problem):
     def known_constraints(self) -> tuple[KnownConstraint, ...]:
         return (KnownConstraint(index=1, fn=self.reynolds_slack_unit),)
 
+    # ------------------------------------------------------------------ objectives
+    def objective_values_unit(self, name: str, u: Tensor, power_per_mass: Tensor | None = None) -> Tensor:
+        """Objective ``name`` (a key of ``hover_spec.OBJECTIVES``) of unit-cube points ``... x dim``
+        in its display units; ``power`` needs the evaluated P* [W/g] (``power_per_mass``), the
+        others are closed-form in the design (differentiable)."""
+        if name == "power":
+            if power_per_mass is None:
+                raise ValueError("the power objective needs the evaluated P*")
+            return power_per_mass
+        x = self.designs_from_unit(u)
+        col = self.space.columns.index
+        if name == "tip_radius":
+            return x[..., col("r0_mm")] + x[..., col("L_mm")]
+        if name == "frequency":
+            return x[..., col("f_hz")]
+        if name == "wing_mass":
+            si = self.space.to_si(x)
+            return self.constants.wing_areal_density * Planform(si[..., 0], si[..., 1], si[..., 2]).area * 1e3
+        raise ValueError(f"unknown objective {name!r}; choose from {', '.join(OBJECTIVES)}")
+
+    @property
+    def known_objectives(self) -> tuple[KnownObjective, ...]:
+        """Every objective but ``power`` (closed-form in the design), for a multi-objective problem."""
+        if len(self.spec.objectives) < 2:
+            return ()
+        return tuple(KnownObjective(index=i, fn=lambda u, name=name: self.objective_values_unit(name, u))
+                     for i, name in enumerate(self.spec.objectives) if name != "power")
+
     @property
     def raw_bounds(self) -> Tensor:
         """The box of the optimiser's variables in display units (mm, Hz, deg, -), ``2 x dim``."""
@@ -235,7 +270,7 @@ class HoverProblem(Problem):
         if any(problems):  # evaluate the meaningful rows; the others fail with their reason
             good = torch.tensor([not m for m in problems])
             parts = self._evaluate_valid(u[good], with_gradients) if bool(good.any()) else None
-            return _merge_rows(good, parts, problems, with_gradients)
+            return _merge_rows(good, parts, problems, with_gradients, self.n_objectives)
         return self._evaluate_valid(u, with_gradients)
 
     def _evaluate_valid(self, u: Tensor, with_gradients: bool) -> Outcome:
@@ -247,22 +282,30 @@ class HoverProblem(Problem):
             with torch.set_grad_enabled(with_gradients):
                 res = self.evaluate_designs(self.designs_from_unit(x_unit))
         except (DesignError, RuntimeError, ValueError) as exc:
-            return Outcome.failure(n, 2, f"{type(exc).__name__}: {exc}")
-        obj_grad = slack_grad = None
+            return Outcome.failure(n, 2, f"{type(exc).__name__}: {exc}", self.n_objectives)
+        names = self.spec.objectives
+        with torch.set_grad_enabled(with_gradients):
+            objs = [self.objective_values_unit(o, x_unit, res.p_star) for o in names] if len(names) > 1 \
+                else [res.p_star]
+        obj_grad = slack_grad = objs_grad = None
         if with_gradients:
-            outs = [res.p_star, res.slack_lift, res.slack_re]
-            grads = [torch.autograd.grad(o.sum(), x_unit, retain_graph=i < 2)[0] for i, o in enumerate(outs)]
+            outs = objs + [res.slack_lift, res.slack_re]
+            grads = [torch.autograd.grad(o.sum(), x_unit, retain_graph=i < len(outs) - 1)[0]
+                     for i, o in enumerate(outs)]
             grads = [g.detach().double().cpu() for g in grads]
-            obj_grad, slack_grad = grads[0], torch.stack(grads[1:], dim=1)
+            obj_grad, slack_grad = grads[0], torch.stack(grads[len(objs):], dim=1)
+            objs_grad = torch.stack(grads[:len(objs)], dim=1) if len(objs) > 1 else None
         cpu = lambda t: t.detach().double().cpu()  # noqa: E731
-        objective, slacks = cpu(res.p_star), torch.stack([cpu(res.slack_lift), cpu(res.slack_re)], -1)
-        bad = ~torch.isfinite(objective) | ~torch.isfinite(slacks).all(-1)
+        values = torch.stack([cpu(o) for o in objs], -1)
+        slacks = torch.stack([cpu(res.slack_lift), cpu(res.slack_re)], -1)
+        bad = ~torch.isfinite(values).all(-1) | ~torch.isfinite(slacks).all(-1)
         nonconv = res.ubet.nonconverged.cpu()
         msgs = tuple("non-finite result" if b else (f"{int(k)} inflow points did not converge" if k else "")
                      for b, k in zip(bad.tolist(), nonconv.tolist()))
-        return Outcome(objective, slacks, bad, msgs, penalized=cpu(res.penalized),
+        return Outcome(values[:, 0], slacks, bad, msgs, penalized=cpu(res.penalized),
                        extras={k: torch.as_tensor(v) for k, v in self.output_columns(res).items()},
-                       objective_grad=obj_grad, slack_grad=slack_grad)
+                       objective_grad=obj_grad, slack_grad=slack_grad,
+                       objectives=values if len(objs) > 1 else None, objectives_grad=objs_grad)
 
     def design_columns(self, u: Tensor) -> dict[str, np.ndarray]:
         return self.space.columns_to_dict(self.designs_from_unit(u.detach().double().cpu()))
@@ -298,6 +341,7 @@ class HoverProblem(Problem):
                 "mass_g": self.mass_g, "re_max": self.re_max, "penalty_lift": self.penalty_lift,
                 "penalty_re": self.penalty_re, "reparametrise_re": self.spec.reparametrise_re,
                 **({"flat_wing": True, "variables": list(self.variable_names)} if self.spec.flat_wing else {}),
+                **({"objectives": list(self.objective_names)} if self.n_objectives > 1 else {}),
                 "resolution": vars(self.evaluator.resolution).copy()
                 if hasattr(self.evaluator.resolution, "__dict__") else str(self.evaluator.resolution),
                 "constants": vars(self.constants).copy() if hasattr(self.constants, "__dict__") else {}}
@@ -339,22 +383,24 @@ def _spec_fields(spec: HoverSpec, given: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _merge_rows(good: Tensor, part: Outcome | None, problems: list[str], with_gradients: bool) -> Outcome:
+def _merge_rows(good: Tensor, part: Outcome | None, problems: list[str], with_gradients: bool,
+                n_objectives: int = 1) -> Outcome:
     """Outcomes of a batch where only the ``good`` rows were evaluated (``part``); the other
     rows are failures carrying their physical-validity message."""
     n = good.shape[0]
     nan = float("nan")
 
-    def spread(values: Tensor | None, shape_tail: tuple[int, ...], fill) -> Tensor | None:
+    def spread(values: Tensor | None, fill=nan) -> Tensor | None:
         if values is None:
             return None
-        out = torch.full((n, *shape_tail), fill, dtype=values.dtype)
+        out = torch.full((n, *values.shape[1:]), fill, dtype=values.dtype)
         out[good] = values
         return out
 
     if part is None:
         return Outcome(torch.full((n,), nan, dtype=torch.float64), torch.full((n, 2), nan, dtype=torch.float64),
-                       torch.ones(n, dtype=torch.bool), tuple(problems))
+                       torch.ones(n, dtype=torch.bool), tuple(problems),
+                       objectives=torch.full((n, n_objectives), nan, dtype=torch.float64) if n_objectives > 1 else None)
     messages, k = [], 0
     for i in range(n):
         if good[i]:
@@ -365,10 +411,9 @@ def _merge_rows(good: Tensor, part: Outcome | None, problems: list[str], with_gr
     extras = {}
     for name, v in part.extras.items():
         fill = False if v.dtype == torch.bool else (0 if not v.is_floating_point() else nan)
-        extras[name] = spread(v, tuple(v.shape[1:]), fill)
+        extras[name] = spread(v, fill)
     failed = torch.ones(n, dtype=torch.bool)
     failed[good] = part.failed
-    return Outcome(spread(part.objective, (), nan), spread(part.slacks, (2,), nan), failed, tuple(messages),
-                   spread(part.penalized, (), nan), extras,
-                   spread(part.objective_grad, (part.objective_grad.shape[-1],), nan) if with_gradients and part.objective_grad is not None else None,
-                   spread(part.slack_grad, tuple(part.slack_grad.shape[1:]), nan) if with_gradients and part.slack_grad is not None else None)
+    return Outcome(spread(part.objective), spread(part.slacks), failed, tuple(messages), spread(part.penalized),
+                   extras, spread(part.objective_grad), spread(part.slack_grad), spread(part.objectives),
+                   spread(part.objectives_grad))

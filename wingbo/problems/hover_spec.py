@@ -34,6 +34,10 @@ Fields (display units, as on the command line):
   problem has 7 variables (``theta_tip_deg`` is not one of them; both angles take the
   optimiser's ``theta_root_deg``, inside the intersection of their boxes, which are the same:
   0..90 deg); records and tables still show all 8 design columns;
+* ``objectives``: what is minimised: ``("power",)`` (P*, the default) or two or more of
+  ``power`` (P* [W/g]), ``tip_radius`` (R = r0 + L [mm]), ``wing_mass`` (one wing's mass
+  [g]) and ``frequency`` (f [Hz]) for a multi-objective problem (docs/multi_objective.md);
+  lift >= m g and Re <= Re_max stay constraints;
 * ``constants``: the physical constants (docs/model.md §1 defaults).
 """
 
@@ -46,7 +50,11 @@ from typing import Any, Mapping
 from wingbo.constants import DEFAULT_CONSTANTS, PhysicalConstants
 from wingbo.errors import ConfigError, DesignError
 
-__all__ = ["HoverSpec", "SPACES", "SCHEMES", "DTYPES"]
+__all__ = ["HoverSpec", "SPACES", "SCHEMES", "DTYPES", "OBJECTIVES"]
+
+#: the hover problem's objectives: name -> record column (its units in the name)
+OBJECTIVES: dict[str, str] = {"power": "p_star_w_per_g", "tip_radius": "tip_radius_mm", "wing_mass": "wing_mass_g",
+                              "frequency": "f_hz"}
 
 SPACES = ("table1", "scaling-law")
 SCHEMES = ("gauss", "midpoint")
@@ -94,6 +102,7 @@ class HoverSpec:
     penalty_re: float = 1000.0
     reparametrise_re: bool = False
     flat_wing: bool = False
+    objectives: tuple[str, ...] = ("power",)
     constants: PhysicalConstants = field(default_factory=lambda: DEFAULT_CONSTANTS)
 
     def __post_init__(self) -> None:
@@ -118,6 +127,7 @@ class HoverSpec:
             raise ConfigError(f"reparametrise_re must be true or false, got {self.reparametrise_re!r}")
         if not isinstance(self.flat_wing, bool):
             raise ConfigError(f"flat_wing must be true or false, got {self.flat_wing!r}")
+        set_("objectives", _objectives(self.objectives))
         if isinstance(self.constants, Mapping):
             try:
                 set_("constants", PhysicalConstants(**self.constants))
@@ -171,6 +181,8 @@ class HoverSpec:
             v = getattr(self, f.name)
             if f.name == "bounds":
                 v = [list(b) for b in v]
+            elif f.name == "objectives":
+                v = list(v)
             elif f.name == "constants":
                 v = {k.name: getattr(v, k.name) for k in fields(v)}
             out[f.name] = v
@@ -227,6 +239,26 @@ class HoverSpec:
         ignore = {"device", "compile"} | ({"sigma"} if self.space == "table1" else set())
         a, b = self.to_dict(), HoverSpec().to_dict()
         return all(a[k] == b[k] for k in a if k not in ignore)
+
+
+def _objectives(value: Any) -> tuple[str, ...]:
+    """The objectives as a tuple of names (a comma-separated string and record columns such as
+    ``tip_radius_mm`` are accepted); ``ConfigError`` for unknown or repeated names, or for one
+    objective other than ``power``."""
+    names = tuple(v.strip() for v in value.split(",")) if isinstance(value, str) else value
+    if isinstance(names, (list, tuple)):  # a record column names its objective too
+        by_column = {c: k for k, c in OBJECTIVES.items()}
+        names = tuple(by_column.get(n, n) if isinstance(n, str) else n for n in names)
+    if not isinstance(names, tuple) or not names or not all(isinstance(n, str) for n in names):
+        raise ConfigError(f"objectives must be a list of names from {', '.join(OBJECTIVES)}, got {value!r}")
+    unknown = [n for n in names if n not in OBJECTIVES]
+    if unknown:
+        raise ConfigError(f"objectives: unknown {', '.join(map(repr, unknown))}; choose from {', '.join(OBJECTIVES)}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"objectives: each at most once, got {', '.join(names)}")
+    if len(names) == 1 and names != ("power",):
+        raise ConfigError(f"objectives: one objective must be power (P*); {names[0]} alone needs a second one")
+    return names
 
 
 def _normalised_bounds(items: Any) -> tuple[tuple[str, float, float], ...]:

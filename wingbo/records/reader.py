@@ -213,15 +213,22 @@ def outcome_from_frame(rows: pd.DataFrame, schema: RecordSchema) -> Outcome:
         elif not s.isna().any():
             extras[c.name] = torch.from_numpy(np.array(s.to_numpy(dtype=bool if c.dtype == "bool" else np.int64),
                                                        copy=True))
+    objectives = objectives_grad = None
+    if schema.objective_names:
+        objectives = torch.stack([f64(f"objective_{c}") for c in schema.objective_names], -1)
     obj_grad = slack_grad = None
     if schema.gradients:
         d, m = schema.dim, len(schema.constraint_names)
         obj_grad = torch.stack([f64(f"grad_objective_u{j}") for j in range(d)], -1)
+        if schema.objective_names:
+            objectives_grad = torch.stack([torch.stack([f64(f"grad_objective_{c}_u{j}") for j in range(d)], -1)
+                                           for c in schema.objective_names], 1)
         if m:
             slack_grad = torch.stack([torch.stack([f64(f"grad_slack_{c}_u{j}") for j in range(d)], -1)
                                       for c in schema.constraint_names], 1)
         else:
             slack_grad = torch.empty(n, 0, d, dtype=torch.float64)
-    return Outcome(objective, slacks, failed, messages, penalized, extras, obj_grad, slack_grad)
+    return Outcome(objective, slacks, failed, messages, penalized, extras, obj_grad, slack_grad, objectives,
+                   objectives_grad)
 
 

@@ -146,6 +146,12 @@ class RunRecorder:
         for j in range(self.schema.dim):
             cols[f"u{j}"] = arr[:, j].tolist()
         cols["objective"] = outcome.objective.double().tolist()
+        if self.schema.objective_names:
+            if outcome.n_objectives != len(self.schema.objective_names):
+                raise RecordValidationError(f"{outcome.n_objectives} objective(s) but the run's schema declares "
+                                            f"{list(self.schema.objective_names)}")
+            for i, name in enumerate(self.schema.objective_names):
+                cols[f"objective_{name}"] = outcome.objective_values[:, i].double().tolist()
         cols["penalized_objective"] = ([math.nan] * k if outcome.penalized is None
                                        else outcome.penalized.double().tolist())
         for i, name in enumerate(self.schema.constraint_names):
@@ -166,6 +172,12 @@ class RunRecorder:
                 g = outcome.objective_grad.double().reshape(k, self.schema.dim).numpy()
                 for j in range(self.schema.dim):
                     cols[f"grad_objective_u{j}"] = g[:, j].tolist()
+            if outcome.objectives_grad is not None and self.schema.objective_names:
+                g = outcome.objectives_grad.double().reshape(k, len(self.schema.objective_names),
+                                                             self.schema.dim).numpy()
+                for i, name in enumerate(self.schema.objective_names):
+                    for j in range(self.schema.dim):
+                        cols[f"grad_objective_{name}_u{j}"] = g[:, i, j].tolist()
             if outcome.slack_grad is not None:
                 g = outcome.slack_grad.double().reshape(k, len(self.schema.constraint_names), self.schema.dim).numpy()
                 for i, name in enumerate(self.schema.constraint_names):

@@ -8,14 +8,16 @@ Column vocabulary (``RecordSchema.for_problem``):
   problem ``r0_mm, L_mm, C_R_mm, f_hz, phi_m_deg, theta_root_deg, theta_tip_deg, c_theta``)
   and in the unit cube (``u0 .. u{d-1}``, same order; the same naming as datasets);
 * generic outcomes: ``objective, penalized_objective, slack_<constraint>, feasible, failed,
-  message``;
+  message``; a multi-objective problem adds ``objective_<name>`` for each of its objectives
+  (``objective`` is then the first of them);
 * the problem's extras (``Outcome.extras``, described by ``problem.column_descriptions``; for
   the hover problem the output columns of ``wingbo evaluate``: ``p_star_w_per_g, lift_g,
   power_w, reynolds, slack_re, ...``); extras whose name equals a generic column
   (``feasible``, ``slack_lift``, ``penalized_objective`` for the hover problem) are recorded
   once, as the generic column;
 * gradients (only in runs whose optimiser asks for them): ``grad_objective_u<j>``,
-  ``grad_slack_<constraint>_u<j>``;
+  ``grad_slack_<constraint>_u<j>`` (and ``grad_objective_<name>_u<j>`` per objective of a
+  multi-objective problem);
 * timings: ``eval_seconds, ask_seconds, timestamp``; and ``ask_info`` (JSON).
 """
 
@@ -193,6 +195,7 @@ class RecordSchema:
     design_names: tuple[str, ...] = ()
     gradients: bool = False
     version: int = SCHEMA_VERSION
+    objective_names: tuple[str, ...] = ()  # a multi-objective problem's objectives; () for one
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.columns]
@@ -218,12 +221,19 @@ class RecordSchema:
         d = problem.dim
         design = tuple(problem.design_columns(torch.full((1, d), 0.5, dtype=torch.float64)).keys())
         cons = tuple(problem.constraint_names)
+        objs = tuple(getattr(problem, "objective_names", ("objective",)))
         cols: list[Column] = list(_META_HEAD)
         cols += [_c(n, "float64", "design variable in display units", role="design") for n in design]
         cols += [_c(f"u{j}", "float64", f"unit-cube coordinate of {design[j] if j < len(design) else j}",
                     role="unit", lower=0.0, upper=1.0, allow_nan=False) for j in range(d)]
         cols += [
-            _c("objective", "float64", "the problem's objective (minimised; NaN where failed)", role="outcome"),
+            _c("objective", "float64", "the problem's objective (minimised; NaN where failed)"
+               + ("; its first objective" if len(objs) > 1 else ""), role="outcome"),
+        ]
+        cols += [_c(f"objective_{n}", "float64", f"objective {n!r} (minimised; NaN where failed)"
+                    + (f": {problem.column_descriptions[n]}" if n in problem.column_descriptions else ""),
+                    role="outcome") for n in (objs if len(objs) > 1 else ())]
+        cols += [
             _c("penalized_objective", "float64", "the problem's penalised objective (NaN where it defines none)",
                role="outcome"),
         ]
@@ -237,11 +247,13 @@ class RecordSchema:
         if gradients:
             cols += [_c(f"grad_objective_u{j}", "float64", f"d objective / d u{j}", nullable=True, role="gradient")
                      for j in range(d)]
+            cols += [_c(f"grad_objective_{n}_u{j}", "float64", f"d objective_{n} / d u{j}", nullable=True,
+                        role="gradient") for n in (objs if len(objs) > 1 else ()) for j in range(d)]
             cols += [_c(f"grad_slack_{n}_u{j}", "float64", f"d slack_{n} / d u{j}", nullable=True, role="gradient")
                      for n in cons for j in range(d)]
         cols += list(_TAIL)
         schema = cls(tuple(cols), extras_declared=False, dim=d, constraint_names=cons, design_names=design,
-                     gradients=gradients)
+                     gradients=gradients, objective_names=objs if len(objs) > 1 else ())
         if extras is None:
             extras = getattr(problem, "extra_columns", None)
         if extras is not None:
@@ -392,6 +404,7 @@ class RecordSchema:
         return {"version": self.version, "dim": self.dim, "constraint_names": list(self.constraint_names),
                 "design_names": list(self.design_names), "gradients": self.gradients,
                 "extras_declared": self.extras_declared, "shadowed": list(self.shadowed),
+                **({"objective_names": list(self.objective_names)} if self.objective_names else {}),
                 "columns": [c.to_json() for c in self.columns]}
 
     @classmethod
@@ -399,11 +412,12 @@ class RecordSchema:
         return cls(tuple(Column.from_json(c) for c in d["columns"]), extras_declared=bool(d["extras_declared"]),
                    shadowed=tuple(d.get("shadowed", ())), dim=int(d["dim"]),
                    constraint_names=tuple(d["constraint_names"]), design_names=tuple(d["design_names"]),
-                   gradients=bool(d.get("gradients", False)), version=int(d.get("version", SCHEMA_VERSION)))
+                   gradients=bool(d.get("gradients", False)), version=int(d.get("version", SCHEMA_VERSION)),
+                   objective_names=tuple(d.get("objective_names", ())))
 
     def same_layout(self, other: "RecordSchema") -> bool:
         """Whether two schemas describe the same problem layout (ignores the extras)."""
-        return (self.dim, self.constraint_names, self.design_names, self.gradients) == (
-            other.dim, other.constraint_names, other.design_names, other.gradients)
+        return (self.dim, self.constraint_names, self.design_names, self.gradients, self.objective_names) == (
+            other.dim, other.constraint_names, other.design_names, other.gradients, other.objective_names)
 
 
