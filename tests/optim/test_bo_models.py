@@ -11,7 +11,7 @@ import torch
 
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo import BayesianOptimizer
-from wingbo.optim.bo.acquisition import botorch_constraint_bounds, make_acquisition
+from wingbo.optim.bo.acquisition import make_acquisition
 from wingbo.optim.bo.config import AcquisitionConfig, ModelConfig, TrustRegionConfig
 from wingbo.optim.bo.model import FastPosterior, bilog, fit_gp, slack_scale, training_data
 from wingbo.optim.registry import make_optimizer
@@ -30,7 +30,6 @@ def _model(n: int = 30, k: int = 3, seed: int = 0, **options):
 @pytest.mark.parametrize("k", [1, 3])
 def test_fast_posterior_matches_botorch(k):
     model, g = _model(k=k)
-    assert FastPosterior.supports(model)
     T = torch.rand(11, 4, dtype=torch.float64, generator=g)
     post = model.posterior(T.unsqueeze(-2))
     mean, var = FastPosterior(model)(T)
@@ -46,7 +45,7 @@ def test_fast_analytic_acquisition_matches_botorch(feasibility):
     T = torch.rand(9, 1, 4, dtype=torch.float64, generator=g)
     ours = make_acquisition(model, AcquisitionConfig(), feasibility, [1.0, 1.0], [], [], 0, None,
                             best_f=0.4)
-    bounds = botorch_constraint_bounds([1, 2])
+    bounds = {1: (0.0, None), 2: (0.0, None)}  # our slack >= 0 in the analytic functions' form
     ref = (LogProbabilityOfFeasibility(model, bounds) if feasibility else
            LogConstrainedExpectedImprovement(model, 0.4, 0, bounds, maximize=False))
     a, b = ours(T).detach(), ref(T).detach()

@@ -1,5 +1,6 @@
-"""The ruggedness trigger of bo's local search (``LocalSearchConfig.rugged_noise``, ``strategies.ruggedness``): the
-objective GP's inferred noise share, and the COBYQA chain it starts."""
+"""The ruggedness trigger of bo's local search (``LocalSearchConfig.rugged_noise``,
+``local_search.objective_noise_share``): the objective GP's inferred noise share, and the COBYQA
+chain it starts."""
 
 from __future__ import annotations
 
@@ -13,8 +14,7 @@ import torch
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo import BayesianOptimizer, BOConfig
 from wingbo.optim.bo.strategies import AskState, LocalSearch, LocalSearchConfig
-from wingbo.optim.bo.strategies.local_search import RUGGED_TEST_EVERY
-from wingbo.optim.bo.strategies.ruggedness import objective_noise_share
+from wingbo.optim.bo.strategies.local_search import RUGGED_TEST_EVERY, objective_noise_share
 from wingbo.problems.base import FunctionProblem
 from wingbo.records import read_run
 from wingbo.runner import run

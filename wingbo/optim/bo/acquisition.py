@@ -1,13 +1,9 @@
-"""BoTorch glue of BO: the constraint sign, the acquisition functions, their optimisation.
+"""BoTorch glue of BO: the constraint sign, the acquisition functions, their optimisation, and
+the model steps' SLSQP on the posterior mean.
 
-The analytic log constrained EI on ``model.FastPosterior`` for one point, ``qLogExpectedImprovement``
-for greedy batches, the (log) probability of feasibility while nothing is feasible. Our slacks are
->= 0 feasible, BoTorch's ``constraints=`` callables <= 0: ``botorch_constraints`` converts, the one
-place that does. Known constraints enter as smoothed indicators ``log sigmoid(slack / (scale eta))``.
-``optimize_acquisition``: Sobol raw points plus starts, the best improved by L-BFGS-B, rounded onto
-the declared step grid (BoTorch's ``post_processing_func`` pattern) and the best new one kept.
-``posterior_mean_optimum`` / ``posterior_mean_most_feasible``: the model steps' SLSQP on the mean.
-Everything that may touch the global RNG runs under the caller's ``manual_seed``.
+Our slacks are >= 0 feasible, BoTorch's ``constraints=`` callables <= 0: ``botorch_constraints``
+converts, the one place that does. Everything that may touch the global RNG runs under the
+caller's ``manual_seed``.
 """
 
 from __future__ import annotations
@@ -21,6 +17,7 @@ from torch import Tensor
 
 from wingbo.optim.bo.config import AcquisitionConfig
 from wingbo.optim.bo.discrete import StepGrid
+from wingbo.optim.bo.model import FastPosterior
 from wingbo.optim.slsqp import point_key
 
 __all__ = ["botorch_constraints", "make_acquisition", "optimize_acquisition", "posterior_mean_most_feasible",
@@ -31,60 +28,38 @@ ACQ_MAXITER, ACQ_MAXLS = 40, 10
 
 
 def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list[Callable[[Tensor], Tensor]]:
-    """The one place where our sign convention meets BoTorch's.
-
-    Our slacks: ``s >= 0`` feasible. BoTorch's ``constraints=`` callables (the MC acquisition
-    functions): ``c(Y) <= 0`` feasible. So ``c(Y) = -Y[..., j] / scale_j`` for model output
-    column ``j``; dividing by the slack's std makes ``eta`` a fraction of its spread.
-    ``botorch_constraint_bounds`` gives the same constraints in the analytic acquisition
-    functions' form.
-    """
+    """``c(Y) = -Y[..., j] / scale_j`` (<= 0 feasible, BoTorch's sign) for each model output
+    column ``j`` (>= 0 feasible, ours); the scale (the slack's std) makes ``eta`` a fraction of it."""
     return [(lambda Y, j=int(j), s=float(s): -Y[..., j] / s) for j, s in zip(columns, scales)]
 
 
-def botorch_constraint_bounds(columns: Sequence[int]) -> dict[int, tuple[float | None, float | None]]:
-    """Our ``s >= 0`` in the analytic acquisition functions' form (``{output: (lower, upper)}``,
-    feasible when ``lower <= Y_j <= upper``): ``{j: (0, None)}`` for model output column ``j``
-    (see ``botorch_constraints``)."""
-    return {int(j): (0.0, None) for j in columns}
-
-
-def _known_indicator(X: Tensor, fns: Sequence[Callable[[Tensor], Tensor]], scales: Sequence[float],
-                     eta: float) -> Tensor:
-    """``sum_q sum_k log sigmoid(slack_k(x_q) / (scale_k eta))`` for ``b x q x d`` X -> ``b``."""
-    out = X.new_zeros(X.shape[:-2])
-    for fn, s in zip(fns, scales):
-        out = out + torch.nn.functional.logsigmoid(fn(X) / (s * eta)).sum(-1)
-    return out
-
-
 def _make_known_weighted(model, base, fns, scales, eta):
+    """``base`` (or 0) + ``sum_q sum_k log sigmoid(slack_k(x_q) / (scale_k eta))``, ``b x q x d`` -> ``b``:
+    the known (closed-form) constraints as smoothed indicators."""
     from botorch.acquisition import AcquisitionFunction
 
     class _KnownConstraintWeighted(AcquisitionFunction):
-        """log acquisition + smoothed log indicators of the known (closed-form) constraints."""
-
         def __init__(self) -> None:
             super().__init__(model=model)
             self.base = base
 
-        def forward(self, X: Tensor) -> Tensor:  # X: b x q x d -> b
+        def forward(self, X: Tensor) -> Tensor:
             val = self.base(X) if self.base is not None else X.new_zeros(X.shape[:-2])
-            return val + _known_indicator(X, fns, scales, eta)
+            ind = X.new_zeros(X.shape[:-2])
+            for fn, s in zip(fns, scales):
+                ind = ind + torch.nn.functional.logsigmoid(fn(X) / (s * eta)).sum(-1)
+            return val + ind
 
     return _KnownConstraintWeighted()
 
 
 def _make_fast_analytic(model, feasibility: bool, n_slacks: int, best_f: float | None):
-    """``LogConstrainedExpectedImprovement`` (``LogExpectedImprovement`` without modelled
-    constraints; ``LogProbabilityOfFeasibility`` in the feasibility phase) of the objective to
-    minimise, output 0, with the slacks in outputs ``1..n_slacks`` feasible at >= 0, on
-    ``FastPosterior`` (the same values as BoTorch's, tested, at a fraction of the cost)."""
+    """BoTorch's ``LogConstrainedExpectedImprovement`` (``LogProbabilityOfFeasibility`` when
+    ``feasibility``) of output 0 to minimise, slacks in outputs ``1..n_slacks`` feasible at >= 0,
+    on ``FastPosterior``: the same values (tested) at a fraction of the cost."""
     from botorch.acquisition import AcquisitionFunction
     from botorch.acquisition.analytic import _log_ei_helper
     from botorch.utils.probability.utils import log_ndtr
-
-    from wingbo.optim.bo.model import FastPosterior
 
     post = FastPosterior(model)
 
@@ -98,7 +73,7 @@ def _make_fast_analytic(model, feasibility: bool, n_slacks: int, best_f: float |
             out = X.new_zeros(mean.shape[0])
             if not feasibility:
                 out = _log_ei_helper((best_f - mean[:, 0]) / sigma[:, 0]) + sigma[:, 0].log()
-            if n_slacks:  # our sign: P(s >= 0) = Phi(mean / sigma) (see botorch_constraint_bounds)
+            if n_slacks:  # our sign: P(s >= 0) = Phi(mean / sigma)
                 out = out + log_ndtr(mean[:, 1:1 + n_slacks] / sigma[:, 1:1 + n_slacks]).sum(-1)
             return out.reshape(X.shape[:-2])
 
@@ -108,28 +83,21 @@ def _make_fast_analytic(model, feasibility: bool, n_slacks: int, best_f: float |
 def make_acquisition(model, cfg: AcquisitionConfig, feasibility: bool, slack_scales: Sequence[float],
                      known_fns: Sequence[Callable[[Tensor], Tensor]], known_scales: Sequence[float], seed: int,
                      X_pending: Tensor | None, best_f: float | None = None):
-    """The log acquisition function (``b x q x d`` -> ``b``) of one BO proposal.
-
-    model: the GP, outputs ``[objective, modelled slacks...]`` (transformed, see
-    ``wingbo.optim.bo.model``); feasibility: no feasible point known yet (log probability of
-    feasibility instead of improvement); slack_scales: the std of each modelled slack column;
-    known_fns, known_scales: the known constraints' exact slacks (``... x d`` -> ``...``) and
-    their std over the data, entering as smoothed indicators; seed: of the QMC sampler;
-    X_pending: ``p x d`` points asked but not told (or None): then qLogEI (greedy batches), else
-    the analytic LogEI / LogCEI / log PoF; best_f: the best feasible transformed objective (to
-    minimise).
-    """
+    """The log acquisition (``b x q x d`` -> ``b``) of one proposal: analytic log CEI (log PoF
+    while ``feasibility``: nothing feasible yet) for one point, qLogEI (qLogPoF) with ``X_pending``
+    (``p x d``, a greedy batch's earlier points); ``slack_scales``: each modelled slack's std;
+    ``known_fns``/``known_scales``: the exact known slacks and their std; ``best_f``: the best
+    feasible transformed objective (minimised)."""
     from botorch.acquisition import qLogExpectedImprovement
     from botorch.acquisition.logei import qLogProbabilityOfFeasibility
     from botorch.acquisition.objective import GenericMCObjective
     from botorch.sampling import SobolQMCNormalSampler
 
-    columns = range(1, 1 + len(slack_scales))
     if X_pending is None:  # feasibility without modelled slacks: the known constraints' indicators alone
         base = _make_fast_analytic(model, feasibility, len(slack_scales), best_f) if (
             not feasibility or len(slack_scales)) else None
     else:
-        cons = botorch_constraints(columns, slack_scales)
+        cons = botorch_constraints(range(1, 1 + len(slack_scales)), slack_scales)
         sampler = SobolQMCNormalSampler(sample_shape=torch.Size([cfg.mc_samples]), seed=seed)
         if feasibility:
             base = (qLogProbabilityOfFeasibility(model, cons, sampler=sampler, X_pending=X_pending, eta=cfg.eta)
@@ -142,17 +110,18 @@ def make_acquisition(model, cfg: AcquisitionConfig, feasibility: bool, slack_sca
     return _make_known_weighted(model, base, known_fns, known_scales, cfg.known_eta)
 
 
+def _finite(v: Tensor) -> Tensor:
+    return torch.where(torch.isfinite(v), v, torch.full_like(v, -float("inf")))
+
+
 def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], seed: int, avoid: Sequence[Tensor],
                          observed: Tensor, cfg: AcquisitionConfig,
                          grid: StepGrid | None = None) -> tuple[Tensor | None, float]:
-    """The maximiser ``d`` of ``acq`` in the box ``[lb, ub]`` (``d`` each) and its value.
-
-    ``cfg.raw_samples`` scrambled Sobol points (``seed``) and ``starts`` (clipped to the box)
-    are scored, the best ``cfg.num_restarts`` improved by L-BFGS-B; with a ``grid`` every
-    candidate is then rounded onto it and scored again there; the best candidate more than 1e-8
-    (inf-norm) from every point of ``avoid`` and 1e-10 from every row of ``observed`` (``n x d``)
-    wins. (None, NaN) when no finite candidate is left.
-    """
+    """The maximiser ``d`` of ``acq`` in ``[lb, ub]`` and its value: ``cfg.raw_samples`` Sobol
+    points (``seed``) and ``starts`` scored, the best ``cfg.num_restarts`` improved by L-BFGS-B,
+    rounded onto ``grid`` and scored again (``optimize_acqf``'s ``post_processing_func``
+    pattern); the best candidate 1e-8 from ``avoid`` and 1e-10 from ``observed`` (``n x d``)
+    wins. (None, NaN) when none is left."""
     from botorch.generation.gen import gen_candidates_scipy
 
     dim = lb.shape[-1]
@@ -161,26 +130,22 @@ def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], 
     if starts:
         raw = torch.cat([raw, torch.minimum(torch.maximum(torch.stack(list(starts)), lb), ub)])
     with torch.no_grad():
-        vals = torch.cat([acq(chunk.unsqueeze(-2)) for chunk in raw.split(256)])
-    vals = torch.where(torch.isfinite(vals), vals, torch.full_like(vals, -float("inf")))
+        vals = _finite(torch.cat([acq(chunk.unsqueeze(-2)) for chunk in raw.split(256)]))
     top = torch.argsort(vals, descending=True)[: cfg.num_restarts]
-    ic = raw[top].unsqueeze(-2)
     # ABNORMAL line searches are common and harmless here; BoTorch re-enables its own warnings
     # with simplefilter("always"), so record them (and drop them) instead of filtering
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("ignore")
-        cands, cvals = gen_candidates_scipy(ic, acq, lower_bounds=lb, upper_bounds=ub,
+        cands, cvals = gen_candidates_scipy(raw[top].unsqueeze(-2), acq, lower_bounds=lb, upper_bounds=ub,
                                             options={"maxiter": ACQ_MAXITER, "maxls": ACQ_MAXLS})
-    cands = cands.detach().reshape(-1, dim)
-    cvals = cvals.detach().reshape(-1)
-    # the raw starts compete too (L-BFGS-B can only improve them, but keep them as a safety net)
-    allc = torch.cat([cands, raw[top]])
-    allv = torch.cat([cvals, vals[top]])
+    # the raw starts compete too (a safety net: L-BFGS-B can only improve them)
+    allc = torch.cat([cands.detach().reshape(-1, dim), raw[top]])
+    allv = torch.cat([cvals.detach().reshape(-1), vals[top]])
     if grid:
         allc = grid.round(allc)
         with torch.no_grad():
             allv = acq(allc.unsqueeze(-2)).reshape(-1)
-    allv = torch.where(torch.isfinite(allv), allv, torch.full_like(allv, -float("inf")))
+    allv = _finite(allv)
     for i in torch.argsort(allv, descending=True).tolist():
         x = allc[i].clamp(0.0, 1.0)
         if not torch.isfinite(allv[i]):
@@ -192,30 +157,19 @@ def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], 
 
 
 class _MeanValues:
-    """The GP's posterior mean at one point and its gradient, cached by point: ``values(x)``
-    (``x`` a NumPy ``d``) -> ``(v, J)``: ``v`` ``m`` = [objective mean, modelled-slack means
-    (less ``beta`` std), known slacks - 1e-9], ``J`` ``m x d`` their gradients. Shared by the
-    model-based steps below, which hand it to SLSQP."""
+    """``values(x)`` (NumPy ``d``) -> ``(v, J)``, cached by point: ``v`` ``m`` = [objective mean,
+    modelled-slack means less ``beta`` std, known slacks - 1e-9], ``J`` ``m x d`` their gradients
+    (for SLSQP)."""
 
     def __init__(self, model, known_fns: Sequence[Callable[[Tensor], Tensor]], beta: float = 0.0) -> None:
-        from wingbo.optim.bo.model import FastPosterior
-
-        self.model, self.known_fns, self.beta = model, list(known_fns), beta
-        self.fast = FastPosterior(model) if FastPosterior.supports(model) else None
+        self.fast, self.known_fns, self.beta = FastPosterior(model), list(known_fns), beta
         self.cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-
-    def _mean_var(self, x: Tensor) -> tuple[Tensor, Tensor]:  # x: 1 x d -> k, k
-        if self.fast is not None:
-            m, v = self.fast(x)
-            return m.reshape(-1), v.reshape(-1)
-        post = self.model.posterior(x.unsqueeze(0))
-        return post.mean.reshape(-1), post.variance.reshape(-1)
 
     def __call__(self, x_np: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         kx = point_key(x_np)
         if kx not in self.cache:
             x = torch.as_tensor(np.array(x_np, dtype=np.float64)).reshape(1, -1).requires_grad_(True)
-            mean, var = self._mean_var(x)
+            mean, var = (t.reshape(-1) for t in self.fast(x))
             outs = [mean[0]]
             if mean.shape[0] > 1:
                 cons = mean[1:]
@@ -229,28 +183,19 @@ class _MeanValues:
         return self.cache[kx]
 
 
-def _new_rows(X: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> Tensor:
-    """``n`` bools: whether each row of ``X`` (``n x d``) lies more than 1e-7 (inf-norm) from
-    every point of ``avoid`` and row of ``observed``."""
-    known = torch.cat([torch.stack(list(avoid)).reshape(-1, X.shape[-1]), observed]) if len(avoid) else observed
-    if known.shape[0] == 0:
-        return torch.ones(X.shape[0], dtype=torch.bool)
-    return ((X[:, None, :] - known[None]).abs().amax(-1) > 1e-7).all(-1)
-
-
 def is_new(x: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> bool:
-    """Whether ``x`` (``d``) lies more than 1e-7 (inf-norm) from every point of ``avoid`` and row
+    """Whether ``x`` (``d``) lies more than 1e-7 (max-norm) from every point of ``avoid`` and row
     of ``observed``."""
-    return bool(_new_rows(x.reshape(1, -1), avoid, observed)[0])
+    known = torch.cat([torch.stack(list(avoid)).reshape(-1, x.shape[-1]), observed]) if len(avoid) else observed
+    return known.shape[0] == 0 or bool(((x - known).abs().amax(-1) > 1e-7).all())
 
 
 def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
                            observed: Tensor, known_fns: Sequence[Callable[[Tensor], Tensor]],
                            beta: float) -> Tensor | None:
-    """argmin ``d`` of the GP mean of the objective s.t. the predicted slacks (mean - beta std)
-    >= 0 and the known constraints >= 1e-9, in ``[lb, ub]``, by SLSQP from the first three
-    ``starts``. None when no start ends feasible or the optimum lies within 1e-7 of a point
-    of ``avoid`` or a row of ``observed`` (``n x d``)."""
+    """argmin ``d`` in ``[lb, ub]`` of the GP mean of the objective s.t. the predicted slacks
+    (mean - beta std) >= 0 and the known ones >= 1e-9, by SLSQP from the first three ``starts``;
+    None when no start ends feasible or the optimum is not new (``is_new``)."""
     values = _MeanValues(model, known_fns, beta)
     bounds = list(zip(lb.tolist(), ub.tolist()))
     cons = [{"type": "ineq", "fun": lambda x: values(x)[0][1:], "jac": lambda x: values(x)[1][1:]}]
@@ -268,14 +213,11 @@ def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tenso
 def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
                                  observed: Tensor, known_fns: Sequence[Callable[[Tensor], Tensor]],
                                  slack_scales: Sequence[float], margin: float) -> Tensor | None:
-    """The feasibility phase's model step: argmax ``d`` over ``[lb, ub]`` of the smallest
-    predicted modelled slack in units of its spread, ``min_i mean_i(x) / slack_scales[i]``,
-    capped at ``margin`` (enough predicted feasibility; beyond it no point is preferred), s.t.
-    the known constraints >= 1e-9; by SLSQP on ``(x, t)``: max ``t`` s.t. ``mean_i / scale_i >=
-    t``, ``t <= margin``, from the first three ``starts``. Unlike the probability of
-    feasibility, which a large posterior std raises, this walks the predicted violation down
-    from the least-violating points. None without modelled slacks, or when the point lies
-    within 1e-7 of a point of ``avoid`` or a row of ``observed`` (``n x d``)."""
+    """argmax ``d`` in ``[lb, ub]`` of ``min(margin, min_i mean_i(x) / slack_scales[i])`` (the
+    smallest predicted slack in units of its spread) s.t. the known slacks >= 1e-9: SLSQP on
+    ``(x, t)`` from the first three ``starts``. Unlike the probability of feasibility, which a
+    large std raises, it walks the predicted violation down. None without modelled slacks or
+    when the point is not new."""
     k = len(slack_scales)
     if not k:
         return None
@@ -315,11 +257,8 @@ def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence
 def _multistart_slsqp(objective, z0s: Sequence[np.ndarray], bounds, constraints,
                       end: Callable[[np.ndarray], tuple[float, np.ndarray] | None], avoid: Sequence[Tensor],
                       observed: Tensor) -> Tensor | None:
-    """SLSQP (``objective`` -> value and gradient; ``constraints(z0)`` the constraint list) from
-    each start of ``z0s``; ``end(z)`` turns an end point into ``(score, x)`` (None: rejected),
-    and the lowest score wins (the first of equals). The winner ``x`` (``d``), or None when no
-    start ends accepted or it lies within 1e-7 of a point of ``avoid`` or a row of
-    ``observed``. Shared by the two posterior-mean steps above."""
+    """SLSQP (``objective`` -> value, gradient) from each of ``z0s``; ``end(z)`` scores an end point
+    as ``(score, x)`` (None: rejected); the lowest score's ``x`` if it ``is_new``, else None."""
     from scipy.optimize import minimize
 
     best: tuple[float, np.ndarray] | None = None

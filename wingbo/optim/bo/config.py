@@ -1,9 +1,6 @@
-"""``BOConfig``: the options of bo's core, in four groups, each a frozen dataclass validated in
-``__post_init__``. What each default gives is measured in docs/bo.md; the strategies beyond the
-core have their own configs (``wingbo.optim.bo.strategies``).
-
-Users give the options flat (``--option tr_length_min=0.01``, a TOML ``options`` table):
-``BOConfig.from_options`` maps each name onto its group (``OPTION_GROUPS``).
+"""``BOConfig``: bo's core options in four frozen groups (evidence for each default: docs/bo.md).
+Users give them flat (``--option tr_length_min=0.01``); ``BOConfig.from_options`` maps each name
+onto its group (``OPTION_GROUPS``). The strategies have their own configs.
 """
 
 from __future__ import annotations
@@ -16,8 +13,7 @@ __all__ = ["BOConfig", "DesignConfig", "ModelConfig", "AcquisitionConfig", "Trus
 
 #: kinds of initial design (``wingbo.sampling.sample_unit`` and ``wingbo.optim.design.slhd``)
 INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
-#: the version of bo's settings and state format: a run stored with another is refused on resume
-#: (``wingbo.optim.bo.optimizer.migrate_state``)
+#: bo's settings and state format: a run stored with another is refused on resume (``migrate_state``)
 FORMAT_VERSION = 2
 
 
@@ -151,12 +147,14 @@ GROUP_TYPES: dict[str, type] = {"design": DesignConfig, "model": ModelConfig, "a
 OPTION_GROUPS: dict[str, str] = {f.name: g for g, tp in GROUP_TYPES.items() for f in fields(tp)}
 
 
-def option_fields() -> Mapping[str, Any]:
-    """``{option: annotation}`` of every flat option (for ``wingbo.optim.options``)."""
+def field_hints(tp: type) -> dict[str, Any]:
+    """``{field: resolved annotation}`` of dataclass ``tp``."""
     import typing
 
-    out: dict[str, Any] = {}
-    for tp in GROUP_TYPES.values():
-        hints = typing.get_type_hints(tp)
-        out.update({f.name: hints[f.name] for f in fields(tp)})
-    return out
+    hints = typing.get_type_hints(tp)
+    return {f.name: hints[f.name] for f in fields(tp)}
+
+
+def option_fields() -> Mapping[str, Any]:
+    """``{option: annotation}`` of every flat option (for ``wingbo.optim.options``)."""
+    return {k: v for tp in GROUP_TYPES.values() for k, v in field_hints(tp).items()}

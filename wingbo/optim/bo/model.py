@@ -1,11 +1,9 @@
-"""The GPs of BO: their training data, their fit (warm start, jitter retries), their hyperparameters.
+"""The GPs of BO: training data, fit and hyperparameters.
 
-One batched ``SingleTaskGP`` with independent outputs: the objective (log, low tail compressed) and
-every slack that is not a known constraint, as ``bilog(s / median|s|)``; double precision,
-``Normalize`` inputs, ``Standardize`` outputs, a fixed noise. Failed rows get the worst observed
-values. Fits start from the previous fit's hyperparameters (kept in the optimizer's state, so a
-refit after a resume is the same fit); a failed fit is retried with more jitter
-(``with_jitter_retries``). ``FastPosterior``: the same posterior in plain torch, for the acquisition.
+One batched ``SingleTaskGP`` of independent outputs: the objective (log, low tail compressed) and
+each slack that is not a known constraint, as ``bilog(s / median|s|)``. Fits warm-start from the
+last fit's hyperparameters (kept in the optimizer's state) and retry with more jitter on failure.
+``FastPosterior`` is the same posterior in plain torch, for the acquisition.
 """
 
 from __future__ import annotations
@@ -21,8 +19,8 @@ from torch import Tensor
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo.config import ModelConfig
 
-__all__ = ["bilog", "slack_scale", "total_violation", "TrainingData", "training_data", "fit_gp", "hyperparameters", "fit_errors",
-           "with_jitter_retries", "FastPosterior"]
+__all__ = ["bilog", "slack_scale", "total_violation", "TrainingData", "training_data", "fit_gp", "hyperparameters",
+           "fit_errors", "with_jitter_retries", "FastPosterior"]
 
 T = TypeVar("T")
 
@@ -33,16 +31,15 @@ def bilog(y: Tensor) -> Tensor:
 
 
 def slack_scale(s: Tensor) -> float:
-    """A slack's own unit: the median of ``|s|`` over the usable rows (1 while there are none;
-    at least 1e-12). ``bilog(s / slack_scale(s))`` is linear within about one such unit of the
-    boundary and logarithmic beyond, whatever units the slack comes in."""
+    """A slack's unit: median ``|s|`` over its finite values (1 without any; at least 1e-12), so
+    that ``bilog(s / slack_scale(s))`` is linear near the boundary whatever the slack's units."""
     a = s[torch.isfinite(s)].abs()
     return float(a.median().clamp(min=1e-12)) if a.numel() else 1.0
 
 
 def slack_units(slacks: Tensor, usable: Tensor, n_rows: int | None = None) -> Tensor:
     """``m``: ``slack_scale`` of each column of ``slacks`` (``n x m``) over its ``usable`` rows
-    (``n``, bool) among the first ``n_rows`` (None: all rows)."""
+    among the first ``n_rows`` (None: all)."""
     head = usable.clone()
     if n_rows is not None:
         head[n_rows:] = False
@@ -50,10 +47,8 @@ def slack_units(slacks: Tensor, usable: Tensor, n_rows: int | None = None) -> Te
 
 
 def total_violation(data: ObservedData, n_scale: int | None = None) -> Tensor:
-    """``n``: each told point's total constraint violation, sum_j max(-bilog(s_j / c_j), 0), with
-    ``c_j = slack_scale`` of slack j over the first ``n_scale`` rows (the initial design: fixed
-    units, so that violations stay comparable as the data grow; None: all rows). Failed or
-    non-finite rows: inf; no constraints: 0."""
+    """``n``: each told point's violation sum_j max(-bilog(s_j / c_j), 0), ``c_j`` the slack's
+    scale over the first ``n_scale`` rows (fixed units as the data grow); failed rows inf."""
     n = len(data)
     if not data.m:
         return torch.zeros(n, dtype=torch.float64)
@@ -65,9 +60,9 @@ def total_violation(data: ObservedData, n_scale: int | None = None) -> Tensor:
 
 @dataclass(frozen=True)
 class TrainingData:
-    """The GP's training data: ``X`` ``n x d`` (unit cube), ``Y`` ``n x (1 + k)`` (the
-    objective, then the ``k`` modelled slacks, transformed and imputed), whether the
-    objective column is ``log``-transformed, and how many values <= 0 it floored first."""
+    """``X`` ``n x d`` (unit cube), ``Y`` ``n x (1 + k)`` (objective, then the modelled slacks,
+    transformed and imputed), whether the objective is ``log``-transformed and how many values
+    <= 0 were floored first."""
 
     X: Tensor
     Y: Tensor
@@ -76,12 +71,9 @@ class TrainingData:
 
 
 def compress_low_tail(y: Tensor, ok: Tensor, feasible: Tensor, margin: float) -> Tensor:
-    """The objective values far below the best feasible one, log-compressed: with ``t`` = (the
-    best feasible value, else the median) - ``margin`` robust standard deviations (1.4826 MAD
-    of the usable values), ``y < t`` becomes ``t - log(1 + (t - y) / r)`` r (r the robust std):
-    monotone, continuous, unchanged above ``t``. Points that are much better than anything
-    feasible are infeasible ones; their exact values (log P* = -100 at f = 0 on the hover
-    problem) would otherwise dominate the GP's standardisation and lengthscales."""
+    """``y`` with values below ``t`` = (best feasible, else median) - ``margin`` robust stds ``r``
+    mapped to ``t - r log(1 + (t - y) / r)``: infeasible outliers far below anything feasible
+    must not set the GP's scale."""
     yo = y[ok]
     if yo.numel() < 3:
         return y
@@ -104,13 +96,10 @@ LOG_FLOOR_FRACTION = 1e-3
 
 def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bool,
                   objective_tail: float | None = None) -> TrainingData:
-    """``TrainingData`` of the told points: the objective (``log`` when ``log_objective`` and every
-    usable objective is > 0, or when only infeasible points have values <= 0: those are floored at
-    ``LOG_FLOOR_FRACTION`` x the smallest positive value first, as P* = 0 at f = 0 on the hover
-    problem), its low tail compressed (``compress_low_tail``) when ``objective_tail`` is given, and
-    the slack columns ``modelled`` as ``bilog(s / slack_scale(s))`` (unit-free); failed or
-    non-finite rows get the worst usable values (objective: max, slacks: min; zeros while no row
-    is usable)."""
+    """The GP's ``TrainingData``: log objective when every usable value is > 0 (or only infeasible
+    ones are not: floored at ``LOG_FLOOR_FRACTION`` of the smallest positive), its low tail
+    compressed, slacks ``modelled`` as ``bilog(s / slack_scale(s))``; unusable rows get the worst
+    usable values."""
     ok = ~data.failed & torch.isfinite(data.objective)
     if modelled:
         ok = ok & torch.isfinite(data.slacks[:, list(modelled)]).all(-1)
@@ -135,21 +124,14 @@ def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bo
     return TrainingData(data.u.clone(), Y, use_log, n_floored)
 
 
-#: L-BFGS-B iterations of a cold fit (from the default hyperparameters)
-FIT_MAXITER = 200
-#: relative tolerance that ends a warm-started fit early
-WARM_FIT_FTOL = 1e-7
-#: Cholesky jitters of the retries after a failed fit (``with_jitter_retries``)
-FIT_JITTERS = (1e-6, 1e-4)
+#: L-BFGS-B iterations of a cold fit; relative tolerance of a warm one; jitters of the retries
+FIT_MAXITER, WARM_FIT_FTOL, FIT_JITTERS = 200, 1e-7, (1e-6, 1e-4)
 
 
 def fit_gp(X: Tensor, Y: Tensor, cfg: ModelConfig, warm: dict[str, Tensor] | None = None):
-    """The batched independent-output ``SingleTaskGP`` on ``X`` ``n x d``, ``Y`` ``n x k``, in
-    eval mode, with the fixed noise variance ``cfg.fixed_noise`` x each output's variance
-    (GPyTorch's floor of 1e-6 on fixed noises lowered to it, so that a smaller value takes
-    effect). ``warm``: hyperparameters (``hyperparameters``' output) to start from, then
-    ``cfg.warm_fit_maxiter`` L-BFGS-B iterations to ``WARM_FIT_FTOL`` (``FIT_MAXITER`` from the
-    defaults, also when ``warm`` does not fit the model's shapes)."""
+    """The batched ``SingleTaskGP`` on ``X`` ``n x d``, ``Y`` ``n x k`` (eval mode), noise
+    ``cfg.fixed_noise`` x each output's variance (GPyTorch's 1e-6 floor lowered to it); from
+    ``warm`` hyperparameters when their shapes fit (``cfg.warm_fit_maxiter`` iterations)."""
     import gpytorch
     from botorch.fit import fit_gpytorch_mll
     from botorch.models import SingleTaskGP
@@ -170,46 +152,30 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: ModelConfig, warm: dict[str, Tensor] | Non
     mll = ExactMarginalLogLikelihood(model.likelihood, model)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        # warnings (e.g. ABNORMAL line search) keep the parameters reached instead of
-        # triggering BoTorch's retries from prior samples (5 fits for one); exceptions still retry
+        # a warning keeps the parameters reached instead of BoTorch's retries from prior samples
         fit_gpytorch_mll(mll, optimizer_kwargs={"options": options}, warning_handler=lambda w: True)
     model.eval()
     return model
 
 
 def hyperparameters(model) -> dict[str, Tensor]:
-    """Copies of the fitted model's hyperparameters (likelihood, kernel, mean): what a warm
-    start loads and the optimiser's state keeps."""
+    """Copies of the fitted hyperparameters (likelihood, kernel, mean): a warm start's input."""
     return {k: v.detach().clone() for k, v in model.state_dict().items()
             if k.startswith(("likelihood.", "covar_module.", "mean_module."))}
 
 
 def fit_errors() -> tuple[type[BaseException], ...]:
     """The exceptions that count as a failed fit (or a failed use of the fitted model)."""
-    errs: list[type[BaseException]] = [RuntimeError, ValueError, ArithmeticError]
-    try:
-        from linear_operator.utils.errors import NanError, NotPSDError
+    from botorch.exceptions.errors import ModelFittingError
+    from linear_operator.utils.errors import NanError, NotPSDError
 
-        errs += [NotPSDError, NanError]
-    except ImportError:  # pragma: no cover
-        pass
-    try:
-        from botorch.exceptions.errors import ModelFittingError
-
-        errs.append(ModelFittingError)
-    except ImportError:  # pragma: no cover
-        pass
-    return tuple(errs)
+    return RuntimeError, ValueError, ArithmeticError, NotPSDError, NanError, ModelFittingError
 
 
 def with_jitter_retries(attempt: Callable[[int], T], jitters: Sequence[float], seed: int) -> tuple[T | None, list[str]]:
-    """``attempt(i)`` for ``i = 0, 1, ...``: first with GPyTorch's own Cholesky jitter, then
-    with each of ``jitters``, until one returns without raising one of ``fit_errors()``.
-
-    Each try runs inside ``botorch.utils.sampling.manual_seed(seed)`` (the same global RNG
-    state every time) with warnings silenced. Returns (the first result, or None when every
-    try failed; the messages of the failed tries).
-    """
+    """``attempt(i)``, first with GPyTorch's Cholesky jitter, then each of ``jitters``, until one
+    raises none of ``fit_errors()``; each under ``manual_seed(seed)``, warnings silenced.
+    Returns (the result or None, the failed tries' messages)."""
     import gpytorch
     from botorch.utils.sampling import manual_seed
 
@@ -227,24 +193,15 @@ def with_jitter_retries(attempt: Callable[[int], T], jitters: Sequence[float], s
 
 
 class FastPosterior:
-    """The exact posterior mean and variance of a ``fit_gp`` model, in plain torch.
+    """The posterior mean and variance of a ``fit_gp`` model (``Normalize``, ``Standardize``,
+    ``ConstantMean``, ``RBFKernel``, fixed noise) in plain torch, differentiable in ``X``.
 
-    GPyTorch's posterior costs milliseconds per call whatever the batch (dispatch through its
-    lazy linear operators); an acquisition optimisation makes a hundred or more calls per
-    proposal. This class computes the same quantities from the fitted model once conditioned:
-    the Cholesky factor ``L`` of ``K + diag(noise)`` and ``alpha = (K + diag(noise))^-1 (y - c)``
-    per output, then, for test points, ``mean = c + k_x alpha`` and ``var = k(x, x) - |L^-1 k_x|^2``
-    (the latent function's posterior, as ``model.posterior(X)``), mapped back through the
-    ``Standardize`` outcome transform. Differentiable in ``X``.
-
-    Supports the model ``fit_gp`` builds (``SingleTaskGP``: ``Normalize`` inputs, ``Standardize``
-    outputs, ``ConstantMean``, ``RBFKernel`` (optionally inside a
-    ``ScaleKernel``), Gaussian or fixed-noise likelihood); ``supports(model)`` says whether a model is of that form (otherwise
-    use BoTorch's acquisition functions).
+    GPyTorch's posterior costs milliseconds per call (lazy-operator dispatch) and an acquisition
+    optimisation makes hundreds; this conditions once (Cholesky ``L``, ``alpha``) and then costs
+    two small matrix products per call.
     """
 
     def __init__(self, model) -> None:
-        from gpytorch.kernels import ScaleKernel
         from linear_operator.utils.cholesky import psd_safe_cholesky
 
         X = model.train_inputs[0]
@@ -252,14 +209,8 @@ class FastPosterior:
         if X.dim() == 2:
             X, y = X.unsqueeze(0), y.unsqueeze(0)
         k, n, d = X.shape
-        kern = model.covar_module
-        scale = torch.ones(k, dtype=X.dtype)
-        if isinstance(kern, ScaleKernel):
-            scale = kern.outputscale.detach().reshape(-1).expand(k).clone()
-            kern = kern.base_kernel
         with torch.no_grad():
-            self.ls = kern.lengthscale.detach().reshape(-1, 1, d).expand(k, 1, d).clone()
-            self.scale = scale
+            self.ls = model.covar_module.lengthscale.detach().reshape(-1, 1, d).expand(k, 1, d).clone()
             self.Z = X.detach() / self.ls
             noise = model.likelihood.noise.detach()
             # one value per training point and output (fixed noise), or one per output (inferred)
@@ -274,37 +225,18 @@ class FastPosterior:
             self.ymean, self.ystd = ot.means.detach().reshape(k), ot.stdvs.detach().reshape(k)
 
     @staticmethod
-    def supports(model) -> bool:
-        """Whether ``model`` has the structure this class computes (see the class docstring)."""
-        try:
-            from botorch.models import SingleTaskGP
-            from botorch.models.transforms import Normalize, Standardize
-            from gpytorch.kernels import RBFKernel, ScaleKernel
-            from gpytorch.likelihoods import FixedNoiseGaussianLikelihood, GaussianLikelihood
-            from gpytorch.means import ConstantMean
-        except ImportError:  # pragma: no cover
-            return False
-        kern = model.covar_module.base_kernel if isinstance(model.covar_module, ScaleKernel) else model.covar_module
-        mean = model.mean_module
-        return (type(model) is SingleTaskGP and type(kern) is RBFKernel
-                and type(mean) is ConstantMean
-                and type(model.likelihood) in (FixedNoiseGaussianLikelihood, GaussianLikelihood)
-                and type(getattr(model, "input_transform", None)) is Normalize
-                and type(getattr(model, "outcome_transform", None)) is Standardize
-                and kern.active_dims is None)
-
-    def _kernel(self, A: Tensor, B: Tensor) -> Tensor:
-        """RBF of lengthscale-divided points ``k x a x d``, ``k x b x d`` -> ``k x a x b``
-        (GPyTorch's squared distance: |a|^2 + |b|^2 - 2 a.b, clamped at 0)."""
+    def _kernel(A: Tensor, B: Tensor) -> Tensor:
+        """RBF of lengthscale-divided ``k x a x d``, ``k x b x d`` -> ``k x a x b`` (GPyTorch's
+        squared distance |a|^2 + |b|^2 - 2 a.b, clamped at 0)."""
         sq = (A.pow(2).sum(-1, keepdim=True) + B.pow(2).sum(-1).unsqueeze(-2) - 2.0 * A @ B.transpose(-1, -2))
-        return self.scale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq.clamp_min(0.0))
+        return torch.exp(-0.5 * sq.clamp_min(0.0))
 
     def __call__(self, X: Tensor) -> tuple[Tensor, Tensor]:
-        """Mean and variance, ``b x k`` each, at ``b x d`` points (unit cube, as the training data)."""
+        """Mean and variance, ``b x k`` each, at ``b x d`` points (unit cube)."""
         Xn = ((X - self.offset) / self.coef).unsqueeze(0)  # 1 x b x d
         Kx = self._kernel(Xn / self.ls, self.Z)  # k x b x n
         mean = self.c + (Kx @ self.alpha).squeeze(-1)  # k x b
         v = torch.linalg.solve_triangular(self.L, Kx.transpose(-1, -2), upper=False)  # k x n x b
-        var = self.scale.reshape(-1, 1) - v.pow(2).sum(-2)
+        var = 1.0 - v.pow(2).sum(-2)
         return (mean * self.ystd.unsqueeze(-1) + self.ymean.unsqueeze(-1)).transpose(0, 1), \
             (var * self.ystd.pow(2).unsqueeze(-1)).transpose(0, 1)

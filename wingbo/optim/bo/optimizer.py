@@ -1,15 +1,10 @@
 """``BayesianOptimizer``: bo's core composed with its strategies, in ask/tell form.
 
-One ask: the first ``n_init`` asks return the initial design; then each strategy that
-``needs_model = False`` may take (part of) the ask, in order; the core proposes the rest
-(``proposal.bo_points``: fit, model steps, acquisition). Batches are greedy: each point is
-proposed with the earlier ones and every asked-but-untold point as ``X_pending``.
-
-Determinism and resume. Every BoTorch/GPyTorch step that may touch the global RNG runs inside
-``botorch.utils.sampling.manual_seed(s)`` with ``s`` drawn from ``self.generator``. The state is
-the told data, the generator, the last hyperparameters, the trust region, the pending points and
-each strategy's own state, under ``FORMAT_VERSION``; the next asks after a round trip are
-bit-identical. A state or stored settings of another version are refused (``migrate_state``).
+An ask: the initial design first; then each chain strategy (``needs_model = False``) in order may
+take (part of) it; the core proposes the rest (``proposal.bo_points``). Every step that may touch
+the global RNG runs under ``manual_seed(s)``, ``s`` drawn from ``self.generator``; the state
+(data, generator, hyperparameters, trust region, pending points, strategies' states) resumes bit
+for bit under ``FORMAT_VERSION``.
 """
 
 from __future__ import annotations
@@ -21,7 +16,7 @@ from torch import Tensor
 
 from wingbo.errors import RunConfigError
 from wingbo.optim.base import Optimizer
-from wingbo.optim.bo.config import FORMAT_VERSION, BOConfig, option_fields
+from wingbo.optim.bo.config import FORMAT_VERSION, BOConfig, field_hints, option_fields
 from wingbo.optim.bo.discrete import StepGrid
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import total_violation
@@ -36,8 +31,8 @@ __all__ = ["BayesianOptimizer", "migrate_state"]
 
 
 def migrate_state(stored: Mapping[str, Any], what: str = "run") -> dict[str, Any]:
-    """``stored`` (a state or the settings of a run) in this version's format: this version reads
-    format ``FORMAT_VERSION`` only, so anything else is refused (``RunConfigError``, one line)."""
+    """``stored`` (a state or a run's settings) in this version's format: only ``FORMAT_VERSION``
+    is read, anything else is refused (``RunConfigError``, one line)."""
     version = stored.get("format_version", 1)
     if version != FORMAT_VERSION:
         raise RunConfigError(f"this {what} was written by bo's format version {version}; this wingbo reads "
@@ -47,19 +42,9 @@ def migrate_state(stored: Mapping[str, Any], what: str = "run") -> dict[str, Any
 
 class BayesianOptimizer(Optimizer):
     """Constrained BO: one GP per output, LogEI x probability of feasibility in a trust region,
-    plus ``strategies`` (``wingbo.optim.bo.strategies``).
-
-    Args:
-        dim, n_constraints, seed, known_constraints: as ``Optimizer``.
-        config: the core's ``BOConfig`` (default: its defaults).
-        strategies: the strategies, in the order they are consulted (default: the preset's,
-            ``wingbo.optim.bo.presets``).
-        steps: ``{coordinate: unit-cube step}`` of the declared step variables (``StepGrid``).
-
-    ``last_ask_info``: ``{"phase": "init" | "feasibility" | "feasibility-tr" | "tr" | "relocate" |
-    "bo" | a strategy's phase, ...}`` with ``tr_length``, ``acq_value``, ``fit_attempts``, and
-    ``fallback``/``reason`` when a Sobol point replaced a failed proposal.
-    """
+    plus ``strategies`` (consulted in order; default: the preset's) and the declared step
+    variables ``steps`` (``{coordinate: unit-cube step}``). ``last_ask_info["phase"]``: ``init``,
+    a ``proposal`` phase or a strategy's."""
 
     name = "bo"
     preset = "bo"
@@ -97,27 +82,22 @@ class BayesianOptimizer(Optimizer):
     # ------------------------------------------------------------------ construction
     @classmethod
     def option_fields(cls) -> dict[str, Any]:
-        """The options a user may give: ``BOConfig``'s (flat), ``without`` (the names of preset
-        strategies to leave out) and ``<strategy>.<field>`` for each preset strategy's config."""
-        import dataclasses
-        import typing
-
+        """The user's options: ``BOConfig``'s (flat), ``without`` (preset strategies to leave out)
+        and ``<strategy>.<field>`` of each preset strategy's config."""
         from wingbo.optim.bo.presets import preset_strategies
 
         out = {**option_fields(), "without": tuple[str, ...]}
         for s in preset_strategies(cls.preset):
             if s.cfg is not None:
-                hints = typing.get_type_hints(type(s.cfg))
-                out.update({f"{s.name}.{f.name}": hints[f.name] for f in dataclasses.fields(s.cfg)})
+                out.update({f"{s.name}.{k}": v for k, v in field_hints(type(s.cfg)).items()})
         return out
 
     @classmethod
     def from_problem(cls, problem: Problem, seed: int = 0, **options: Any) -> "BayesianOptimizer":
-        """An optimiser for ``problem`` (its dim, constraints, known constraints and step variables),
-        with the preset's strategies less those named in ``without``."""
-        from wingbo.optim.bo.presets import preset_config, preset_strategies
-
+        """An optimiser for ``problem`` with the preset's strategies less those in ``without``."""
         from dataclasses import replace
+
+        from wingbo.optim.bo.presets import preset_config, preset_strategies
 
         without = tuple(options.pop("without", ()))
         strategies = preset_strategies(cls.preset)
@@ -136,7 +116,6 @@ class BayesianOptimizer(Optimizer):
 
     @classmethod
     def migrate_settings(cls, stored: Mapping[str, Any]) -> dict[str, Any]:
-        """A stored run's settings (``config()``) in this version's format (``migrate_state``)."""
         return migrate_state(stored, "run")
 
     @property
@@ -152,7 +131,7 @@ class BayesianOptimizer(Optimizer):
 
     # ------------------------------------------------------------------ ask
     def initial_design(self) -> Tensor:
-        """The ``n_init x d`` initial design (deterministic in ``seed``; on the grid)."""
+        """The ``n_init x d`` initial design (deterministic in ``seed``, on the grid)."""
         if self._init_design is None:
             kind, n, d = self.cfg.design.init_design, self.n_init, self.dim
             if kind == "slhd":
@@ -170,8 +149,8 @@ class BayesianOptimizer(Optimizer):
         return next((c for c in (s.convergence(self) for s in self.strategies) if c is not None), None)
 
     def _ask(self, n: int) -> Tensor:
-        # one BLAS thread: the fits, acquisition and SLSQP problems here are tiny, and
-        # OpenBLAS's threads on a busy machine made scipy's L-BFGS-B steps 100x slower (measured)
+        # one BLAS thread: the problems here are tiny, and OpenBLAS's threads on a busy machine
+        # make scipy's L-BFGS-B steps up to 100x slower
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=1, user_api="blas"):
@@ -215,11 +194,10 @@ class BayesianOptimizer(Optimizer):
         return self.grid.round(x) if self.grid else x
 
     def _to_search(self, u: Tensor) -> Tensor:
-        """Problem-cube points ``... x d`` -> BO's search cube (the same without elimination)."""
+        """Problem-cube points ``... x d`` -> BO's search cube (``elimination``)."""
         return u if self._elim is None else self._elim.to_search(u)
 
     def _to_problem(self, v: Tensor) -> Tensor:
-        """BO's search cube -> the problem's cube."""
         return v if self._elim is None else self._elim.to_problem(v)
 
     def _search_fns(self) -> list:
@@ -228,24 +206,12 @@ class BayesianOptimizer(Optimizer):
             return [kc.fn for kc in self._search_known]
         return [(lambda v, fn=kc.fn: fn(self._elim.to_problem(v))) for kc in self._search_known]
 
-    def _known_slacks(self, X: Tensor) -> Tensor:
-        """``... x k`` exact slacks of the known constraints BO handles, at search-cube points."""
-        fns = self._search_fns()
-        if not fns:
-            return X.new_zeros(X.shape[:-1] + (0,))
-        return torch.stack([fn(X) for fn in fns], -1)
-
     def _violation(self) -> Tensor:
-        """``n``: each told point's total violation (``model.total_violation``, in the units of
-        the initial design's slacks)."""
+        """``n``: each told point's total violation, in the initial design's slack units."""
         return total_violation(self.data, self.n_init)
 
     def _region_center(self) -> tuple[int | None, float | None, float | None]:
         return region_center(self)
-
-    def data_keys(self) -> set[bytes]:
-        """The ``point_key`` of every told point."""
-        return {point_key(row) for row in self.data.u.numpy()}
 
     # ------------------------------------------------------------------ tell
     def _tell(self, u: Tensor, outcome: Outcome) -> None:
@@ -259,8 +225,8 @@ class BayesianOptimizer(Optimizer):
                                  self._near_duplicate(u, phases), None if best is None else best[1])
 
     def _near_duplicate(self, u: Tensor, phases: list[str | None]) -> bool:
-        """Whether a told region point (``u``: the told batch, the last rows of ``self.data``) lies
-        within ``tr_duplicate_tol`` (max-norm) of an earlier point."""
+        """Whether a told region point of ``u`` (the last rows of ``data``) lies within
+        ``tr_duplicate_tol`` (max-norm) of an earlier point."""
         tol = self.cfg.trust_region.tr_duplicate_tol
         earlier = self.data.u[: len(self.data) - u.shape[0]]
         if tol is None or len(earlier) == 0:

@@ -1,12 +1,9 @@
-"""The core's BO proposal: fit the GP, build the acquisition, maximise it in the trust region.
+"""The core's BO proposal (``bo_points``): one GP fit per ask, then each point the acquisition's
+maximiser with the earlier ones pending (the first may be a model step, ``Strategy.needs_model``).
 
-``bo_points(opt, k, state)`` is one BO ask of ``BayesianOptimizer``: the phase (``feasibility``
-while nothing is feasible, ``feasibility-tr`` with a region around the least-violating point,
-``tr`` in the region around the incumbent, ``relocate`` outside the tabu balls after a local
-optimum, ``bo`` without a region), one warm-started GP fit for the whole batch (``AskContext``),
-then each point: the first one may be a model step (``Strategy.needs_model``), the others are the
-acquisition's maximisers with the batch's earlier points pending (greedy). When every try of the
-fit fails (``model.with_jitter_retries``) the points are the next ones of a Sobol stream.
+Phases: ``feasibility`` (nothing feasible; ``feasibility-tr`` in a region around the
+least-violating point), ``tr`` (the region around the incumbent), ``relocate`` (outside the tabu
+balls after a local optimum), ``bo`` (no region). A fit that fails every try gives Sobol points.
 """
 
 from __future__ import annotations
@@ -20,7 +17,8 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.bo.acquisition import is_new, make_acquisition, optimize_acquisition
-from wingbo.optim.bo.model import FIT_JITTERS, TrainingData, fit_gp, hyperparameters, training_data, with_jitter_retries
+from wingbo.optim.bo.model import (FIT_JITTERS, TrainingData, fit_gp, hyperparameters, training_data,
+                                   with_jitter_retries)
 
 if TYPE_CHECKING:
     from wingbo.optim.bo.optimizer import BayesianOptimizer
@@ -31,12 +29,11 @@ __all__ = ["AskContext", "bo_points", "region_center"]
 
 @dataclass
 class AskContext:
-    """What every point of one BO ask shares. Points are in BO's search cube: ``center`` ``d``
-    (None: no region), ``lb``/``ub`` ``d`` (the region's box, else the cube), ``X_all`` ``n x d``
-    (every told point), ``starts`` and ``pending`` lists of ``d``; ``viol`` ``n`` while nothing
-    is feasible (else None); ``search_fns``: the known constraints BO handles (``known_scales``:
-    their slacks' std); ``slack_scales``: each modelled output's std; ``best_f``: LogEI's
-    incumbent; ``tr_info``: the region's keys of every ask info; ``t_fit``: the fit's seconds."""
+    """What every point of one BO ask shares, in BO's search cube: ``center``, ``lb``, ``ub``
+    ``d``; ``X_all`` ``n x d`` (told points); ``viol`` ``n`` while nothing is feasible;
+    ``search_fns`` the known constraints BO handles (``known_fns`` the same plus the tabu balls;
+    ``known_scales`` their std); ``slack_scales`` each modelled output's std; ``best_f`` LogEI's
+    incumbent."""
 
     model: Any
     phase: str
@@ -57,7 +54,6 @@ class AskContext:
 
     @property
     def feasibility(self) -> bool:
-        """Whether nothing is feasible yet (the acquisition is the log probability of feasibility)."""
         return self.phase.startswith("feasibility")
 
 
@@ -129,8 +125,8 @@ def _propose(opt: "BayesianOptimizer", k: int, pending: list[Tensor], seed: int,
 
 
 def _region(opt: "BayesianOptimizer", X_all: Tensor) -> tuple[str, Tensor | None, Tensor | None]:
-    """This ask's phase, the trust region's centre (search cube, ``d``; None: no region) and,
-    while nothing is feasible, each told point's total violation (``n``; else None)."""
+    """This ask's phase, the region's centre (``d``; None: none), each told point's violation
+    (``n``) while nothing is feasible."""
     best = opt.data.best_feasible()
     on = opt.cfg.trust_region.trust_region
     phase = "feasibility" if best is None else ("tr" if on else "bo")
@@ -148,14 +144,13 @@ def _region(opt: "BayesianOptimizer", X_all: Tensor) -> tuple[str, Tensor | None
 
 def _context(opt: "BayesianOptimizer", model, phase: str, center: Tensor | None, viol: Tensor | None,
              X_all: Tensor, train: TrainingData, pending: list[Tensor], t_fit: float) -> AskContext:
-    """The search box, the acquisition's starts, the known constraints and the slacks' scales,
-    and the incumbent's value."""
+    """The search box, the acquisition's starts, the constraints' scales and the incumbent."""
     feas = opt.data.feasible
     slack_scales = [float(train.Y[:, 1 + i].std().clamp(min=1e-12)) for i in range(len(opt._modelled))]
     search_fns = opt._search_fns()
     known_fns, known_scales = list(search_fns), []
     if known_fns:
-        ks = opt._known_slacks(X_all)
+        ks = torch.stack([fn(X_all) for fn in known_fns], -1)
         known_scales = [float(ks[:, i].std().clamp(min=1e-12)) for i in range(len(known_fns))]
     lb, ub = torch.zeros(opt.dim, dtype=torch.float64), torch.ones(opt.dim, dtype=torch.float64)
     if phase in ("tr", "feasibility-tr"):
@@ -185,9 +180,8 @@ TABU_RADIUS = 0.2
 
 def _acquisition_point(opt: "BayesianOptimizer", ctx: AskContext, j: int, seed: int,
                        out: list[Tensor]) -> tuple[Tensor, dict[str, Any]]:
-    """The ``j``-th point of the ask (search cube, ``d``) as the acquisition's maximiser, with
-    ``out`` (this ask's earlier points) and the pending points as ``X_pending``; a Sobol point
-    when the maximisation finds no distinct candidate."""
+    """The ask's ``j``-th point (``d``): the acquisition's maximiser with the pending points and
+    ``out`` (this ask's earlier ones) pending; a Sobol point when no distinct candidate is left."""
     X_pend = torch.stack(ctx.pending + out) if (ctx.pending or out) else None
     acq = make_acquisition(ctx.model, opt.cfg.acquisition, ctx.feasibility, ctx.slack_scales, ctx.known_fns,
                            ctx.known_scales, seed + j, X_pend, ctx.best_f)
@@ -202,16 +196,15 @@ def _acquisition_point(opt: "BayesianOptimizer", ctx: AskContext, j: int, seed: 
 
 
 def tabu_slack(opt: "BayesianOptimizer", X: Tensor) -> Tensor:
-    """``...``: the max-norm distance of search-cube points ``X`` (``... x d``) to the nearest
-    tabu centre less ``TABU_RADIUS`` (>= 0: outside every ball)."""
+    """``...``: max-norm distance of ``X`` (``... x d``) to the nearest tabu centre less ``TABU_RADIUS``."""
     centres = torch.tensor(opt.trust_region.tabu, dtype=X.dtype, device=X.device)
     return (X.unsqueeze(-2) - centres).abs().amax(-1).amin(-1) - TABU_RADIUS
 
+
 def region_center(opt: "BayesianOptimizer") -> tuple[int | None, float | None, float | None]:
-    """The trust region's centre row, the epoch's best feasible objective (None: none) and,
-    while none is feasible, the epoch's least total violation (else None); the epoch: the
-    told rows from ``epoch_start`` on (all of them while its first point is untold).
-    (None, None, None) while no row is usable; a relocated epoch with none: the run's best."""
+    """(the region's centre row, the epoch's best feasible objective, its least violation while
+    none is feasible) over the told rows from ``epoch_start`` on (all while none is told yet);
+    a relocated epoch without a usable row: the run's best."""
     n = len(opt.data)
     start = opt.trust_region.epoch_start if opt.trust_region.epoch_start < n else 0
     rows = torch.arange(start, n)

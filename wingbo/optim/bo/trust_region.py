@@ -1,12 +1,8 @@
-"""The SCBO-style trust region of BO (``TrustRegionConfig``; docs/bo.md).
-
-A box around the incumbent (while nothing is feasible: the least-violating point), sides scaled by
-the objective GP's lengthscales (geometric mean 1), clipped to the cube; successes double it,
-failures halve it, below its minimum it restarts with the data kept. ``exhausted`` marks a local
-optimum tabu and makes the next BO ask relocate (phase ``relocate``: outside the tabu balls); a new
-*epoch* (the told rows from ``epoch_start`` on) then has its own best. ``confirm`` re-centres it on a
-KKT point for the polish's convergence check: every failure halves it, and below the minimum it is
-``collapsed`` until ``reopen``.
+"""The SCBO trust region of BO (``TrustRegionConfig``; docs/bo.md): a box around the incumbent,
+sides scaled by the objective GP's lengthscales, doubled on successes, halved on failures,
+restarted (data kept) below its minimum. ``exhausted`` makes a local optimum tabu and the next ask
+relocate, starting an *epoch* with its own best; ``confirm`` holds it on a KKT point for the
+polish's convergence check until it is ``collapsed``.
 """
 
 from __future__ import annotations
@@ -24,13 +20,9 @@ __all__ = ["TrustRegion"]
 
 @dataclass
 class TrustRegion:
-    """The trust region's state: ``length`` (side, unit cube, before the lengthscale weights);
-    ``success``, ``failure``: the current runs; ``restarts``: how often the side was reset;
-    ``best``/``violation``: the epoch's best feasible objective / least violation after the last
-    tell (None while there is none); ``last_q``: the last ask's batch size; ``confirming``,
-    ``collapsed``: the confirmation's state; ``epoch_start``, ``epoch_best0`` (the run's best when
-    the epoch began), ``relocate`` (the next BO ask relocates), ``tabu`` (exhausted centres,
-    search cube, ``d`` each)."""
+    """``length``: the side (unit cube, before the lengthscale weights); ``best``/``violation``:
+    the epoch's best feasible objective / least violation at the last tell; ``epoch_best0``: the
+    run's best when the epoch began; ``tabu``: exhausted centres (search cube)."""
 
     length: float
     success: int = 0
@@ -47,16 +39,11 @@ class TrustRegion:
     tabu: list[list[float]] = field(default_factory=list)
 
     def bounds(self, model, center: Tensor) -> tuple[Tensor, Tensor]:
-        """(lower, upper), ``d`` each: the box of side ``length`` around ``center`` (``d``), each
-        side scaled by the objective GP's lengthscale relative to their geometric mean, clipped
-        to the unit cube."""
-        import torch
-
+        """(lower, upper) ``d``: the box of side ``length`` around ``center``, each side scaled by
+        the objective's lengthscale over their geometric mean, clipped to the cube."""
         dim = center.shape[-1]
         ls = model.covar_module.lengthscale.detach().reshape(-1, dim)[0].double()
-        tf = model.input_transform
-        rng = (tf.ranges.reshape(-1) if hasattr(tf, "ranges") else torch.ones(dim, dtype=torch.float64))
-        ls = (ls * rng).clamp(min=1e-6)
+        ls = (ls * model.input_transform.ranges.reshape(-1)).clamp(min=1e-6)
         w = ls / ls.mean()
         w = w / w.log().mean().exp()
         half = w * self.length / 2.0
@@ -69,16 +56,14 @@ class TrustRegion:
         self.epoch_start, self.relocate = 0, False
 
     def begin_epoch(self, cfg: TrustRegionConfig, first_row: int, run_best: float | None) -> None:
-        """After a relocating ask: the epoch starts at told row ``first_row``, ``run_best`` the
-        run's best feasible objective now, at side ``tr_length_init``."""
+        """After a relocating ask: an epoch from told row ``first_row`` at ``tr_length_init``."""
         self.relocate, self.epoch_start, self.epoch_best0 = False, first_row, run_best
         self.length = cfg.tr_length_init
         self.best = self.violation = None  # the epoch's own best is not known before its first tell
         self.success = self.failure = 0
 
     def reopen(self, cfg: TrustRegionConfig, tabu_center: list[float] | None = None) -> None:
-        """Before an ask: a collapsed region restarts at ``tr_length_init``; with ``tabu_center``
-        (search cube) that point goes tabu and the region relocates."""
+        """Before an ask: a collapsed region restarts; ``tabu_center`` then goes tabu."""
         if self.collapsed:
             self.success, self.failure = 0, 0
             self.confirming = self.collapsed = False
@@ -87,8 +72,7 @@ class TrustRegion:
                 self.exhausted(tabu_center)
 
     def _reset(self, cfg: TrustRegionConfig) -> None:
-        self.length = cfg.tr_length_init
-        self.restarts += 1
+        self.length, self.restarts = cfg.tr_length_init, self.restarts + 1
 
     def exhausted(self, center: list[float]) -> None:
         """``center`` (search cube) is a local optimum: it goes tabu and the next BO ask relocates."""
@@ -98,11 +82,8 @@ class TrustRegion:
     def update(self, cfg: TrustRegionConfig, dim: int, new_best: float | None, told_tr_points: bool,
                new_violation: float | None = None, near_duplicate: bool = False,
                run_best: float | None = None) -> None:
-        """After a tell: ``new_best`` the epoch's best feasible objective now (None: none yet),
-        ``new_violation`` its least total violation while none is feasible; ``told_tr_points``:
-        the batch holds region points; ``near_duplicate``: one of them lies within
-        ``tr_duplicate_tol`` of an earlier point; ``run_best``: the run's best (None: ``new_best``).
-        Counts a success or a failure, resizes or restarts the region, remembers the bests."""
+        """After a tell: count a success or failure of the region's points (``told_tr_points``)
+        against the epoch's ``new_best`` (``new_violation`` while none is feasible); resize or restart."""
         run_best = new_best if run_best is None else run_best
         if self.epoch_best0 is None and self.epoch_start == 0:
             self.epoch_best0 = run_best  # the first epoch begins with the first feasible point
@@ -142,5 +123,4 @@ class TrustRegion:
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any]) -> "TrustRegion":
-        """The inverse of ``state_dict``."""
         return cls(**{**state, "tabu": [[float(c) for c in row] for row in state.get("tabu", [])]})

@@ -1,23 +1,16 @@
-"""The interface every strategy of bo implements (``Strategy``) and what it sees (``AskState``).
+"""The interface of bo's strategies (``Strategy``) and what they see (``AskState``).
 
-bo's core (initial design, GP, acquisition, trust region) proposes every point that no strategy
-takes. A strategy is one mechanism beyond it, with its own small frozen config (``cfg``), in one
-of two kinds:
+The core proposes every point no strategy takes. A strategy has its own frozen config (``cfg``)
+and is one of two kinds:
 
-* ``needs_model = False`` (a *chain*: local descent, gradient polish): consulted in the optimizer's
-  order before the GP is fitted, once the initial design is asked; ``propose`` returns up to ``k``
-  points of the problem's unit cube with their ask infos (fewer, or none, to let the next
-  strategy or the core go on).
-* ``needs_model = True`` (a *model step*: the GP's own constrained optimum in the end-game, the
-  feasibility step): consulted after the core's fit, with ``state.ctx`` set; ``propose`` returns
-  the ask's first point in the core's search cube (one list entry) or nothing, and the
-  acquisition proposes the rest.
+* ``needs_model = False`` (a *chain*: local descent, polish): consulted in order before the GP
+  fit, after the initial design; ``propose`` returns up to ``k`` points of the problem's cube.
+* ``needs_model = True`` (a *model step*): consulted after the fit, ``state.ctx`` set; ``propose``
+  returns the ask's first point in the core's search cube, or nothing.
 
-``wants(state)`` says whether it takes over now (cheap: it runs on every ask); ``begin_ask``
-runs before every ask, ``observe`` after every tell; ``state_dict`` / ``load_state_dict`` hold
-everything it needs to resume bit for bit (with the told data, which the optimizer keeps);
-``convergence`` may declare the run converged (``Optimizer.convergence``). Strategies are
-deterministic functions of the told data and their state; randomness comes from the core's seeds.
+``wants`` (cheap, every ask) says whether it takes over now; ``begin_ask`` / ``observe`` run
+before every ask / after every tell; ``state_dict`` / ``load_state_dict`` resume it bit for bit
+(with the told data); ``convergence`` may end the run. Strategies are deterministic.
 """
 
 from __future__ import annotations
@@ -39,10 +32,9 @@ __all__ = ["AskState", "Strategy"]
 
 @dataclass
 class AskState:
-    """One ask as a strategy sees it: ``opt`` the composing optimizer (its ``data``, ``n_told``,
-    ``trust_region``, ``grid`` and helpers, read-only), ``k`` the points still to propose,
-    ``already`` this ask's earlier points (problem cube, ``d`` each), ``ctx`` the core's fitted
-    model and search box (model steps only), ``notes``: entries added to every point's ask info."""
+    """One ask: ``opt`` the optimizer (read-only), ``k`` the points still to propose, ``already``
+    this ask's earlier points (problem cube), ``ctx`` the core's fit (model steps only),
+    ``notes`` entries for every point's ask info."""
 
     opt: "BayesianOptimizer"
     k: int
@@ -56,8 +48,8 @@ class AskState:
 
 
 class Strategy:
-    """Base class: a strategy that never takes over. Subclasses set ``name`` (the key of its state
-    and of the ``without`` option), ``cfg`` and override what they need."""
+    """A strategy that never takes over; subclasses set ``name`` (its state's key and the
+    ``without`` option's), ``cfg`` and override what they need."""
 
     name: str = "strategy"
     needs_model: bool = False
@@ -70,7 +62,7 @@ class Strategy:
         return False
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
-        """Points and their ask infos (see the module docstring for the cube and the count)."""
+        """Points and their ask infos (the module docstring says which cube, how many)."""
         return [], []
 
     def begin_ask(self, state: AskState) -> None:

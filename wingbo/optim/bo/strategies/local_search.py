@@ -2,14 +2,11 @@
 feasible point once the trust region has restarted ``after`` times.
 
 A chain takes the asks until it ends; one that improved the best by more than ``rechain`` is
-followed at once by another from its best, otherwise BO resumes and a new chain starts at a later
-restart from a best point no chain has visited. With ``rugged_noise`` (opt-in) a COBYQA chain also
-starts early when the ruggedness test (``ruggedness``) finds the objective rugged. A chain is the
-solver on the objective over ``|f(x0)|`` and the slacks over their spread, constraints
-``slack / spread >= margin``, the declared step variables held; it is replayed from its start on
-the told values at each ask (``slsqp.ValueMemo``), so resume needs only its start and scales. It
-ends when the solver returns, after ``max_evals`` points, or ``patience`` points without a better
-one beyond its first model's (d + 1 for COBYLA, 2 d + 1 for COBYQA).
+followed at once by another from its best, otherwise a new chain waits for a later restart and a
+best point no chain has visited. A chain is the solver on the objective over ``|f(x0)|`` and the
+slacks over their spread, the step variables held, replayed on the told values at each ask
+(``slsqp.ValueMemo``), so resume needs only its start and scales. With ``rugged_noise`` (opt-in)
+a COBYQA chain starts early when ``objective_noise_share`` finds the objective rugged.
 """
 
 from __future__ import annotations
@@ -25,15 +22,14 @@ from torch import Tensor
 
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo.strategies.base import AskState, Strategy
-from wingbo.optim.bo.strategies.ruggedness import objective_noise_share
 from wingbo.optim.slsqp import ChainStop, NeedEvaluation, ValueMemo, point_key
 
-__all__ = ["LocalChain", "LocalSearch", "LocalSearchConfig"]
+__all__ = ["LocalChain", "LocalSearch", "LocalSearchConfig", "objective_noise_share"]
 
 #: the solvers' final trust-region radius (unit cube): far below any tolerance the suite measures
 FINAL_RADIUS = 1e-9
-#: the ruggedness test's cadence in told points: each test is a GP fit (0.1-1 s)
-RUGGED_TEST_EVERY = 5
+#: the ruggedness test's cadence in told points (each test is a GP fit), and its fit's iterations
+RUGGED_TEST_EVERY, RUGGED_FIT_MAXITER = 5, 100
 
 
 @dataclass(frozen=True)
@@ -71,12 +67,44 @@ class LocalSearchConfig:
             raise ValueError("need 0 < rugged_noise < 1 (or None), rugged_after >= 3 and 0 < rugged_radius < 0.5")
 
 
+def objective_noise_share(data: ObservedData) -> float | None:
+    """The noise variance a GP with inferred noise (BoTorch's default priors, outputs standardised,
+    fitted from its defaults on the told points with a finite objective) gives the objective, a
+    share of its variance: the objectives are deterministic, so this is structure the GP cannot
+    resolve (ripples, or a misfit that more data remove). None for fewer than 3 points, a constant
+    objective or a failed fit."""
+    from botorch.fit import fit_gpytorch_mll
+    from botorch.models import SingleTaskGP
+    from botorch.models.transforms import Standardize
+    from gpytorch.mlls import ExactMarginalLogLikelihood
+
+    from wingbo.optim.bo.model import fit_errors
+
+    y = data.objective
+    ok = ~data.failed & torch.isfinite(y)
+    if int(ok.sum()) < 3 or float(y[ok].std()) == 0.0:
+        return None
+    X, Y = data.u[ok].to(torch.float64), y[ok].to(torch.float64).unsqueeze(-1)
+    try:
+        # a failed fit is retried from hyperparameters drawn from the priors: seeded, so that the
+        # share stays a function of the data
+        with warnings.catch_warnings(), torch.random.fork_rng():
+            torch.manual_seed(0)
+            warnings.simplefilter("ignore")
+            model = SingleTaskGP(X, Y, outcome_transform=Standardize(1))
+            fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model),
+                             optimizer_kwargs={"options": {"maxiter": RUGGED_FIT_MAXITER}})
+        share = float(model.likelihood.noise.detach().reshape(-1)[0])
+    except fit_errors():
+        return None
+    return share if share == share else None  # NaN: the fit failed without raising
+
+
 @dataclass
 class LocalChain:
-    """One chain: its start ``x0`` (``d``), the objective's and each slack's scale fixed at its
-    start (``fscale``, ``spread``: the replay must see the same function each time), the trust
-    region's restarts then, the objective at ``x0``, the solver and its initial radius, whether
-    it ended (why, and ``n_told`` then), and whether it improved the best."""
+    """One chain: its start ``x0`` (``d``), the objective's and each slack's scale at its start
+    (``fscale``, ``spread``: every replay sees the same function), the region's restarts then, the
+    objective at ``x0``, solver and radius, and whether (why, when) it ended and improved."""
 
     x0: tuple[float, ...]
     fscale: float
@@ -90,6 +118,16 @@ class LocalChain:
     reason: str = ""
     end: int = -1
 
+    @classmethod
+    def start(cls, x0: np.ndarray, data: ObservedData, f0: float, restarts: int, radius: float,
+              solver: str) -> "LocalChain":
+        """A chain from ``x0``, the slacks' spread taken over the told data."""
+        ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
+        sl = data.slacks[ok]
+        spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
+        return cls(tuple(x0.tolist()), abs(f0) or 1.0, tuple(float(s) for s in spread), restarts, f0,
+                   radius=radius, solver=solver)
+
 
 @dataclass
 class LocalSearch(Strategy):
@@ -102,20 +140,16 @@ class LocalSearch(Strategy):
         self.memo: ValueMemo | None = None
         self.chains: list[LocalChain] = []
         self.visited: set[bytes] = set()  # every point a chain has asked for
-        # the ruggedness test's share per told count (None: no fit): a function of the data, not state
-        self.rugged_shares: dict[int, float | None] = {}
-
-    def _memo(self, m: int) -> ValueMemo:
-        if self.memo is None:
-            self.memo = ValueMemo(m)
-        return self.memo
+        self.rugged_shares: dict[int, float | None] = {}  # told count -> noise share (a function of the data)
 
     def wants(self, state: AskState) -> bool:
         return state.opt.cfg.trust_region.trust_region
 
     def observe(self, opt, u: Tensor, outcome) -> None:
         if opt.cfg.trust_region.trust_region:
-            self._memo(opt.n_constraints).add(u, outcome)
+            if self.memo is None:
+                self.memo = ValueMemo(opt.n_constraints)
+            self.memo.add(u, outcome)
 
     def _new_chain(self, state: AskState) -> LocalChain | None:
         """A chain from the best feasible point (see the module docstring), or None."""
@@ -138,11 +172,7 @@ class LocalSearch(Strategy):
             return None
         if rugged and not self._rugged(data):
             return None
-        ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
-        sl = data.slacks[ok]
-        spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
-        return LocalChain(tuple(x0.tolist()), abs(float(best[1])) or 1.0, tuple(float(s) for s in spread), restarts,
-                          float(best[1]), radius=radius, solver=solver)
+        return LocalChain.start(x0, data, float(best[1]), restarts, radius, solver)
 
     def _rugged_turn(self, data: ObservedData) -> bool:
         c = self.cfg
@@ -158,9 +188,10 @@ class LocalSearch(Strategy):
 
     def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool],
                 free: list[int] | None) -> tuple[np.ndarray | None, str]:
-        """Re-run ``chain`` on the memo: ``(x, "")`` for the next point to ask, ``(None, reason)``
-        when it ended, ``(None, "pending")`` while it waits on an asked point. ``free``: the
-        coordinates the solver moves (None: all)."""
+        """Re-run ``chain`` on the memo moving the coordinates ``free`` (None: all): ``(x, "")``
+        the next point to ask, ``(None, reason)`` when it ended or waits (``"pending"``). It ends
+        when the solver returns, after ``max_evals`` points or ``patience`` without a better one
+        beyond its first model's (d + 1 for COBYLA, 2 d + 1 for COBYQA)."""
         from scipy.optimize import Bounds, NonlinearConstraint, minimize
 
         cfg, memo = self.cfg, self.memo
@@ -216,10 +247,10 @@ class LocalSearch(Strategy):
         return None, f"{chain.solver}: {res.message}"
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
-        """At most one point (a chain's next point depends on the last one's value); none when
-        no chain may run now or the active one waits on a pending point."""
+        """At most one point (a chain's next point depends on the last one's value)."""
         opt = state.opt
-        self._memo(opt.n_constraints)
+        if self.memo is None:
+            self.memo = ValueMemo(opt.n_constraints)
         keys_already = {point_key(a.numpy()) for a in state.already}
         is_pending = lambda x: point_key(x) in opt._pending or point_key(x) in keys_already  # noqa: E731
         free = opt.grid.free if opt.grid else None

@@ -1,20 +1,9 @@
-"""Model steps: the GP's own constrained optimum instead of the acquisition's maximiser, on some
-asks (``Strategy.needs_model``).
+"""Model steps (docs/bo.md): the GP's own constrained optimum instead of the acquisition's
+maximiser on some BO asks; the acquisition proposes when the optimum is already a sample.
 
-``EndgameExploit`` (bo): in the trust region's end-game (side <= ``tr_length``), every
-``every``-th BO ask's first point is argmin of the posterior mean of the objective subject to the
-predicted slacks (mean - ``beta`` std) >= 0 and the exact known constraints, by SLSQP in the region
-from the best feasible points: a model-based local step where the GP is dense around the incumbent.
-
-``FeasibilityStep`` (bo): while nothing is feasible, from the ``after``-th BO ask on, every
-``every``-th ask's first point is the same constrained mean optimum from the three least-violating
-points, or, where the predicted feasible set in the region is empty to SLSQP, the point the
-mean slacks predict most feasible (capped at ``margin`` of their spread). The probability of
-feasibility rewards a large posterior std, which in 10-D sends points to the region's corners;
-the mean walks the violation down.
-
-Both count BO asks (``BayesianOptimizer._n_bo_asks``, after this ask's fit) and fall back to the
-acquisition when the model's optimum is already a sample.
+``EndgameExploit``: in the region's end-game, argmin of the mean objective s.t. the predicted
+slacks >= 0. ``FeasibilityStep``: while nothing is feasible, the same from the least-violating
+points, else the point the mean slacks predict most feasible.
 """
 
 from __future__ import annotations

@@ -1,13 +1,8 @@
-"""bo-grad's gradient polish (``Polish``; docs/bo.md): SLSQP chains on the evaluator's gradients,
-and the convergence check at their ends.
-
-A chain is SLSQP (``jac=True``) on the objective over its start value and the slacks, from the
-best feasible point (a relocated epoch's best), the declared step variables held, replayed in
-ask/tell form (``slsqp.SLSQPChain``); the next starts ``gap`` evaluations after the last ended, from
-a point no chain has visited. A start on a symmetry plane (every partial in a coordinate exactly 0)
-is moved ``nudge`` off it. A chain that ends at a KKT point starts the trust region's confirmation
-(``TrustRegion.confirm``); its collapse is convergence (``convergence``), and a run that goes on
-relocates away from the KKT point (``begin_ask``), where the next chain starts.
+"""bo-grad's gradient polish (``Polish``; docs/bo.md): SLSQP chains on the evaluator's gradients
+from the best feasible point (a relocated epoch's best), replayed in ask/tell form
+(``slsqp.SLSQPChain``), ``gap`` evaluations apart. A chain that ends at a KKT point starts the
+trust region's confirmation; its collapse is convergence, and a run that goes on relocates away
+from the KKT point, where the next chain starts.
 """
 
 from __future__ import annotations
@@ -61,8 +56,8 @@ class PolishConfig:
 
 @dataclass
 class PolishChain:
-    """One chain: its start ``x0`` (``d``), whether it ended, why, ``n_told`` when it did, and the
-    coordinates its start was nudged in (``x0`` is then untold)."""
+    """One chain: its start ``x0``, whether (why, when) it ended, the coordinates its start was
+    nudged in (``x0`` is then untold)."""
 
     x0: tuple[float, ...]
     done: bool = False
@@ -86,11 +81,6 @@ class Polish(Strategy):
         self.visited: set[bytes] = set()  # every point a chain has asked for
         self.kkt: dict[str, Any] | None = None  # the KKT point a confirmation runs around
 
-    def _memo(self, opt) -> GradientMemo:
-        if self.memo is None:
-            self.memo = GradientMemo(opt.dim, opt.n_constraints)
-        return self.memo
-
     def begin_ask(self, state: AskState) -> None:
         opt = state.opt
         tabu = (opt._to_search(opt.data.u[self.kkt["eval_index"]]).tolist()
@@ -101,7 +91,9 @@ class Polish(Strategy):
         return True
 
     def observe(self, opt, u: Tensor, outcome) -> None:
-        self._memo(opt).add(u, outcome)
+        if self.memo is None:
+            self.memo = GradientMemo(opt.dim, opt.n_constraints)
+        self.memo.add(u, outcome)
 
     def convergence(self, opt) -> str | None:
         if not (opt.trust_region.collapsed and self.kkt is not None):
@@ -110,9 +102,8 @@ class Polish(Strategy):
                 f"the trust region around it collapsed below {opt.cfg.trust_region.tr_length_min:g} without improvement")
 
     def _off_symmetry_planes(self, x0: np.ndarray, fixed: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, ...]]:
-        """``x0`` moved ``nudge`` towards 0.5 in every coordinate but ``fixed`` (the step variables,
-        whose partials are 0 everywhere) in which the objective's and every slack's partial are
-        exactly 0 there, and those coordinates."""
+        """``x0`` moved ``nudge`` towards 0.5 in each coordinate but ``fixed`` in which every partial
+        is exactly 0 there (a symmetry plane), and those coordinates."""
         rec = self.memo.get(x0)
         if rec is None or self.cfg.nudge <= 0:
             return x0, ()
@@ -130,7 +121,8 @@ class Polish(Strategy):
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         opt, c, data = state.opt, self.cfg, state.data
-        memo = self._memo(opt)
+        if self.memo is None:
+            self.memo = GradientMemo(opt.dim, opt.n_constraints)
         row, epoch_best, _ = opt._region_center()
         start_row = row if opt.trust_region.epoch_start > 0 and epoch_best is not None else None
         fixed = tuple(opt.grid.steps)
@@ -159,7 +151,7 @@ class Polish(Strategy):
                 active = [(len(self.chains) - 1, self.chains[-1])]
             index, chain = active[0]
             step = SLSQPChain(chain.x0, c.maxiter, c.ftol, c.margin, c.max_evals, False, c.patience, c.min_step,
-                              fixed=fixed).replay(memo, is_pending)
+                              fixed=fixed).replay(self.memo, is_pending)
             if step.done:
                 chain.done, chain.reason, chain.end = True, step.reason, opt.n_told
                 continue
@@ -177,8 +169,8 @@ class Polish(Strategy):
         return out, infos
 
     def _check_convergence(self, opt) -> None:
-        """After a chain ended: if the best feasible point (a relocated epoch's best) satisfies the
-        KKT conditions, confirm it (in a relocated epoch: it goes tabu, the region relocates)."""
+        """After a chain ended: a best point (a relocated epoch's) at a KKT point is confirmed (in a
+        relocated epoch: goes tabu)."""
         relocated = opt.trust_region.epoch_start > 0
         if relocated:
             row, value, _ = opt._region_center()
@@ -199,7 +191,7 @@ class Polish(Strategy):
         opt.trust_region.confirm(self.cfg.confirm_length)
 
     def state_dict(self, data: ObservedData) -> dict[str, Any]:
-        """``chains``, ``visited``, ``kkt`` and ``grads``, the memo's gradients in the order of ``data``."""
+        """``chains``, ``visited``, ``kkt`` and the memo's gradients in the order of ``data``."""
         return {"chains": [asdict(ch) for ch in self.chains], "visited": sorted(self.visited), "kkt": self.kkt,
                 "grads": self.memo.gradient_state(data) if self.memo is not None else None}
 

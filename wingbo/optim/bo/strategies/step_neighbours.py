@@ -1,13 +1,8 @@
-"""Neighbouring grid values of the declared step variables (``StepNeighbours``; docs/bo.md).
-
-bo's trust region and its local search hold the incumbent's values of the step variables once
-they have converged: the local search moves only the others. The best point of the next grid
-value may lie far from the incumbent in the other variables (pressure-vessel: one step thinner
-shell needs a smaller radius and a longer vessel, 0.5 of the cube in L), where neither reaches.
-Once the trust region has restarted ``after`` times, a chain starts from the incumbent with one
-step variable moved one step (each variable and side in turn, one per restart unless the last
-improved): COBYLA in the other variables from there, at the larger ``radius``. A problem without
-step variables never has such a chain.
+"""Chains from the neighbouring grid values of the declared step variables (``StepNeighbours``;
+docs/bo.md): the trust region and the local search hold the step variables at the incumbent's
+values, and the best point of the next value may lie far away in the others. Once the region has
+restarted ``after`` times, a COBYLA chain starts from the incumbent with one step variable moved
+one step (each variable and side in turn; one per restart unless the last improved).
 """
 
 from __future__ import annotations
@@ -52,11 +47,7 @@ class StepNeighbours(LocalSearch):
                 if not 0.0 <= x0[j] <= 1.0 + 1e-12:
                     continue
                 x0 = opt.grid.round(torch.as_tensor(x0).reshape(1, -1))[0].numpy()
-                if point_key(x0) in starts or point_key(x0) in opt.data_keys():
+                if point_key(x0) in starts or point_key(x0) in {point_key(r) for r in data.u.numpy()}:
                     continue
-                ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
-                sl = data.slacks[ok]
-                spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
-                return LocalChain(tuple(x0.tolist()), abs(float(best[1])) or 1.0, tuple(float(s) for s in spread),
-                                  restarts, float(best[1]), radius=self.cfg.radius, solver=self.cfg.solver)
+                return LocalChain.start(x0, data, float(best[1]), restarts, self.cfg.radius, self.cfg.solver)
         return None
