@@ -1,10 +1,6 @@
-"""Constrained Bayesian optimisation on BoTorch/GPyTorch: a small core and strategies that compose.
-
-``config`` (``BOConfig``: the core's options), ``model`` (the GPs), ``acquisition`` (the BoTorch
-glue: constraint sign, acquisition functions, their optimisation; declared step variables via
-``discrete``), ``trust_region``, ``proposal`` (one BO ask), ``strategies`` (one module per
-mechanism beyond the core), ``optimizer`` (``BayesianOptimizer``: core + strategies, ask/tell/state)
-and ``presets`` (``bo``, ``bo-grad``: the registry's names).
+"""Constrained Bayesian optimisation on BoTorch: a small core (``config``, ``model``,
+``acquisition``, ``trust_region``, ``proposal``), ``strategies`` that compose, the ``optimizer``
+that composes them and the registry's ``presets``.
 """
 
 from wingbo.optim.bo.config import BOConfig

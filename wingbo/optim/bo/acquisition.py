@@ -1,9 +1,5 @@
-"""BoTorch glue of BO: the constraint sign, the acquisition functions, their optimisation, and
-the model steps' SLSQP on the posterior mean.
-
-Our slacks are >= 0 feasible, BoTorch's ``constraints=`` callables <= 0: ``botorch_constraints``
-converts, the one place that does. Everything that may touch the global RNG runs under the
-caller's ``manual_seed``.
+"""BoTorch glue of BO: the constraint sign (``botorch_constraints``, the one place that converts),
+the acquisition functions, their optimisation, and the model steps' SLSQP on the posterior mean.
 """
 
 from __future__ import annotations
@@ -13,6 +9,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 import torch
+from botorch.acquisition import AcquisitionFunction, qLogExpectedImprovement
+from botorch.acquisition.analytic import _log_ei_helper
+from botorch.acquisition.logei import qLogProbabilityOfFeasibility
+from botorch.acquisition.objective import GenericMCObjective
+from botorch.generation.gen import gen_candidates_scipy
+from botorch.sampling import SobolQMCNormalSampler
+from botorch.utils.probability.utils import log_ndtr
+from scipy.optimize import minimize
 from torch import Tensor
 
 from wingbo.optim.bo.config import AcquisitionConfig
@@ -36,8 +40,6 @@ def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list
 def _make_known_weighted(model, base, fns, scales, eta):
     """``base`` (or 0) + ``sum_q sum_k log sigmoid(slack_k(x_q) / (scale_k eta))``, ``b x q x d`` -> ``b``:
     the known (closed-form) constraints as smoothed indicators."""
-    from botorch.acquisition import AcquisitionFunction
-
     class _KnownConstraintWeighted(AcquisitionFunction):
         def __init__(self) -> None:
             super().__init__(model=model)
@@ -57,10 +59,6 @@ def _make_fast_analytic(model, feasibility: bool, n_slacks: int, best_f: float |
     """BoTorch's ``LogConstrainedExpectedImprovement`` (``LogProbabilityOfFeasibility`` when
     ``feasibility``) of output 0 to minimise, slacks in outputs ``1..n_slacks`` feasible at >= 0,
     on ``FastPosterior``: the same values (tested) at a fraction of the cost."""
-    from botorch.acquisition import AcquisitionFunction
-    from botorch.acquisition.analytic import _log_ei_helper
-    from botorch.utils.probability.utils import log_ndtr
-
     post = FastPosterior(model)
 
     class _FastLogCEI(AcquisitionFunction):
@@ -88,11 +86,6 @@ def make_acquisition(model, cfg: AcquisitionConfig, feasibility: bool, slack_sca
     (``p x d``, a greedy batch's earlier points); ``slack_scales``: each modelled slack's std;
     ``known_fns``/``known_scales``: the exact known slacks and their std; ``best_f``: the best
     feasible transformed objective (minimised)."""
-    from botorch.acquisition import qLogExpectedImprovement
-    from botorch.acquisition.logei import qLogProbabilityOfFeasibility
-    from botorch.acquisition.objective import GenericMCObjective
-    from botorch.sampling import SobolQMCNormalSampler
-
     if X_pending is None:  # feasibility without modelled slacks: the known constraints' indicators alone
         base = _make_fast_analytic(model, feasibility, len(slack_scales), best_f) if (
             not feasibility or len(slack_scales)) else None
@@ -122,13 +115,11 @@ def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], 
     rounded onto ``grid`` and scored again (``optimize_acqf``'s ``post_processing_func``
     pattern); the best candidate 1e-8 from ``avoid`` and 1e-10 from ``observed`` (``n x d``)
     wins. (None, NaN) when none is left."""
-    from botorch.generation.gen import gen_candidates_scipy
-
     dim = lb.shape[-1]
     engine = torch.quasirandom.SobolEngine(dim, scramble=True, seed=seed)
     raw = lb + (ub - lb) * engine.draw(cfg.raw_samples, dtype=torch.float64)
     if starts:
-        raw = torch.cat([raw, torch.minimum(torch.maximum(torch.stack(list(starts)), lb), ub)])
+        raw = torch.cat([raw, torch.stack(list(starts)).clamp(lb, ub)])
     with torch.no_grad():
         vals = _finite(torch.cat([acq(chunk.unsqueeze(-2)) for chunk in raw.split(256)]))
     top = torch.argsort(vals, descending=True)[: cfg.num_restarts]
@@ -158,24 +149,18 @@ def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], 
 
 class _MeanValues:
     """``values(x)`` (NumPy ``d``) -> ``(v, J)``, cached by point: ``v`` ``m`` = [objective mean,
-    modelled-slack means less ``beta`` std, known slacks - 1e-9], ``J`` ``m x d`` their gradients
-    (for SLSQP)."""
+    modelled-slack means, known slacks - 1e-9], ``J`` ``m x d`` their gradients (for SLSQP)."""
 
-    def __init__(self, model, known_fns: Sequence[Callable[[Tensor], Tensor]], beta: float = 0.0) -> None:
-        self.fast, self.known_fns, self.beta = FastPosterior(model), list(known_fns), beta
+    def __init__(self, model, known_fns: Sequence[Callable[[Tensor], Tensor]]) -> None:
+        self.fast, self.known_fns = FastPosterior(model), list(known_fns)
         self.cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     def __call__(self, x_np: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         kx = point_key(x_np)
         if kx not in self.cache:
             x = torch.as_tensor(np.array(x_np, dtype=np.float64)).reshape(1, -1).requires_grad_(True)
-            mean, var = (t.reshape(-1) for t in self.fast(x))
-            outs = [mean[0]]
-            if mean.shape[0] > 1:
-                cons = mean[1:]
-                if self.beta:
-                    cons = cons - self.beta * var[1:].clamp(min=1e-30).sqrt()
-                outs += list(cons)
+            mean = self.fast(x)[0].reshape(-1)
+            outs = list(mean)
             outs += [fn(x).reshape(()) - 1e-9 for fn in self.known_fns]  # exact: keep a hair inside
             vals = torch.stack(outs)
             grads = torch.stack([torch.autograd.grad(o, x, retain_graph=True)[0].reshape(-1) for o in outs])
@@ -191,15 +176,14 @@ def is_new(x: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> bool:
 
 
 def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
-                           observed: Tensor, known_fns: Sequence[Callable[[Tensor], Tensor]],
-                           beta: float) -> Tensor | None:
-    """argmin ``d`` in ``[lb, ub]`` of the GP mean of the objective s.t. the predicted slacks
-    (mean - beta std) >= 0 and the known ones >= 1e-9, by SLSQP from the first three ``starts``;
-    None when no start ends feasible or the optimum is not new (``is_new``)."""
-    values = _MeanValues(model, known_fns, beta)
+                           observed: Tensor, known_fns: Sequence[Callable[[Tensor], Tensor]]) -> Tensor | None:
+    """argmin ``d`` in ``[lb, ub]`` of the GP mean of the objective s.t. the mean slacks >= 0 and
+    the known ones >= 1e-9, by SLSQP from the first three ``starts``; None when no start ends
+    feasible or the optimum is not new (``is_new``)."""
+    values = _MeanValues(model, known_fns)
     bounds = list(zip(lb.tolist(), ub.tolist()))
     cons = [{"type": "ineq", "fun": lambda x: values(x)[0][1:], "jac": lambda x: values(x)[1][1:]}]
-    x0s = [torch.minimum(torch.maximum(s0, lb), ub).numpy() for s0 in list(starts)[:3]]
+    x0s = [s0.clamp(lb, ub).numpy() for s0 in list(starts)[:3]]
 
     def end(x_end: np.ndarray) -> tuple[float, np.ndarray] | None:
         x = np.clip(x_end, lb.numpy(), ub.numpy())
@@ -239,7 +223,7 @@ def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence
     cons = [{"type": "ineq", "fun": cons_fun, "jac": cons_jac}]
     z0s = []
     for s0 in list(starts)[:3]:
-        x0 = torch.minimum(torch.maximum(s0, lb), ub).numpy()
+        x0 = s0.clamp(lb, ub).numpy()
         v0, _ = values(x0)
         z0s.append(np.concatenate([x0, [min(margin, float((v0[1:1 + k] * inv).min()))]]))
 
@@ -259,8 +243,6 @@ def _multistart_slsqp(objective, z0s: Sequence[np.ndarray], bounds, constraints,
                       observed: Tensor) -> Tensor | None:
     """SLSQP (``objective`` -> value, gradient) from each of ``z0s``; ``end(z)`` scores an end point
     as ``(score, x)`` (None: rejected); the lowest score's ``x`` if it ``is_new``, else None."""
-    from scipy.optimize import minimize
-
     best: tuple[float, np.ndarray] | None = None
     for z0 in z0s:
         with warnings.catch_warnings():

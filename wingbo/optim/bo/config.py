@@ -6,7 +6,7 @@ onto its group (``OPTION_GROUPS``). The strategies have their own configs.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Mapping
+from typing import Any, Mapping, get_type_hints
 
 __all__ = ["BOConfig", "DesignConfig", "ModelConfig", "AcquisitionConfig", "TrustRegionConfig", "INIT_DESIGNS",
            "FORMAT_VERSION", "OPTION_GROUPS"]
@@ -17,11 +17,17 @@ INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 FORMAT_VERSION = 2
 
 
+def require(ok: bool, message: str) -> None:
+    """Raise ``ValueError(message)`` unless ``ok``: the configs' validation."""
+    if not ok:
+        raise ValueError(message)
+
+
 def _positive(obj: Any, *names: str, allow_none: bool = False) -> None:
     for n in names:
         v = getattr(obj, n)
-        if (v is None and not allow_none) or (v is not None and not v > 0):
-            raise ValueError(f"{n} must be > 0{' (or None)' if allow_none else ''}, got {v!r}")
+        require((v is None and allow_none) or (v is not None and v > 0),
+                f"{n} must be > 0{' (or None)' if allow_none else ''}, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -34,10 +40,8 @@ class DesignConfig:
     """'sobol' (scrambled, seeded), 'lhs', 'slhd' or 'uniform'; Sobol moves fewer seeds across basins."""
 
     def __post_init__(self) -> None:
-        if self.init_design not in INIT_DESIGNS:
-            raise ValueError(f"init_design must be one of {INIT_DESIGNS}, got {self.init_design!r}")
-        if self.n_init is not None and self.n_init < 1:
-            raise ValueError(f"n_init must be >= 1 (or None), got {self.n_init}")
+        require(self.init_design in INIT_DESIGNS, f"init_design must be one of {INIT_DESIGNS}, got {self.init_design!r}")
+        require(self.n_init is None or self.n_init >= 1, f"n_init must be >= 1 (or None), got {self.n_init}")
 
 
 @dataclass(frozen=True)
@@ -55,10 +59,9 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         _positive(self, "fixed_noise")
-        if self.warm_fit_maxiter < 1:
-            raise ValueError(f"warm_fit_maxiter must be >= 1, got {self.warm_fit_maxiter}")
-        if self.objective_tail is not None and not self.objective_tail >= 0:
-            raise ValueError(f"objective_tail must be >= 0 (or None), got {self.objective_tail}")
+        require(self.warm_fit_maxiter >= 1, f"warm_fit_maxiter must be >= 1, got {self.warm_fit_maxiter}")
+        require(self.objective_tail is None or self.objective_tail >= 0,
+                f"objective_tail must be >= 0 (or None), got {self.objective_tail}")
 
 
 @dataclass(frozen=True)
@@ -79,8 +82,7 @@ class AcquisitionConfig:
 
     def __post_init__(self) -> None:
         for n in ("num_restarts", "raw_samples", "mc_samples"):
-            if getattr(self, n) < 1:
-                raise ValueError(f"{n} must be >= 1, got {getattr(self, n)}")
+            require(getattr(self, n) >= 1, f"{n} must be >= 1, got {getattr(self, n)}")
         _positive(self, "eta", "known_eta")
 
 
@@ -108,12 +110,11 @@ class TrustRegionConfig:
     """A non-improving proposal within this max-norm distance of a told point halves the side at once."""
 
     def __post_init__(self) -> None:
-        if not 0 < self.tr_length_min <= self.tr_length_init <= self.tr_length_max:
-            raise ValueError("need 0 < tr_length_min <= tr_length_init <= tr_length_max")
-        if self.tr_success_tol < 1 or (self.tr_failure_tol is not None and self.tr_failure_tol < 1):
-            raise ValueError("tr_success_tol and tr_failure_tol must be >= 1")
-        if self.tr_success_threshold < 0:
-            raise ValueError(f"tr_success_threshold must be >= 0, got {self.tr_success_threshold}")
+        require(0 < self.tr_length_min <= self.tr_length_init <= self.tr_length_max,
+                "need 0 < tr_length_min <= tr_length_init <= tr_length_max")
+        require(self.tr_success_tol >= 1 and (self.tr_failure_tol is None or self.tr_failure_tol >= 1),
+                "tr_success_tol and tr_failure_tol must be >= 1")
+        require(self.tr_success_threshold >= 0, f"tr_success_threshold must be >= 0, got {self.tr_success_threshold}")
         _positive(self, "tr_infeasible_length_min", "tr_duplicate_tol", allow_none=True)
 
 
@@ -149,9 +150,7 @@ OPTION_GROUPS: dict[str, str] = {f.name: g for g, tp in GROUP_TYPES.items() for 
 
 def field_hints(tp: type) -> dict[str, Any]:
     """``{field: resolved annotation}`` of dataclass ``tp``."""
-    import typing
-
-    hints = typing.get_type_hints(tp)
+    hints = get_type_hints(tp)
     return {f.name: hints[f.name] for f in fields(tp)}
 
 

@@ -1,11 +1,6 @@
-"""Declared step variables in the unit cube (``Problem.variable_steps``).
-
-A problem declares the variables that take only the values ``lower + k step`` of their box
-(integers: step 1; plate gauges: 1/16 in); ``StepGrid.from_problem`` turns the raw steps into
-unit-cube steps ``step / (upper - lower)``, the grid anchored at the cube's 0. bo proposes only
-grid points: the acquisition's candidates are rounded onto the grid and scored there
-(``acquisition.optimize_acquisition``), model steps and fallbacks are rounded, and the local
-chains hold the step variables at their start's values (``free``).
+"""Declared step variables (``Problem.variable_steps``: values ``lower + k step``) in the unit cube.
+bo proposes grid points only: candidates, model steps and fallbacks are rounded, and the local
+chains move only the ``free`` coordinates.
 """
 
 from __future__ import annotations
@@ -48,8 +43,7 @@ class StepGrid:
         return [j for j in range(self.dim) if j not in self.steps]
 
     def round(self, X: Tensor) -> Tensor:
-        """``... x d`` unit-cube points with each step coordinate rounded to its nearest grid value
-        (the last one at or below 1)."""
+        """``... x d`` points with each step coordinate on its nearest grid value (at most 1)."""
         X = X.clone()
         for j, s in self.steps.items():
             top = math.floor(1.0 / s + 1e-9)

@@ -1,17 +1,10 @@
 """Known-constraint elimination: BO searches a cube in which one known constraint holds by
 construction.
 
-A known constraint ``c(u)`` (exact, cheap; >= 0 feasible) that is monotone in one coordinate
-``u_j`` over the whole cube defines the feasible interval of ``u_j`` for the other coordinates:
-``[0, r(u_-j)]`` when ``c`` decreases in ``u_j`` (``[r, 1]`` when it increases), ``r`` its root in
-``u_j`` (bisection, 60 halvings, on the feasible side). BO models, proposes and keeps its trust
-region in the *search cube* ``v``: ``v_-j = u_-j``, ``u_j = v_j r`` (or ``r + v_j (1 - r)``), so an
-optimum on the constraint (the hover problem's Re = Re_max) lies on the face ``v_j = 1``. Records
-and data stay in the problem's cube; told points are mapped back to fit the GP.
-
-Detection (``KnownElimination.detect``): on 256 scrambled Sobol points and 9 values of each
-coordinate, the first known constraint monotone in some coordinate (within 1e-12) is eliminated
-in the coordinate where it changes most (ties within 1 %: the lower index).
+A known constraint ``c(u)`` (>= 0 feasible) monotone in ``u_j`` has the feasible interval
+``[0, r(u_-j)]`` (decreasing; ``[r, 1]`` increasing), ``r`` its root by bisection. BO works in the
+*search cube* ``v``: ``u_j = v_j r`` (or ``r + v_j (1 - r)``), so an optimum on the constraint (the
+hover problem's Re = Re_max) lies on the face ``v_j = 1``; records and data stay in the problem's cube.
 """
 
 from __future__ import annotations
@@ -29,9 +22,8 @@ __all__ = ["KnownElimination"]
 
 @dataclass(frozen=True)
 class KnownElimination:
-    """Known constraint ``fn`` (``... x d`` -> ``...``) solved for coordinate ``j``; ``decreasing``:
-    ``fn`` decreases in ``u_j`` (feasible ``u_j`` in ``[0, r]``), else increases (``[r, 1]``);
-    ``index``: the constraint's index among the problem's slacks."""
+    """Known constraint ``fn`` (``... x d`` -> ``...``; slack ``index``) solved for coordinate ``j``,
+    in which it ``decreasing`` (else increases)."""
 
     fn: Callable[[Tensor], Tensor]
     j: int
@@ -41,8 +33,8 @@ class KnownElimination:
     @classmethod
     def detect(cls, known: Sequence[KnownConstraint], dim: int, n: int = 256,
                steps: int = 9) -> "KnownElimination | None":
-        """The elimination of the first known constraint that is monotone in a coordinate
-        (see the module docstring), or None."""
+        """The first known constraint monotone (within 1e-12) in a coordinate on ``n`` Sobol points x
+        ``steps`` values, eliminated where it changes most (ties within 1 %: the lower index); or None."""
         base = torch.quasirandom.SobolEngine(dim, scramble=True, seed=0).draw(n, dtype=torch.float64)
         grid = torch.linspace(0.0, 1.0, steps, dtype=torch.float64)
         for kc in known:
@@ -66,8 +58,7 @@ class KnownElimination:
         return None
 
     def root(self, u: Tensor) -> Tensor:
-        """``...``: the end of the feasible interval of ``u_j`` for the other coordinates of ``u``
-        (``... x d``; its ``u_j`` is ignored), on the feasible side."""
+        """``...``: the end of ``u_j``'s feasible interval for the other coordinates of ``u`` (``... x d``)."""
         def c_at(t: Tensor) -> Tensor:
             x = u.clone()
             x[..., self.j] = t
@@ -97,8 +88,7 @@ class KnownElimination:
         return u
 
     def to_search(self, u: Tensor) -> Tensor:
-        """The problem's points ``... x d`` -> the search cube (``v_j`` outside [0, 1] for a point
-        outside its feasible interval; 0 or 1 where the interval is empty)."""
+        """The problem's points ``... x d`` -> the search cube (``v_j`` outside [0, 1] when infeasible)."""
         r = self.root(u)
         v = u.clone()
         t = u[..., self.j]

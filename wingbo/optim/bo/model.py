@@ -13,14 +13,23 @@ import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence, TypeVar
 
+import gpytorch
 import torch
+from botorch.exceptions.errors import ModelFittingError
+from botorch.fit import fit_gpytorch_mll
+from botorch.models import SingleTaskGP
+from botorch.models.transforms import Normalize, Standardize
+from botorch.utils.sampling import manual_seed
+from gpytorch.mlls import ExactMarginalLogLikelihood
+from linear_operator.utils.cholesky import psd_safe_cholesky
+from linear_operator.utils.errors import NanError, NotPSDError
 from torch import Tensor
 
 from wingbo.optim.base import ObservedData
 from wingbo.optim.bo.config import ModelConfig
 
 __all__ = ["bilog", "slack_scale", "total_violation", "TrainingData", "training_data", "fit_gp", "hyperparameters",
-           "fit_errors", "with_jitter_retries", "FastPosterior"]
+           "FIT_ERRORS", "with_jitter_retries", "FastPosterior"]
 
 T = TypeVar("T")
 
@@ -132,12 +141,6 @@ def fit_gp(X: Tensor, Y: Tensor, cfg: ModelConfig, warm: dict[str, Tensor] | Non
     """The batched ``SingleTaskGP`` on ``X`` ``n x d``, ``Y`` ``n x k`` (eval mode), noise
     ``cfg.fixed_noise`` x each output's variance (GPyTorch's 1e-6 floor lowered to it); from
     ``warm`` hyperparameters when their shapes fit (``cfg.warm_fit_maxiter`` iterations)."""
-    import gpytorch
-    from botorch.fit import fit_gpytorch_mll
-    from botorch.models import SingleTaskGP
-    from botorch.models.transforms import Normalize, Standardize
-    from gpytorch.mlls import ExactMarginalLogLikelihood
-
     yvar = torch.full_like(Y, cfg.fixed_noise) * Y.var(0, keepdim=True).clamp(min=1e-12)
     floor = min(gpytorch.settings.min_fixed_noise.value(Y.dtype), cfg.fixed_noise)
     with gpytorch.settings.min_fixed_noise(float_value=floor, double_value=floor, half_value=floor):
@@ -164,21 +167,14 @@ def hyperparameters(model) -> dict[str, Tensor]:
             if k.startswith(("likelihood.", "covar_module.", "mean_module."))}
 
 
-def fit_errors() -> tuple[type[BaseException], ...]:
-    """The exceptions that count as a failed fit (or a failed use of the fitted model)."""
-    from botorch.exceptions.errors import ModelFittingError
-    from linear_operator.utils.errors import NanError, NotPSDError
-
-    return RuntimeError, ValueError, ArithmeticError, NotPSDError, NanError, ModelFittingError
+#: the exceptions that count as a failed fit (or a failed use of the fitted model)
+FIT_ERRORS = (RuntimeError, ValueError, ArithmeticError, NotPSDError, NanError, ModelFittingError)
 
 
 def with_jitter_retries(attempt: Callable[[int], T], jitters: Sequence[float], seed: int) -> tuple[T | None, list[str]]:
     """``attempt(i)``, first with GPyTorch's Cholesky jitter, then each of ``jitters``, until one
-    raises none of ``fit_errors()``; each under ``manual_seed(seed)``, warnings silenced.
+    raises none of ``FIT_ERRORS``; each under ``manual_seed(seed)``, warnings silenced.
     Returns (the result or None, the failed tries' messages)."""
-    import gpytorch
-    from botorch.utils.sampling import manual_seed
-
     errors: list[str] = []
     for i, jitter in enumerate((None,) + tuple(jitters)):
         try:
@@ -187,7 +183,7 @@ def with_jitter_retries(attempt: Callable[[int], T], jitters: Sequence[float], s
             with ctx, manual_seed(seed), warnings.catch_warnings(record=True):
                 warnings.simplefilter("ignore")
                 return attempt(i), errors
-        except fit_errors() as exc:  # noqa: PERF203
+        except FIT_ERRORS as exc:  # noqa: PERF203
             errors.append(f"{type(exc).__name__}: {str(exc)[:200]}")
     return None, errors
 
@@ -202,8 +198,6 @@ class FastPosterior:
     """
 
     def __init__(self, model) -> None:
-        from linear_operator.utils.cholesky import psd_safe_cholesky
-
         X = model.train_inputs[0]
         y = model.train_targets
         if X.dim() == 2:
@@ -212,9 +206,7 @@ class FastPosterior:
         with torch.no_grad():
             self.ls = model.covar_module.lengthscale.detach().reshape(-1, 1, d).expand(k, 1, d).clone()
             self.Z = X.detach() / self.ls
-            noise = model.likelihood.noise.detach()
-            # one value per training point and output (fixed noise), or one per output (inferred)
-            noise = noise.reshape(k, n) if noise.numel() == k * n else noise.reshape(-1, 1).expand(k, n)
+            noise = model.likelihood.noise.detach().reshape(k, n)  # fixed: one per point and output
             K = self._kernel(self.Z, self.Z) + torch.diag_embed(noise)
             self.L = psd_safe_cholesky(K)
             self.c = model.mean_module.constant.detach().reshape(-1, 1).expand(k, 1).clone()

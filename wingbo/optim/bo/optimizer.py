@@ -9,9 +9,11 @@ for bit under ``FORMAT_VERSION``.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Mapping, Sequence
 
 import torch
+from threadpoolctl import threadpool_limits
 from torch import Tensor
 
 from wingbo.errors import RunConfigError
@@ -23,6 +25,7 @@ from wingbo.optim.bo.model import total_violation
 from wingbo.optim.bo.proposal import bo_points, region_center
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 from wingbo.optim.bo.trust_region import TrustRegion
+from wingbo.optim.design import slhd
 from wingbo.optim.slsqp import point_key
 from wingbo.problems.base import KnownConstraint, Outcome, Problem
 from wingbo.sampling import sample_unit, sobol
@@ -72,7 +75,6 @@ class BayesianOptimizer(Optimizer):
         self.trust_region = TrustRegion(self.cfg.trust_region.tr_length_init)
         self._pending: dict[bytes, str] = {}      # asked, not told: point_key -> phase
         self._n_fallback = 0                      # Sobol fallback points drawn
-        self._fallbacks = 0                       # proposals that fell back
         self._hypers: dict[str, Tensor] | None = None
         self._n_bo_asks = 0
         # BO's search cube (``elimination``): one known constraint by construction (not on a grid)
@@ -95,8 +97,6 @@ class BayesianOptimizer(Optimizer):
     @classmethod
     def from_problem(cls, problem: Problem, seed: int = 0, **options: Any) -> "BayesianOptimizer":
         """An optimiser for ``problem`` with the preset's strategies less those in ``without``."""
-        from dataclasses import replace
-
         from wingbo.optim.bo.presets import preset_config, preset_strategies
 
         without = tuple(options.pop("without", ()))
@@ -135,8 +135,6 @@ class BayesianOptimizer(Optimizer):
         if self._init_design is None:
             kind, n, d = self.cfg.design.init_design, self.n_init, self.dim
             if kind == "slhd":
-                from wingbo.optim.design import slhd
-
                 # an SLHD of fewer than 2 (d + 1) points is rarely of full rank: draw that many, keep n
                 design = slhd(max(n, 2 * (d + 1)), d, torch.Generator().manual_seed(self.seed))[:n]
             else:
@@ -151,8 +149,6 @@ class BayesianOptimizer(Optimizer):
     def _ask(self, n: int) -> Tensor:
         # one BLAS thread: the problems here are tiny, and OpenBLAS's threads on a busy machine
         # make scipy's L-BFGS-B steps up to 100x slower
-        from threadpoolctl import threadpool_limits
-
         with threadpool_limits(limits=1, user_api="blas"):
             return self._ask_points(n)
 
@@ -238,14 +234,14 @@ class BayesianOptimizer(Optimizer):
     def _extra_state(self) -> dict[str, Any]:
         return {"format_version": FORMAT_VERSION, "tr": self.trust_region.state_dict(),
                 "pending": list(self._pending.items()), "n_fallback": self._n_fallback,
-                "fallbacks": self._fallbacks, "hypers": self._hypers, "n_bo_asks": self._n_bo_asks,
+                "hypers": self._hypers, "n_bo_asks": self._n_bo_asks,
                 "strategies": {s.name: s.state_dict(self.data) for s in self.strategies}}
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         state = migrate_state(state, "state")
         self.trust_region = TrustRegion.from_state_dict(state["tr"])
         self._pending = dict(state["pending"])
-        self._n_fallback, self._fallbacks = int(state["n_fallback"]), int(state["fallbacks"])
+        self._n_fallback = int(state["n_fallback"])
         self._hypers = state["hypers"]
         self._n_bo_asks = int(state["n_bo_asks"])
         for s in self.strategies:

@@ -1,14 +1,7 @@
-"""The registry's bo methods, in one place: each is bo's core plus a list of strategies.
-
-* ``bo``: the core, the COBYLA local search, its chains from the neighbouring grid values of
-  declared step variables, the end-game model step and the feasibility step.
-* ``bo-grad``: the core from d + 2 initial points (the polish needs a start, not a global model)
-  and the gradient polish with its convergence check; no model steps (its chains do the local
-  work) and no derivative-free local search.
-
-docs/bo.md gives each default's evidence. Build a variant in code with
-``BayesianOptimizer(..., strategies=[...])`` (a preset's list, less one, plus your own), or from
-the command line with ``--option without=["local-search"]``.
+"""The registry's bo methods in one place, each bo's core plus a list of strategies (docs/bo.md):
+``bo`` (local search, step neighbours, end-game and feasibility model steps) and ``bo-grad``
+(d + 2 initial points and the gradient polish). A variant: ``BayesianOptimizer(...,
+strategies=[...])`` or ``--option without=["local-search"]``.
 """
 
 from __future__ import annotations

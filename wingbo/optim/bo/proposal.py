@@ -75,7 +75,6 @@ def bo_points(opt: "BayesianOptimizer", k: int, state: "AskState") -> tuple[list
             if errors:
                 info["fit_errors"] = errors
         return pts, infos
-    opt._fallbacks += k
     reason = errors[-1] if errors else "unknown"
     return [opt._sobol_point() for _ in range(k)], [{"phase": "fallback", "fallback": "sobol", "reason": reason,
                                                      "fit_errors": errors, "fit_attempts": len(errors)}] * k
@@ -188,7 +187,6 @@ def _acquisition_point(opt: "BayesianOptimizer", ctx: AskContext, j: int, seed: 
     x, val = optimize_acquisition(acq, ctx.lb, ctx.ub, ctx.starts, seed + 7919 * (j + 1), ctx.pending + out,
                                   ctx.X_all, opt.cfg.acquisition, opt.grid)
     if x is None:
-        opt._fallbacks += 1
         return opt._to_search(opt._sobol_point()), {"phase": ctx.phase, "fallback": "sobol",
                                                     "reason": "no distinct candidate",
                                                     "fit_seconds": ctx.t_fit if j == 0 else 0.0}

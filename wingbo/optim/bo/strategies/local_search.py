@@ -18,9 +18,16 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
+from botorch.fit import fit_gpytorch_mll
+from botorch.models import SingleTaskGP
+from botorch.models.transforms import Standardize
+from gpytorch.mlls import ExactMarginalLogLikelihood
+from scipy.optimize import Bounds, NonlinearConstraint, minimize
 from torch import Tensor
 
 from wingbo.optim.base import ObservedData
+from wingbo.optim.bo.model import FIT_ERRORS
+from wingbo.optim.bo.config import require
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 from wingbo.optim.slsqp import ChainStop, NeedEvaluation, ValueMemo, point_key
 
@@ -56,15 +63,14 @@ class LocalSearchConfig:
     """The rugged chain's initial radius (unit cube): large enough to step over the ripples."""
 
     def __post_init__(self) -> None:
-        if self.solver not in ("cobyla", "cobyqa"):
-            raise ValueError(f"solver must be 'cobyla' or 'cobyqa', got {self.solver!r}")
-        if self.after < 0 or self.max_evals < 1 or self.patience < 1:
-            raise ValueError("need after >= 0, max_evals >= 1 and patience >= 1")
-        if not (0 < self.radius < 0.5 and self.margin >= 0 and self.rechain >= 0):
-            raise ValueError("need 0 < radius < 0.5, margin >= 0 and rechain >= 0")
-        if ((self.rugged_noise is not None and not 0 < self.rugged_noise < 1) or self.rugged_after < 3
-                or not 0 < self.rugged_radius < 0.5):
-            raise ValueError("need 0 < rugged_noise < 1 (or None), rugged_after >= 3 and 0 < rugged_radius < 0.5")
+        require(self.solver in ("cobyla", "cobyqa"), f"solver must be 'cobyla' or 'cobyqa', got {self.solver!r}")
+        require(not (self.after < 0 or self.max_evals < 1 or self.patience < 1),
+                "need after >= 0, max_evals >= 1 and patience >= 1")
+        require(0 < self.radius < 0.5 and self.margin >= 0 and self.rechain >= 0,
+                "need 0 < radius < 0.5, margin >= 0 and rechain >= 0")
+        require((self.rugged_noise is None or 0 < self.rugged_noise < 1) and self.rugged_after >= 3
+                and 0 < self.rugged_radius < 0.5,
+                "need 0 < rugged_noise < 1 (or None), rugged_after >= 3 and 0 < rugged_radius < 0.5")
 
 
 def objective_noise_share(data: ObservedData) -> float | None:
@@ -73,13 +79,6 @@ def objective_noise_share(data: ObservedData) -> float | None:
     share of its variance: the objectives are deterministic, so this is structure the GP cannot
     resolve (ripples, or a misfit that more data remove). None for fewer than 3 points, a constant
     objective or a failed fit."""
-    from botorch.fit import fit_gpytorch_mll
-    from botorch.models import SingleTaskGP
-    from botorch.models.transforms import Standardize
-    from gpytorch.mlls import ExactMarginalLogLikelihood
-
-    from wingbo.optim.bo.model import fit_errors
-
     y = data.objective
     ok = ~data.failed & torch.isfinite(y)
     if int(ok.sum()) < 3 or float(y[ok].std()) == 0.0:
@@ -95,7 +94,7 @@ def objective_noise_share(data: ObservedData) -> float | None:
             fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model),
                              optimizer_kwargs={"options": {"maxiter": RUGGED_FIT_MAXITER}})
         share = float(model.likelihood.noise.detach().reshape(-1)[0])
-    except fit_errors():
+    except FIT_ERRORS:
         return None
     return share if share == share else None  # NaN: the fit failed without raising
 
@@ -192,8 +191,6 @@ class LocalSearch(Strategy):
         the next point to ask, ``(None, reason)`` when it ended or waits (``"pending"``). It ends
         when the solver returns, after ``max_evals`` points or ``patience`` without a better one
         beyond its first model's (d + 1 for COBYLA, 2 d + 1 for COBYQA)."""
-        from scipy.optimize import Bounds, NonlinearConstraint, minimize
-
         cfg, memo = self.cfg, self.memo
         n_model_points = 2 * len(chain.x0) + 1 if chain.solver == "cobyqa" else len(chain.x0) + 1
         spread = np.asarray(chain.spread)

@@ -26,12 +26,10 @@ class EndgameExploitConfig:
     """Take the step on every this-many BO asks (every second: the acquisition keeps exploring)."""
     tr_length: float = 0.1
     """Only once the region's side is at most this (its end-game, where the GP is dense)."""
-    beta: float = 0.0
-    """Predicted slacks as mean - beta std (0: the mean)."""
 
     def __post_init__(self) -> None:
-        if self.every < 1 or not self.tr_length > 0 or self.beta < 0:
-            raise ValueError(f"need every >= 1, tr_length > 0 and beta >= 0, got {self}")
+        if self.every < 1 or not self.tr_length > 0:
+            raise ValueError(f"need every >= 1 and tr_length > 0, got {self}")
 
 
 @dataclass
@@ -47,7 +45,7 @@ class EndgameExploit(Strategy):
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         c = state.ctx
-        x = posterior_mean_optimum(c.model, c.lb, c.ub, c.starts, c.pending, c.X_all, c.search_fns, self.cfg.beta)
+        x = posterior_mean_optimum(c.model, c.lb, c.ub, c.starts, c.pending, c.X_all, c.search_fns)
         return ([], []) if x is None else ([x], [{"step": "exploit"}])
 
 
@@ -79,7 +77,7 @@ class FeasibilityStep(Strategy):
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         c = state.ctx
         least = [c.X_all[i] for i in torch.argsort(c.viol)[:3].tolist()]
-        x = posterior_mean_optimum(c.model, c.lb, c.ub, least, c.pending, c.X_all, c.search_fns, 0.0)
+        x = posterior_mean_optimum(c.model, c.lb, c.ub, least, c.pending, c.X_all, c.search_fns)
         if x is None:
             x = posterior_mean_most_feasible(c.model, c.lb, c.ub, least, c.pending, c.X_all, c.search_fns,
                                              c.slack_scales, self.cfg.margin)
