@@ -1,7 +1,5 @@
-"""Constrained Bayesian optimisation on BoTorch: a small core (``config``, ``model``,
-``acquisition``, ``trust_region``, ``proposal``), ``strategies`` that compose, the ``optimizer``
-that composes them and the registry's ``presets``.
-"""
+"""Constrained Bayesian optimisation on BoTorch: a small core (``config``, ``model``, ``acquisition``,
+``trust_region``, ``proposal``), ``strategies``, the ``optimizer`` that composes them, ``presets``."""
 
 from wingbo.optim.bo.config import BOConfig
 from wingbo.optim.bo.optimizer import BayesianOptimizer

@@ -1,6 +1,5 @@
-"""BoTorch glue of BO: the constraint sign (``botorch_constraints``, the one place that converts),
-the acquisition functions, their optimisation, and the model steps' SLSQP on the posterior mean.
-"""
+"""BoTorch glue of BO: the constraint sign, the acquisition functions and their optimisation, and
+the model steps' SLSQP on the posterior mean."""
 
 from __future__ import annotations
 
@@ -32,62 +31,55 @@ ACQ_MAXITER, ACQ_MAXLS = 40, 10
 
 
 def botorch_constraints(columns: Sequence[int], scales: Sequence[float]) -> list[Callable[[Tensor], Tensor]]:
-    """``c(Y) = -Y[..., j] / scale_j`` (<= 0 feasible, BoTorch's sign) for each model output
-    column ``j`` (>= 0 feasible, ours); the scale (the slack's std) makes ``eta`` a fraction of it."""
+    """``c(Y) = -Y[..., j] / scale_j`` (BoTorch's sign, <= 0 feasible) of each output column ``j``
+    (>= 0 feasible); the scale (the slack's std) makes ``eta`` a fraction of it."""
     return [(lambda Y, j=int(j), s=float(s): -Y[..., j] / s) for j, s in zip(columns, scales)]
 
 
-def _make_known_weighted(model, base, fns, scales, eta):
+class _KnownWeighted(AcquisitionFunction):
     """``base`` (or 0) + ``sum_q sum_k log sigmoid(slack_k(x_q) / (scale_k eta))``, ``b x q x d`` -> ``b``:
     the known (closed-form) constraints as smoothed indicators."""
-    class _KnownConstraintWeighted(AcquisitionFunction):
-        def __init__(self) -> None:
-            super().__init__(model=model)
-            self.base = base
 
-        def forward(self, X: Tensor) -> Tensor:
-            val = self.base(X) if self.base is not None else X.new_zeros(X.shape[:-2])
-            ind = X.new_zeros(X.shape[:-2])
-            for fn, s in zip(fns, scales):
-                ind = ind + torch.nn.functional.logsigmoid(fn(X) / (s * eta)).sum(-1)
-            return val + ind
+    def __init__(self, model, base, fns, scales, eta: float) -> None:
+        super().__init__(model=model)
+        self.base, self.fns, self.scales, self.eta = base, fns, scales, eta
 
-    return _KnownConstraintWeighted()
+    def forward(self, X: Tensor) -> Tensor:
+        val = self.base(X) if self.base is not None else X.new_zeros(X.shape[:-2])
+        ind = X.new_zeros(X.shape[:-2])
+        for fn, s in zip(self.fns, self.scales):
+            ind = ind + torch.nn.functional.logsigmoid(fn(X) / (s * self.eta)).sum(-1)
+        return val + ind
 
 
-def _make_fast_analytic(model, feasibility: bool, n_slacks: int, best_f: float | None):
+class _FastLogCEI(AcquisitionFunction):
     """BoTorch's ``LogConstrainedExpectedImprovement`` (``LogProbabilityOfFeasibility`` when
     ``feasibility``) of output 0 to minimise, slacks in outputs ``1..n_slacks`` feasible at >= 0,
-    on ``FastPosterior``: the same values (tested) at a fraction of the cost."""
-    post = FastPosterior(model)
+    on ``FastPosterior``: the same values (tested) at a fraction of the cost; ``b x 1 x d`` -> ``b``."""
 
-    class _FastLogCEI(AcquisitionFunction):
-        def __init__(self) -> None:
-            super().__init__(model=model)
+    def __init__(self, model, feasibility: bool, n_slacks: int, best_f: float | None) -> None:
+        super().__init__(model=model)
+        self.post, self.feasibility, self.n_slacks, self.best_f = FastPosterior(model), feasibility, n_slacks, best_f
 
-        def forward(self, X: Tensor) -> Tensor:  # X: b x 1 x d -> b
-            mean, var = post(X.reshape(-1, X.shape[-1]))
-            sigma = var.clamp_min(1e-12).sqrt()
-            out = X.new_zeros(mean.shape[0])
-            if not feasibility:
-                out = _log_ei_helper((best_f - mean[:, 0]) / sigma[:, 0]) + sigma[:, 0].log()
-            if n_slacks:  # our sign: P(s >= 0) = Phi(mean / sigma)
-                out = out + log_ndtr(mean[:, 1:1 + n_slacks] / sigma[:, 1:1 + n_slacks]).sum(-1)
-            return out.reshape(X.shape[:-2])
-
-    return _FastLogCEI()
+    def forward(self, X: Tensor) -> Tensor:
+        mean, var = self.post(X.reshape(-1, X.shape[-1]))
+        sigma, k = var.clamp_min(1e-12).sqrt(), self.n_slacks
+        out = X.new_zeros(mean.shape[0])
+        if not self.feasibility:
+            out = _log_ei_helper((self.best_f - mean[:, 0]) / sigma[:, 0]) + sigma[:, 0].log()
+        if k:  # our sign: P(s >= 0) = Phi(mean / sigma)
+            out = out + log_ndtr(mean[:, 1:1 + k] / sigma[:, 1:1 + k]).sum(-1)
+        return out.reshape(X.shape[:-2])
 
 
 def make_acquisition(model, cfg: AcquisitionConfig, feasibility: bool, slack_scales: Sequence[float],
                      known_fns: Sequence[Callable[[Tensor], Tensor]], known_scales: Sequence[float], seed: int,
                      X_pending: Tensor | None, best_f: float | None = None):
-    """The log acquisition (``b x q x d`` -> ``b``) of one proposal: analytic log CEI (log PoF
-    while ``feasibility``: nothing feasible yet) for one point, qLogEI (qLogPoF) with ``X_pending``
-    (``p x d``, a greedy batch's earlier points); ``slack_scales``: each modelled slack's std;
-    ``known_fns``/``known_scales``: the exact known slacks and their std; ``best_f``: the best
-    feasible transformed objective (minimised)."""
+    """The log acquisition (``b x q x d`` -> ``b``): analytic log CEI (log PoF while nothing is
+    feasible) for one point, qLogEI (qLogPoF) with ``X_pending`` ``p x d``; each constraint scaled
+    by its std (``slack_scales``, ``known_scales``); ``best_f`` the best transformed objective."""
     if X_pending is None:  # feasibility without modelled slacks: the known constraints' indicators alone
-        base = _make_fast_analytic(model, feasibility, len(slack_scales), best_f) if (
+        base = _FastLogCEI(model, feasibility, len(slack_scales), best_f) if (
             not feasibility or len(slack_scales)) else None
     else:
         cons = botorch_constraints(range(1, 1 + len(slack_scales)), slack_scales)
@@ -100,7 +92,7 @@ def make_acquisition(model, cfg: AcquisitionConfig, feasibility: bool, slack_sca
             base = qLogExpectedImprovement(model, best_f=None if best_f is None else -best_f, sampler=sampler,
                                            objective=objective, constraints=cons or None, eta=cfg.eta,
                                            X_pending=X_pending)
-    return _make_known_weighted(model, base, known_fns, known_scales, cfg.known_eta)
+    return _KnownWeighted(model, base, known_fns, known_scales, cfg.known_eta)
 
 
 def _finite(v: Tensor) -> Tensor:
@@ -110,11 +102,9 @@ def _finite(v: Tensor) -> Tensor:
 def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], seed: int, avoid: Sequence[Tensor],
                          observed: Tensor, cfg: AcquisitionConfig,
                          grid: StepGrid | None = None) -> tuple[Tensor | None, float]:
-    """The maximiser ``d`` of ``acq`` in ``[lb, ub]`` and its value: ``cfg.raw_samples`` Sobol
-    points (``seed``) and ``starts`` scored, the best ``cfg.num_restarts`` improved by L-BFGS-B,
-    rounded onto ``grid`` and scored again (``optimize_acqf``'s ``post_processing_func``
-    pattern); the best candidate 1e-8 from ``avoid`` and 1e-10 from ``observed`` (``n x d``)
-    wins. (None, NaN) when none is left."""
+    """The maximiser ``d`` of ``acq`` in ``[lb, ub]`` and its value: Sobol points and ``starts``
+    scored, the best improved by L-BFGS-B, rounded onto ``grid`` and rescored (``optimize_acqf``'s
+    post-processing); the best one 1e-8 from ``avoid``, 1e-10 from ``observed`` ``n x d``; else (None, NaN)."""
     dim = lb.shape[-1]
     engine = torch.quasirandom.SobolEngine(dim, scramble=True, seed=seed)
     raw = lb + (ub - lb) * engine.draw(cfg.raw_samples, dtype=torch.float64)
@@ -123,13 +113,12 @@ def optimize_acquisition(acq, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], 
     with torch.no_grad():
         vals = _finite(torch.cat([acq(chunk.unsqueeze(-2)) for chunk in raw.split(256)]))
     top = torch.argsort(vals, descending=True)[: cfg.num_restarts]
-    # ABNORMAL line searches are common and harmless here; BoTorch re-enables its own warnings
-    # with simplefilter("always"), so record them (and drop them) instead of filtering
+    # ABNORMAL line searches are harmless; BoTorch re-enables its warnings, so record and drop them
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("ignore")
         cands, cvals = gen_candidates_scipy(raw[top].unsqueeze(-2), acq, lower_bounds=lb, upper_bounds=ub,
                                             options={"maxiter": ACQ_MAXITER, "maxls": ACQ_MAXLS})
-    # the raw starts compete too (a safety net: L-BFGS-B can only improve them)
+    # the raw starts compete too
     allc = torch.cat([cands.detach().reshape(-1, dim), raw[top]])
     allv = torch.cat([cvals.detach().reshape(-1), vals[top]])
     if grid:
@@ -159,9 +148,8 @@ class _MeanValues:
         kx = point_key(x_np)
         if kx not in self.cache:
             x = torch.as_tensor(np.array(x_np, dtype=np.float64)).reshape(1, -1).requires_grad_(True)
-            mean = self.fast(x)[0].reshape(-1)
-            outs = list(mean)
-            outs += [fn(x).reshape(()) - 1e-9 for fn in self.known_fns]  # exact: keep a hair inside
+            # the known slacks are exact: keep a hair inside
+            outs = list(self.fast(x)[0].reshape(-1)) + [fn(x).reshape(()) - 1e-9 for fn in self.known_fns]
             vals = torch.stack(outs)
             grads = torch.stack([torch.autograd.grad(o, x, retain_graph=True)[0].reshape(-1) for o in outs])
             self.cache[kx] = (vals.detach().numpy().astype(np.float64), grads.detach().numpy().astype(np.float64))
@@ -169,17 +157,15 @@ class _MeanValues:
 
 
 def is_new(x: Tensor, avoid: Sequence[Tensor], observed: Tensor) -> bool:
-    """Whether ``x`` (``d``) lies more than 1e-7 (max-norm) from every point of ``avoid`` and row
-    of ``observed``."""
+    """Whether ``x`` (``d``) lies more than 1e-7 (max-norm) from ``avoid`` and ``observed``'s rows."""
     known = torch.cat([torch.stack(list(avoid)).reshape(-1, x.shape[-1]), observed]) if len(avoid) else observed
     return known.shape[0] == 0 or bool(((x - known).abs().amax(-1) > 1e-7).all())
 
 
 def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
                            observed: Tensor, known_fns: Sequence[Callable[[Tensor], Tensor]]) -> Tensor | None:
-    """argmin ``d`` in ``[lb, ub]`` of the GP mean of the objective s.t. the mean slacks >= 0 and
-    the known ones >= 1e-9, by SLSQP from the first three ``starts``; None when no start ends
-    feasible or the optimum is not new (``is_new``)."""
+    """argmin ``d`` in ``[lb, ub]`` of the mean objective s.t. the mean slacks >= 0, the known ones
+    >= 1e-9 (SLSQP from three ``starts``); None when none ends feasible or it is not ``is_new``."""
     values = _MeanValues(model, known_fns)
     bounds = list(zip(lb.tolist(), ub.tolist()))
     cons = [{"type": "ineq", "fun": lambda x: values(x)[0][1:], "jac": lambda x: values(x)[1][1:]}]
@@ -197,11 +183,9 @@ def posterior_mean_optimum(model, lb: Tensor, ub: Tensor, starts: Sequence[Tenso
 def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence[Tensor], avoid: Sequence[Tensor],
                                  observed: Tensor, known_fns: Sequence[Callable[[Tensor], Tensor]],
                                  slack_scales: Sequence[float], margin: float) -> Tensor | None:
-    """argmax ``d`` in ``[lb, ub]`` of ``min(margin, min_i mean_i(x) / slack_scales[i])`` (the
-    smallest predicted slack in units of its spread) s.t. the known slacks >= 1e-9: SLSQP on
-    ``(x, t)`` from the first three ``starts``. Unlike the probability of feasibility, which a
-    large std raises, it walks the predicted violation down. None without modelled slacks or
-    when the point is not new."""
+    """argmax ``d`` in ``[lb, ub]`` of ``min(margin, min_i mean_i(x) / slack_scales[i])`` s.t. the known
+    slacks >= 1e-9 (SLSQP on ``(x, t)`` from three ``starts``): unlike the PoF, which a large std
+    raises, it walks the predicted violation down. None without modelled slacks or when not new."""
     k = len(slack_scales)
     if not k:
         return None
@@ -221,18 +205,15 @@ def posterior_mean_most_feasible(model, lb: Tensor, ub: Tensor, starts: Sequence
 
     bounds = list(zip(lb.tolist(), ub.tolist())) + [(None, margin)]
     cons = [{"type": "ineq", "fun": cons_fun, "jac": cons_jac}]
-    z0s = []
-    for s0 in list(starts)[:3]:
-        x0 = s0.clamp(lb, ub).numpy()
-        v0, _ = values(x0)
-        z0s.append(np.concatenate([x0, [min(margin, float((v0[1:1 + k] * inv).min()))]]))
+    def t_of(x: np.ndarray) -> float:  # the smallest scaled mean slack, capped at margin
+        return min(margin, float((values(x)[0][1:1 + k] * inv).min()))
+
+    z0s = [np.concatenate([x0, [t_of(x0)]]) for x0 in (s0.clamp(lb, ub).numpy() for s0 in list(starts)[:3])]
 
     def end(z_end: np.ndarray) -> tuple[float, np.ndarray] | None:
         x = np.clip(z_end[:d], lb.numpy(), ub.numpy())
         v, _ = values(x)
-        if len(v) > 1 + k and v[1 + k:].min() < -1e-9:
-            return None
-        return -min(margin, float((v[1:1 + k] * inv).min())), x  # the largest t wins
+        return None if len(v) > 1 + k and v[1 + k:].min() < -1e-9 else (-t_of(x), x)  # the largest t wins
 
     return _multistart_slsqp(lambda z: (-z[d], np.concatenate([np.zeros(d), [-1.0]])), z0s, bounds,
                              lambda z0: cons, end, avoid, observed)

@@ -1,12 +1,10 @@
-"""``BOConfig``: bo's core options in four frozen groups (evidence for each default: docs/bo.md).
-Users give them flat (``--option tr_length_min=0.01``); ``BOConfig.from_options`` maps each name
-onto its group (``OPTION_GROUPS``). The strategies have their own configs.
-"""
+"""``BOConfig``: bo's core options in four frozen groups (evidence for each default: docs/bo.md), given
+flat (``--option tr_length_min=0.01``) and mapped onto their groups by ``BOConfig.from_options``."""
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Mapping, get_type_hints
+from typing import Any
 
 __all__ = ["BOConfig", "DesignConfig", "ModelConfig", "AcquisitionConfig", "TrustRegionConfig", "INIT_DESIGNS",
            "FORMAT_VERSION", "OPTION_GROUPS"]
@@ -146,14 +144,3 @@ GROUP_TYPES: dict[str, type] = {"design": DesignConfig, "model": ModelConfig, "a
                                 "trust_region": TrustRegionConfig}
 #: flat option name -> its group
 OPTION_GROUPS: dict[str, str] = {f.name: g for g, tp in GROUP_TYPES.items() for f in fields(tp)}
-
-
-def field_hints(tp: type) -> dict[str, Any]:
-    """``{field: resolved annotation}`` of dataclass ``tp``."""
-    hints = get_type_hints(tp)
-    return {f.name: hints[f.name] for f in fields(tp)}
-
-
-def option_fields() -> Mapping[str, Any]:
-    """``{option: annotation}`` of every flat option (for ``wingbo.optim.options``)."""
-    return {k: v for tp in GROUP_TYPES.values() for k, v in field_hints(tp).items()}

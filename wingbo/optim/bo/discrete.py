@@ -1,7 +1,5 @@
-"""Declared step variables (``Problem.variable_steps``: values ``lower + k step``) in the unit cube.
-bo proposes grid points only: candidates, model steps and fallbacks are rounded, and the local
-chains move only the ``free`` coordinates.
-"""
+"""Declared step variables (``Problem.variable_steps``: values ``lower + k step``) in the unit cube: bo
+proposes grid points only (candidates, model steps, fallbacks rounded; chains move the ``free`` ones)."""
 
 from __future__ import annotations
 

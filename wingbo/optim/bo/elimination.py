@@ -1,11 +1,7 @@
-"""Known-constraint elimination: BO searches a cube in which one known constraint holds by
-construction.
-
-A known constraint ``c(u)`` (>= 0 feasible) monotone in ``u_j`` has the feasible interval
-``[0, r(u_-j)]`` (decreasing; ``[r, 1]`` increasing), ``r`` its root by bisection. BO works in the
-*search cube* ``v``: ``u_j = v_j r`` (or ``r + v_j (1 - r)``), so an optimum on the constraint (the
-hover problem's Re = Re_max) lies on the face ``v_j = 1``; records and data stay in the problem's cube.
-"""
+"""Known-constraint elimination: a known constraint ``c(u) >= 0`` monotone in ``u_j`` holds on ``[0, r(u_-j)]``
+(decreasing; ``[r, 1]`` increasing), ``r`` its root by bisection. BO searches the cube ``v``: ``u_j = v_j r``
+(or ``r + v_j (1 - r)``), so an optimum on the constraint (hover's Re = Re_max) lies on the face ``v_j = 1``;
+records and data stay in the problem's cube."""
 
 from __future__ import annotations
 
@@ -48,11 +44,9 @@ class KnownElimination:
                         continue
                     dc = c[1:] - c[:-1]
                     tol = 1e-12 * (1.0 + c.abs().max())
-                    for dec in (True, False):
-                        if bool((dc <= tol).all() if dec else (dc >= -tol).all()):
-                            effect = float((c[0] - c[-1]).abs().mean())
-                            if effect > 0 and (best is None or effect > best[0] * 1.01):
-                                best = (effect, j, dec)
+                    dec, effect = bool((dc <= tol).all()), float((c[0] - c[-1]).abs().mean())
+                    if (dec or bool((dc >= -tol).all())) and effect > 0 and (best is None or effect > best[0] * 1.01):
+                        best = (effect, j, dec)
             if best is not None:
                 return cls(kc.fn, best[1], best[2], kc.index)
         return None
@@ -92,10 +86,6 @@ class KnownElimination:
         r = self.root(u)
         v = u.clone()
         t = u[..., self.j]
-        if self.decreasing:
-            v[..., self.j] = torch.where(r > 0, t / torch.where(r > 0, r, torch.ones_like(r)), torch.ones_like(t))
-        else:
-            w = 1.0 - r
-            v[..., self.j] = torch.where(w > 0, (t - r) / torch.where(w > 0, w, torch.ones_like(w)),
-                                         torch.zeros_like(t))
+        num, den, empty = (t, r, 1.0) if self.decreasing else (t - r, 1.0 - r, 0.0)
+        v[..., self.j] = torch.where(den > 0, num / torch.where(den > 0, den, 1.0), empty)
         return v

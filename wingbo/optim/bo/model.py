@@ -1,17 +1,13 @@
-"""The GPs of BO: training data, fit and hyperparameters.
-
-One batched ``SingleTaskGP`` of independent outputs: the objective (log, low tail compressed) and
-each slack that is not a known constraint, as ``bilog(s / median|s|)``. Fits warm-start from the
-last fit's hyperparameters (kept in the optimizer's state) and retry with more jitter on failure.
-``FastPosterior`` is the same posterior in plain torch, for the acquisition.
-"""
+"""The GPs of BO: one batched ``SingleTaskGP`` of the objective (log, low tail compressed) and each
+modelled slack (``bilog(s / median|s|)``), warm-started from the last fit, retried with more
+jitter on failure; ``FastPosterior``, the same posterior in plain torch for the acquisition."""
 
 from __future__ import annotations
 
 import contextlib
 import warnings
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence, TypeVar
+from typing import Any, Callable, Sequence
 
 import gpytorch
 import torch
@@ -31,8 +27,6 @@ from wingbo.optim.bo.config import ModelConfig
 __all__ = ["bilog", "slack_scale", "total_violation", "TrainingData", "training_data", "fit_gp", "hyperparameters",
            "FIT_ERRORS", "with_jitter_retries", "FastPosterior"]
 
-T = TypeVar("T")
-
 
 def bilog(y: Tensor) -> Tensor:
     """sign(y) log(1 + |y|): keeps the sign (the feasible set), compresses large margins."""
@@ -40,8 +34,8 @@ def bilog(y: Tensor) -> Tensor:
 
 
 def slack_scale(s: Tensor) -> float:
-    """A slack's unit: median ``|s|`` over its finite values (1 without any; at least 1e-12), so
-    that ``bilog(s / slack_scale(s))`` is linear near the boundary whatever the slack's units."""
+    """A slack's unit, median ``|s|`` over its finite values (1 without any; >= 1e-12): ``bilog(s /
+    slack_scale(s))`` is linear near the boundary whatever the slack's units."""
     a = s[torch.isfinite(s)].abs()
     return float(a.median().clamp(min=1e-12)) if a.numel() else 1.0
 
@@ -56,8 +50,8 @@ def slack_units(slacks: Tensor, usable: Tensor, n_rows: int | None = None) -> Te
 
 
 def total_violation(data: ObservedData, n_scale: int | None = None) -> Tensor:
-    """``n``: each told point's violation sum_j max(-bilog(s_j / c_j), 0), ``c_j`` the slack's
-    scale over the first ``n_scale`` rows (fixed units as the data grow); failed rows inf."""
+    """``n``: each told point's sum_j max(-bilog(s_j / c_j), 0), ``c_j`` the slack's scale over the
+    first ``n_scale`` rows (fixed units as the data grow); failed rows inf."""
     n = len(data)
     if not data.m:
         return torch.zeros(n, dtype=torch.float64)
@@ -69,9 +63,8 @@ def total_violation(data: ObservedData, n_scale: int | None = None) -> Tensor:
 
 @dataclass(frozen=True)
 class TrainingData:
-    """``X`` ``n x d`` (unit cube), ``Y`` ``n x (1 + k)`` (objective, then the modelled slacks,
-    transformed and imputed), whether the objective is ``log``-transformed and how many values
-    <= 0 were floored first."""
+    """``X`` ``n x d`` (unit cube), ``Y`` ``n x (1 + k)`` (objective, modelled slacks; transformed,
+    imputed), whether the objective is logged and how many values <= 0 were floored first."""
 
     X: Tensor
     Y: Tensor
@@ -81,8 +74,7 @@ class TrainingData:
 
 def compress_low_tail(y: Tensor, ok: Tensor, feasible: Tensor, margin: float) -> Tensor:
     """``y`` with values below ``t`` = (best feasible, else median) - ``margin`` robust stds ``r``
-    mapped to ``t - r log(1 + (t - y) / r)``: infeasible outliers far below anything feasible
-    must not set the GP's scale."""
+    mapped to ``t - r log(1 + (t - y) / r)``: infeasible outliers must not set the GP's scale."""
     yo = y[ok]
     if yo.numel() < 3:
         return y
@@ -91,8 +83,7 @@ def compress_low_tail(y: Tensor, ok: Tensor, feasible: Tensor, margin: float) ->
     if not r > 0:
         return y
     fo = ok & feasible
-    t = float(y[fo].min()) if fo.any() else float(med)
-    t -= margin * r
+    t = (float(y[fo].min()) if fo.any() else float(med)) - margin * r
     low = ok & (y < t)
     out = y.clone()
     out[low] = t - r * torch.log1p((t - y[low]) / r)
@@ -105,10 +96,9 @@ LOG_FLOOR_FRACTION = 1e-3
 
 def training_data(data: ObservedData, modelled: Sequence[int], log_objective: bool,
                   objective_tail: float | None = None) -> TrainingData:
-    """The GP's ``TrainingData``: log objective when every usable value is > 0 (or only infeasible
-    ones are not: floored at ``LOG_FLOOR_FRACTION`` of the smallest positive), its low tail
-    compressed, slacks ``modelled`` as ``bilog(s / slack_scale(s))``; unusable rows get the worst
-    usable values."""
+    """The GP's ``TrainingData``: log objective when every usable value (or every feasible one, the
+    rest floored) is > 0, low tail compressed, slacks ``modelled`` as ``bilog(s / slack_scale(s))``;
+    unusable rows get the worst usable values."""
     ok = ~data.failed & torch.isfinite(data.objective)
     if modelled:
         ok = ok & torch.isfinite(data.slacks[:, list(modelled)]).all(-1)
@@ -138,9 +128,8 @@ FIT_MAXITER, WARM_FIT_FTOL, FIT_JITTERS = 200, 1e-7, (1e-6, 1e-4)
 
 
 def fit_gp(X: Tensor, Y: Tensor, cfg: ModelConfig, warm: dict[str, Tensor] | None = None):
-    """The batched ``SingleTaskGP`` on ``X`` ``n x d``, ``Y`` ``n x k`` (eval mode), noise
-    ``cfg.fixed_noise`` x each output's variance (GPyTorch's 1e-6 floor lowered to it); from
-    ``warm`` hyperparameters when their shapes fit (``cfg.warm_fit_maxiter`` iterations)."""
+    """The batched ``SingleTaskGP`` on ``X`` ``n x d``, ``Y`` ``n x k`` (eval mode), noise ``fixed_noise``
+    x each output's variance; from ``warm`` hyperparameters when their shapes fit."""
     yvar = torch.full_like(Y, cfg.fixed_noise) * Y.var(0, keepdim=True).clamp(min=1e-12)
     floor = min(gpytorch.settings.min_fixed_noise.value(Y.dtype), cfg.fixed_noise)
     with gpytorch.settings.min_fixed_noise(float_value=floor, double_value=floor, half_value=floor):
@@ -171,10 +160,9 @@ def hyperparameters(model) -> dict[str, Tensor]:
 FIT_ERRORS = (RuntimeError, ValueError, ArithmeticError, NotPSDError, NanError, ModelFittingError)
 
 
-def with_jitter_retries(attempt: Callable[[int], T], jitters: Sequence[float], seed: int) -> tuple[T | None, list[str]]:
-    """``attempt(i)``, first with GPyTorch's Cholesky jitter, then each of ``jitters``, until one
-    raises none of ``FIT_ERRORS``; each under ``manual_seed(seed)``, warnings silenced.
-    Returns (the result or None, the failed tries' messages)."""
+def with_jitter_retries(attempt: Callable[[int], Any], jitters: Sequence[float], seed: int) -> tuple[Any, list[str]]:
+    """(``attempt(i)`` with GPyTorch's jitter, then each of ``jitters``, until one raises none of
+    ``FIT_ERRORS``, each under ``manual_seed(seed)``, or None; the failed tries' messages)."""
     errors: list[str] = []
     for i, jitter in enumerate((None,) + tuple(jitters)):
         try:
@@ -189,18 +177,12 @@ def with_jitter_retries(attempt: Callable[[int], T], jitters: Sequence[float], s
 
 
 class FastPosterior:
-    """The posterior mean and variance of a ``fit_gp`` model (``Normalize``, ``Standardize``,
-    ``ConstantMean``, ``RBFKernel``, fixed noise) in plain torch, differentiable in ``X``.
-
-    GPyTorch's posterior costs milliseconds per call (lazy-operator dispatch) and an acquisition
-    optimisation makes hundreds; this conditions once (Cholesky ``L``, ``alpha``) and then costs
-    two small matrix products per call.
-    """
+    """The posterior mean and variance of a ``fit_gp`` model in plain torch, differentiable in ``X``:
+    GPyTorch's costs milliseconds a call (lazy operators), an acquisition optimisation makes hundreds."""
 
     def __init__(self, model) -> None:
-        X = model.train_inputs[0]
-        y = model.train_targets
-        if X.dim() == 2:
+        X, y = model.train_inputs[0], model.train_targets
+        if X.dim() == 2:  # one output
             X, y = X.unsqueeze(0), y.unsqueeze(0)
         k, n, d = X.shape
         with torch.no_grad():
@@ -211,15 +193,13 @@ class FastPosterior:
             self.L = psd_safe_cholesky(K)
             self.c = model.mean_module.constant.detach().reshape(-1, 1).expand(k, 1).clone()
             self.alpha = torch.cholesky_solve((y.detach() - self.c).unsqueeze(-1), self.L)  # k x n x 1
-            tf = model.input_transform
+            tf, ot = model.input_transform, model.outcome_transform
             self.offset, self.coef = tf.offset.detach().reshape(d), tf.coefficient.detach().reshape(d)
-            ot = model.outcome_transform
             self.ymean, self.ystd = ot.means.detach().reshape(k), ot.stdvs.detach().reshape(k)
 
     @staticmethod
     def _kernel(A: Tensor, B: Tensor) -> Tensor:
-        """RBF of lengthscale-divided ``k x a x d``, ``k x b x d`` -> ``k x a x b`` (GPyTorch's
-        squared distance |a|^2 + |b|^2 - 2 a.b, clamped at 0)."""
+        """RBF of lengthscale-divided ``k x a x d``, ``k x b x d`` -> ``k x a x b`` (GPyTorch's distance)."""
         sq = (A.pow(2).sum(-1, keepdim=True) + B.pow(2).sum(-1).unsqueeze(-2) - 2.0 * A @ B.transpose(-1, -2))
         return torch.exp(-0.5 * sq.clamp_min(0.0))
 

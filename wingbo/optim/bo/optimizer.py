@@ -1,11 +1,6 @@
-"""``BayesianOptimizer``: bo's core composed with its strategies, in ask/tell form.
-
-An ask: the initial design first; then each chain strategy (``needs_model = False``) in order may
-take (part of) it; the core proposes the rest (``proposal.bo_points``). Every step that may touch
-the global RNG runs under ``manual_seed(s)``, ``s`` drawn from ``self.generator``; the state
-(data, generator, hyperparameters, trust region, pending points, strategies' states) resumes bit
-for bit under ``FORMAT_VERSION``.
-"""
+"""``BayesianOptimizer``: bo's core composed with its strategies, in ask/tell form. An ask: the initial
+design, then each chain strategy in order may take part of it, the core proposes the rest
+(``proposal.bo_points``); seeds come from ``self.generator``, so the state resumes bit for bit."""
 
 from __future__ import annotations
 
@@ -18,7 +13,7 @@ from torch import Tensor
 
 from wingbo.errors import RunConfigError
 from wingbo.optim.base import Optimizer
-from wingbo.optim.bo.config import FORMAT_VERSION, BOConfig, field_hints, option_fields
+from wingbo.optim.bo.config import FORMAT_VERSION, GROUP_TYPES, BOConfig
 from wingbo.optim.bo.discrete import StepGrid
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import total_violation
@@ -26,6 +21,7 @@ from wingbo.optim.bo.proposal import bo_points, region_center
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 from wingbo.optim.bo.trust_region import TrustRegion
 from wingbo.optim.design import slhd
+from wingbo.optim.options import option_types
 from wingbo.optim.slsqp import point_key
 from wingbo.problems.base import KnownConstraint, Outcome, Problem
 from wingbo.sampling import sample_unit, sobol
@@ -34,8 +30,8 @@ __all__ = ["BayesianOptimizer", "migrate_state"]
 
 
 def migrate_state(stored: Mapping[str, Any], what: str = "run") -> dict[str, Any]:
-    """``stored`` (a state or a run's settings) in this version's format: only ``FORMAT_VERSION``
-    is read, anything else is refused (``RunConfigError``, one line)."""
+    """``stored`` (a state or a run's settings) in this version's format: another version is refused
+    (``RunConfigError``, one line)."""
     version = stored.get("format_version", 1)
     if version != FORMAT_VERSION:
         raise RunConfigError(f"this {what} was written by bo's format version {version}; this wingbo reads "
@@ -44,10 +40,9 @@ def migrate_state(stored: Mapping[str, Any], what: str = "run") -> dict[str, Any
 
 
 class BayesianOptimizer(Optimizer):
-    """Constrained BO: one GP per output, LogEI x probability of feasibility in a trust region,
-    plus ``strategies`` (consulted in order; default: the preset's) and the declared step
-    variables ``steps`` (``{coordinate: unit-cube step}``). ``last_ask_info["phase"]``: ``init``,
-    a ``proposal`` phase or a strategy's."""
+    """Constrained BO: one GP per output, LogEI x probability of feasibility in a trust region, plus
+    ``strategies`` (in order; default: the preset's) and the step variables ``steps`` (``{coordinate:
+    unit-cube step}``). ``last_ask_info["phase"]``: ``init``, a ``proposal`` phase or a strategy's."""
 
     name = "bo"
     preset = "bo"
@@ -67,31 +62,31 @@ class BayesianOptimizer(Optimizer):
             if not 0 <= kc.index < n_constraints:
                 raise ValueError(f"known constraint index {kc.index} out of range for {n_constraints} constraints")
         self.grid = StepGrid(dict(steps or {}), dim)
-        self._known = tuple(self.known_constraints)
-        known_idx = {kc.index for kc in self._known}
-        self._modelled = tuple(j for j in range(n_constraints) if j not in known_idx)
+        known = self.known_constraints
+        self._modelled = tuple(j for j in range(n_constraints) if j not in {kc.index for kc in known})
         self.n_init = self.cfg.design.n_init if self.cfg.design.n_init is not None else 2 * (dim + 1)
         self._init_design: Tensor | None = None
         self.trust_region = TrustRegion(self.cfg.trust_region.tr_length_init)
-        self._pending: dict[bytes, str] = {}      # asked, not told: point_key -> phase
-        self._n_fallback = 0                      # Sobol fallback points drawn
+        self._pending: dict[bytes, str] = {}  # asked, not told: point_key -> phase
+        self._n_fallback = 0  # Sobol fallback points drawn
         self._hypers: dict[str, Tensor] | None = None
         self._n_bo_asks = 0
         # BO's search cube (``elimination``): one known constraint by construction (not on a grid)
-        self._elim = KnownElimination.detect(self._known, dim) if self._known and not self.grid else None
-        self._search_known = tuple(kc for kc in self._known if self._elim is None or kc.index != self._elim.index)
+        self._elim = KnownElimination.detect(known, dim) if known and not self.grid else None
+        self._search_known = tuple(kc for kc in known if self._elim is None or kc.index != self._elim.index)
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def option_fields(cls) -> dict[str, Any]:
-        """The user's options: ``BOConfig``'s (flat), ``without`` (preset strategies to leave out)
-        and ``<strategy>.<field>`` of each preset strategy's config."""
+        """The user's options: ``BOConfig``'s (flat), ``without`` (preset strategies to leave out) and
+        ``<strategy>.<field>``."""
         from wingbo.optim.bo.presets import preset_strategies
 
-        out = {**option_fields(), "without": tuple[str, ...]}
+        out = {k: v for tp in GROUP_TYPES.values() for k, v in option_types(tp).items()}
+        out["without"] = tuple[str, ...]
         for s in preset_strategies(cls.preset):
             if s.cfg is not None:
-                out.update({f"{s.name}.{k}": v for k, v in field_hints(type(s.cfg)).items()})
+                out.update({f"{s.name}.{k}": v for k, v in option_types(type(s.cfg)).items()})
         return out
 
     @classmethod
@@ -147,41 +142,31 @@ class BayesianOptimizer(Optimizer):
         return next((c for c in (s.convergence(self) for s in self.strategies) if c is not None), None)
 
     def _ask(self, n: int) -> Tensor:
-        # one BLAS thread: the problems here are tiny, and OpenBLAS's threads on a busy machine
-        # make scipy's L-BFGS-B steps up to 100x slower
+        # one BLAS thread: the problems are tiny, and OpenBLAS's threads on a busy machine slow L-BFGS-B 100x
         with threadpool_limits(limits=1, user_api="blas"):
-            return self._ask_points(n)
-
-    def _ask_points(self, n: int) -> Tensor:
-        self.trust_region.last_q = n
-        state = AskState(self, n)
-        for s in self.strategies:
-            s.begin_ask(state)
-        points, infos = state.already, []
-        n_init_left = self.n_init - min(self.n_asked, self.n_init)
-        if n_init_left > 0:
-            k = min(n, n_init_left)
-            points += list(self.initial_design()[self.n_asked:self.n_asked + k])
-            infos += [{"phase": "init"}] * k
-        for s in self.strategies:
-            if len(points) < n and not s.needs_model:
-                state.k = n - len(points)
-                if s.wants(state):
-                    p, i = s.propose(state)
-                    points += p
-                    infos += i
-        if len(points) < n:
-            state.k = n - len(points)
-            p, i = bo_points(self, state.k, state)
-            points += p
-            infos += i
-        if state.notes:
-            infos = [{**info, **state.notes} for info in infos]
-        u = torch.stack(points).reshape(n, self.dim).clamp(0.0, 1.0)
-        for row, info in zip(u.numpy(), infos):
-            self._pending[point_key(row)] = info["phase"]
-        self.last_ask_info = infos[0] if n == 1 else {"phase": infos[0]["phase"], "points": infos}
-        return u
+            self.trust_region.last_q = n
+            state = AskState(self, n)
+            for s in self.strategies:
+                s.begin_ask(state)
+            points, infos = state.already, []
+            k = min(n, max(self.n_init - self.n_asked, 0))
+            if k > 0:
+                points += list(self.initial_design()[self.n_asked:self.n_asked + k])
+                infos += [{"phase": "init"}] * k
+            for s in [s for s in self.strategies if not s.needs_model] + [None]:  # None: the core
+                if len(points) < n:
+                    state.k = n - len(points)
+                    if s is None or s.wants(state):
+                        p, i = bo_points(self, state.k, state) if s is None else s.propose(state)
+                        points += p
+                        infos += i
+            if state.notes:
+                infos = [{**info, **state.notes} for info in infos]
+            u = torch.stack(points).reshape(n, self.dim).clamp(0.0, 1.0)
+            for row, info in zip(u.numpy(), infos):
+                self._pending[point_key(row)] = info["phase"]
+            self.last_ask_info = infos[0] if n == 1 else {"phase": infos[0]["phase"], "points": infos}
+            return u
 
     # ------------------------------------------------------------------ helpers (strategies use them too)
     def _sobol_point(self) -> Tensor:
@@ -206,23 +191,20 @@ class BayesianOptimizer(Optimizer):
         """``n``: each told point's total violation, in the initial design's slack units."""
         return total_violation(self.data, self.n_init)
 
-    def _region_center(self) -> tuple[int | None, float | None, float | None]:
-        return region_center(self)
+    _region_center = region_center  # (centre row, epoch's best, least violation)
 
     # ------------------------------------------------------------------ tell
     def _tell(self, u: Tensor, outcome: Outcome) -> None:
         phases = [self._pending.pop(point_key(row), None) for row in u.numpy()]
         for s in self.strategies:
             s.observe(self, u, outcome)
-        best = self.data.best_feasible()
         _row, region_best, viol = self._region_center()
-        self.trust_region.update(self.cfg.trust_region, self.dim, region_best,
-                                 any(p in ("tr", "feasibility-tr") for p in phases), viol,
-                                 self._near_duplicate(u, phases), None if best is None else best[1])
+        self.trust_region.update(self.cfg.trust_region, self.dim, region_best, any(p in ("tr", "feasibility-tr")
+                                 for p in phases), viol, self._near_duplicate(u, phases))
 
     def _near_duplicate(self, u: Tensor, phases: list[str | None]) -> bool:
-        """Whether a told region point of ``u`` (the last rows of ``data``) lies within
-        ``tr_duplicate_tol`` (max-norm) of an earlier point."""
+        """Whether a told region point of ``u`` (the last rows of ``data``) lies within ``tr_duplicate_tol``
+        (max-norm) of an earlier point."""
         tol = self.cfg.trust_region.tr_duplicate_tol
         earlier = self.data.u[: len(self.data) - u.shape[0]]
         if tol is None or len(earlier) == 0:
@@ -240,9 +222,7 @@ class BayesianOptimizer(Optimizer):
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         state = migrate_state(state, "state")
         self.trust_region = TrustRegion.from_state_dict(state["tr"])
-        self._pending = dict(state["pending"])
-        self._n_fallback = int(state["n_fallback"])
-        self._hypers = state["hypers"]
-        self._n_bo_asks = int(state["n_bo_asks"])
+        self._pending, self._hypers = dict(state["pending"]), state["hypers"]
+        self._n_fallback, self._n_bo_asks = int(state["n_fallback"]), int(state["n_bo_asks"])
         for s in self.strategies:
             s.load_state_dict(state["strategies"].get(s.name, {}), self.data)

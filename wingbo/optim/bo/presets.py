@@ -1,8 +1,6 @@
-"""The registry's bo methods in one place, each bo's core plus a list of strategies (docs/bo.md):
-``bo`` (local search, step neighbours, end-game and feasibility model steps) and ``bo-grad``
-(d + 2 initial points and the gradient polish). A variant: ``BayesianOptimizer(...,
-strategies=[...])`` or ``--option without=["local-search"]``.
-"""
+"""The registry's bo methods in one place, each bo's core plus strategies (docs/bo.md): ``bo`` (local
+search, step neighbours, end-game and feasibility model steps), ``bo-grad`` (d + 2 initial points, the
+gradient polish). A variant: ``BayesianOptimizer(..., strategies=[...])`` or ``--option without=[...]``."""
 
 from __future__ import annotations
 

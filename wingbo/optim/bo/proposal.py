@@ -1,10 +1,7 @@
 """The core's BO proposal (``bo_points``): one GP fit per ask, then each point the acquisition's
-maximiser with the earlier ones pending (the first may be a model step, ``Strategy.needs_model``).
-
-Phases: ``feasibility`` (nothing feasible; ``feasibility-tr`` in a region around the
-least-violating point), ``tr`` (the region around the incumbent), ``relocate`` (outside the tabu
-balls after a local optimum), ``bo`` (no region). A fit that fails every try gives Sobol points.
-"""
+maximiser with the earlier ones pending (the first may be a model step's). Phases: ``feasibility``
+(``-tr``: in a region around the least-violating point), ``tr`` (around the incumbent), ``relocate``
+(outside the tabu balls), ``bo`` (no region); ``fallback`` (Sobol) when every fit fails."""
 
 from __future__ import annotations
 
@@ -29,15 +26,12 @@ __all__ = ["AskContext", "bo_points", "region_center"]
 
 @dataclass
 class AskContext:
-    """What every point of one BO ask shares, in BO's search cube: ``center``, ``lb``, ``ub``
-    ``d``; ``X_all`` ``n x d`` (told points); ``viol`` ``n`` while nothing is feasible;
-    ``search_fns`` the known constraints BO handles (``known_fns`` the same plus the tabu balls;
-    ``known_scales`` their std); ``slack_scales`` each modelled output's std; ``best_f`` LogEI's
-    incumbent."""
+    """What every point of one BO ask shares, in the search cube: ``X_all`` ``n x d``, ``lb``, ``ub``
+    ``d``; ``viol`` ``n`` and ``best_f`` (LogEI's incumbent) None while nothing / something is feasible;
+    ``search_fns`` the known constraints BO handles (``known_fns`` plus the tabu balls); their stds."""
 
     model: Any
     phase: str
-    center: Tensor | None
     viol: Tensor | None
     X_all: Tensor
     pending: list[Tensor]
@@ -52,10 +46,6 @@ class AskContext:
     tr_info: dict[str, Any]
     t_fit: float
 
-    @property
-    def feasibility(self) -> bool:
-        return self.phase.startswith("feasibility")
-
 
 def bo_points(opt: "BayesianOptimizer", k: int, state: "AskState") -> tuple[list[Tensor], list[dict[str, Any]]]:
     """``k`` BO points (problem cube) and their ask infos."""
@@ -68,15 +58,13 @@ def bo_points(opt: "BayesianOptimizer", k: int, state: "AskState") -> tuple[list
     if result is not None:
         pts, infos = result
         if infos and infos[0]["phase"] == "relocate":
-            best = opt.data.best_feasible()
-            opt.trust_region.begin_epoch(opt.cfg.trust_region, len(opt.data), None if best is None else best[1])
+            opt.trust_region.begin_epoch(opt.cfg.trust_region, len(opt.data))
         for info in infos:
             info["fit_attempts"] = len(errors) + 1
             if errors:
                 info["fit_errors"] = errors
         return pts, infos
-    reason = errors[-1] if errors else "unknown"
-    return [opt._sobol_point() for _ in range(k)], [{"phase": "fallback", "fallback": "sobol", "reason": reason,
+    return [opt._sobol_point() for _ in range(k)], [{"phase": "fallback", "fallback": "sobol", "reason": errors[-1],
                                                      "fit_errors": errors, "fit_attempts": len(errors)}] * k
 
 
@@ -86,12 +74,11 @@ def _propose(opt: "BayesianOptimizer", k: int, pending: list[Tensor], seed: int,
     train = training_data(opt.data, opt._modelled, cfg.model.log_objective, cfg.model.objective_tail)
     X_all = opt._to_search(train.X)
     pending = [opt._to_search(x) for x in pending]
-    phase, center, viol = _region(opt, X_all)
     t_fit = time.perf_counter()
     model = fit_gp(X_all, train.Y, cfg.model, opt._hypers if warm else None)
     opt._hypers = hyperparameters(model)
     opt._n_bo_asks += 1
-    ctx = _context(opt, model, phase, center, viol, X_all, train, pending, time.perf_counter() - t_fit)
+    ctx = _context(opt, model, X_all, train, pending, time.perf_counter() - t_fit)
     steps = [s for s in opt.strategies if s.needs_model]
     state.ctx = ctx
     out: list[Tensor] = []
@@ -99,16 +86,13 @@ def _propose(opt: "BayesianOptimizer", k: int, pending: list[Tensor], seed: int,
     for j in range(k):
         t_acq = time.perf_counter()
         x, info = None, {}
-        if j == 0:
-            for s in steps:
-                if s.wants(state):
-                    p, i = s.propose(state)
-                    x = opt.grid.round(p[0]) if p and opt.grid else (p[0] if p else None)
-                    if x is not None and opt.grid and not is_new(x, pending, X_all):
-                        x = None
-                    if x is not None:
-                        info = {"phase": phase, **i[0], "fit_seconds": ctx.t_fit}
-                    break
+        if j == 0 and (step := next((s for s in steps if s.wants(state)), None)) is not None:
+            p, i = step.propose(state)
+            x = (opt.grid.round(p[0]) if opt.grid else p[0]) if p else None
+            if x is not None and (not opt.grid or is_new(x, pending, X_all)):
+                info = {"phase": ctx.phase, **i[0], "fit_seconds": ctx.t_fit}
+            else:
+                x = None
         if x is None:
             x, info = _acquisition_point(opt, ctx, j, seed, out)
             if steps and "fallback" not in info:
@@ -123,27 +107,18 @@ def _propose(opt: "BayesianOptimizer", k: int, pending: list[Tensor], seed: int,
     return [opt._to_problem(x) for x in out], infos
 
 
-def _region(opt: "BayesianOptimizer", X_all: Tensor) -> tuple[str, Tensor | None, Tensor | None]:
-    """This ask's phase, the region's centre (``d``; None: none), each told point's violation
-    (``n``) while nothing is feasible."""
-    best = opt.data.best_feasible()
-    on = opt.cfg.trust_region.trust_region
+def _context(opt: "BayesianOptimizer", model, X_all: Tensor, train: TrainingData, pending: list[Tensor],
+             t_fit: float) -> AskContext:
+    """This ask's phase, region centre, search box, acquisition starts, constraints' scales, incumbent."""
+    best, on = opt.data.best_feasible(), opt.cfg.trust_region.trust_region
     phase = "feasibility" if best is None else ("tr" if on else "bo")
     if phase == "tr" and opt.trust_region.relocate:  # the whole box but the tabu balls
         phase = "relocate"
-    center = None
-    viol = opt._violation() if best is None else None
+    center, viol = None, (opt._violation() if best is None else None)
     if best is not None:
         center = X_all[opt._region_center()[0]]  # the run's best outside a relocated epoch
     elif on and torch.isfinite(viol).any():
-        phase = "feasibility-tr"
-        center = X_all[int(torch.argmin(viol))]
-    return phase, center, viol
-
-
-def _context(opt: "BayesianOptimizer", model, phase: str, center: Tensor | None, viol: Tensor | None,
-             X_all: Tensor, train: TrainingData, pending: list[Tensor], t_fit: float) -> AskContext:
-    """The search box, the acquisition's starts, the constraints' scales and the incumbent."""
+        phase, center = "feasibility-tr", X_all[int(torch.argmin(viol))]
     feas = opt.data.feasible
     slack_scales = [float(train.Y[:, 1 + i].std().clamp(min=1e-12)) for i in range(len(opt._modelled))]
     search_fns = opt._search_fns()
@@ -168,7 +143,7 @@ def _context(opt: "BayesianOptimizer", model, phase: str, center: Tensor | None,
     best_f = None if phase.startswith("feasibility") else float(train.Y[:, 0][feas].min())
     tr_info = ({"tr_length": opt.trust_region.length, "tr_restarts": opt.trust_region.restarts}
                if phase in ("tr", "feasibility-tr") else {})
-    return AskContext(model=model, phase=phase, center=center, viol=viol, X_all=X_all, pending=pending, lb=lb, ub=ub,
+    return AskContext(model=model, phase=phase, viol=viol, X_all=X_all, pending=pending, lb=lb, ub=ub,
                       starts=starts, search_fns=search_fns, known_fns=known_fns, known_scales=known_scales,
                       slack_scales=slack_scales, best_f=best_f, tr_info=tr_info, t_fit=t_fit)
 
@@ -179,10 +154,10 @@ TABU_RADIUS = 0.2
 
 def _acquisition_point(opt: "BayesianOptimizer", ctx: AskContext, j: int, seed: int,
                        out: list[Tensor]) -> tuple[Tensor, dict[str, Any]]:
-    """The ask's ``j``-th point (``d``): the acquisition's maximiser with the pending points and
-    ``out`` (this ask's earlier ones) pending; a Sobol point when no distinct candidate is left."""
+    """The ask's ``j``-th point ``d``, the acquisition's maximiser with ``out`` (this ask's earlier
+    points) pending too; a Sobol point when no distinct candidate is left."""
     X_pend = torch.stack(ctx.pending + out) if (ctx.pending or out) else None
-    acq = make_acquisition(ctx.model, opt.cfg.acquisition, ctx.feasibility, ctx.slack_scales, ctx.known_fns,
+    acq = make_acquisition(ctx.model, opt.cfg.acquisition, ctx.best_f is None, ctx.slack_scales, ctx.known_fns,
                            ctx.known_scales, seed + j, X_pend, ctx.best_f)
     x, val = optimize_acquisition(acq, ctx.lb, ctx.ub, ctx.starts, seed + 7919 * (j + 1), ctx.pending + out,
                                   ctx.X_all, opt.cfg.acquisition, opt.grid)
@@ -200,9 +175,8 @@ def tabu_slack(opt: "BayesianOptimizer", X: Tensor) -> Tensor:
 
 
 def region_center(opt: "BayesianOptimizer") -> tuple[int | None, float | None, float | None]:
-    """(the region's centre row, the epoch's best feasible objective, its least violation while
-    none is feasible) over the told rows from ``epoch_start`` on (all while none is told yet);
-    a relocated epoch without a usable row: the run's best."""
+    """(the region's centre row, the epoch's best feasible objective, its least violation while none
+    is feasible) over the rows from ``epoch_start`` on; a relocated epoch without a usable row: the run's best."""
     n = len(opt.data)
     start = opt.trust_region.epoch_start if opt.trust_region.epoch_start < n else 0
     rows = torch.arange(start, n)

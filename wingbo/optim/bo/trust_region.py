@@ -1,14 +1,12 @@
-"""The SCBO trust region of BO (``TrustRegionConfig``; docs/bo.md): a box around the incumbent,
-sides scaled by the objective GP's lengthscales, doubled on successes, halved on failures,
-restarted (data kept) below its minimum. ``exhausted`` makes a local optimum tabu and the next ask
-relocate, starting an *epoch* with its own best; ``confirm`` holds it on a KKT point for the
-polish's convergence check until it is ``collapsed``.
-"""
+"""The SCBO trust region of BO (docs/bo.md): a box around the incumbent, sides scaled by the objective's
+lengthscales, doubled on successes, halved on failures, restarted (data kept) below its minimum.
+``exhausted`` makes a local optimum tabu and the next ask relocate, starting an *epoch* with its own
+best; ``confirm`` holds it on a KKT point (the polish's convergence check) until ``collapsed``."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from torch import Tensor
@@ -20,9 +18,8 @@ __all__ = ["TrustRegion"]
 
 @dataclass
 class TrustRegion:
-    """``length``: the side (unit cube, before the lengthscale weights); ``best``/``violation``:
-    the epoch's best feasible objective / least violation at the last tell; ``epoch_best0``: the
-    run's best when the epoch began; ``tabu``: exhausted centres (search cube)."""
+    """``length``: the side (unit cube, before the lengthscale weights); ``best``/``violation``: the
+    epoch's best feasible objective / least violation at the last tell; ``tabu``: exhausted centres."""
 
     length: float
     success: int = 0
@@ -34,7 +31,6 @@ class TrustRegion:
     collapsed: bool = False
     violation: float | None = None
     epoch_start: int = 0
-    epoch_best0: float | None = None
     relocate: bool = False
     tabu: list[list[float]] = field(default_factory=list)
 
@@ -55,24 +51,20 @@ class TrustRegion:
         self.confirming, self.collapsed = True, False
         self.epoch_start, self.relocate = 0, False
 
-    def begin_epoch(self, cfg: TrustRegionConfig, first_row: int, run_best: float | None) -> None:
+    def begin_epoch(self, cfg: TrustRegionConfig, first_row: int) -> None:
         """After a relocating ask: an epoch from told row ``first_row`` at ``tr_length_init``."""
-        self.relocate, self.epoch_start, self.epoch_best0 = False, first_row, run_best
-        self.length = cfg.tr_length_init
+        self.relocate, self.epoch_start, self.length = False, first_row, cfg.tr_length_init
         self.best = self.violation = None  # the epoch's own best is not known before its first tell
         self.success = self.failure = 0
 
     def reopen(self, cfg: TrustRegionConfig, tabu_center: list[float] | None = None) -> None:
         """Before an ask: a collapsed region restarts; ``tabu_center`` then goes tabu."""
         if self.collapsed:
-            self.success, self.failure = 0, 0
+            self.success = self.failure = 0
             self.confirming = self.collapsed = False
-            self._reset(cfg)
+            self.length, self.restarts = cfg.tr_length_init, self.restarts + 1
             if tabu_center is not None:
                 self.exhausted(tabu_center)
-
-    def _reset(self, cfg: TrustRegionConfig) -> None:
-        self.length, self.restarts = cfg.tr_length_init, self.restarts + 1
 
     def exhausted(self, center: list[float]) -> None:
         """``center`` (search cube) is a local optimum: it goes tabu and the next BO ask relocates."""
@@ -80,19 +72,13 @@ class TrustRegion:
         self.relocate = True
 
     def update(self, cfg: TrustRegionConfig, dim: int, new_best: float | None, told_tr_points: bool,
-               new_violation: float | None = None, near_duplicate: bool = False,
-               run_best: float | None = None) -> None:
+               new_violation: float | None = None, near_duplicate: bool = False) -> None:
         """After a tell: count a success or failure of the region's points (``told_tr_points``)
         against the epoch's ``new_best`` (``new_violation`` while none is feasible); resize or restart."""
-        run_best = new_best if run_best is None else run_best
-        if self.epoch_best0 is None and self.epoch_start == 0:
-            self.epoch_best0 = run_best  # the first epoch begins with the first feasible point
+        new, old = (new_best, self.best) if new_best is not None else (new_violation, self.violation)
         improved = None
-        if cfg.trust_region and new_best is not None and self.best is not None and told_tr_points:
-            improved = new_best < self.best - cfg.tr_success_threshold * abs(self.best)
-        elif (cfg.trust_region and new_best is None and new_violation is not None and self.violation is not None
-              and told_tr_points):
-            improved = new_violation < self.violation - cfg.tr_success_threshold * abs(self.violation)
+        if cfg.trust_region and told_tr_points and new is not None and old is not None:
+            improved = new < old - cfg.tr_success_threshold * abs(old)
         if improved is not None:
             if improved:
                 self.success, self.failure, self.confirming = self.success + 1, 0, False
@@ -114,13 +100,14 @@ class TrustRegion:
                 if self.confirming:
                     self.collapsed = True
                 else:
-                    self._reset(cfg)
-        self.best = new_best
-        self.violation = new_violation
+                    self.length, self.restarts = cfg.tr_length_init, self.restarts + 1
+        self.best, self.violation = new_best, new_violation
 
     def state_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any]) -> "TrustRegion":
-        return cls(**{**state, "tabu": [[float(c) for c in row] for row in state.get("tabu", [])]})
+        names = {f.name for f in fields(cls)} - {"tabu"}  # a key no longer kept is dropped
+        return cls(**{k: v for k, v in state.items() if k in names},
+                   tabu=[[float(c) for c in row] for row in state.get("tabu", [])])

@@ -1,17 +1,14 @@
-"""The interface of bo's strategies (``Strategy``) and what they see (``AskState``).
+"""The interface of bo's strategies (``Strategy``) and what they see (``AskState``). The core proposes
+every point no strategy takes. A strategy has its own frozen config (``cfg``) and is one of two kinds:
 
-The core proposes every point no strategy takes. A strategy has its own frozen config (``cfg``)
-and is one of two kinds:
-
-* ``needs_model = False`` (a *chain*: local descent, polish): consulted in order before the GP
-  fit, after the initial design; ``propose`` returns up to ``k`` points of the problem's cube.
+* ``needs_model = False`` (a *chain*: local descent, polish): consulted in order after the initial
+  design, before the GP fit; ``propose`` returns up to ``k`` points of the problem's cube.
 * ``needs_model = True`` (a *model step*): consulted after the fit, ``state.ctx`` set; ``propose``
   returns the ask's first point in the core's search cube, or nothing.
 
-``wants`` (cheap, every ask) says whether it takes over now; ``begin_ask`` / ``observe`` run
-before every ask / after every tell; ``state_dict`` / ``load_state_dict`` resume it bit for bit
-(with the told data); ``convergence`` may end the run. Strategies are deterministic.
-"""
+``wants`` (cheap, every ask) says whether it takes over now; ``begin_ask`` / ``observe`` run before every
+ask / after every tell; ``state_dict`` / ``load_state_dict`` resume it bit for bit (with the told data);
+``convergence`` may end the run. Strategies are deterministic."""
 
 from __future__ import annotations
 
@@ -53,8 +50,7 @@ class Strategy:
 
     name: str = "strategy"
     needs_model: bool = False
-    #: whether the runner must evaluate with gradients for it
-    wants_gradients: bool = False
+    wants_gradients: bool = False  # the runner must evaluate with gradients for it
     cfg: Any = None
 
     def wants(self, state: AskState) -> bool:

@@ -1,13 +1,9 @@
-"""bo's derivative-free local search (``LocalSearch``; docs/bo.md): COBYLA chains from the best
-feasible point once the trust region has restarted ``after`` times.
-
-A chain takes the asks until it ends; one that improved the best by more than ``rechain`` is
-followed at once by another from its best, otherwise a new chain waits for a later restart and a
-best point no chain has visited. A chain is the solver on the objective over ``|f(x0)|`` and the
-slacks over their spread, the step variables held, replayed on the told values at each ask
-(``slsqp.ValueMemo``), so resume needs only its start and scales. With ``rugged_noise`` (opt-in)
-a COBYQA chain starts early when ``objective_noise_share`` finds the objective rugged.
-"""
+"""bo's derivative-free local search (``LocalSearch``; docs/bo.md): COBYLA chains from the best feasible
+point once the trust region has restarted ``after`` times. A chain takes the asks until it ends; one
+that improved the best by over ``rechain`` is followed by another, else the next waits for a later
+restart and an unvisited best. A chain (objective over ``|f(x0)|``, slacks over their spread, step
+variables held) is replayed on the told values each ask (``slsqp.ValueMemo``): resume needs only its
+start and scales. With ``rugged_noise`` (opt-in) a COBYQA chain starts early on a rugged objective."""
 
 from __future__ import annotations
 
@@ -64,7 +60,7 @@ class LocalSearchConfig:
 
     def __post_init__(self) -> None:
         require(self.solver in ("cobyla", "cobyqa"), f"solver must be 'cobyla' or 'cobyqa', got {self.solver!r}")
-        require(not (self.after < 0 or self.max_evals < 1 or self.patience < 1),
+        require(self.after >= 0 and self.max_evals >= 1 and self.patience >= 1,
                 "need after >= 0, max_evals >= 1 and patience >= 1")
         require(0 < self.radius < 0.5 and self.margin >= 0 and self.rechain >= 0,
                 "need 0 < radius < 0.5, margin >= 0 and rechain >= 0")
@@ -74,19 +70,16 @@ class LocalSearchConfig:
 
 
 def objective_noise_share(data: ObservedData) -> float | None:
-    """The noise variance a GP with inferred noise (BoTorch's default priors, outputs standardised,
-    fitted from its defaults on the told points with a finite objective) gives the objective, a
-    share of its variance: the objectives are deterministic, so this is structure the GP cannot
-    resolve (ripples, or a misfit that more data remove). None for fewer than 3 points, a constant
-    objective or a failed fit."""
+    """The noise variance, a share of the objective's, of a GP with inferred noise (BoTorch's defaults)
+    on the finite objectives: they are deterministic, so this is structure the GP cannot resolve.
+    None for fewer than 3 points, a constant objective or a failed fit."""
     y = data.objective
     ok = ~data.failed & torch.isfinite(y)
     if int(ok.sum()) < 3 or float(y[ok].std()) == 0.0:
         return None
     X, Y = data.u[ok].to(torch.float64), y[ok].to(torch.float64).unsqueeze(-1)
     try:
-        # a failed fit is retried from hyperparameters drawn from the priors: seeded, so that the
-        # share stays a function of the data
+        # a failed fit retries from the priors' samples: seeded, so the share is a function of the data
         with warnings.catch_warnings(), torch.random.fork_rng():
             torch.manual_seed(0)
             warnings.simplefilter("ignore")
@@ -101,9 +94,8 @@ def objective_noise_share(data: ObservedData) -> float | None:
 
 @dataclass
 class LocalChain:
-    """One chain: its start ``x0`` (``d``), the objective's and each slack's scale at its start
-    (``fscale``, ``spread``: every replay sees the same function), the region's restarts then, the
-    objective at ``x0``, solver and radius, and whether (why, when) it ended and improved."""
+    """One chain: its start ``x0`` ``d``, the objective's and slacks' scales there (every replay sees
+    the same function), the region's restarts then, ``f(x0)``, solver, radius, and how it ended."""
 
     x0: tuple[float, ...]
     fscale: float
@@ -146,8 +138,7 @@ class LocalSearch(Strategy):
 
     def observe(self, opt, u: Tensor, outcome) -> None:
         if opt.cfg.trust_region.trust_region:
-            if self.memo is None:
-                self.memo = ValueMemo(opt.n_constraints)
+            self.memo = self.memo or ValueMemo(opt.n_constraints)
             self.memo.add(u, outcome)
 
     def _new_chain(self, state: AskState) -> LocalChain | None:
@@ -157,7 +148,8 @@ class LocalSearch(Strategy):
         rugged = False
         if restarts >= cfg.after:
             radius, solver = cfg.radius, cfg.solver
-        elif self._rugged_turn(data):  # the test itself (a GP fit) waits for the cheap checks below
+        elif (cfg.rugged_noise is not None and len(data) >= cfg.rugged_after
+              and (len(data) - cfg.rugged_after) % RUGGED_TEST_EVERY == 0):  # the test (a GP fit) comes last
             radius, solver, rugged = cfg.rugged_radius, "cobyqa", True
         else:
             return None
@@ -172,11 +164,6 @@ class LocalSearch(Strategy):
         if rugged and not self._rugged(data):
             return None
         return LocalChain.start(x0, data, float(best[1]), restarts, radius, solver)
-
-    def _rugged_turn(self, data: ObservedData) -> bool:
-        c = self.cfg
-        return (c.rugged_noise is not None and len(data) >= c.rugged_after
-                and (len(data) - c.rugged_after) % RUGGED_TEST_EVERY == 0)
 
     def _rugged(self, data: ObservedData) -> bool:
         n = len(data)
@@ -246,8 +233,7 @@ class LocalSearch(Strategy):
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """At most one point (a chain's next point depends on the last one's value)."""
         opt = state.opt
-        if self.memo is None:
-            self.memo = ValueMemo(opt.n_constraints)
+        self.memo = self.memo or ValueMemo(opt.n_constraints)
         keys_already = {point_key(a.numpy()) for a in state.already}
         is_pending = lambda x: point_key(x) in opt._pending or point_key(x) in keys_already  # noqa: E731
         free = opt.grid.free if opt.grid else None

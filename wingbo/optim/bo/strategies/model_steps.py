@@ -1,10 +1,7 @@
-"""Model steps (docs/bo.md): the GP's own constrained optimum instead of the acquisition's
-maximiser on some BO asks; the acquisition proposes when the optimum is already a sample.
-
-``EndgameExploit``: in the region's end-game, argmin of the mean objective s.t. the predicted
-slacks >= 0. ``FeasibilityStep``: while nothing is feasible, the same from the least-violating
-points, else the point the mean slacks predict most feasible.
-"""
+"""Model steps (docs/bo.md): the GP's constrained optimum instead of the acquisition's maximiser on some
+BO asks (the acquisition proposes when it is already a sample). ``EndgameExploit``: in the region's
+end-game, argmin of the mean objective s.t. the mean slacks >= 0. ``FeasibilityStep``: while nothing is
+feasible, the same from the least-violating points, else the point the mean slacks predict most feasible."""
 
 from __future__ import annotations
 
@@ -15,6 +12,7 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.bo.acquisition import posterior_mean_most_feasible, posterior_mean_optimum
+from wingbo.optim.bo.config import require
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 
 __all__ = ["EndgameExploit", "EndgameExploitConfig", "FeasibilityStep", "FeasibilityStepConfig"]
@@ -28,8 +26,7 @@ class EndgameExploitConfig:
     """Only once the region's side is at most this (its end-game, where the GP is dense)."""
 
     def __post_init__(self) -> None:
-        if self.every < 1 or not self.tr_length > 0:
-            raise ValueError(f"need every >= 1 and tr_length > 0, got {self}")
+        require(self.every >= 1 and self.tr_length > 0, f"need every >= 1 and tr_length > 0, got {self}")
 
 
 @dataclass
@@ -40,8 +37,7 @@ class EndgameExploit(Strategy):
 
     def wants(self, state: AskState) -> bool:
         ctx, n, e = state.ctx, state.opt._n_bo_asks, self.cfg.every
-        return (ctx.phase == "tr" and (n - 1) % e == e - 1
-                and state.opt.trust_region.length <= self.cfg.tr_length)
+        return ctx.phase == "tr" and (n - 1) % e == e - 1 and state.opt.trust_region.length <= self.cfg.tr_length
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         c = state.ctx
@@ -59,8 +55,8 @@ class FeasibilityStepConfig:
     """The most-feasible fallback's cap on the smallest predicted slack, in units of its spread."""
 
     def __post_init__(self) -> None:
-        if self.every < 1 or self.after < 0 or not self.margin > 0:
-            raise ValueError(f"need every >= 1, after >= 0 and margin > 0, got {self}")
+        require(self.every >= 1 and self.after >= 0 and self.margin > 0,
+                f"need every >= 1, after >= 0 and margin > 0, got {self}")
 
 
 @dataclass
@@ -72,7 +68,7 @@ class FeasibilityStep(Strategy):
     def wants(self, state: AskState) -> bool:
         # every BO ask before the first feasible point is a feasibility ask: those before this one number n - 1
         past = state.opt._n_bo_asks - 1 - self.cfg.after
-        return state.ctx.feasibility and past >= 0 and past % self.cfg.every == self.cfg.every - 1
+        return state.ctx.best_f is None and past >= 0 and past % self.cfg.every == self.cfg.every - 1
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         c = state.ctx

@@ -1,9 +1,7 @@
-"""bo-grad's gradient polish (``Polish``; docs/bo.md): SLSQP chains on the evaluator's gradients
-from the best feasible point (a relocated epoch's best), replayed in ask/tell form
-(``slsqp.SLSQPChain``), ``gap`` evaluations apart. A chain that ends at a KKT point starts the
-trust region's confirmation; its collapse is convergence, and a run that goes on relocates away
-from the KKT point, where the next chain starts.
-"""
+"""bo-grad's gradient polish (``Polish``; docs/bo.md): SLSQP chains on the evaluator's gradients from
+the best feasible point (a relocated epoch's), replayed in ask/tell form (``slsqp.SLSQPChain``), ``gap``
+evaluations apart. A chain ending at a KKT point starts the trust region's confirmation; its collapse
+is convergence, and a run that goes on relocates away from the KKT point."""
 
 from __future__ import annotations
 
@@ -15,6 +13,7 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.base import ObservedData
+from wingbo.optim.bo.config import require
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 from wingbo.optim.slsqp import GradientMemo, SLSQPChain, kkt_check, point_key
 
@@ -47,17 +46,16 @@ class PolishConfig:
     """The trust region's side when it confirms a KKT point."""
 
     def __post_init__(self) -> None:
-        if self.gap < 0 or self.max_evals < 1 or self.maxiter < 1 or not 0 <= self.nudge < 0.5:
-            raise ValueError(f"need gap >= 0, max_evals >= 1, maxiter >= 1 and 0 <= nudge < 0.5, got {self}")
-        if not (self.ftol > 0 and self.margin >= 0 and self.kkt_tol > 0 and self.active_tol >= 0
-                and self.confirm_length > 0):
-            raise ValueError(f"need ftol > 0, margin >= 0, kkt_tol > 0, active_tol >= 0, confirm_length > 0: {self}")
+        require(self.gap >= 0 and self.max_evals >= 1 and self.maxiter >= 1 and 0 <= self.nudge < 0.5,
+                f"need gap >= 0, max_evals >= 1, maxiter >= 1 and 0 <= nudge < 0.5, got {self}")
+        require(self.ftol > 0 and self.margin >= 0 and self.kkt_tol > 0 and self.active_tol >= 0
+                and self.confirm_length > 0,
+                f"need ftol > 0, margin >= 0, kkt_tol > 0, active_tol >= 0, confirm_length > 0: {self}")
 
 
 @dataclass
 class PolishChain:
-    """One chain: its start ``x0``, whether (why, when) it ended, the coordinates its start was
-    nudged in (``x0`` is then untold)."""
+    """One chain: its start ``x0``, how it ended, the coordinates its start was nudged in (then untold)."""
 
     x0: tuple[float, ...]
     done: bool = False
@@ -102,8 +100,8 @@ class Polish(Strategy):
                 f"the trust region around it collapsed below {opt.cfg.trust_region.tr_length_min:g} without improvement")
 
     def _off_symmetry_planes(self, x0: np.ndarray, fixed: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, ...]]:
-        """``x0`` moved ``nudge`` towards 0.5 in each coordinate but ``fixed`` in which every partial
-        is exactly 0 there (a symmetry plane), and those coordinates."""
+        """``x0`` moved ``nudge`` towards 0.5 in each coordinate (but ``fixed``) in which every partial is
+        exactly 0 there (a symmetry plane), and those coordinates."""
         rec = self.memo.get(x0)
         if rec is None or self.cfg.nudge <= 0:
             return x0, ()
@@ -139,12 +137,10 @@ class Polish(Strategy):
                 start = start_row if start_row is not None else best[0] if best is not None else None
                 if start is None or (last_end is not None and opt.n_told - last_end < c.gap):
                     break
-                x0 = data.u[start].numpy()
-                if point_key(x0) in self.visited or any(point_key(np.asarray(ch.x0)) == point_key(x0)
-                                                        for ch in self.chains):
+                start_key = point_key(data.u[start].numpy())
+                if start_key in self.visited or any(point_key(np.asarray(ch.x0)) == start_key for ch in self.chains):
                     break
-                start_key = point_key(x0)
-                x0, nudged = self._off_symmetry_planes(x0, fixed)
+                x0, nudged = self._off_symmetry_planes(data.u[start].numpy(), fixed)
                 if nudged:  # no second chain from the same told start
                     self.visited.add(start_key)
                 self.chains.append(PolishChain(tuple(x0.tolist()), nudged=nudged))
@@ -171,8 +167,7 @@ class Polish(Strategy):
     def _check_convergence(self, opt) -> None:
         """After a chain ended: a best point (a relocated epoch's) at a KKT point is confirmed (in a
         relocated epoch: goes tabu)."""
-        relocated = opt.trust_region.epoch_start > 0
-        if relocated:
+        if relocated := opt.trust_region.epoch_start > 0:
             row, value, _ = opt._region_center()
             best = None if value is None else (row, value)
         else:

@@ -1,9 +1,7 @@
-"""Chains from the neighbouring grid values of the declared step variables (``StepNeighbours``;
-docs/bo.md): the trust region and the local search hold the step variables at the incumbent's
-values, and the best point of the next value may lie far away in the others. Once the region has
-restarted ``after`` times, a COBYLA chain starts from the incumbent with one step variable moved
-one step (each variable and side in turn; one per restart unless the last improved).
-"""
+"""Chains from the neighbouring grid values of the step variables (``StepNeighbours``; docs/bo.md): the
+region and the local search hold them at the incumbent's, and the next value's best may lie far away.
+Once the region has restarted ``after`` times, a COBYLA chain starts from the incumbent with one step
+variable moved one step (each variable and side in turn; one per restart unless the last improved)."""
 
 from __future__ import annotations
 
@@ -23,8 +21,7 @@ __all__ = ["StepNeighbours"]
 class StepNeighbours(LocalSearch):
     """A ``LocalSearch`` whose chains start one grid step away from the incumbent."""
 
-    cfg: LocalSearchConfig = field(default_factory=lambda: LocalSearchConfig(radius=0.05, max_evals=40,
-                                                                            patience=20))
+    cfg: LocalSearchConfig = field(default_factory=lambda: LocalSearchConfig(radius=0.05, max_evals=40, patience=20))
     name = "step-neighbours"
 
     def wants(self, state: AskState) -> bool:
