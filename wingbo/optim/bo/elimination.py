@@ -60,8 +60,7 @@ class KnownElimination:
 
         shape = u.shape[:-1]
         one, zero = torch.ones(shape, dtype=u.dtype), torch.zeros(shape, dtype=u.dtype)
-        # feasible end and infeasible end of the bracket
-        ok_end, bad_end = (zero, one) if self.decreasing else (one, zero)
+        ok_end, bad_end = (zero, one) if self.decreasing else (one, zero)  # the bracket's feasible, infeasible ends
         with torch.no_grad():
             c_bad, c_ok = c_at(bad_end), c_at(ok_end)
             lo, hi = ok_end.clone(), bad_end.clone()
@@ -70,8 +69,7 @@ class KnownElimination:
                 feas = c_at(mid) >= 0
                 lo = torch.where(feas, mid, lo)
                 hi = torch.where(feas, hi, mid)
-            r = torch.where(c_bad >= 0, bad_end, torch.where(c_ok < 0, ok_end, lo))
-        return r
+            return torch.where(c_bad >= 0, bad_end, torch.where(c_ok < 0, ok_end, lo))
 
     def to_problem(self, v: Tensor) -> Tensor:
         """Search-cube points ``... x d`` -> the problem's cube."""

@@ -183,9 +183,7 @@ class BayesianOptimizer(Optimizer):
 
     def _search_fns(self) -> list:
         """The known constraints BO still handles, as functions of search-cube points."""
-        if self._elim is None:
-            return [kc.fn for kc in self._search_known]
-        return [(lambda v, fn=kc.fn: fn(self._elim.to_problem(v))) for kc in self._search_known]
+        return [(lambda v, fn=kc.fn: fn(self._to_problem(v))) for kc in self._search_known]
 
     def _violation(self) -> Tensor:
         """``n``: each told point's total violation, in the initial design's slack units."""

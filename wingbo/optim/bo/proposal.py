@@ -60,9 +60,7 @@ def bo_points(opt: "BayesianOptimizer", k: int, state: "AskState") -> tuple[list
         if infos and infos[0]["phase"] == "relocate":
             opt.trust_region.begin_epoch(opt.cfg.trust_region, len(opt.data))
         for info in infos:
-            info["fit_attempts"] = len(errors) + 1
-            if errors:
-                info["fit_errors"] = errors
+            info.update(fit_attempts=len(errors) + 1, **({"fit_errors": errors} if errors else {}))
         return pts, infos
     return [opt._sobol_point() for _ in range(k)], [{"phase": "fallback", "fallback": "sobol", "reason": errors[-1],
                                                      "fit_errors": errors, "fit_attempts": len(errors)}] * k
@@ -81,8 +79,7 @@ def _propose(opt: "BayesianOptimizer", k: int, pending: list[Tensor], seed: int,
     ctx = _context(opt, model, X_all, train, pending, time.perf_counter() - t_fit)
     steps = [s for s in opt.strategies if s.needs_model]
     state.ctx = ctx
-    out: list[Tensor] = []
-    infos: list[dict[str, Any]] = []
+    out, infos = [], []  # points (search cube), ask infos
     for j in range(k):
         t_acq = time.perf_counter()
         x, info = None, {}

@@ -93,9 +93,8 @@ class TrustRegion:
             elif self.failure >= fail_tol:
                 self.length /= 2.0
                 self.failure = 0
-            floor = cfg.tr_length_min
-            if new_best is None and cfg.tr_infeasible_length_min is not None:
-                floor = max(floor, cfg.tr_infeasible_length_min)
+            floor = (max(cfg.tr_length_min, cfg.tr_infeasible_length_min)
+                     if new_best is None and cfg.tr_infeasible_length_min is not None else cfg.tr_length_min)
             if self.length < floor:
                 if self.confirming:
                     self.collapsed = True

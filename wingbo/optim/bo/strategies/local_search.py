@@ -113,8 +113,7 @@ class LocalChain:
     def start(cls, x0: np.ndarray, data: ObservedData, f0: float, restarts: int, radius: float,
               solver: str) -> "LocalChain":
         """A chain from ``x0``, the slacks' spread taken over the told data."""
-        ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
-        sl = data.slacks[ok]
+        sl = data.slacks[~data.failed & torch.isfinite(data.slacks).all(-1)]
         spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
         return cls(tuple(x0.tolist()), abs(f0) or 1.0, tuple(float(s) for s in spread), restarts, f0,
                    radius=radius, solver=solver)
@@ -154,30 +153,25 @@ class LocalSearch(Strategy):
         else:
             return None
         best = data.best_feasible()
-        if best is None:
-            return None
-        x0 = data.u[best[0]].numpy()
-        if any(point_key(np.asarray(c.x0)) == point_key(x0) for c in self.chains):
-            return None
-        if last is not None and not last.improved and (restarts <= last.restarts or point_key(x0) in self.visited):
-            return None
-        if rugged and not self._rugged(data):
+        x0 = None if best is None else data.u[best[0]].numpy()
+        if (x0 is None or any(point_key(np.asarray(c.x0)) == point_key(x0) for c in self.chains)
+                or (last is not None and not last.improved and (restarts <= last.restarts
+                                                                or point_key(x0) in self.visited))
+                or (rugged and not self._rugged(data))):
             return None
         return LocalChain.start(x0, data, float(best[1]), restarts, radius, solver)
 
     def _rugged(self, data: ObservedData) -> bool:
-        n = len(data)
-        if n not in self.rugged_shares:
-            self.rugged_shares[n] = objective_noise_share(data)
-        share = self.rugged_shares[n]
+        if len(data) not in self.rugged_shares:
+            self.rugged_shares[len(data)] = objective_noise_share(data)
+        share = self.rugged_shares[len(data)]
         return share is not None and share >= self.cfg.rugged_noise
 
     def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool],
                 free: list[int] | None) -> tuple[np.ndarray | None, str]:
-        """Re-run ``chain`` on the memo moving the coordinates ``free`` (None: all): ``(x, "")``
-        the next point to ask, ``(None, reason)`` when it ended or waits (``"pending"``). It ends
-        when the solver returns, after ``max_evals`` points or ``patience`` without a better one
-        beyond its first model's (d + 1 for COBYLA, 2 d + 1 for COBYQA)."""
+        """Re-run ``chain`` on the memo moving the coordinates ``free`` (None: all): ``(x, "")`` the next
+        point to ask, ``(None, reason)`` when it ended or waits (``"pending"``): the solver returned,
+        ``max_evals`` points, or ``patience`` without a better one beyond its first model's (d + 1, 2 d + 1)."""
         cfg, memo = self.cfg, self.memo
         n_model_points = 2 * len(chain.x0) + 1 if chain.solver == "cobyqa" else len(chain.x0) + 1
         spread = np.asarray(chain.spread)
@@ -206,13 +200,12 @@ class LocalSearch(Strategy):
             return obj / chain.fscale, sl / spread
 
         x0 = np.asarray(chain.x0)
-        embed, x_start = (lambda z: z), x0
-        if free is not None:
-            def embed(z: np.ndarray) -> np.ndarray:
-                x = x0.copy()
-                x[free] = z
-                return x
-            x_start = x0[free]
+        free = list(range(x0.size)) if free is None else free
+
+        def embed(z: np.ndarray) -> np.ndarray:  # the moved coordinates -> the point
+            x = x0.copy()
+            x[free] = z
+            return x
         cons = [NonlinearConstraint(lambda z: lookup(embed(z))[1], cfg.margin, np.inf)] if memo.m else []
         if chain.solver == "cobyqa":
             options = {"maxfev": 10 * cfg.max_evals, "initial_tr_radius": chain.radius,
@@ -222,7 +215,7 @@ class LocalSearch(Strategy):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res = minimize(lambda z: lookup(embed(z))[0], x_start, method=chain.solver.upper(),
+                res = minimize(lambda z: lookup(embed(z))[0], x0[free], method=chain.solver.upper(),
                                bounds=Bounds(0.0, 1.0), constraints=cons, options=options)
         except NeedEvaluation as need:
             return need.x, ""

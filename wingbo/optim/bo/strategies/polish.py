@@ -124,8 +124,7 @@ class Polish(Strategy):
         row, epoch_best, _ = opt._region_center()
         start_row = row if opt.trust_region.epoch_start > 0 and epoch_best is not None else None
         fixed = tuple(opt.grid.steps)
-        out: list[Tensor] = []
-        infos: list[dict[str, Any]] = []
+        out, infos = [], []  # points, ask infos
         keys_already = {point_key(a.numpy()) for a in state.already}
         is_pending = lambda x: point_key(x) in opt._pending or point_key(x) in keys_already  # noqa: E731
         done_before = sum(ch.done for ch in self.chains)
