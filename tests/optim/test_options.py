@@ -101,7 +101,7 @@ def test_a_run_started_under_other_defaults_resumes_with_its_stored_settings(tmp
     assert make_resumed_optimizer("bo", PROBLEM, 0, {**FAST, "tr_length_init": 0.6}, stored)[1] == {}
 
 
-@pytest.mark.parametrize("version", [None, 1, 3])
+@pytest.mark.parametrize("version", [None, 1, 2, 4])
 def test_a_run_of_another_format_version_is_refused_in_one_line_naming_it(version):
     from wingbo.errors import RunConfigError
     from wingbo.optim.registry import make_resumed_optimizer
@@ -114,7 +114,7 @@ def test_a_run_of_another_format_version_is_refused_in_one_line_naming_it(versio
     with pytest.raises(RunConfigError) as info:
         make_resumed_optimizer("bo", PROBLEM, 0, FAST, stored)
     assert str(info.value) == (f"this run was written by bo's format version {version or 1}; this wingbo reads "
-                               "version 2 only: start a new run")
+                               "version 3 only: start a new run")
     opt = make_optimizer("bo", PROBLEM, seed=0, **FAST)
     state = opt.state_dict()
     state["extra"]["format_version"] = version or 1

@@ -12,7 +12,7 @@ __all__ = ["BOConfig", "DesignConfig", "ModelConfig", "AcquisitionConfig", "Trus
 #: kinds of initial design (``wingbo.sampling.sample_unit`` and ``wingbo.optim.design.slhd``)
 INIT_DESIGNS = ("sobol", "lhs", "slhd", "uniform")
 #: bo's settings and state format: a run stored with another is refused on resume (``migrate_state``)
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 
 def require(ok: bool, message: str) -> None:

@@ -6,7 +6,7 @@ best; ``confirm`` holds it on a KKT point (the polish's convergence check) until
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from torch import Tensor
@@ -107,6 +107,4 @@ class TrustRegion:
 
     @classmethod
     def from_state_dict(cls, state: dict[str, Any]) -> "TrustRegion":
-        names = {f.name for f in fields(cls)} - {"tabu"}  # a key no longer kept is dropped
-        return cls(**{k: v for k, v in state.items() if k in names},
-                   tabu=[[float(c) for c in row] for row in state.get("tabu", [])])
+        return cls(**{**state, "tabu": [[float(c) for c in row] for row in state.get("tabu", [])]})
