@@ -1,18 +1,7 @@
-"""Known-constraint elimination: BO searches a cube in which one known constraint holds by
-construction.
-
-A known constraint ``c(u)`` (exact, cheap; >= 0 feasible) that is monotone in one coordinate
-``u_j`` over the whole cube defines the feasible interval of ``u_j`` for the other coordinates:
-``[0, r(u_-j)]`` when ``c`` decreases in ``u_j`` (``[r, 1]`` when it increases), ``r`` its root in
-``u_j`` (bisection, 60 halvings, on the feasible side). BO models, proposes and keeps its trust
-region in the *search cube* ``v``: ``v_-j = u_-j``, ``u_j = v_j r`` (or ``r + v_j (1 - r)``), so an
-optimum on the constraint (the hover problem's Re = Re_max) lies on the face ``v_j = 1``. Records
-and data stay in the problem's cube; told points are mapped back to fit the GP.
-
-Detection (``KnownElimination.detect``): on 256 scrambled Sobol points and 9 values of each
-coordinate, the first known constraint monotone in some coordinate (within 1e-12) is eliminated
-in the coordinate where it changes most (ties within 1 %: the lower index).
-"""
+"""Known-constraint elimination: a known constraint ``c(u) >= 0`` monotone in ``u_j`` holds on ``[0, r(u_-j)]``
+(decreasing; ``[r, 1]`` increasing), ``r`` its root by bisection. BO searches the cube ``v``: ``u_j = v_j r``
+(or ``r + v_j (1 - r)``), so an optimum on the constraint (hover's Re = Re_max) lies on the face ``v_j = 1``;
+records and data stay in the problem's cube."""
 
 from __future__ import annotations
 
@@ -29,9 +18,8 @@ __all__ = ["KnownElimination"]
 
 @dataclass(frozen=True)
 class KnownElimination:
-    """Known constraint ``fn`` (``... x d`` -> ``...``) solved for coordinate ``j``; ``decreasing``:
-    ``fn`` decreases in ``u_j`` (feasible ``u_j`` in ``[0, r]``), else increases (``[r, 1]``);
-    ``index``: the constraint's index among the problem's slacks."""
+    """Known constraint ``fn`` (``... x d`` -> ``...``; slack ``index``) solved for coordinate ``j``,
+    in which it ``decreasing`` (else increases)."""
 
     fn: Callable[[Tensor], Tensor]
     j: int
@@ -41,8 +29,8 @@ class KnownElimination:
     @classmethod
     def detect(cls, known: Sequence[KnownConstraint], dim: int, n: int = 256,
                steps: int = 9) -> "KnownElimination | None":
-        """The elimination of the first known constraint that is monotone in a coordinate
-        (see the module docstring), or None."""
+        """The first known constraint monotone (within 1e-12) in a coordinate on ``n`` Sobol points x
+        ``steps`` values, eliminated where it changes most (ties within 1 %: the lower index); or None."""
         base = torch.quasirandom.SobolEngine(dim, scramble=True, seed=0).draw(n, dtype=torch.float64)
         grid = torch.linspace(0.0, 1.0, steps, dtype=torch.float64)
         for kc in known:
@@ -56,18 +44,15 @@ class KnownElimination:
                         continue
                     dc = c[1:] - c[:-1]
                     tol = 1e-12 * (1.0 + c.abs().max())
-                    for dec in (True, False):
-                        if bool((dc <= tol).all() if dec else (dc >= -tol).all()):
-                            effect = float((c[0] - c[-1]).abs().mean())
-                            if effect > 0 and (best is None or effect > best[0] * 1.01):
-                                best = (effect, j, dec)
+                    dec, effect = bool((dc <= tol).all()), float((c[0] - c[-1]).abs().mean())
+                    if (dec or bool((dc >= -tol).all())) and effect > 0 and (best is None or effect > best[0] * 1.01):
+                        best = (effect, j, dec)
             if best is not None:
                 return cls(kc.fn, best[1], best[2], kc.index)
         return None
 
     def root(self, u: Tensor) -> Tensor:
-        """``...``: the end of the feasible interval of ``u_j`` for the other coordinates of ``u``
-        (``... x d``; its ``u_j`` is ignored), on the feasible side."""
+        """``...``: the end of ``u_j``'s feasible interval for the other coordinates of ``u`` (``... x d``)."""
         def c_at(t: Tensor) -> Tensor:
             x = u.clone()
             x[..., self.j] = t
@@ -75,8 +60,7 @@ class KnownElimination:
 
         shape = u.shape[:-1]
         one, zero = torch.ones(shape, dtype=u.dtype), torch.zeros(shape, dtype=u.dtype)
-        # feasible end and infeasible end of the bracket
-        ok_end, bad_end = (zero, one) if self.decreasing else (one, zero)
+        ok_end, bad_end = (zero, one) if self.decreasing else (one, zero)  # the bracket's feasible, infeasible ends
         with torch.no_grad():
             c_bad, c_ok = c_at(bad_end), c_at(ok_end)
             lo, hi = ok_end.clone(), bad_end.clone()
@@ -85,8 +69,7 @@ class KnownElimination:
                 feas = c_at(mid) >= 0
                 lo = torch.where(feas, mid, lo)
                 hi = torch.where(feas, hi, mid)
-            r = torch.where(c_bad >= 0, bad_end, torch.where(c_ok < 0, ok_end, lo))
-        return r
+            return torch.where(c_bad >= 0, bad_end, torch.where(c_ok < 0, ok_end, lo))
 
     def to_problem(self, v: Tensor) -> Tensor:
         """Search-cube points ``... x d`` -> the problem's cube."""
@@ -97,15 +80,10 @@ class KnownElimination:
         return u
 
     def to_search(self, u: Tensor) -> Tensor:
-        """The problem's points ``... x d`` -> the search cube (``v_j`` outside [0, 1] for a point
-        outside its feasible interval; 0 or 1 where the interval is empty)."""
+        """The problem's points ``... x d`` -> the search cube (``v_j`` outside [0, 1] when infeasible)."""
         r = self.root(u)
         v = u.clone()
         t = u[..., self.j]
-        if self.decreasing:
-            v[..., self.j] = torch.where(r > 0, t / torch.where(r > 0, r, torch.ones_like(r)), torch.ones_like(t))
-        else:
-            w = 1.0 - r
-            v[..., self.j] = torch.where(w > 0, (t - r) / torch.where(w > 0, w, torch.ones_like(w)),
-                                         torch.zeros_like(t))
+        num, den, empty = (t, r, 1.0) if self.decreasing else (t - r, 1.0 - r, 0.0)
+        v[..., self.j] = torch.where(den > 0, num / torch.where(den > 0, den, 1.0), empty)
         return v

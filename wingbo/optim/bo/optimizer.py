@@ -1,33 +1,27 @@
-"""``BayesianOptimizer``: bo's core composed with its strategies, in ask/tell form.
-
-One ask: the first ``n_init`` asks return the initial design; then each strategy that
-``needs_model = False`` may take (part of) the ask, in order; the core proposes the rest
-(``proposal.bo_points``: fit, model steps, acquisition). Batches are greedy: each point is
-proposed with the earlier ones and every asked-but-untold point as ``X_pending``.
-
-Determinism and resume. Every BoTorch/GPyTorch step that may touch the global RNG runs inside
-``botorch.utils.sampling.manual_seed(s)`` with ``s`` drawn from ``self.generator``. The state is
-the told data, the generator, the last hyperparameters, the trust region, the pending points and
-each strategy's own state, under ``FORMAT_VERSION``; the next asks after a round trip are
-bit-identical. A state or stored settings of another version are refused (``migrate_state``).
-"""
+"""``BayesianOptimizer``: bo's core composed with its strategies, in ask/tell form. An ask: the initial
+design, then each chain strategy in order may take part of it, the core proposes the rest
+(``proposal.bo_points``); seeds come from ``self.generator``, so the state resumes bit for bit."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, Mapping, Sequence
 
 import torch
+from threadpoolctl import threadpool_limits
 from torch import Tensor
 
 from wingbo.errors import RunConfigError
 from wingbo.optim.base import Optimizer
-from wingbo.optim.bo.config import FORMAT_VERSION, BOConfig, option_fields
+from wingbo.optim.bo.config import FORMAT_VERSION, GROUP_TYPES, BOConfig
 from wingbo.optim.bo.discrete import StepGrid
 from wingbo.optim.bo.elimination import KnownElimination
 from wingbo.optim.bo.model import total_violation
 from wingbo.optim.bo.proposal import bo_points, region_center
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 from wingbo.optim.bo.trust_region import TrustRegion
+from wingbo.optim.design import slhd
+from wingbo.optim.options import option_types
 from wingbo.optim.slsqp import point_key
 from wingbo.problems.base import KnownConstraint, Outcome, Problem
 from wingbo.sampling import sample_unit, sobol
@@ -36,8 +30,8 @@ __all__ = ["BayesianOptimizer", "migrate_state"]
 
 
 def migrate_state(stored: Mapping[str, Any], what: str = "run") -> dict[str, Any]:
-    """``stored`` (a state or the settings of a run) in this version's format: this version reads
-    format ``FORMAT_VERSION`` only, so anything else is refused (``RunConfigError``, one line)."""
+    """``stored`` (a state or a run's settings) in this version's format: another version is refused
+    (``RunConfigError``, one line)."""
     version = stored.get("format_version", 1)
     if version != FORMAT_VERSION:
         raise RunConfigError(f"this {what} was written by bo's format version {version}; this wingbo reads "
@@ -46,20 +40,9 @@ def migrate_state(stored: Mapping[str, Any], what: str = "run") -> dict[str, Any
 
 
 class BayesianOptimizer(Optimizer):
-    """Constrained BO: one GP per output, LogEI x probability of feasibility in a trust region,
-    plus ``strategies`` (``wingbo.optim.bo.strategies``).
-
-    Args:
-        dim, n_constraints, seed, known_constraints: as ``Optimizer``.
-        config: the core's ``BOConfig`` (default: its defaults).
-        strategies: the strategies, in the order they are consulted (default: the preset's,
-            ``wingbo.optim.bo.presets``).
-        steps: ``{coordinate: unit-cube step}`` of the declared step variables (``StepGrid``).
-
-    ``last_ask_info``: ``{"phase": "init" | "feasibility" | "feasibility-tr" | "tr" | "relocate" |
-    "bo" | a strategy's phase, ...}`` with ``tr_length``, ``acq_value``, ``fit_attempts``, and
-    ``fallback``/``reason`` when a Sobol point replaced a failed proposal.
-    """
+    """Constrained BO: one GP per output, LogEI x probability of feasibility in a trust region, plus
+    ``strategies`` (in order; default: the preset's) and the step variables ``steps`` (``{coordinate:
+    unit-cube step}``). ``last_ask_info["phase"]``: ``init``, a ``proposal`` phase or a strategy's."""
 
     name = "bo"
     preset = "bo"
@@ -79,45 +62,37 @@ class BayesianOptimizer(Optimizer):
             if not 0 <= kc.index < n_constraints:
                 raise ValueError(f"known constraint index {kc.index} out of range for {n_constraints} constraints")
         self.grid = StepGrid(dict(steps or {}), dim)
-        self._known = tuple(self.known_constraints)
-        known_idx = {kc.index for kc in self._known}
-        self._modelled = tuple(j for j in range(n_constraints) if j not in known_idx)
+        known = self.known_constraints
+        self._modelled = tuple(j for j in range(n_constraints) if j not in {kc.index for kc in known})
         self.n_init = self.cfg.design.n_init if self.cfg.design.n_init is not None else 2 * (dim + 1)
         self._init_design: Tensor | None = None
         self.trust_region = TrustRegion(self.cfg.trust_region.tr_length_init)
-        self._pending: dict[bytes, str] = {}      # asked, not told: point_key -> phase
-        self._n_fallback = 0                      # Sobol fallback points drawn
-        self._fallbacks = 0                       # proposals that fell back
+        self._pending: dict[bytes, str] = {}  # asked, not told: point_key -> phase
+        self._n_fallback = 0  # Sobol fallback points drawn
         self._hypers: dict[str, Tensor] | None = None
         self._n_bo_asks = 0
         # BO's search cube (``elimination``): one known constraint by construction (not on a grid)
-        self._elim = KnownElimination.detect(self._known, dim) if self._known and not self.grid else None
-        self._search_known = tuple(kc for kc in self._known if self._elim is None or kc.index != self._elim.index)
+        self._elim = KnownElimination.detect(known, dim) if known and not self.grid else None
+        self._search_known = tuple(kc for kc in known if self._elim is None or kc.index != self._elim.index)
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def option_fields(cls) -> dict[str, Any]:
-        """The options a user may give: ``BOConfig``'s (flat), ``without`` (the names of preset
-        strategies to leave out) and ``<strategy>.<field>`` for each preset strategy's config."""
-        import dataclasses
-        import typing
-
+        """The user's options: ``BOConfig``'s (flat), ``without`` (preset strategies to leave out) and
+        ``<strategy>.<field>``."""
         from wingbo.optim.bo.presets import preset_strategies
 
-        out = {**option_fields(), "without": tuple[str, ...]}
+        out = {k: v for tp in GROUP_TYPES.values() for k, v in option_types(tp).items()}
+        out["without"] = tuple[str, ...]
         for s in preset_strategies(cls.preset):
             if s.cfg is not None:
-                hints = typing.get_type_hints(type(s.cfg))
-                out.update({f"{s.name}.{f.name}": hints[f.name] for f in dataclasses.fields(s.cfg)})
+                out.update({f"{s.name}.{k}": v for k, v in option_types(type(s.cfg)).items()})
         return out
 
     @classmethod
     def from_problem(cls, problem: Problem, seed: int = 0, **options: Any) -> "BayesianOptimizer":
-        """An optimiser for ``problem`` (its dim, constraints, known constraints and step variables),
-        with the preset's strategies less those named in ``without``."""
+        """An optimiser for ``problem`` with the preset's strategies less those in ``without``."""
         from wingbo.optim.bo.presets import preset_config, preset_strategies
-
-        from dataclasses import replace
 
         without = tuple(options.pop("without", ()))
         strategies = preset_strategies(cls.preset)
@@ -136,7 +111,6 @@ class BayesianOptimizer(Optimizer):
 
     @classmethod
     def migrate_settings(cls, stored: Mapping[str, Any]) -> dict[str, Any]:
-        """A stored run's settings (``config()``) in this version's format (``migrate_state``)."""
         return migrate_state(stored, "run")
 
     @property
@@ -152,12 +126,10 @@ class BayesianOptimizer(Optimizer):
 
     # ------------------------------------------------------------------ ask
     def initial_design(self) -> Tensor:
-        """The ``n_init x d`` initial design (deterministic in ``seed``; on the grid)."""
+        """The ``n_init x d`` initial design (deterministic in ``seed``, on the grid)."""
         if self._init_design is None:
             kind, n, d = self.cfg.design.init_design, self.n_init, self.dim
             if kind == "slhd":
-                from wingbo.optim.design import slhd
-
                 # an SLHD of fewer than 2 (d + 1) points is rarely of full rank: draw that many, keep n
                 design = slhd(max(n, 2 * (d + 1)), d, torch.Generator().manual_seed(self.seed))[:n]
             else:
@@ -170,43 +142,31 @@ class BayesianOptimizer(Optimizer):
         return next((c for c in (s.convergence(self) for s in self.strategies) if c is not None), None)
 
     def _ask(self, n: int) -> Tensor:
-        # one BLAS thread: the fits, acquisition and SLSQP problems here are tiny, and
-        # OpenBLAS's threads on a busy machine made scipy's L-BFGS-B steps 100x slower (measured)
-        from threadpoolctl import threadpool_limits
-
+        # one BLAS thread: the problems are tiny, and OpenBLAS's threads on a busy machine slow L-BFGS-B 100x
         with threadpool_limits(limits=1, user_api="blas"):
-            return self._ask_points(n)
-
-    def _ask_points(self, n: int) -> Tensor:
-        self.trust_region.last_q = n
-        state = AskState(self, n)
-        for s in self.strategies:
-            s.begin_ask(state)
-        points, infos = state.already, []
-        n_init_left = self.n_init - min(self.n_asked, self.n_init)
-        if n_init_left > 0:
-            k = min(n, n_init_left)
-            points += list(self.initial_design()[self.n_asked:self.n_asked + k])
-            infos += [{"phase": "init"}] * k
-        for s in self.strategies:
-            if len(points) < n and not s.needs_model:
-                state.k = n - len(points)
-                if s.wants(state):
-                    p, i = s.propose(state)
-                    points += p
-                    infos += i
-        if len(points) < n:
-            state.k = n - len(points)
-            p, i = bo_points(self, state.k, state)
-            points += p
-            infos += i
-        if state.notes:
-            infos = [{**info, **state.notes} for info in infos]
-        u = torch.stack(points).reshape(n, self.dim).clamp(0.0, 1.0)
-        for row, info in zip(u.numpy(), infos):
-            self._pending[point_key(row)] = info["phase"]
-        self.last_ask_info = infos[0] if n == 1 else {"phase": infos[0]["phase"], "points": infos}
-        return u
+            self.trust_region.last_q = n
+            state = AskState(self, n)
+            for s in self.strategies:
+                s.begin_ask(state)
+            points, infos = state.already, []
+            k = min(n, max(self.n_init - self.n_asked, 0))
+            if k > 0:
+                points += list(self.initial_design()[self.n_asked:self.n_asked + k])
+                infos += [{"phase": "init"}] * k
+            for s in [s for s in self.strategies if not s.needs_model] + [None]:  # None: the core
+                if len(points) < n:
+                    state.k = n - len(points)
+                    if s is None or s.wants(state):
+                        p, i = bo_points(self, state.k, state) if s is None else s.propose(state)
+                        points += p
+                        infos += i
+            if state.notes:
+                infos = [{**info, **state.notes} for info in infos]
+            u = torch.stack(points).reshape(n, self.dim).clamp(0.0, 1.0)
+            for row, info in zip(u.numpy(), infos):
+                self._pending[point_key(row)] = info["phase"]
+            self.last_ask_info = infos[0] if n == 1 else {"phase": infos[0]["phase"], "points": infos}
+            return u
 
     # ------------------------------------------------------------------ helpers (strategies use them too)
     def _sobol_point(self) -> Tensor:
@@ -215,52 +175,34 @@ class BayesianOptimizer(Optimizer):
         return self.grid.round(x) if self.grid else x
 
     def _to_search(self, u: Tensor) -> Tensor:
-        """Problem-cube points ``... x d`` -> BO's search cube (the same without elimination)."""
+        """Problem-cube points ``... x d`` -> BO's search cube (``elimination``)."""
         return u if self._elim is None else self._elim.to_search(u)
 
     def _to_problem(self, v: Tensor) -> Tensor:
-        """BO's search cube -> the problem's cube."""
         return v if self._elim is None else self._elim.to_problem(v)
 
     def _search_fns(self) -> list:
         """The known constraints BO still handles, as functions of search-cube points."""
-        if self._elim is None:
-            return [kc.fn for kc in self._search_known]
-        return [(lambda v, fn=kc.fn: fn(self._elim.to_problem(v))) for kc in self._search_known]
-
-    def _known_slacks(self, X: Tensor) -> Tensor:
-        """``... x k`` exact slacks of the known constraints BO handles, at search-cube points."""
-        fns = self._search_fns()
-        if not fns:
-            return X.new_zeros(X.shape[:-1] + (0,))
-        return torch.stack([fn(X) for fn in fns], -1)
+        return [(lambda v, fn=kc.fn: fn(self._to_problem(v))) for kc in self._search_known]
 
     def _violation(self) -> Tensor:
-        """``n``: each told point's total violation (``model.total_violation``, in the units of
-        the initial design's slacks)."""
+        """``n``: each told point's total violation, in the initial design's slack units."""
         return total_violation(self.data, self.n_init)
 
-    def _region_center(self) -> tuple[int | None, float | None, float | None]:
-        return region_center(self)
-
-    def data_keys(self) -> set[bytes]:
-        """The ``point_key`` of every told point."""
-        return {point_key(row) for row in self.data.u.numpy()}
+    _region_center = region_center  # (centre row, epoch's best, least violation)
 
     # ------------------------------------------------------------------ tell
     def _tell(self, u: Tensor, outcome: Outcome) -> None:
         phases = [self._pending.pop(point_key(row), None) for row in u.numpy()]
         for s in self.strategies:
             s.observe(self, u, outcome)
-        best = self.data.best_feasible()
         _row, region_best, viol = self._region_center()
-        self.trust_region.update(self.cfg.trust_region, self.dim, region_best,
-                                 any(p in ("tr", "feasibility-tr") for p in phases), viol,
-                                 self._near_duplicate(u, phases), None if best is None else best[1])
+        self.trust_region.update(self.cfg.trust_region, self.dim, region_best, any(p in ("tr", "feasibility-tr")
+                                 for p in phases), viol, self._near_duplicate(u, phases))
 
     def _near_duplicate(self, u: Tensor, phases: list[str | None]) -> bool:
-        """Whether a told region point (``u``: the told batch, the last rows of ``self.data``) lies
-        within ``tr_duplicate_tol`` (max-norm) of an earlier point."""
+        """Whether a told region point of ``u`` (the last rows of ``data``) lies within ``tr_duplicate_tol``
+        (max-norm) of an earlier point."""
         tol = self.cfg.trust_region.tr_duplicate_tol
         earlier = self.data.u[: len(self.data) - u.shape[0]]
         if tol is None or len(earlier) == 0:
@@ -272,15 +214,13 @@ class BayesianOptimizer(Optimizer):
     def _extra_state(self) -> dict[str, Any]:
         return {"format_version": FORMAT_VERSION, "tr": self.trust_region.state_dict(),
                 "pending": list(self._pending.items()), "n_fallback": self._n_fallback,
-                "fallbacks": self._fallbacks, "hypers": self._hypers, "n_bo_asks": self._n_bo_asks,
+                "hypers": self._hypers, "n_bo_asks": self._n_bo_asks,
                 "strategies": {s.name: s.state_dict(self.data) for s in self.strategies}}
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         state = migrate_state(state, "state")
         self.trust_region = TrustRegion.from_state_dict(state["tr"])
-        self._pending = dict(state["pending"])
-        self._n_fallback, self._fallbacks = int(state["n_fallback"]), int(state["fallbacks"])
-        self._hypers = state["hypers"]
-        self._n_bo_asks = int(state["n_bo_asks"])
+        self._pending, self._hypers = dict(state["pending"]), state["hypers"]
+        self._n_fallback, self._n_bo_asks = int(state["n_fallback"]), int(state["n_bo_asks"])
         for s in self.strategies:
             s.load_state_dict(state["strategies"].get(s.name, {}), self.data)

@@ -1,13 +1,7 @@
-"""The core's BO proposal: fit the GP, build the acquisition, maximise it in the trust region.
-
-``bo_points(opt, k, state)`` is one BO ask of ``BayesianOptimizer``: the phase (``feasibility``
-while nothing is feasible, ``feasibility-tr`` with a region around the least-violating point,
-``tr`` in the region around the incumbent, ``relocate`` outside the tabu balls after a local
-optimum, ``bo`` without a region), one warm-started GP fit for the whole batch (``AskContext``),
-then each point: the first one may be a model step (``Strategy.needs_model``), the others are the
-acquisition's maximisers with the batch's earlier points pending (greedy). When every try of the
-fit fails (``model.with_jitter_retries``) the points are the next ones of a Sobol stream.
-"""
+"""The core's BO proposal (``bo_points``): one GP fit per ask, then each point the acquisition's
+maximiser with the earlier ones pending (the first may be a model step's). Phases: ``feasibility``
+(``-tr``: in a region around the least-violating point), ``tr`` (around the incumbent), ``relocate``
+(outside the tabu balls), ``bo`` (no region); ``fallback`` (Sobol) when every fit fails."""
 
 from __future__ import annotations
 
@@ -20,7 +14,8 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.bo.acquisition import is_new, make_acquisition, optimize_acquisition
-from wingbo.optim.bo.model import FIT_JITTERS, TrainingData, fit_gp, hyperparameters, training_data, with_jitter_retries
+from wingbo.optim.bo.model import (FIT_JITTERS, TrainingData, fit_gp, hyperparameters, training_data,
+                                   with_jitter_retries)
 
 if TYPE_CHECKING:
     from wingbo.optim.bo.optimizer import BayesianOptimizer
@@ -31,16 +26,12 @@ __all__ = ["AskContext", "bo_points", "region_center"]
 
 @dataclass
 class AskContext:
-    """What every point of one BO ask shares. Points are in BO's search cube: ``center`` ``d``
-    (None: no region), ``lb``/``ub`` ``d`` (the region's box, else the cube), ``X_all`` ``n x d``
-    (every told point), ``starts`` and ``pending`` lists of ``d``; ``viol`` ``n`` while nothing
-    is feasible (else None); ``search_fns``: the known constraints BO handles (``known_scales``:
-    their slacks' std); ``slack_scales``: each modelled output's std; ``best_f``: LogEI's
-    incumbent; ``tr_info``: the region's keys of every ask info; ``t_fit``: the fit's seconds."""
+    """What every point of one BO ask shares, in the search cube: ``X_all`` ``n x d``, ``lb``, ``ub``
+    ``d``; ``viol`` ``n`` and ``best_f`` (LogEI's incumbent) None while nothing / something is feasible;
+    ``search_fns`` the known constraints BO handles (``known_fns`` plus the tabu balls); their stds."""
 
     model: Any
     phase: str
-    center: Tensor | None
     viol: Tensor | None
     X_all: Tensor
     pending: list[Tensor]
@@ -55,11 +46,6 @@ class AskContext:
     tr_info: dict[str, Any]
     t_fit: float
 
-    @property
-    def feasibility(self) -> bool:
-        """Whether nothing is feasible yet (the acquisition is the log probability of feasibility)."""
-        return self.phase.startswith("feasibility")
-
 
 def bo_points(opt: "BayesianOptimizer", k: int, state: "AskState") -> tuple[list[Tensor], list[dict[str, Any]]]:
     """``k`` BO points (problem cube) and their ask infos."""
@@ -72,16 +58,11 @@ def bo_points(opt: "BayesianOptimizer", k: int, state: "AskState") -> tuple[list
     if result is not None:
         pts, infos = result
         if infos and infos[0]["phase"] == "relocate":
-            best = opt.data.best_feasible()
-            opt.trust_region.begin_epoch(opt.cfg.trust_region, len(opt.data), None if best is None else best[1])
+            opt.trust_region.begin_epoch(opt.cfg.trust_region, len(opt.data))
         for info in infos:
-            info["fit_attempts"] = len(errors) + 1
-            if errors:
-                info["fit_errors"] = errors
+            info.update(fit_attempts=len(errors) + 1, **({"fit_errors": errors} if errors else {}))
         return pts, infos
-    opt._fallbacks += k
-    reason = errors[-1] if errors else "unknown"
-    return [opt._sobol_point() for _ in range(k)], [{"phase": "fallback", "fallback": "sobol", "reason": reason,
+    return [opt._sobol_point() for _ in range(k)], [{"phase": "fallback", "fallback": "sobol", "reason": errors[-1],
                                                      "fit_errors": errors, "fit_attempts": len(errors)}] * k
 
 
@@ -91,29 +72,24 @@ def _propose(opt: "BayesianOptimizer", k: int, pending: list[Tensor], seed: int,
     train = training_data(opt.data, opt._modelled, cfg.model.log_objective, cfg.model.objective_tail)
     X_all = opt._to_search(train.X)
     pending = [opt._to_search(x) for x in pending]
-    phase, center, viol = _region(opt, X_all)
     t_fit = time.perf_counter()
     model = fit_gp(X_all, train.Y, cfg.model, opt._hypers if warm else None)
     opt._hypers = hyperparameters(model)
     opt._n_bo_asks += 1
-    ctx = _context(opt, model, phase, center, viol, X_all, train, pending, time.perf_counter() - t_fit)
+    ctx = _context(opt, model, X_all, train, pending, time.perf_counter() - t_fit)
     steps = [s for s in opt.strategies if s.needs_model]
     state.ctx = ctx
-    out: list[Tensor] = []
-    infos: list[dict[str, Any]] = []
+    out, infos = [], []  # points (search cube), ask infos
     for j in range(k):
         t_acq = time.perf_counter()
         x, info = None, {}
-        if j == 0:
-            for s in steps:
-                if s.wants(state):
-                    p, i = s.propose(state)
-                    x = opt.grid.round(p[0]) if p and opt.grid else (p[0] if p else None)
-                    if x is not None and opt.grid and not is_new(x, pending, X_all):
-                        x = None
-                    if x is not None:
-                        info = {"phase": phase, **i[0], "fit_seconds": ctx.t_fit}
-                    break
+        if j == 0 and (step := next((s for s in steps if s.wants(state)), None)) is not None:
+            p, i = step.propose(state)
+            x = (opt.grid.round(p[0]) if opt.grid else p[0]) if p else None
+            if x is not None and (not opt.grid or is_new(x, pending, X_all)):
+                info = {"phase": ctx.phase, **i[0], "fit_seconds": ctx.t_fit}
+            else:
+                x = None
         if x is None:
             x, info = _acquisition_point(opt, ctx, j, seed, out)
             if steps and "fallback" not in info:
@@ -128,34 +104,24 @@ def _propose(opt: "BayesianOptimizer", k: int, pending: list[Tensor], seed: int,
     return [opt._to_problem(x) for x in out], infos
 
 
-def _region(opt: "BayesianOptimizer", X_all: Tensor) -> tuple[str, Tensor | None, Tensor | None]:
-    """This ask's phase, the trust region's centre (search cube, ``d``; None: no region) and,
-    while nothing is feasible, each told point's total violation (``n``; else None)."""
-    best = opt.data.best_feasible()
-    on = opt.cfg.trust_region.trust_region
+def _context(opt: "BayesianOptimizer", model, X_all: Tensor, train: TrainingData, pending: list[Tensor],
+             t_fit: float) -> AskContext:
+    """This ask's phase, region centre, search box, acquisition starts, constraints' scales, incumbent."""
+    best, on = opt.data.best_feasible(), opt.cfg.trust_region.trust_region
     phase = "feasibility" if best is None else ("tr" if on else "bo")
     if phase == "tr" and opt.trust_region.relocate:  # the whole box but the tabu balls
         phase = "relocate"
-    center = None
-    viol = opt._violation() if best is None else None
+    center, viol = None, (opt._violation() if best is None else None)
     if best is not None:
         center = X_all[opt._region_center()[0]]  # the run's best outside a relocated epoch
     elif on and torch.isfinite(viol).any():
-        phase = "feasibility-tr"
-        center = X_all[int(torch.argmin(viol))]
-    return phase, center, viol
-
-
-def _context(opt: "BayesianOptimizer", model, phase: str, center: Tensor | None, viol: Tensor | None,
-             X_all: Tensor, train: TrainingData, pending: list[Tensor], t_fit: float) -> AskContext:
-    """The search box, the acquisition's starts, the known constraints and the slacks' scales,
-    and the incumbent's value."""
+        phase, center = "feasibility-tr", X_all[int(torch.argmin(viol))]
     feas = opt.data.feasible
     slack_scales = [float(train.Y[:, 1 + i].std().clamp(min=1e-12)) for i in range(len(opt._modelled))]
     search_fns = opt._search_fns()
     known_fns, known_scales = list(search_fns), []
     if known_fns:
-        ks = opt._known_slacks(X_all)
+        ks = torch.stack([fn(X_all) for fn in known_fns], -1)
         known_scales = [float(ks[:, i].std().clamp(min=1e-12)) for i in range(len(known_fns))]
     lb, ub = torch.zeros(opt.dim, dtype=torch.float64), torch.ones(opt.dim, dtype=torch.float64)
     if phase in ("tr", "feasibility-tr"):
@@ -174,7 +140,7 @@ def _context(opt: "BayesianOptimizer", model, phase: str, center: Tensor | None,
     best_f = None if phase.startswith("feasibility") else float(train.Y[:, 0][feas].min())
     tr_info = ({"tr_length": opt.trust_region.length, "tr_restarts": opt.trust_region.restarts}
                if phase in ("tr", "feasibility-tr") else {})
-    return AskContext(model=model, phase=phase, center=center, viol=viol, X_all=X_all, pending=pending, lb=lb, ub=ub,
+    return AskContext(model=model, phase=phase, viol=viol, X_all=X_all, pending=pending, lb=lb, ub=ub,
                       starts=starts, search_fns=search_fns, known_fns=known_fns, known_scales=known_scales,
                       slack_scales=slack_scales, best_f=best_f, tr_info=tr_info, t_fit=t_fit)
 
@@ -185,16 +151,14 @@ TABU_RADIUS = 0.2
 
 def _acquisition_point(opt: "BayesianOptimizer", ctx: AskContext, j: int, seed: int,
                        out: list[Tensor]) -> tuple[Tensor, dict[str, Any]]:
-    """The ``j``-th point of the ask (search cube, ``d``) as the acquisition's maximiser, with
-    ``out`` (this ask's earlier points) and the pending points as ``X_pending``; a Sobol point
-    when the maximisation finds no distinct candidate."""
+    """The ask's ``j``-th point ``d``, the acquisition's maximiser with ``out`` (this ask's earlier
+    points) pending too; a Sobol point when no distinct candidate is left."""
     X_pend = torch.stack(ctx.pending + out) if (ctx.pending or out) else None
-    acq = make_acquisition(ctx.model, opt.cfg.acquisition, ctx.feasibility, ctx.slack_scales, ctx.known_fns,
+    acq = make_acquisition(ctx.model, opt.cfg.acquisition, ctx.best_f is None, ctx.slack_scales, ctx.known_fns,
                            ctx.known_scales, seed + j, X_pend, ctx.best_f)
     x, val = optimize_acquisition(acq, ctx.lb, ctx.ub, ctx.starts, seed + 7919 * (j + 1), ctx.pending + out,
                                   ctx.X_all, opt.cfg.acquisition, opt.grid)
     if x is None:
-        opt._fallbacks += 1
         return opt._to_search(opt._sobol_point()), {"phase": ctx.phase, "fallback": "sobol",
                                                     "reason": "no distinct candidate",
                                                     "fit_seconds": ctx.t_fit if j == 0 else 0.0}
@@ -202,16 +166,14 @@ def _acquisition_point(opt: "BayesianOptimizer", ctx: AskContext, j: int, seed: 
 
 
 def tabu_slack(opt: "BayesianOptimizer", X: Tensor) -> Tensor:
-    """``...``: the max-norm distance of search-cube points ``X`` (``... x d``) to the nearest
-    tabu centre less ``TABU_RADIUS`` (>= 0: outside every ball)."""
+    """``...``: max-norm distance of ``X`` (``... x d``) to the nearest tabu centre less ``TABU_RADIUS``."""
     centres = torch.tensor(opt.trust_region.tabu, dtype=X.dtype, device=X.device)
     return (X.unsqueeze(-2) - centres).abs().amax(-1).amin(-1) - TABU_RADIUS
 
+
 def region_center(opt: "BayesianOptimizer") -> tuple[int | None, float | None, float | None]:
-    """The trust region's centre row, the epoch's best feasible objective (None: none) and,
-    while none is feasible, the epoch's least total violation (else None); the epoch: the
-    told rows from ``epoch_start`` on (all of them while its first point is untold).
-    (None, None, None) while no row is usable; a relocated epoch with none: the run's best."""
+    """(the region's centre row, the epoch's best feasible objective, its least violation while none
+    is feasible) over the rows from ``epoch_start`` on; a relocated epoch without a usable row: the run's best."""
     n = len(opt.data)
     start = opt.trust_region.epoch_start if opt.trust_region.epoch_start < n else 0
     rows = torch.arange(start, n)

@@ -1,16 +1,9 @@
-"""bo's derivative-free local search (``LocalSearch``; docs/bo.md): COBYLA chains from the best
-feasible point once the trust region has restarted ``after`` times.
-
-A chain takes the asks until it ends; one that improved the best by more than ``rechain`` is
-followed at once by another from its best, otherwise BO resumes and a new chain starts at a later
-restart from a best point no chain has visited. With ``rugged_noise`` (opt-in) a COBYQA chain also
-starts early when the ruggedness test (``ruggedness``) finds the objective rugged. A chain is the
-solver on the objective over ``|f(x0)|`` and the slacks over their spread, constraints
-``slack / spread >= margin``, the declared step variables held; it is replayed from its start on
-the told values at each ask (``slsqp.ValueMemo``), so resume needs only its start and scales. It
-ends when the solver returns, after ``max_evals`` points, or ``patience`` points without a better
-one beyond its first model's (d + 1 for COBYLA, 2 d + 1 for COBYQA).
-"""
+"""bo's derivative-free local search (``LocalSearch``; docs/bo.md): COBYLA chains from the best feasible
+point once the trust region has restarted ``after`` times. A chain takes the asks until it ends; one
+that improved the best by over ``rechain`` is followed by another, else the next waits for a later
+restart and an unvisited best. A chain (objective over ``|f(x0)|``, slacks over their spread, step
+variables held) is replayed on the told values each ask (``slsqp.ValueMemo``): resume needs only its
+start and scales. With ``rugged_noise`` (opt-in) a COBYQA chain starts early on a rugged objective."""
 
 from __future__ import annotations
 
@@ -21,19 +14,25 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
+from botorch.fit import fit_gpytorch_mll
+from botorch.models import SingleTaskGP
+from botorch.models.transforms import Standardize
+from gpytorch.mlls import ExactMarginalLogLikelihood
+from scipy.optimize import Bounds, NonlinearConstraint, minimize
 from torch import Tensor
 
 from wingbo.optim.base import ObservedData
+from wingbo.optim.bo.model import FIT_ERRORS
+from wingbo.optim.bo.config import require
 from wingbo.optim.bo.strategies.base import AskState, Strategy
-from wingbo.optim.bo.strategies.ruggedness import objective_noise_share
 from wingbo.optim.slsqp import ChainStop, NeedEvaluation, ValueMemo, point_key
 
-__all__ = ["LocalChain", "LocalSearch", "LocalSearchConfig"]
+__all__ = ["LocalChain", "LocalSearch", "LocalSearchConfig", "objective_noise_share"]
 
 #: the solvers' final trust-region radius (unit cube): far below any tolerance the suite measures
 FINAL_RADIUS = 1e-9
-#: the ruggedness test's cadence in told points: each test is a GP fit (0.1-1 s)
-RUGGED_TEST_EVERY = 5
+#: the ruggedness test's cadence in told points (each test is a GP fit), and its fit's iterations
+RUGGED_TEST_EVERY, RUGGED_FIT_MAXITER = 5, 100
 
 
 @dataclass(frozen=True)
@@ -60,23 +59,43 @@ class LocalSearchConfig:
     """The rugged chain's initial radius (unit cube): large enough to step over the ripples."""
 
     def __post_init__(self) -> None:
-        if self.solver not in ("cobyla", "cobyqa"):
-            raise ValueError(f"solver must be 'cobyla' or 'cobyqa', got {self.solver!r}")
-        if self.after < 0 or self.max_evals < 1 or self.patience < 1:
-            raise ValueError("need after >= 0, max_evals >= 1 and patience >= 1")
-        if not (0 < self.radius < 0.5 and self.margin >= 0 and self.rechain >= 0):
-            raise ValueError("need 0 < radius < 0.5, margin >= 0 and rechain >= 0")
-        if ((self.rugged_noise is not None and not 0 < self.rugged_noise < 1) or self.rugged_after < 3
-                or not 0 < self.rugged_radius < 0.5):
-            raise ValueError("need 0 < rugged_noise < 1 (or None), rugged_after >= 3 and 0 < rugged_radius < 0.5")
+        require(self.solver in ("cobyla", "cobyqa"), f"solver must be 'cobyla' or 'cobyqa', got {self.solver!r}")
+        require(self.after >= 0 and self.max_evals >= 1 and self.patience >= 1,
+                "need after >= 0, max_evals >= 1 and patience >= 1")
+        require(0 < self.radius < 0.5 and self.margin >= 0 and self.rechain >= 0,
+                "need 0 < radius < 0.5, margin >= 0 and rechain >= 0")
+        require((self.rugged_noise is None or 0 < self.rugged_noise < 1) and self.rugged_after >= 3
+                and 0 < self.rugged_radius < 0.5,
+                "need 0 < rugged_noise < 1 (or None), rugged_after >= 3 and 0 < rugged_radius < 0.5")
+
+
+def objective_noise_share(data: ObservedData) -> float | None:
+    """The noise variance, a share of the objective's, of a GP with inferred noise (BoTorch's defaults)
+    on the finite objectives: they are deterministic, so this is structure the GP cannot resolve.
+    None for fewer than 3 points, a constant objective or a failed fit."""
+    y = data.objective
+    ok = ~data.failed & torch.isfinite(y)
+    if int(ok.sum()) < 3 or float(y[ok].std()) == 0.0:
+        return None
+    X, Y = data.u[ok].to(torch.float64), y[ok].to(torch.float64).unsqueeze(-1)
+    try:
+        # a failed fit retries from the priors' samples: seeded, so the share is a function of the data
+        with warnings.catch_warnings(), torch.random.fork_rng():
+            torch.manual_seed(0)
+            warnings.simplefilter("ignore")
+            model = SingleTaskGP(X, Y, outcome_transform=Standardize(1))
+            fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model),
+                             optimizer_kwargs={"options": {"maxiter": RUGGED_FIT_MAXITER}})
+        share = float(model.likelihood.noise.detach().reshape(-1)[0])
+    except FIT_ERRORS:
+        return None
+    return share if share == share else None  # NaN: the fit failed without raising
 
 
 @dataclass
 class LocalChain:
-    """One chain: its start ``x0`` (``d``), the objective's and each slack's scale fixed at its
-    start (``fscale``, ``spread``: the replay must see the same function each time), the trust
-    region's restarts then, the objective at ``x0``, the solver and its initial radius, whether
-    it ended (why, and ``n_told`` then), and whether it improved the best."""
+    """One chain: its start ``x0`` ``d``, the objective's and slacks' scales there (every replay sees
+    the same function), the region's restarts then, ``f(x0)``, solver, radius, and how it ended."""
 
     x0: tuple[float, ...]
     fscale: float
@@ -90,6 +109,15 @@ class LocalChain:
     reason: str = ""
     end: int = -1
 
+    @classmethod
+    def start(cls, x0: np.ndarray, data: ObservedData, f0: float, restarts: int, radius: float,
+              solver: str) -> "LocalChain":
+        """A chain from ``x0``, the slacks' spread taken over the told data."""
+        sl = data.slacks[~data.failed & torch.isfinite(data.slacks).all(-1)]
+        spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
+        return cls(tuple(x0.tolist()), abs(f0) or 1.0, tuple(float(s) for s in spread), restarts, f0,
+                   radius=radius, solver=solver)
+
 
 @dataclass
 class LocalSearch(Strategy):
@@ -102,20 +130,15 @@ class LocalSearch(Strategy):
         self.memo: ValueMemo | None = None
         self.chains: list[LocalChain] = []
         self.visited: set[bytes] = set()  # every point a chain has asked for
-        # the ruggedness test's share per told count (None: no fit): a function of the data, not state
-        self.rugged_shares: dict[int, float | None] = {}
-
-    def _memo(self, m: int) -> ValueMemo:
-        if self.memo is None:
-            self.memo = ValueMemo(m)
-        return self.memo
+        self.rugged_shares: dict[int, float | None] = {}  # told count -> noise share (a function of the data)
 
     def wants(self, state: AskState) -> bool:
         return state.opt.cfg.trust_region.trust_region
 
     def observe(self, opt, u: Tensor, outcome) -> None:
         if opt.cfg.trust_region.trust_region:
-            self._memo(opt.n_constraints).add(u, outcome)
+            self.memo = self.memo or ValueMemo(opt.n_constraints)
+            self.memo.add(u, outcome)
 
     def _new_chain(self, state: AskState) -> LocalChain | None:
         """A chain from the best feasible point (see the module docstring), or None."""
@@ -124,45 +147,31 @@ class LocalSearch(Strategy):
         rugged = False
         if restarts >= cfg.after:
             radius, solver = cfg.radius, cfg.solver
-        elif self._rugged_turn(data):  # the test itself (a GP fit) waits for the cheap checks below
+        elif (cfg.rugged_noise is not None and len(data) >= cfg.rugged_after
+              and (len(data) - cfg.rugged_after) % RUGGED_TEST_EVERY == 0):  # the test (a GP fit) comes last
             radius, solver, rugged = cfg.rugged_radius, "cobyqa", True
         else:
             return None
         best = data.best_feasible()
-        if best is None:
+        x0 = None if best is None else data.u[best[0]].numpy()
+        if (x0 is None or any(point_key(np.asarray(c.x0)) == point_key(x0) for c in self.chains)
+                or (last is not None and not last.improved and (restarts <= last.restarts
+                                                                or point_key(x0) in self.visited))
+                or (rugged and not self._rugged(data))):
             return None
-        x0 = data.u[best[0]].numpy()
-        if any(point_key(np.asarray(c.x0)) == point_key(x0) for c in self.chains):
-            return None
-        if last is not None and not last.improved and (restarts <= last.restarts or point_key(x0) in self.visited):
-            return None
-        if rugged and not self._rugged(data):
-            return None
-        ok = ~data.failed & torch.isfinite(data.slacks).all(-1)
-        sl = data.slacks[ok]
-        spread = sl.std(0).clamp(min=1e-12).tolist() if len(sl) > 1 else [1.0] * data.m
-        return LocalChain(tuple(x0.tolist()), abs(float(best[1])) or 1.0, tuple(float(s) for s in spread), restarts,
-                          float(best[1]), radius=radius, solver=solver)
-
-    def _rugged_turn(self, data: ObservedData) -> bool:
-        c = self.cfg
-        return (c.rugged_noise is not None and len(data) >= c.rugged_after
-                and (len(data) - c.rugged_after) % RUGGED_TEST_EVERY == 0)
+        return LocalChain.start(x0, data, float(best[1]), restarts, radius, solver)
 
     def _rugged(self, data: ObservedData) -> bool:
-        n = len(data)
-        if n not in self.rugged_shares:
-            self.rugged_shares[n] = objective_noise_share(data)
-        share = self.rugged_shares[n]
+        if len(data) not in self.rugged_shares:
+            self.rugged_shares[len(data)] = objective_noise_share(data)
+        share = self.rugged_shares[len(data)]
         return share is not None and share >= self.cfg.rugged_noise
 
     def _replay(self, chain: LocalChain, is_pending: Callable[[np.ndarray], bool],
                 free: list[int] | None) -> tuple[np.ndarray | None, str]:
-        """Re-run ``chain`` on the memo: ``(x, "")`` for the next point to ask, ``(None, reason)``
-        when it ended, ``(None, "pending")`` while it waits on an asked point. ``free``: the
-        coordinates the solver moves (None: all)."""
-        from scipy.optimize import Bounds, NonlinearConstraint, minimize
-
+        """Re-run ``chain`` on the memo moving the coordinates ``free`` (None: all): ``(x, "")`` the next
+        point to ask, ``(None, reason)`` when it ended or waits (``"pending"``): the solver returned,
+        ``max_evals`` points, or ``patience`` without a better one beyond its first model's (d + 1, 2 d + 1)."""
         cfg, memo = self.cfg, self.memo
         n_model_points = 2 * len(chain.x0) + 1 if chain.solver == "cobyqa" else len(chain.x0) + 1
         spread = np.asarray(chain.spread)
@@ -191,13 +200,12 @@ class LocalSearch(Strategy):
             return obj / chain.fscale, sl / spread
 
         x0 = np.asarray(chain.x0)
-        embed, x_start = (lambda z: z), x0
-        if free is not None:
-            def embed(z: np.ndarray) -> np.ndarray:
-                x = x0.copy()
-                x[free] = z
-                return x
-            x_start = x0[free]
+        free = list(range(x0.size)) if free is None else free
+
+        def embed(z: np.ndarray) -> np.ndarray:  # the moved coordinates -> the point
+            x = x0.copy()
+            x[free] = z
+            return x
         cons = [NonlinearConstraint(lambda z: lookup(embed(z))[1], cfg.margin, np.inf)] if memo.m else []
         if chain.solver == "cobyqa":
             options = {"maxfev": 10 * cfg.max_evals, "initial_tr_radius": chain.radius,
@@ -207,7 +215,7 @@ class LocalSearch(Strategy):
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                res = minimize(lambda z: lookup(embed(z))[0], x_start, method=chain.solver.upper(),
+                res = minimize(lambda z: lookup(embed(z))[0], x0[free], method=chain.solver.upper(),
                                bounds=Bounds(0.0, 1.0), constraints=cons, options=options)
         except NeedEvaluation as need:
             return need.x, ""
@@ -216,10 +224,9 @@ class LocalSearch(Strategy):
         return None, f"{chain.solver}: {res.message}"
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
-        """At most one point (a chain's next point depends on the last one's value); none when
-        no chain may run now or the active one waits on a pending point."""
+        """At most one point (a chain's next point depends on the last one's value)."""
         opt = state.opt
-        self._memo(opt.n_constraints)
+        self.memo = self.memo or ValueMemo(opt.n_constraints)
         keys_already = {point_key(a.numpy()) for a in state.already}
         is_pending = lambda x: point_key(x) in opt._pending or point_key(x) in keys_already  # noqa: E731
         free = opt.grid.free if opt.grid else None

@@ -1,21 +1,7 @@
-"""Model steps: the GP's own constrained optimum instead of the acquisition's maximiser, on some
-asks (``Strategy.needs_model``).
-
-``EndgameExploit`` (bo): in the trust region's end-game (side <= ``tr_length``), every
-``every``-th BO ask's first point is argmin of the posterior mean of the objective subject to the
-predicted slacks (mean - ``beta`` std) >= 0 and the exact known constraints, by SLSQP in the region
-from the best feasible points: a model-based local step where the GP is dense around the incumbent.
-
-``FeasibilityStep`` (bo): while nothing is feasible, from the ``after``-th BO ask on, every
-``every``-th ask's first point is the same constrained mean optimum from the three least-violating
-points, or, where the predicted feasible set in the region is empty to SLSQP, the point the
-mean slacks predict most feasible (capped at ``margin`` of their spread). The probability of
-feasibility rewards a large posterior std, which in 10-D sends points to the region's corners;
-the mean walks the violation down.
-
-Both count BO asks (``BayesianOptimizer._n_bo_asks``, after this ask's fit) and fall back to the
-acquisition when the model's optimum is already a sample.
-"""
+"""Model steps (docs/bo.md): the GP's constrained optimum instead of the acquisition's maximiser on some
+BO asks (the acquisition proposes when it is already a sample). ``EndgameExploit``: in the region's
+end-game, argmin of the mean objective s.t. the mean slacks >= 0. ``FeasibilityStep``: while nothing is
+feasible, the same from the least-violating points, else the point the mean slacks predict most feasible."""
 
 from __future__ import annotations
 
@@ -26,6 +12,7 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.bo.acquisition import posterior_mean_most_feasible, posterior_mean_optimum
+from wingbo.optim.bo.config import require
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 
 __all__ = ["EndgameExploit", "EndgameExploitConfig", "FeasibilityStep", "FeasibilityStepConfig"]
@@ -37,12 +24,9 @@ class EndgameExploitConfig:
     """Take the step on every this-many BO asks (every second: the acquisition keeps exploring)."""
     tr_length: float = 0.1
     """Only once the region's side is at most this (its end-game, where the GP is dense)."""
-    beta: float = 0.0
-    """Predicted slacks as mean - beta std (0: the mean)."""
 
     def __post_init__(self) -> None:
-        if self.every < 1 or not self.tr_length > 0 or self.beta < 0:
-            raise ValueError(f"need every >= 1, tr_length > 0 and beta >= 0, got {self}")
+        require(self.every >= 1 and self.tr_length > 0, f"need every >= 1 and tr_length > 0, got {self}")
 
 
 @dataclass
@@ -53,12 +37,11 @@ class EndgameExploit(Strategy):
 
     def wants(self, state: AskState) -> bool:
         ctx, n, e = state.ctx, state.opt._n_bo_asks, self.cfg.every
-        return (ctx.phase == "tr" and (n - 1) % e == e - 1
-                and state.opt.trust_region.length <= self.cfg.tr_length)
+        return ctx.phase == "tr" and (n - 1) % e == e - 1 and state.opt.trust_region.length <= self.cfg.tr_length
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         c = state.ctx
-        x = posterior_mean_optimum(c.model, c.lb, c.ub, c.starts, c.pending, c.X_all, c.search_fns, self.cfg.beta)
+        x = posterior_mean_optimum(c.model, c.lb, c.ub, c.starts, c.pending, c.X_all, c.search_fns)
         return ([], []) if x is None else ([x], [{"step": "exploit"}])
 
 
@@ -72,8 +55,8 @@ class FeasibilityStepConfig:
     """The most-feasible fallback's cap on the smallest predicted slack, in units of its spread."""
 
     def __post_init__(self) -> None:
-        if self.every < 1 or self.after < 0 or not self.margin > 0:
-            raise ValueError(f"need every >= 1, after >= 0 and margin > 0, got {self}")
+        require(self.every >= 1 and self.after >= 0 and self.margin > 0,
+                f"need every >= 1, after >= 0 and margin > 0, got {self}")
 
 
 @dataclass
@@ -85,12 +68,12 @@ class FeasibilityStep(Strategy):
     def wants(self, state: AskState) -> bool:
         # every BO ask before the first feasible point is a feasibility ask: those before this one number n - 1
         past = state.opt._n_bo_asks - 1 - self.cfg.after
-        return state.ctx.feasibility and past >= 0 and past % self.cfg.every == self.cfg.every - 1
+        return state.ctx.best_f is None and past >= 0 and past % self.cfg.every == self.cfg.every - 1
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         c = state.ctx
         least = [c.X_all[i] for i in torch.argsort(c.viol)[:3].tolist()]
-        x = posterior_mean_optimum(c.model, c.lb, c.ub, least, c.pending, c.X_all, c.search_fns, 0.0)
+        x = posterior_mean_optimum(c.model, c.lb, c.ub, least, c.pending, c.X_all, c.search_fns)
         if x is None:
             x = posterior_mean_most_feasible(c.model, c.lb, c.ub, least, c.pending, c.X_all, c.search_fns,
                                              c.slack_scales, self.cfg.margin)

@@ -1,14 +1,7 @@
-"""bo-grad's gradient polish (``Polish``; docs/bo.md): SLSQP chains on the evaluator's gradients,
-and the convergence check at their ends.
-
-A chain is SLSQP (``jac=True``) on the objective over its start value and the slacks, from the
-best feasible point (a relocated epoch's best), the declared step variables held, replayed in
-ask/tell form (``slsqp.SLSQPChain``); the next starts ``gap`` evaluations after the last ended, from
-a point no chain has visited. A start on a symmetry plane (every partial in a coordinate exactly 0)
-is moved ``nudge`` off it. A chain that ends at a KKT point starts the trust region's confirmation
-(``TrustRegion.confirm``); its collapse is convergence (``convergence``), and a run that goes on
-relocates away from the KKT point (``begin_ask``), where the next chain starts.
-"""
+"""bo-grad's gradient polish (``Polish``; docs/bo.md): SLSQP chains on the evaluator's gradients from
+the best feasible point (a relocated epoch's), replayed in ask/tell form (``slsqp.SLSQPChain``), ``gap``
+evaluations apart. A chain ending at a KKT point starts the trust region's confirmation; its collapse
+is convergence, and a run that goes on relocates away from the KKT point."""
 
 from __future__ import annotations
 
@@ -20,6 +13,7 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.base import ObservedData
+from wingbo.optim.bo.config import require
 from wingbo.optim.bo.strategies.base import AskState, Strategy
 from wingbo.optim.slsqp import GradientMemo, SLSQPChain, kkt_check, point_key
 
@@ -52,17 +46,16 @@ class PolishConfig:
     """The trust region's side when it confirms a KKT point."""
 
     def __post_init__(self) -> None:
-        if self.gap < 0 or self.max_evals < 1 or self.maxiter < 1 or not 0 <= self.nudge < 0.5:
-            raise ValueError(f"need gap >= 0, max_evals >= 1, maxiter >= 1 and 0 <= nudge < 0.5, got {self}")
-        if not (self.ftol > 0 and self.margin >= 0 and self.kkt_tol > 0 and self.active_tol >= 0
-                and self.confirm_length > 0):
-            raise ValueError(f"need ftol > 0, margin >= 0, kkt_tol > 0, active_tol >= 0, confirm_length > 0: {self}")
+        require(self.gap >= 0 and self.max_evals >= 1 and self.maxiter >= 1 and 0 <= self.nudge < 0.5,
+                f"need gap >= 0, max_evals >= 1, maxiter >= 1 and 0 <= nudge < 0.5, got {self}")
+        require(self.ftol > 0 and self.margin >= 0 and self.kkt_tol > 0 and self.active_tol >= 0
+                and self.confirm_length > 0,
+                f"need ftol > 0, margin >= 0, kkt_tol > 0, active_tol >= 0, confirm_length > 0: {self}")
 
 
 @dataclass
 class PolishChain:
-    """One chain: its start ``x0`` (``d``), whether it ended, why, ``n_told`` when it did, and the
-    coordinates its start was nudged in (``x0`` is then untold)."""
+    """One chain: its start ``x0``, how it ended, the coordinates its start was nudged in (then untold)."""
 
     x0: tuple[float, ...]
     done: bool = False
@@ -86,11 +79,6 @@ class Polish(Strategy):
         self.visited: set[bytes] = set()  # every point a chain has asked for
         self.kkt: dict[str, Any] | None = None  # the KKT point a confirmation runs around
 
-    def _memo(self, opt) -> GradientMemo:
-        if self.memo is None:
-            self.memo = GradientMemo(opt.dim, opt.n_constraints)
-        return self.memo
-
     def begin_ask(self, state: AskState) -> None:
         opt = state.opt
         tabu = (opt._to_search(opt.data.u[self.kkt["eval_index"]]).tolist()
@@ -101,7 +89,9 @@ class Polish(Strategy):
         return True
 
     def observe(self, opt, u: Tensor, outcome) -> None:
-        self._memo(opt).add(u, outcome)
+        if self.memo is None:
+            self.memo = GradientMemo(opt.dim, opt.n_constraints)
+        self.memo.add(u, outcome)
 
     def convergence(self, opt) -> str | None:
         if not (opt.trust_region.collapsed and self.kkt is not None):
@@ -110,9 +100,8 @@ class Polish(Strategy):
                 f"the trust region around it collapsed below {opt.cfg.trust_region.tr_length_min:g} without improvement")
 
     def _off_symmetry_planes(self, x0: np.ndarray, fixed: tuple[int, ...]) -> tuple[np.ndarray, tuple[int, ...]]:
-        """``x0`` moved ``nudge`` towards 0.5 in every coordinate but ``fixed`` (the step variables,
-        whose partials are 0 everywhere) in which the objective's and every slack's partial are
-        exactly 0 there, and those coordinates."""
+        """``x0`` moved ``nudge`` towards 0.5 in each coordinate (but ``fixed``) in which every partial is
+        exactly 0 there (a symmetry plane), and those coordinates."""
         rec = self.memo.get(x0)
         if rec is None or self.cfg.nudge <= 0:
             return x0, ()
@@ -130,12 +119,12 @@ class Polish(Strategy):
 
     def propose(self, state: AskState) -> tuple[list[Tensor], list[dict[str, Any]]]:
         opt, c, data = state.opt, self.cfg, state.data
-        memo = self._memo(opt)
+        if self.memo is None:
+            self.memo = GradientMemo(opt.dim, opt.n_constraints)
         row, epoch_best, _ = opt._region_center()
         start_row = row if opt.trust_region.epoch_start > 0 and epoch_best is not None else None
         fixed = tuple(opt.grid.steps)
-        out: list[Tensor] = []
-        infos: list[dict[str, Any]] = []
+        out, infos = [], []  # points, ask infos
         keys_already = {point_key(a.numpy()) for a in state.already}
         is_pending = lambda x: point_key(x) in opt._pending or point_key(x) in keys_already  # noqa: E731
         done_before = sum(ch.done for ch in self.chains)
@@ -147,19 +136,17 @@ class Polish(Strategy):
                 start = start_row if start_row is not None else best[0] if best is not None else None
                 if start is None or (last_end is not None and opt.n_told - last_end < c.gap):
                     break
-                x0 = data.u[start].numpy()
-                if point_key(x0) in self.visited or any(point_key(np.asarray(ch.x0)) == point_key(x0)
-                                                        for ch in self.chains):
+                start_key = point_key(data.u[start].numpy())
+                if start_key in self.visited or any(point_key(np.asarray(ch.x0)) == start_key for ch in self.chains):
                     break
-                start_key = point_key(x0)
-                x0, nudged = self._off_symmetry_planes(x0, fixed)
+                x0, nudged = self._off_symmetry_planes(data.u[start].numpy(), fixed)
                 if nudged:  # no second chain from the same told start
                     self.visited.add(start_key)
                 self.chains.append(PolishChain(tuple(x0.tolist()), nudged=nudged))
                 active = [(len(self.chains) - 1, self.chains[-1])]
             index, chain = active[0]
             step = SLSQPChain(chain.x0, c.maxiter, c.ftol, c.margin, c.max_evals, False, c.patience, c.min_step,
-                              fixed=fixed).replay(memo, is_pending)
+                              fixed=fixed).replay(self.memo, is_pending)
             if step.done:
                 chain.done, chain.reason, chain.end = True, step.reason, opt.n_told
                 continue
@@ -177,10 +164,9 @@ class Polish(Strategy):
         return out, infos
 
     def _check_convergence(self, opt) -> None:
-        """After a chain ended: if the best feasible point (a relocated epoch's best) satisfies the
-        KKT conditions, confirm it (in a relocated epoch: it goes tabu, the region relocates)."""
-        relocated = opt.trust_region.epoch_start > 0
-        if relocated:
+        """After a chain ended: a best point (a relocated epoch's) at a KKT point is confirmed (in a
+        relocated epoch: goes tabu)."""
+        if relocated := opt.trust_region.epoch_start > 0:
             row, value, _ = opt._region_center()
             best = None if value is None else (row, value)
         else:
@@ -199,7 +185,7 @@ class Polish(Strategy):
         opt.trust_region.confirm(self.cfg.confirm_length)
 
     def state_dict(self, data: ObservedData) -> dict[str, Any]:
-        """``chains``, ``visited``, ``kkt`` and ``grads``, the memo's gradients in the order of ``data``."""
+        """``chains``, ``visited``, ``kkt`` and the memo's gradients in the order of ``data``."""
         return {"chains": [asdict(ch) for ch in self.chains], "visited": sorted(self.visited), "kkt": self.kkt,
                 "grads": self.memo.gradient_state(data) if self.memo is not None else None}
 
