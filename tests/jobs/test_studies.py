@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -203,7 +204,8 @@ def test_robustness_study_tiny_run_and_report(tmp_path):
 @pytest.mark.slow
 def test_sensitivity_study_tiny_run(tmp_path):
     pytest.importorskip("SALib")
-    cfg = SensitivityConfig(problem=COARSE, n_base=256, n_fast=128, oat_points=5, num_resamples=20)
+    cfg = SensitivityConfig(problem=COARSE, n_base=256, replicates=3, n_fast=128, oat_points=5, num_resamples=20,
+                            check_points=16)
     r = run_study(cfg, tmp_path, isolate=False, progress=False, fsync=False)
     assert r.status == "completed"
     box = r.points["box-sobol"]["indices"]
@@ -212,7 +214,16 @@ def test_sensitivity_study_tiny_run(tmp_path):
     assert st["f_hz"] > 0.3 and st["c_theta"] < 0.05
     for name in ("sobol_box.png", "sobol_optimum.png", "local_sensitivity.png", "one_at_a_time.png"):
         assert (tmp_path / name).is_file()
-    assert "Cross-check of the totals against FAST" in (tmp_path / "report.md").read_text()
+    assert len(box) == 32 and all(x["ST_conf"] > 0 and x["S1_conf"] > 0 for x in box)
+    # the cross-check: 3 samples of 2N with seeds of their own, a different estimate
+    check = r.points["box-check"]
+    assert check["n_evaluations"] == 3 * 512 * 10 == 2 * r.points["box-sobol"]["n_evaluations"]
+    assert [x["ST"] for x in check["indices"]] != [x["ST"] for x in box]
+    report = (tmp_path / "report.md").read_text()
+    assert report.count("Cross-check against an independent estimate from 3 samples of N = 512") == 2
+    assert report.count("Cross-check against extended FAST") == 2
+    csv = pd.read_csv(tmp_path / "sobol_indices.csv")
+    assert sorted(set(csv["method"])) == ["check", "fast", "sobol"] and len(csv) == 2 * 3 * 32
 
 
 @pytest.mark.slow

@@ -20,8 +20,9 @@ studies:
                reference optimiser); P*, f, L, C_R, Re against mass; a power law P* ~ m^k with its
                95 % interval; the active bounds and constraints per mass
   twist        the twisted and the flat wing (theta_tip = theta_root) at every mass: power saved [%]
-  sensitivity  Sobol first-order and total indices (SALib, bootstrap intervals; box and the optimum's
-               neighbourhood; cross-checked by FAST), gradient elasticities, the paper's one-at-a-time study
+  sensitivity  Sobol first-order and total indices (SALib; intervals from independently scrambled
+               samples; box and the optimum's neighbourhood; cross-checked by an independent sample of
+               twice the size, and by FAST), gradient elasticities, the paper's one-at-a-time study
   robustness   P* and the lift margin under +- tolerances (Monte Carlo), and the robust optimum with
                P(lift < m g) <= alpha (chance constraint on common random numbers)
 
@@ -33,7 +34,7 @@ examples:
   wingbo study mass-sweep --workers 2                       # 20 masses, 2 g .. 100 g
   wingbo study mass-sweep --masses 5,10,20 --budget 40
   wingbo study twist --masses 10,30,60 --workers 2
-  wingbo study sensitivity --n-base 16384 --workers 2
+  wingbo study sensitivity --n-base 4096 --replicates 8 --workers 2
   wingbo study robustness --tolerance f_hz=0.2 --tolerance phi_m_deg=2 --alpha 0.05,0.01
   wingbo study mass-sweep --config my_sweep.toml --report-only --out data/runs/study-mass-sweep
 """
@@ -49,9 +50,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", "-o", metavar="DIR", help="results folder (default data/runs/study-NAME)")
     s = p.add_argument_group("settings (each replaces the config's)")
     s.add_argument("--masses", metavar="G,G", help="mass-sweep, twist: body masses [g], comma-separated")
-    s.add_argument("--budget", type=int, metavar="N", help="mass-sweep, twist: bo-grad evaluations per mass")
+    s.add_argument("--budget", type=int, metavar="N",
+                   help="mass-sweep, twist: the optimiser's evaluations per mass at most (it stops at convergence)")
     s.add_argument("--method", metavar="NAME", help="mass-sweep, twist: the optimiser (default bo-grad)")
-    s.add_argument("--n-base", type=int, metavar="N", help="sensitivity: Saltelli's N (a power of 2)")
+    s.add_argument("--n-base", type=int, metavar="N", help="sensitivity: Saltelli's N per replicate (a power of 2)")
+    s.add_argument("--replicates", type=int, metavar="R",
+                   help="sensitivity: independently scrambled Saltelli samples (1: one sample, bootstrap interval)")
     s.add_argument("--n-fast", type=int, metavar="N", help="sensitivity: FAST's N per variable")
     s.add_argument("--radius", type=float, metavar="R",
                    help="sensitivity: the optimum's neighbourhood, +- R of each variable's box span")
@@ -90,10 +94,10 @@ def _config(args: argparse.Namespace, base: dict | None = None):
     else:
         config = load_study_config(cls, args.config) if args.config else cls()
     doc = config.to_dict()
-    given = {k for k in ("masses", "budget", "method", "n_base", "n_fast", "radius", "tolerance", "alpha",
+    given = {k for k in ("masses", "budget", "method", "n_base", "replicates", "n_fast", "radius", "tolerance", "alpha",
                          "n_samples", "mass_g", "space", "seed") if getattr(args, k) is not None}
     allowed = {"mass-sweep": {"masses", "budget", "method", "space", "seed"},
-               "sensitivity": {"n_base", "n_fast", "radius", "mass_g", "space", "seed"},
+               "sensitivity": {"n_base", "replicates", "n_fast", "radius", "mass_g", "space", "seed"},
                "robustness": {"tolerance", "alpha", "n_samples", "mass_g", "space", "seed"}}
     allowed["twist"] = allowed["mass-sweep"]
     bad = sorted(given - allowed[args.name])
@@ -117,7 +121,7 @@ def _config(args: argparse.Namespace, base: dict | None = None):
             if not sep:
                 raise CommandError(f"--tolerance takes VAR=T (e.g. f_hz=0.1), got {item!r}")
         doc["tolerances"] = tol
-    for k in ("budget", "method", "n_base", "n_fast", "radius", "n_samples", "seed"):
+    for k in ("budget", "method", "n_base", "replicates", "n_fast", "radius", "n_samples", "seed"):
         if getattr(args, k) is not None:
             doc[k] = getattr(args, k)
     for k in ("mass_g", "space"):

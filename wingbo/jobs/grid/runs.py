@@ -13,7 +13,7 @@ import contextlib
 import math
 import time
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import pandas as pd
 
@@ -27,9 +27,13 @@ __all__ = ["stored_run_state", "skipped_result", "execute_run", "failed_result",
 
 
 def stored_run_state(run_dir: Path, spec: MethodSpec, seed: int, batch_size: int, budget: int,
-                     stored_config: dict[str, Any]) -> str:
+                     stored_config: dict[str, Any], stop: Sequence[Any] = ()) -> str:
     """``run_state`` of the run directory ``run_dir`` against what a job would run there (the
-    comparison's and the benchmark's rule): ``missing`` | ``completed`` | ``unfinished``."""
+    comparison's and the benchmark's rule): ``missing`` | ``completed`` | ``unfinished``.
+
+    stop: the run's termination criteria besides the budget (``wingbo.termination``); a run
+    that one of them stopped before the budget is completed when it ran under the same budget
+    and criteria (run.json's ``stop``)."""
     if not is_run_dir(run_dir):
         return "missing"
     try:
@@ -42,6 +46,11 @@ def stored_run_state(run_dir: Path, spec: MethodSpec, seed: int, batch_size: int
     if same and meta.get("status") == "completed" and int(meta.get("n_evaluations") or 0) >= budget \
             and int(meta.get("budget") or 0) >= budget:
         return "completed"
+    if stop and same and meta.get("status") == "completed" and meta.get("stop_reason"):
+        from wingbo.termination import Budget, describe_all
+
+        if meta.get("stop") == describe_all([Budget(budget), *stop]):
+            return "completed"
     return "unfinished"
 
 
@@ -55,12 +64,13 @@ def skipped_result(base: dict[str, Any], run_dir: Path) -> dict[str, Any]:
 def execute_run(base: dict[str, Any], build_problem: Callable[[], Any], spec: MethodSpec, seed: int, budget: int,
                 batch_size: int, run_dir: Path, stored_config: dict[str, Any], resume_hint: str, *,
                 progress: bool, evaluator: Any, callback: Callable[[pd.DataFrame], None] | None, fsync: bool,
-                threads: int | None, lock_wait: float) -> dict[str, Any]:
+                threads: int | None, lock_wait: float, stop: Sequence[Any] = ()) -> dict[str, Any]:
     """Build the problem and ``spec``'s optimiser, run or resume the run (what a comparison's and a
     benchmark's ``run_one`` share) and return ``base`` with what happened.
 
     ``threads``: see ``run_one``; ``lock_wait``: seconds to wait for a run directory that another
-    process still holds (a worker of a killed driver may hold its lock for a moment)."""
+    process still holds (a worker of a killed driver may hold its lock for a moment); ``stop``:
+    termination criteria besides the budget (``wingbo.termination``, the runner's ``stop``)."""
     from wingbo.errors import RunConfigError
     from wingbo.optim.registry import make_resumed_optimizer
     from wingbo.runner import RunOptions, run
@@ -86,7 +96,7 @@ def execute_run(base: dict[str, Any], build_problem: Callable[[], Any], spec: Me
         deadline = time.monotonic() + lock_wait
         while True:
             try:
-                summary = run(problem, optimizer, budget, run_dir, batch_size=batch_size,
+                summary = run(problem, optimizer, budget, run_dir, batch_size=batch_size, stop=stop,
                               progress=progress, evaluator=evaluator, fsync=fsync, callback=callback,
                               options=RunOptions(method=spec.method, config=stored_config, resume_hint=resume_hint))
                 break

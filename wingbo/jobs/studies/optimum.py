@@ -14,7 +14,7 @@ import torch
 from wingbo.jobs.grid.config import MethodSpec
 from wingbo.jobs.grid.runs import execute_run, stored_run_state
 from wingbo.problems.hover_spec import HoverSpec
-from wingbo.records import read_run
+from wingbo.records import read_metadata, read_run
 from wingbo.records.summaries import best_feasible_row
 
 __all__ = ["ACTIVE_TOL", "OUTPUTS", "optimise", "design_summary", "stored_suite_optimum"]
@@ -46,24 +46,29 @@ def design_summary(problem, u: list[float]) -> dict[str, Any]:
 
 
 def optimise(spec: HoverSpec, point_dir: Path, method: str, budget: int, seed: int, n_sobol: int, n_starts: int,
-             *, fsync: bool, callback: Callable | None, progress: bool = False) -> dict[str, Any]:
-    """The optimum of ``spec``: ``method`` run for ``budget`` evaluations into
-    ``point_dir/<method>`` (skipped when complete, resumed when not), then multi-start SLSQP
-    (``n_sobol`` Sobol points, ``n_starts`` chains, ``seed``) from scratch. Returns both
-    results, their relative difference and the better design's ``design_summary``."""
+             *, fsync: bool, callback: Callable | None, progress: bool = False, converged: bool = False
+             ) -> dict[str, Any]:
+    """The optimum of ``spec``: ``method`` run for ``budget`` evaluations (with ``converged``: until
+    the optimiser declares convergence, ``budget`` at most) into ``point_dir/<method>`` (skipped
+    when complete, resumed when not), then multi-start SLSQP (``n_sobol`` Sobol points,
+    ``n_starts`` chains, ``seed``) from scratch. Returns both results, their relative difference
+    and the better design's ``design_summary``."""
     from wingbo.optim.reference import find_reference_optimum
+    from wingbo.termination import Converged
 
     problem = spec.build()
     run_dir = point_dir / method
     mspec = MethodSpec(method)
     stored = {"options": {}, "problem_args": spec.identity()}
-    if stored_run_state(run_dir, mspec, seed, 1, budget, stored) != "completed":
+    stop = [Converged()] if converged else []
+    if stored_run_state(run_dir, mspec, seed, 1, budget, stored, stop) != "completed":
         execute_run({"label": method, "seed": seed, "run_dir": str(run_dir)}, spec.build, mspec, seed, budget, 1,
                     run_dir, stored, "rerun the same study command", progress=progress, evaluator=None,
-                    callback=callback, fsync=fsync, threads=None, lock_wait=30.0)
+                    callback=callback, fsync=fsync, threads=None, lock_wait=30.0, stop=stop)
     df = read_run(run_dir)
     row = best_feasible_row(df)
-    bo = {"method": method, "budget": budget, "n_evaluations": int(len(df)), "objective": math.inf, "u": None}
+    bo = {"method": method, "budget": budget, "n_evaluations": int(len(df)), "objective": math.inf, "u": None,
+          "stop_reason": read_metadata(run_dir).get("stop_reason")}
     if row is not None:
         bo.update(objective=float(row["objective"]), u=[float(row[f"u{j}"]) for j in range(problem.dim)],
                   eval_index=int(row["eval_index"]) if "eval_index" in row else None)

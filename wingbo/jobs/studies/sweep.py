@@ -38,9 +38,17 @@ class MassSweepConfig:
     """A mass sweep (module docstring).
 
     masses_g: body masses [g]; problem: ``HoverSpec`` fields other than the mass (default the
-    scaling-law box); method, budget: the optimiser and its evaluations per mass; n_sobol,
+    scaling-law box); method, budget: the optimiser and its evaluations per mass at most;
+    converged: end each run when the optimiser declares convergence (``wingbo.termination.Converged``;
+    bo-grad: its polish ended at a KKT point and the trust region around it collapsed without
+    improvement), so that ``budget`` is a cap rather than the length of every run; n_sobol,
     n_starts: the reference optimiser's Sobol scan and SLSQP chains; agreement: the largest
     relative difference between the two optima the report calls a confirmation; seed: every run's.
+
+    Why a cap with convergence and not a fixed count: how many evaluations bo-grad's polish
+    needs varies with the mass (about 30 where the optimum sits in the corner of the box, more
+    than 100 where its chain follows the lift constraint a long way), and a fixed count that
+    stops a chain on its way reports a point of the path, not the optimiser's optimum.
     """
 
     study: ClassVar[str] = "mass-sweep"
@@ -49,7 +57,8 @@ class MassSweepConfig:
     masses_g: tuple[float, ...] = field(default_factory=default_masses)
     problem: Mapping[str, Any] = field(default_factory=lambda: {"space": "scaling-law"})
     method: str = "bo-grad"
-    budget: int = 60
+    budget: int = 300
+    converged: bool = True
     n_sobol: int = 512
     n_starts: int = 8
     agreement: float = 1e-4
@@ -64,6 +73,8 @@ class MassSweepConfig:
             positive_int(name, getattr(self, name))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not isinstance(self.converged, bool):
+            raise ValueError(f"converged must be true or false, got {self.converged!r}")
         if not isinstance(self.agreement, (int, float)) or not self.agreement > 0:
             raise ValueError(f"agreement must be a number > 0, got {self.agreement!r}")
         from wingbo.optim.registry import METHODS
@@ -73,7 +84,8 @@ class MassSweepConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return {"study": self.study, "masses_g": list(self.masses_g), "problem": dict(self.problem),
-                "method": self.method, "budget": self.budget, "n_sobol": self.n_sobol, "n_starts": self.n_starts,
+                "method": self.method, "budget": self.budget, "converged": self.converged, "n_sobol": self.n_sobol,
+                "n_starts": self.n_starts,
                 "agreement": self.agreement, "seed": self.seed}
 
     @classmethod
@@ -106,15 +118,18 @@ class MassSweepStudy(Study):
 
     def point_config(self, config: MassSweepConfig, label: str, out: Path) -> dict[str, Any]:
         m, flat = config.point(label)
-        return {"problem": problem_spec(config.problem, mass_g=m, flat_wing=flat).identity(), "method": config.method,
-                "budget": config.budget, "n_sobol": config.n_sobol, "n_starts": config.n_starts, "seed": config.seed}
+        doc = {"problem": problem_spec(config.problem, mass_g=m, flat_wing=flat).identity(), "method": config.method,
+               "budget": config.budget, "n_sobol": config.n_sobol, "n_starts": config.n_starts, "seed": config.seed}
+        if config.converged:  # a point of a fixed-count run keeps the settings it was computed with
+            doc["converged"] = True
+        return doc
 
     def run_point(self, config: MassSweepConfig, label: str, point_dir: Path, out: Path, *, progress: bool,
                   fsync: bool, callback: Callable | None) -> dict[str, Any]:
         m, flat = config.point(label)
         spec = problem_spec(config.problem, mass_g=m, flat_wing=flat)
         return optimise(spec, point_dir, config.method, config.budget, config.seed, config.n_sobol,
-                        config.n_starts, fsync=fsync, callback=callback)
+                        config.n_starts, fsync=fsync, callback=callback, converged=config.converged)
 
     def report(self, config: MassSweepConfig, out: Path, points: Mapping[str, dict[str, Any]]) -> dict[str, Path]:
         table = sweep_table(config, points, "twisted")
@@ -192,8 +207,15 @@ def sweep_table(config: MassSweepConfig, points: Mapping[str, dict[str, Any]], w
             "C_R_high": box["C_R_mm"][1],
             "stored_name": stored[0] if stored else "", "stored_p_star": stored[1] if stored else math.nan,
             "n_evaluations": p["optimiser"]["n_evaluations"], "reference_evaluations": p["reference"]["n_evaluations"],
+            "converged": str(p["optimiser"].get("stop_reason") or "").startswith("converged"),
         })
     return pd.DataFrame(rows)
+
+
+def _budget_text(config: MassSweepConfig) -> str:
+    if config.converged:
+        return f"until it declares convergence ({config.budget} evaluations at most)"
+    return f"with {config.budget} evaluations"
 
 
 def _g(v: float, digits: int = 5) -> str:
@@ -222,9 +244,16 @@ def _fit_line(name: str, fit) -> str:
 def mass_sweep_markdown(config: MassSweepConfig, t: pd.DataFrame, fit, fit_lift=None) -> str:
     lines = [f"# Mass sweep: minimum P* against body mass ({len(t)} of {len(config.masses_g)} masses)", ""]
     box = ", ".join(f"{k} = {v}" for k, v in config.problem.items())
-    lines += [f"Problem: {box}; at each mass {config.method} with {config.budget} evaluations (seed {config.seed}), "
+    lines += [f"Problem: {box}; at each mass {config.method} {_budget_text(config)} (seed {config.seed}), "
               f"confirmed by the reference optimiser (multi-start SLSQP, {config.n_sobol} Sobol points, "
               f"{config.n_starts} chains). P* is the better of the two.", ""]
+    if config.converged and len(t):
+        n = t["n_evaluations"]
+        capped = int((~t["converged"]).sum())
+        lines += [f"{config.method} declared convergence after {int(n.min())} to {int(n.max())} evaluations "
+                  f"(median {int(n.median())}, {int(n.sum())} in all)"
+                  + (f"; {capped} of {len(t)} runs reached the cap of {config.budget} first." if capped else
+                     "; no run reached the cap.") , ""]
     if fit is not None:
         lines += [_fit_line("Power law, every mass:", fit), ""]
     if fit_lift is not None:
@@ -239,19 +268,23 @@ def mass_sweep_markdown(config: MassSweepConfig, t: pd.DataFrame, fit, fit_lift=
         st = t[t["stored_name"] != ""]
         for _, r in st.iterrows():
             lines.append(f"- {r['mass_g']:g} g against the stored optimum of `{r['stored_name']}` "
-                         f"({r['stored_p_star']:.8g} W/g): {100 * (r['p_star'] / r['stored_p_star'] - 1):+.2g} %")
+                         f"({r['stored_p_star']:.8g} W/g): {100 * (r['p_star'] / r['stored_p_star'] - 1):+.2g} % "
+                         f"({config.method}'s own optimum "
+                         f"{100 * (r['optimiser_p_star'] / r['stored_p_star'] - 1):+.2g} %)")
         if len(st):
             lines.append("")
-        lines += ["| m [g] | P* [W/g] | rel. diff | r0 | L [mm] | C_R [mm] | f [Hz] | φ_m | θ_r | θ_t | C_θ | Re "
+        lines += ["| m [g] | P* [W/g] | rel. diff | evals | r0 | L [mm] | C_R [mm] | f [Hz] | φ_m | θ_r | θ_t | C_θ | Re "
                   "| active constraints | bounds at |",
-                  "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|"]
+                  "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|"]
         for _, r in t.iterrows():
             lines.append(f"| {r['mass_g']:g} | {r['p_star']:.6g} | {r['relative_difference']:+.1e} | "
+                         f"{r['n_evaluations']} | "
                          f"{r['r0_mm']:.4g} | {r['L_mm']:.4g} | {r['C_R_mm']:.4g} | {r['f_hz']:.4g} | "
                          f"{r['phi_m_deg']:.4g} | {r['theta_root_deg']:.4g} | {r['theta_tip_deg']:.4g} | "
                          f"{r['c_theta']:.3g} | {r['reynolds']:.0f} | {r['active_constraints'] or '–'} | "
                          f"{_bounds_short(r['active_bounds'])} |")
-        lines += ["", "rel. diff: the optimiser's P* over the reference optimiser's, minus 1. ↑ / ↓: the variable "
+        lines += ["", "rel. diff: the optimiser's P* over the reference optimiser's, minus 1; evals: the optimiser's "
+                  "evaluations. ↑ / ↓: the variable "
                   "is at its upper / lower bound (within 1e-6 of the unit cube).", ""]
         flat = t[t["phi_m_deg"] <= 1e-6]
         if len(flat):
@@ -263,8 +296,8 @@ def mass_sweep_markdown(config: MassSweepConfig, t: pd.DataFrame, fit, fit_lift=
         bad = t[t["relative_difference"].abs() > config.agreement]
         if len(bad):
             lines += [f"Where {config.method} missed the reference optimum by more than {100 * config.agreement:g} % "
-                      f"({', '.join(f'{m:g} g' for m in bad['mass_g'])}), its {config.budget} evaluations ended in "
-                      "another basin; the reported P* is the reference optimiser's.", ""]
+                      f"({', '.join(f'{m:g} g' for m in bad['mass_g'])}), its run ended elsewhere (in another "
+                      "basin, or on its way at the cap); the reported P* is the better of the two.", ""]
         re_on = t[t["active_constraints"].str.contains("reynolds")]
         if len(re_on):
             lines.append(f"Re = Re_max is active from {re_on['mass_g'].min():g} g "
@@ -279,7 +312,7 @@ def mass_sweep_markdown(config: MassSweepConfig, t: pd.DataFrame, fit, fit_lift=
 def twist_markdown(config: TwistConfig, t: pd.DataFrame) -> str:
     lines = [f"# Twist: the twisted wing against the flat one ({len(t)} of {len(config.masses_g)} masses)", "",
              f"At each mass the optimum of the twisted wing (8 variables) and of the flat wing (θ_tip = θ_root, "
-             f"7 variables), each by {config.method} ({config.budget} evaluations) confirmed by the reference "
+             f"7 variables), each by {config.method} {_budget_text(config)}, confirmed by the reference "
              f"optimiser. Saved: 1 - P*_twisted / P*_flat.", ""]
     if len(t):
         agree = [f"{int((t[c].abs() <= config.agreement).sum())} of {len(t)} ({w})"
