@@ -222,6 +222,7 @@ def test_sensitivity_study_tiny_run(tmp_path):
     report = (tmp_path / "report.md").read_text()
     assert report.count("Cross-check against an independent estimate from 3 samples of N = 512") == 2
     assert report.count("Cross-check against extended FAST") == 2
+    assert all(r.points[k]["cpu_seconds"] > 0 for k in ("box-sobol", "optimum-check", "local"))
     csv = pd.read_csv(tmp_path / "sobol_indices.csv")
     assert sorted(set(csv["method"])) == ["check", "fast", "sobol"] and len(csv) == 2 * 3 * 32
 

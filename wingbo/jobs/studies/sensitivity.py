@@ -312,7 +312,7 @@ class SensitivityStudy(Study):
         nom = read_nominal(out)
         x_opt = np.array([nom["design"][c] for c in problem.space.columns])
         names = problem.space.columns
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         if label == "local":
             from wingbo.jobs.reproduce.compute import sensitivity as one_at_a_time
 
@@ -320,7 +320,8 @@ class SensitivityStudy(Study):
             sweeps, summary = one_at_a_time(problem, list(x_opt), config.oat_points)
             return {"local": local.to_dict("records"), "oat": sweeps.to_dict("records"),
                     "oat_summary": summary.drop(columns=["symbol"]).to_dict("records"),
-                    "n_evaluations": int(len(sweeps) + 1), "seconds": time.perf_counter() - t0}
+                    "n_evaluations": int(len(sweeps) + 1), "seconds": time.perf_counter() - t0,
+                    "cpu_seconds": time.process_time() - c0}
         region, method = label.split("-")
         bounds = region_bounds(problem, x_opt, region, config.radius)
         sample_problem = config.sample_spec.build()
@@ -333,7 +334,7 @@ class SensitivityStudy(Study):
                                   config.num_resamples if config.replicates == 1 else 0, config.replicates, stream=1)
         else:
             df, n = fast_indices(fn, names, bounds, config.n_fast, config.seed, config.num_resamples)
-        seconds = time.perf_counter() - t0
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
         # the sample's quadrature against the problem's, on check_points Sobol points of the region
         from wingbo.sampling import sobol
 
@@ -342,7 +343,7 @@ class SensitivityStudy(Study):
         coarse, fine = fn(X), model_outputs(problem, config.chunk)(X)
         diff = {k: float(np.max(np.abs(coarse[k] / fine[k] - 1.0))) for k in ("lift_g", "power_w")}
         return {"region": region, "method": method, "bounds": bounds.tolist(), "indices": df.to_dict("records"),
-                "n_evaluations": n, "seconds": seconds, "resolution_difference": diff}
+                "n_evaluations": n, "seconds": seconds, "cpu_seconds": cpu, "resolution_difference": diff}
 
     def report(self, config: SensitivityConfig, out: Path, points: Mapping[str, dict[str, Any]]) -> dict[str, Path]:
         from wingbo.jobs.studies.figures import plot_local_sensitivity, plot_sobol
@@ -376,10 +377,10 @@ class SensitivityStudy(Study):
             res = ", ".join(f"{k} = {v}" for k, v in config.sample_resolution.items()) or "the problem's"
             if config.replicates > 1:
                 how = (f"{config.replicates} independently scrambled Saltelli samples of N = {config.n_base} "
-                       f"({s['n_evaluations']} evaluations, {s['seconds']:.1f} s); each index is the mean of the "
+                       f"({s['n_evaluations']} evaluations, {_time(s)}); each index is the mean of the "
                        f"{config.replicates} estimates, its 95 % half-width t s / √{config.replicates} from their spread")
             else:
-                how = (f"Saltelli sample N = {config.n_base} ({s['n_evaluations']} evaluations, {s['seconds']:.1f} s), "
+                how = (f"Saltelli sample N = {config.n_base} ({s['n_evaluations']} evaluations, {_time(s)}), "
                        f"SALib's bootstrap half-widths ({config.num_resamples} resamples)")
             lines += [f"## Sobol indices over {what}", "",
                       f"{how}; quadrature {res} (at {config.check_points} points of the region it differs from the "
@@ -398,13 +399,13 @@ class SensitivityStudy(Study):
                 lines += ["", *cross_check_lines(df, pd.DataFrame(c["indices"]),
                                                  f"an independent estimate from {config.replicates} samples of "
                                                  f"N = {2 * config.n_base} (seeds of its own; {c['n_evaluations']} "
-                                                 f"evaluations, {c['seconds']:.1f} s)", "check"), ""]
+                                                 f"evaluations, {_time(c)})", "check"), ""]
             f = points.get(f"{region}-fast")
             if f is not None:
                 lines += ["", *cross_check_lines(df, pd.DataFrame(f["indices"]),
                                                  f"extended FAST (a second opinion with its own bias; N = "
                                                  f"{config.n_fast} per variable, {f['n_evaluations']} evaluations, "
-                                                 f"{f['seconds']:.1f} s)", "FAST", totals_only=True), ""]
+                                                 f"{_time(f)})", "FAST", totals_only=True), ""]
             fig = plot_sobol(df, OUTPUTS, f"Sobol indices over {what}")
             files[f"sobol_{region}"] = save_figure(fig, out / f"sobol_{region}")[0]
             lines += [f"Figure: `sobol_{region}.png`.", ""]
@@ -436,6 +437,12 @@ class SensitivityStudy(Study):
         atomic_write_text(out / "report.md", "\n".join(lines))
         files["report"] = out / "report.md"
         return files
+
+
+def _time(point: Mapping[str, Any]) -> str:
+    """A point's time: wall and, where recorded, CPU seconds."""
+    cpu = point.get("cpu_seconds")
+    return f"{point['seconds']:.1f} s" + (f" wall, {cpu:.1f} CPU s" if cpu is not None else "")
 
 
 def _interval_text(config: SensitivityConfig) -> str:
