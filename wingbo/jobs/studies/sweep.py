@@ -2,9 +2,9 @@
 
 ``mass-sweep``: at every body mass of ``masses_g`` (2 g to 100 g, log-spaced, by default with
 the suite's 10 g and 60 g), the minimum P* on the scaling-law box of that mass, found by
-bo-grad (``budget`` evaluations through the runner) and confirmed by the reference optimiser
-(multi-start SLSQP); the report tables P*, the design, Re and the active bounds and
-constraints per mass, fits ``P* = c m^k`` with a 95 % interval on ``k``, and compares the
+bo-grad (through the runner until it declares convergence, ``budget`` evaluations at most)
+and confirmed by the reference optimiser (multi-start SLSQP); the report tables P*, the
+design, Re and the active bounds and constraints per mass, fits ``P* = c m^k`` with a 95 % interval on ``k``, and compares the
 10 g and 60 g points with the package's stored optima (hover-10g, hover-60g).
 
 ``twist``: the same at each mass for the twisted wing and for the flat one
