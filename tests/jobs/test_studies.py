@@ -217,7 +217,7 @@ def test_sensitivity_study_tiny_run(tmp_path):
 
 @pytest.mark.slow
 def test_mass_sweep_and_twist_tiny_runs(tmp_path):
-    sweep = MassSweepConfig(masses_g=(5.0, 20.0, 60.0), problem={"space": "scaling-law", **COARSE}, budget=25,
+    sweep = MassSweepConfig(masses_g=(10.0, 20.0, 60.0), problem={"space": "scaling-law", **COARSE}, budget=25,
                             n_sobol=64, n_starts=2)
     r = run_study(sweep, tmp_path / "sweep", isolate=False, progress=False, fsync=False)
     assert r.status == "completed" and len(r.points) == 3

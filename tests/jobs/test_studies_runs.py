@@ -25,9 +25,37 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 # ---------------------------------------------------------------------------------------- resume
+def _finished(out: Path) -> list[float]:
+    """The masses whose point has finished (its point file exists)."""
+    return [m for m in (4.0, 8.0, 16.0) if (run_dir_for(out, mass_label(m), 0) / POINT_FILE).is_file()]
+
+
+def _stamps(out: Path, masses: list[float]) -> dict[float, str]:
+    """When each point of ``masses`` finished (its point file's stamp)."""
+    return {m: json.loads((run_dir_for(out, mass_label(m), 0) / POINT_FILE).read_text())["finished"] for m in masses}
+
+
+def _run_until_one_more_point_and_signal(cmd, env, out: Path, sig) -> str:
+    """Starts ``cmd``, waits until a point beyond those finished now has finished, sends ``sig``
+    to its process group (the driver and its worker, as a kill or a terminal's Ctrl-C would)
+    and returns what the driver wrote to stderr."""
+    before = len(_finished(out))
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 300
+    while len(_finished(out)) <= before and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert len(_finished(out)) > before, proc.stderr.read() if proc.poll() is not None else "no point finished in time"
+    os.killpg(proc.pid, sig)
+    proc.wait(timeout=120)
+    return proc.stderr.read()
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["SIGKILL", "SIGINT"])
-def test_a_study_resumes_after_a_kill_without_rerunning_finished_points(tmp_path, sig):
+def test_a_study_resumes_after_a_kill_and_a_ctrl_c_without_rerunning_finished_points(tmp_path):
+    """SIGKILL of the driver and its worker after a point has finished, then Ctrl-C (SIGINT) of
+    the rerun after one more has: each rerun skips the points finished before it and computes
+    the rest, and no finished point is recomputed."""
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "wingbo.cli", "study", "mass-sweep", "--masses", "4,8,16", "--budget", "20",
            "--space", "scaling-law", "--out", str(out), "--no-progress"]
@@ -35,26 +63,24 @@ def test_a_study_resumes_after_a_kill_without_rerunning_finished_points(tmp_path
     cfg.write_text('n_sobol = 64\nn_starts = 2\n[problem]\nspace = "scaling-law"\nn_span = 4\nn_time = 8\n')
     cmd += ["--config", str(cfg)]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    first = run_dir_for(out, mass_label(4.0), 0) / POINT_FILE
-    deadline = time.monotonic() + 300
-    while not first.is_file() and time.monotonic() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert first.is_file(), proc.stderr.read() if proc.poll() is not None else "no point finished in time"
-    os.killpg(proc.pid, sig)  # the driver and its worker, as a terminal's Ctrl-C or a kill would
-    proc.wait(timeout=120)
-    stamp = json.loads(first.read_text())["finished"]
-    # how many points the kill left finished depends on the machine's speed (one, usually; all
+    _run_until_one_more_point_and_signal(cmd, env, out, signal.SIGKILL)
+    # how many points a signal leaves finished depends on the machine's speed (one, usually; all
     # three on a fast machine, whose in-flight points finish cleanly on Ctrl-C): the test asserts
-    # what holds in every case, that the rerun skips each finished point and computes the rest
-    done_before = [m for m in (4.0, 8.0, 16.0) if (run_dir_for(out, mass_label(m), 0) / POINT_FILE).is_file()]
-    assert 1 <= len(done_before) <= 3
+    # what holds in every case, that a rerun skips each finished point and computes the rest
+    done = _finished(out)
+    stamps = _stamps(out, done)
+    if len(done) < 3:
+        err = _run_until_one_more_point_and_signal(cmd, env, out, signal.SIGINT)
+        assert f"{len(done)} already complete, {3 - len(done)} to run" in err
+        done = _finished(out)
+        assert set(stamps) < set(done)
+        assert _stamps(out, list(stamps)) == stamps  # not recomputed
+        stamps = _stamps(out, done)
     rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr
-    assert f"{len(done_before)} already complete, {3 - len(done_before)} to run" in rerun.stderr
-    assert json.loads(first.read_text())["finished"] == stamp  # not recomputed
-    assert all((run_dir_for(out, mass_label(m), 0) / POINT_FILE).is_file() for m in (4.0, 8.0, 16.0))
+    assert f"{len(done)} already complete, {3 - len(done)} to run" in rerun.stderr
+    assert _stamps(out, list(stamps)) == stamps  # not recomputed
+    assert _finished(out) == [4.0, 8.0, 16.0]
 
 
 @pytest.mark.slow
