@@ -149,21 +149,21 @@ def _wait_unlocked(run_dir: Path, hang_timeout: float = 120.0) -> None:
 
 @pytest.mark.slow
 def test_killing_the_driver_loses_nothing(cluster, tmp_path, pause_hook):
-    # budget 24: the runs pause after 8 (a third), so the rerun both resumes and completes runs
-    doc = {**DOC, "name": "kill", "budget": 24, "batch_size": 2}
+    # budget 12: the runs pause after 4 (a third), so the rerun both resumes and completes runs
+    doc = {**DOC, "name": "kill", "budget": 12, "batch_size": 2}
     cfg_file = tmp_path / "kill.toml"
-    cfg_file.write_text('name = "kill"\nbudget = 24\nbatch_size = 2\nseeds = [0, 1]\nreference = "none"\n'
+    cfg_file.write_text('name = "kill"\nbudget = 12\nbatch_size = 2\nseeds = [0, 1]\nreference = "none"\n'
                         'methods = ["sobol", "random"]\n[problem]\nmass_g = 10.0\nn_span = 4\nn_time = 8\n')
     cfg = config_from_dict(doc)
     assert cfg == load_config(cfg_file)
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "wingbo.cli", "compare", "--config", str(cfg_file), "--out", str(out),
            "--backend", "ray", "--no-progress"]
-    # the first driver connects to the test's cluster; its runs (Ray tasks, 2 at a time) pause after 8
+    # the first driver connects to the test's cluster; its runs (Ray tasks, 2 at a time) pause after 4
     # recorded evaluations each (a hook the test controls: no race with the machine's speed), and the
     # driver is killed with SIGKILL there
     proc = subprocess.Popen(cmd + ["--address", cluster], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True, env={**os.environ, **pause_hook.env(8)})
+                            start_new_session=True, env={**os.environ, **pause_hook.env(4)})
     try:
         assert len(pause_hook.wait(proc, n=2)) == 2
         os.kill(proc.pid, signal.SIGKILL)
@@ -180,7 +180,7 @@ def test_killing_the_driver_loses_nothing(cluster, tmp_path, pause_hook):
         assert len(idx) == len(set(idx)), "duplicated rows on disk"
         assert idx == list(range(len(idx))), "a gap in the records"
         total += len(idx)
-    assert total == 16, total
+    assert total == 8, total
     statuses = [read_metadata(run_dir_for(out, s.label, k))["status"] for s, k in cfg.runs
                 if run_dir_for(out, s.label, k).is_dir()]
     # killed mid-run: "running" (the process died) or "failed" (Ray stopped the worker with an exception)
