@@ -38,42 +38,57 @@ def _prefix() -> list[str]:
     return [setpriv, f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups"]
 
 
-@pytest.fixture
-def world():
-    """A folder every user may traverse, with a copy of the package (``src``), a writable home
-    and a read-only folder ``ro``."""
+@pytest.fixture(scope="module")
+def installed():
+    """A folder every user may traverse, with a copy of the package (``src``), made and checked
+    once for the module (each check starts a Python that imports torch)."""
     base = Path(tempfile.mkdtemp(prefix="wingbo-ro-"))
     base.chmod(0o755)
     src = base / "src"
     shutil.copytree(PACKAGE, src / "wingbo", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     for p in (src, *src.rglob("*")):
         p.chmod(0o755 if p.is_dir() else 0o644)
-    home = base / "home"
-    home.mkdir(mode=0o777)
-    home.chmod(0o777)
-    ro = base / "ro"
-    ro.mkdir()
-    why = _cannot_run(home)
+    why = _cannot_run(_case(base, "probe")[0])
     if why:
         shutil.rmtree(base, ignore_errors=True)
         pytest.skip(why)
-    yield base, home, ro
+    yield base
+    shutil.rmtree(base, ignore_errors=True)
+
+
+def _case(base: Path, name: str) -> tuple[Path, Path]:
+    """``base/name`` with a writable home and a folder ``ro`` of the test's own."""
+    case = base / name
+    case.mkdir(mode=0o755)
+    case.chmod(0o755)
+    home = case / "home"
+    home.mkdir(mode=0o777)
+    home.chmod(0o777)
+    ro = case / "ro"
+    ro.mkdir()
+    return home, ro
+
+
+@pytest.fixture
+def world(installed, request):
+    """``(base, home, ro)``: the shared copy of the package and this test's own home and ``ro``."""
+    home, ro = _case(installed, request.node.name)
+    yield installed, home, ro
     for p in (ro, *ro.rglob("*")):
         if p.is_dir():
             p.chmod(0o755)
-    shutil.rmtree(base, ignore_errors=True)
 
 
 def _env(home: Path) -> dict[str, str]:
     return {**os.environ, "HOME": str(home), "MPLCONFIGDIR": str(home / "mpl"), "TMPDIR": str(home),
-            "PYTHONPATH": str(home.parent / "src"), "PYTHONDONTWRITEBYTECODE": "1"}
+            "PYTHONPATH": str(home.parent.parent / "src"), "PYTHONDONTWRITEBYTECODE": "1"}
 
 
 def _cannot_run(home: Path) -> str | None:
     """Why the other user cannot run wingbo from the copy (None when it can)."""
     p = subprocess.run([*_prefix(), sys.executable, "-c", "import torch, pandas, wingbo.cli; print(wingbo.__file__)"],
                        capture_output=True, text=True, env=_env(home), cwd=home, timeout=300)
-    if p.returncode != 0 or not p.stdout.strip().startswith(str(home.parent / "src")):
+    if p.returncode != 0 or not p.stdout.strip().startswith(str(home.parent.parent / "src")):
         last = (p.stderr.strip().splitlines() or ["no output"])[-1]
         return (f"the user nobody cannot run {sys.executable} with wingbo's packages (the interpreter or its "
                 f"site-packages are not readable by other users): {last}")
