@@ -46,7 +46,10 @@ def _run_until_one_more_point_and_signal(cmd, env, out: Path, sig) -> str:
     while len(_finished(out)) <= before and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.2)
     assert len(_finished(out)) > before, proc.stderr.read() if proc.poll() is not None else "no point finished in time"
-    os.killpg(proc.pid, sig)
+    try:
+        os.killpg(proc.pid, sig)
+    except ProcessLookupError:  # the last point finished and the study ended before the signal
+        pass
     proc.wait(timeout=120)
     return proc.stderr.read()
 
