@@ -32,7 +32,8 @@ from matplotlib.figure import Figure
 __all__ = [
     "STYLE", "COMPONENT_STYLE", "VARIABLE_LABELS",
     "plot_figure8", "plot_figure9", "plot_sensitivity", "plot_pitch_contours",
-    "plot_samples", "plot_convergence", "plot_feasible_fraction", "plot_time_per_iteration", "save_figure",
+    "plot_samples", "plot_convergence", "plot_feasible_fraction", "plot_time_per_iteration", "plot_pareto",
+    "save_figure",
 ]
 
 STYLE: dict[str, object] = {
@@ -614,4 +615,70 @@ def plot_time_per_iteration(series: Mapping[str, Sequence[pd.Series]]) -> Figure
         ax.set_title("Ask time, median over seeds", fontsize=8.5)
         handles, labs = ax.get_legend_handles_labels()
         fig.legend(handles, labs, loc="outside lower center", ncol=min(len(handles), 3), frameon=False)
+    return fig
+
+
+def plot_pareto(objectives, feasible, labels: Sequence[str], colour=None, colour_label: str = "f [Hz]",
+                reference_front=None, x: int = 1, y: int = 0, title: str | None = None) -> Figure:
+    """The designs of a two-objective run and its Pareto front, 3.5 x 2.8 in.
+
+    Args:
+        objectives: ``n x k`` objective values (minimised, ``k >= 2``; NaN where failed).
+        feasible: ``n`` bool.
+        labels: ``k`` axis labels (with units).
+        colour: ``n`` values that colour the feasible designs (the flapping frequency), or None.
+        colour_label: the colour bar's label.
+        reference_front: ``p x k`` points of a reference front (the exact one), drawn as a line.
+        x, y: the objectives on the horizontal and vertical axes (default: the second one against
+            the first, P* over the tip radius).
+        title: an optional panel title.
+
+    Feasible designs are dots (coloured by ``colour``), infeasible ones grey crosses, the front of
+    the feasible ones a black staircase (the region it dominates is above and to the right) and
+    the reference front a dashed line. The axes span the feasible designs and the reference front.
+    """
+    from wingbo.optim.pareto import pareto_front
+
+    Y = np.asarray(objectives, dtype=float)
+    if Y.ndim != 2 or Y.shape[1] < 2:
+        raise ValueError(f"plot_pareto: objectives must be n x k with k >= 2, got shape {Y.shape}")
+    feas = np.asarray(feasible, dtype=bool).reshape(-1)
+    if feas.shape[0] != Y.shape[0] or len(labels) != Y.shape[1]:
+        raise ValueError(f"plot_pareto: {Y.shape[0]} rows of {Y.shape[1]} objectives need as many feasible flags "
+                         f"(got {feas.shape[0]}) and {Y.shape[1]} labels (got {len(labels)})")
+    ok = np.isfinite(Y[:, [x, y]]).all(-1)
+    good, bad = ok & feas, ok & ~feas
+    with _style():
+        fig = _figure(COLUMN_WIDTH_IN, 2.8)
+        ax = fig.subplots()
+        ax.scatter(Y[bad, x], Y[bad, y], marker="x", s=10, lw=0.6, color="0.6", label=f"infeasible ({int(bad.sum())})")
+        if good.any():
+            c = None if colour is None else np.asarray(colour, dtype=float).reshape(-1)[good]
+            sc = ax.scatter(Y[good, x], Y[good, y], c=c, cmap="viridis" if c is not None else None, s=10,
+                            color=None if c is not None else "tab:blue", edgecolors="none", zorder=3,
+                            label=f"feasible ({int(good.sum())})")
+            if c is not None:
+                fig.colorbar(sc, ax=ax, label=colour_label, pad=0.02)
+            two = Y[good][:, [x, y]]
+            front = pareto_front(two).numpy()
+            front = front[np.argsort(front[:, 0])]
+            ax.step(front[:, 0], front[:, 1], where="post", color="black", lw=1.1, zorder=4,
+                    label=f"front ({front.shape[0]})")
+        if reference_front is not None:
+            R = np.asarray(reference_front, dtype=float)
+            R = R[np.argsort(R[:, x])]
+            ax.plot(R[:, x], R[:, y], color="tab:red", ls="--", lw=1.1, zorder=5, label="reference front")
+        shown = [Y[good][:, [x, y]]] + ([np.asarray(reference_front, dtype=float)[:, [x, y]]]
+                                         if reference_front is not None else [])
+        pts = np.concatenate(shown) if sum(len(a) for a in shown) else Y[ok][:, [x, y]]
+        if len(pts):
+            lo, hi = pts.min(0), pts.max(0)
+            pad = 0.05 * np.where(hi > lo, hi - lo, np.maximum(np.abs(hi), 1.0))
+            ax.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
+            ax.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
+        ax.set_xlabel(labels[x])
+        ax.set_ylabel(labels[y])
+        ax.legend(loc="upper right", fontsize=7)
+        if title:
+            _panel_label(ax, title)
     return fig

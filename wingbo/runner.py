@@ -67,7 +67,7 @@ from wingbo.evaluators import Evaluator, as_evaluator
 from wingbo.optim.base import Optimizer
 from wingbo.problems.base import Problem
 from wingbo.records import (CHECKPOINT_FILE, RUN_FILE, RecordSchema, RunRecorder, best_feasible_row, best_so_far,
-                            is_run_dir, outcome_from_frame, read_metadata, read_run, repair_hint)
+                            front_hypervolume, is_run_dir, outcome_from_frame, read_metadata, read_run, repair_hint)
 from wingbo.records.checkpoint import CHECKPOINT_VERSION, ToldDigest, check_checkpoint, load_checkpoint, save_checkpoint
 from wingbo.records.lock import run_dir_lock
 from wingbo.termination import Budget, RunState, Termination, describe_all
@@ -88,7 +88,11 @@ class RunSummary:
     status: ``completed`` or ``interrupted``; stop_reason: why a completed run stopped (the
     budget or another criterion); n_evaluations: rows in the run now; n_new: points evaluated
     by this call; best_*: the best feasible row (None/NaN if none): best_u is the ``d``
-    unit-cube point, best_design its display-unit columns.
+    unit-cube point, best_design its display-unit columns (of the first objective, for a
+    multi-objective problem); hypervolume: of the feasible front w.r.t. the problem's
+    ``hypervolume_reference`` and log_hypervolume_regret: log10 of its gap to the problem's
+    ``max_hypervolume`` (``records.front_hypervolume``; NaN for one objective, or where the
+    problem does not know the reference or the maximum).
     """
 
     run_dir: Path
@@ -108,18 +112,34 @@ class RunSummary:
     best_u: tuple[float, ...] | None = None
     best_design: dict[str, float] = field(default_factory=dict)
     stop_reason: str | None = None
+    hypervolume: float = math.nan
+    log_hypervolume_regret: float = math.nan
 
     @property
     def completed(self) -> bool:
         return self.status == "completed"
 
 
-def _summary_from_rows(df: pd.DataFrame, schema: RecordSchema, **kw: Any) -> RunSummary:
+def _hypervolume_metadata(problem: Problem) -> dict[str, Any]:
+    """What ``run.json`` stores of a multi-objective problem's hypervolume measure (``{}`` for one
+    objective): the reference point and, where known, the maximum."""
+    if problem.n_objectives < 2:
+        return {}
+    ref, top = problem.hypervolume_reference, problem.max_hypervolume
+    return {"hypervolume_reference": None if ref is None else [float(v) for v in ref],
+            "max_hypervolume": None if top is None else float(top)}
+
+
+def _summary_from_rows(df: pd.DataFrame, schema: RecordSchema, problem: Problem | None = None,
+                       **kw: Any) -> RunSummary:
     n = len(df)
     best: dict[str, Any] = {}
+    if schema.objective_names and problem is not None:
+        best["hypervolume"], best["log_hypervolume_regret"] = front_hypervolume(
+            df, schema.objective_names, problem.hypervolume_reference, problem.max_hypervolume)
     row = best_feasible_row(df) if n else None
     if row is not None:
-        best = {"best_eval_index": int(row["eval_index"]), "best_objective": float(row["objective"]),
+        best |= {"best_eval_index": int(row["eval_index"]), "best_objective": float(row["objective"]),
                 "best_u": tuple(float(row[f"u{j}"]) for j in range(schema.dim)),
                 "best_design": {c: float(row[c]) for c in schema.design_names}}
     return RunSummary(n_evaluations=n, n_feasible=int(df["feasible"].sum()) if n else 0,
@@ -263,14 +283,14 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
             meta = {"format": "wingbo-run", "format_version": 1, "run_id": run_id, **expected, "budget": budget,
                     "evaluator": evaluator.describe(), "versions": package_versions(), "created": utc_now_iso(),
                     "updated": utc_now_iso(), "status": "running", "n_evaluations": 0,
-                    "command": sys.argv if sys.argv and sys.argv[0] else None}
+                    "command": sys.argv if sys.argv and sys.argv[0] else None, **_hypervolume_metadata(problem)}
             # run.json first: from now on the folder is a run (a kill before the first part is harmless)
             write_json_atomic(run_dir / RUN_FILE, meta, fsync=fsync)
         schema = RecordSchema.for_problem(problem, gradients=with_gradients)
         recorder = RunRecorder(run_dir, schema, run_id=run_id, method=method, seed=optimizer.seed, fsync=fsync)
         if existing:
             meta = recorder.update_metadata(budget=max(budget, int(meta.get("budget", 0))), status="running",
-                                            error=None, stop_reason=None)
+                                            error=None, stop_reason=None, **_hypervolume_metadata(problem))
         return _Loop(problem, optimizer, budget, batch_size, stop, evaluator, recorder, run_dir, method, progress,
                      opts, fsync, callback, with_gradients, existing, t_start).go()
 
@@ -455,7 +475,7 @@ class _Loop:
         if status == "interrupted":
             print(f"wingbo: interrupted; stopped cleanly after {len(df)} of {self.budget} evaluations "
                   f"(records in {self.run_dir}); to resume: {self.resume_hint}", file=sys.stderr)
-        return _summary_from_rows(df, self.rec.schema, run_dir=self.run_dir, run_id=self.rec.run_id,
+        return _summary_from_rows(df, self.rec.schema, self.problem, run_dir=self.run_dir, run_id=self.rec.run_id,
                                   method=self.method, seed=self.opt.seed, budget=self.budget, status=status,
                                   n_new=self.n_new, resumed=self.resumed,
                                   elapsed_seconds=time.perf_counter() - self.t_start, stop_reason=reason)

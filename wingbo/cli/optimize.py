@@ -23,7 +23,8 @@ from wingbo.errors import RecordsError
 from wingbo.records import is_run_dir, read_metadata, read_run
 from wingbo.space import PAPER_OPTIMUM
 
-__all__ = ["register", "parse_option", "DEFAULT_METHOD", "DEFAULT_BUDGET", "DEFAULT_RUNS_ROOT"]
+__all__ = ["register", "parse_option", "DEFAULT_METHOD", "DEFAULT_MO_METHOD", "DEFAULT_BUDGET", "DEFAULT_RUNS_ROOT",
+           "format_front", "write_pareto_figure"]
 
 #: bo-grad (BO + SLSQP polish on the model's autograd gradients) reached the model's optimum within
 #: 0.1 % after 27-33 evaluations on each of 5 benchmark seeds; bo's median regret at 100 is 0.068 % (docs/results.md)
@@ -32,6 +33,13 @@ DEFAULT_BUDGET = 100
 DEFAULT_SEED = 0
 DEFAULT_BATCH_SIZE = 1
 DEFAULT_RUNS_ROOT = "data/runs"  # the git-ignored data/ home (data/README.md)
+#: the method of a multi-objective run (``--objectives`` with two or more names) when --method is left out:
+#: constrained qLogNEHVI with the front polished on the model's gradients
+DEFAULT_MO_METHOD = "mobo-grad"
+#: front points printed at the end of a multi-objective run (evenly spread along the front when it has more)
+FRONT_ROWS = 12
+#: the figure of a multi-objective run's designs and front, in its run directory
+PARETO_FIGURE = "pareto.png"
 #: the main job stops when bo-grad declares convergence (its polish ended at a KKT point and the
 #: trust region collapsed around it): the budget's remaining evaluations could not improve it
 DEFAULT_STOP = ("converged",)
@@ -46,6 +54,7 @@ examples:
   wingbo optimize                                   # default bo-grad on the paper's problem, new run under data/runs/
   wingbo optimize --method sobol --budget 200 --seed 3
   wingbo optimize --method bo --batch-size 4 --budget 60 --option num_restarts=20
+  wingbo optimize --objectives power,tip_radius --method sobol   # a Pareto front of P* and tip radius
   wingbo optimize --run-dir runs/bo-s0-20250101-120000   # resume (or --budget N to extend) a run
   wingbo runs runs/*                                # summary table of runs
 
@@ -54,6 +63,9 @@ samples; the finished run equals an uninterrupted one). Options left out are tak
 the stored run; options that differ from it are refused, except a larger --budget, which
 extends the run. Ctrl-C stops cleanly; re-run the same command to resume.
 Default budget {DEFAULT_BUDGET}; records: <run-dir>/parts/*.parquet, read with wingbo.read_run(run_dir).
+With --objectives (two or more of power, tip_radius, wing_mass, frequency) the run ends by
+printing its Pareto front and hypervolume and writing <run-dir>/{PARETO_FIGURE} (the designs
+coloured by frequency, the front, and the stored exact front where there is one).
 """
 
 
@@ -67,6 +79,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     g = p.add_argument_group("run")
     g.add_argument("--method", "-m", default=None, metavar="{" + ",".join(METHODS) + "}",
                    help=f"optimiser (default {DEFAULT_METHOD})")
+    g.add_argument("--objectives", default=None, metavar="NAMES",
+                   help="what is minimised: power (P*, the default) or two or more comma-separated names of "
+                        "power, tip_radius, wing_mass, frequency (a multi-objective run; default method "
+                        f"{DEFAULT_MO_METHOD})")
     g.add_argument("--budget", "-n", type=int, default=None, metavar="N",
                    help=f"total evaluations, initial design included (default {DEFAULT_BUDGET})")
     g.add_argument("--seed", "-s", type=int, default=None, metavar="S", help=f"optimiser seed (default {DEFAULT_SEED})")
@@ -205,7 +221,16 @@ def _optimize(args: argparse.Namespace) -> int:
             raise CommandError(f"--run-dir {run_dir}: exists, is not empty and is not a wingbo run directory")
     where = run_dir or Path(".")
     cfg = (stored or {}).get("config") or {}
-    method = _resolve("--method", args.method, stored, "method", DEFAULT_METHOD, where)
+    stored_problem = cfg.get("problem_args", {}) if stored else {}
+    base = HoverSpec.from_dict(stored_problem, source=f"{where}: problem") if stored_problem else HoverSpec()
+    if args.objectives is not None:
+        objectives = replace(base, objectives=args.objectives).objectives
+        if stored is not None and objectives != base.objectives:
+            raise CommandError(f"{where} was run with --objectives {','.join(base.objectives)}, not "
+                               f"{','.join(objectives)}; leave --objectives out to resume it, or use another --run-dir")
+        base = replace(base, objectives=objectives)
+    default_method = DEFAULT_MO_METHOD if len(base.objectives) > 1 else DEFAULT_METHOD
+    method = _resolve("--method", args.method, stored, "method", default_method, where)
     options = _options_from_args(args, method)
     seed = _resolve("--seed", args.seed, stored, "seed", DEFAULT_SEED, where)
     batch_size = _resolve("--batch-size", args.batch_size, stored, "batch_size", DEFAULT_BATCH_SIZE, where)
@@ -216,8 +241,6 @@ def _optimize(args: argparse.Namespace) -> int:
         raise CommandError(f"{where} has budget {stored['budget']}; --budget may keep or extend it, not shrink it")
     # the problem: the stored run's spec (or the defaults), with the options given now; a given
     # option that differs from the stored run's is refused
-    stored_problem = cfg.get("problem_args", {}) if stored else {}
-    base = HoverSpec.from_dict(stored_problem, source=f"{where}: problem") if stored_problem else HoverSpec()
     for k in _PROBLEM_ARGS:
         given = getattr(args, k)
         flag = "--" + k.replace("_", "-")
@@ -261,7 +284,15 @@ def _optimize(args: argparse.Namespace) -> int:
                   options=RunOptions(method=method, config={"options": options, "problem_args": problem_args},
                                      resume_hint=f"wingbo optimize --run-dir {run_dir}"))
 
-    if args.quiet:
+    if problem.n_objectives > 1:
+        figure = write_pareto_figure(problem, run_dir)
+        if args.quiet:
+            print(f"{run_dir}\t{summary.hypervolume:.6g}")
+        else:
+            print(format_front(problem, run_dir, summary))
+            if figure is not None:
+                print(f"figure: {figure}")
+    elif args.quiet:
         print(f"{run_dir}\t{summary.best_objective:.6g}")
     else:
         print(format_result(problem, run_dir, summary))
@@ -303,6 +334,90 @@ def format_result(problem, run_dir: Path, summary) -> str:
         b = ref_cols[k][0] if k in ref_cols else float("nan")
         lines.append(f"{k:<22}{_fmt(a):>{width}}  {_fmt(b):>{width}}")
     return "\n".join(lines)
+
+
+def _front_rows(problem, df: pd.DataFrame) -> pd.DataFrame:
+    """The feasible Pareto-optimal rows of a multi-objective run, sorted by its second objective."""
+    from wingbo.optim.pareto import pareto_mask
+    from wingbo.records import objective_matrix
+
+    if not len(df):
+        return df
+    Y = objective_matrix(df, problem.objective_names)
+    mask = pareto_mask(torch.tensor(Y), torch.tensor(df["feasible"].to_numpy(dtype=bool))).numpy()
+    front = df[mask]
+    return front.sort_values(f"objective_{problem.objective_names[1]}", kind="stable")
+
+
+def format_front(problem, run_dir: Path, summary) -> str:
+    """The end of a multi-objective run: the counts, the hypervolume (against the stored exact
+    front's, where known) and a short table of the front (at most ``FRONT_ROWS`` rows, evenly
+    spread along it): evaluation, every objective and the frequency."""
+    df = read_run(run_dir)
+    lines = [f"run {summary.run_id}: {summary.n_evaluations} of {summary.budget} evaluations "
+             f"({summary.status}), {summary.n_feasible} feasible, {summary.n_failed} failed; "
+             f"records in {run_dir}"]
+    if summary.stop_reason:
+        lines.append(f"stopped: {summary.stop_reason}")
+    ref, top = problem.hypervolume_reference, problem.max_hypervolume
+    if ref is not None:
+        hv = f"hypervolume {summary.hypervolume:.6g} at reference point ({', '.join(f'{v:.6g}' for v in ref)})"
+        if top is not None:
+            hv += (f"; the exact front's {top:.6g}: {100 * summary.hypervolume / top:.2f} %, "
+                   f"log10 regret {summary.log_hypervolume_regret:.3g}")
+        lines.append(hv)
+    front = _front_rows(problem, df)
+    lines.append("")
+    if not len(front):
+        lines.append("no feasible design found")
+        return "\n".join(lines)
+    picks = front
+    if len(front) > FRONT_ROWS:
+        picks = front.iloc[np.unique(np.round(np.linspace(0, len(front) - 1, FRONT_ROWS)).astype(int))]
+        lines.append(f"Pareto front ({len(picks)} of its {len(front)} points)")
+    else:
+        lines.append(f"Pareto front ({len(front)} points)")
+    cols = [f"objective_{n}" for n in problem.objective_names]
+    extra = [c for c in ("f_hz",) if c in front.columns and c not in problem.objective_names]
+    heads = ["eval"] + [_SHORT_LABELS.get(n, n) for n in (*problem.objective_names, *extra)]
+    width = max(10, *(len(h) for h in heads)) + 2
+    lines.append("".join(f"{h:>{width}}" for h in heads))
+    for _, row in picks.iterrows():
+        vals = [str(int(row["eval_index"]))] + [_fmt(row[c]) for c in cols + extra]
+        lines.append("".join(f"{v:>{width}}" for v in vals))
+    return "\n".join(lines)
+
+
+def write_pareto_figure(problem, run_dir: Path) -> Path | None:
+    """``<run_dir>/pareto.png``: the run's designs coloured by frequency, its front and the stored
+    exact front of the problem (``wingbo.plots.plot_pareto``); None for a run with no records."""
+    from wingbo.plots import plot_pareto, save_figure
+    from wingbo.problems.fronts import reference_front
+    from wingbo.records import objective_matrix
+
+    df = read_run(run_dir)
+    if not len(df):
+        return None
+    spec = getattr(problem, "spec", None)
+    ref = reference_front(spec) if spec is not None else None
+    colour = df["f_hz"].to_numpy(dtype=float) if "f_hz" in df.columns else None
+    fig = plot_pareto(objective_matrix(df, problem.objective_names), df["feasible"].to_numpy(dtype=bool),
+                      [_axis_label(n) for n in problem.objective_names], colour=colour,
+                      reference_front=None if ref is None else ref.front.numpy())
+    (path,) = save_figure(fig, Path(run_dir) / PARETO_FIGURE, formats=("png",), dpi=150)
+    return path
+
+
+#: table headings of the hover problem's objective columns
+_SHORT_LABELS = {"p_star_w_per_g": "P* [W/g]", "tip_radius_mm": "R [mm]", "wing_mass_g": "m_wing [g]",
+                 "f_hz": "f [Hz]"}
+#: axis labels of the hover problem's objective columns
+_AXIS_LABELS = {"p_star_w_per_g": "P* [W/g]", "tip_radius_mm": "tip radius R [mm]", "wing_mass_g": "wing mass [g]",
+                "f_hz": "frequency f [Hz]"}
+
+
+def _axis_label(column: str) -> str:
+    return _AXIS_LABELS.get(column, column)
 
 
 def _fmt(v: Any) -> str:

@@ -1,4 +1,5 @@
-"""``wingbo runs``: one line per run directory (method, seed, evaluations, best design, stop reason)."""
+"""``wingbo runs``: one line per run directory (method, seed, evaluations, best design, stop reason;
+the hypervolume and its log10 regret for multi-objective runs)."""
 
 from __future__ import annotations
 
@@ -36,7 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                     "'runs repair DIR' mends a damaged one",
                        description="Print one line per run: method, seed, evaluations, feasible fraction, best "
                                    "feasible objective (P* for the hover problem) and its design, time per iteration, "
-                                   "status and stop reason. 'wingbo runs repair DIR ...' repairs damaged runs.",
+                                   "status and stop reason; for multi-objective runs the hypervolume of the feasible "
+                                   "front and its log10 regret against the exact front's (where it is known). "
+                                   "'wingbo runs repair DIR ...' repairs damaged runs.",
                        epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("dirs", nargs="+", metavar="DIR",
                    help="run directories, or folders that contain run directories; or 'repair' followed by run "
@@ -64,7 +67,8 @@ def _find_runs(dirs: list[str]) -> list[Path]:
 
 
 def runs_table(dirs: list[str | Path]) -> tuple[pd.DataFrame, list[tuple[Path, str]]]:
-    """(one row per readable run (see ``records.summarize_run``, design columns flattened),
+    """(one row per readable run (see ``records.summarize_run``, design columns flattened;
+    ``hypervolume`` and ``log_hypervolume_regret`` NaN for one-objective runs),
     [(run directory, problem) for every run that cannot be read])."""
     rows, bad = [], []
     for p in _find_runs([str(d) for d in dirs]):
@@ -75,7 +79,8 @@ def runs_table(dirs: list[str | Path]) -> tuple[pd.DataFrame, list[tuple[Path, s
             continue
         rows.append({"run": p.name, "method": s["method"], "seed": s["seed"], "evaluations": s["evaluations"],
                      "budget": s["budget"], "feasible_fraction": s["feasible_fraction"], "best": s["best_objective"],
-                     "best_eval_index": s["best_eval_index"], **s["design"],
+                     "best_eval_index": s["best_eval_index"], "hypervolume": s["hypervolume"],
+                     "log_hypervolume_regret": s["log_hypervolume_regret"], **s["design"],
                      "seconds_per_iteration": s["seconds_per_iteration"], "status": s["status"],
                      "stop_reason": s["stop_reason"], "run_dir": str(p), "problem": s["problem"],
                      "missing": _ranges(s["missing"])})
@@ -119,6 +124,8 @@ def _runs(args: argparse.Namespace) -> int:
         return status
     hover = set(table["problem"].dropna()) == {"hover"}
     show = table.drop(columns=["run_dir", "problem", "best_eval_index"]).copy()
+    if table["hypervolume"].isna().all():  # one-objective runs only
+        show = show.drop(columns=["hypervolume", "log_hypervolume_regret"])
     show["evaluations"] = [f"{n}/{b}" for n, b in zip(table["evaluations"], table["budget"])]
     show = show.drop(columns=["budget"])
     show["feasible_fraction"] = [f"{100 * v:.0f}%" if math.isfinite(v) else "-" for v in table["feasible_fraction"]]
@@ -128,7 +135,8 @@ def _runs(args: argparse.Namespace) -> int:
     show = show.drop(columns=["missing"])
     show = show.rename(columns={"evaluations": "evals", "feasible_fraction": "feasible",
                                 "best": "best P* [W/g]" if hover else "best objective",
-                                "seconds_per_iteration": "s/iter", "stop_reason": "stopped by"})
+                                "seconds_per_iteration": "s/iter", "stop_reason": "stopped by",
+                                "hypervolume": "HV", "log_hypervolume_regret": "log10 HV regret"})
     with pd.option_context("display.max_columns", None, "display.width", 250):
         print(show.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.5g}"))
     return status

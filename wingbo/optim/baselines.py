@@ -1,7 +1,8 @@
 """Baselines: scrambled Sobol search and uniform random search.
 
-Neither looks at the outcomes; both are exact under resume because their whole state is
-the ask counter (Sobol: the position in the seeded scrambled sequence) or the optimiser's
+Neither looks at the outcomes, so both take any number of objectives (``multi_objective``):
+the runner contract is tested on multi-objective problems without a model. Both are exact
+under resume because their whole state is the ask counter (Sobol: the position in the seeded scrambled sequence) or the optimiser's
 own ``torch.Generator`` (random), which the base class's ``state_dict`` captures.
 """
 
@@ -13,7 +14,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from wingbo.problems.base import KnownConstraint, Problem
+from wingbo.problems.base import KnownConstraint, KnownObjective, Problem
 from wingbo.sampling import sobol
 from wingbo.optim.base import Optimizer
 
@@ -21,17 +22,21 @@ __all__ = ["SobolSearch", "RandomSearch"]
 
 
 class _Baseline(Optimizer):
+    multi_objective = True
+
     @classmethod
     def from_problem(cls, problem: Problem, seed: int = 0, **options: Any) -> "_Baseline":
         """An optimiser for ``problem`` (dimension, constraints) with ``seed`` and options."""
         allowed = [p for p in inspect.signature(cls.__init__).parameters
-                   if p not in ("self", "dim", "n_constraints", "seed", "known_constraints")]
+                   if p not in ("self", "dim", "n_constraints", "seed", "known_constraints", "n_objectives",
+                                "known_objectives")]
         unknown = sorted(set(options) - set(allowed))
         if unknown:
             raise TypeError(f"{cls.__name__} ({cls.name!r}) got unexpected option(s) {unknown}; "
                             f"its options are {allowed or 'none'}")
         return cls(problem.dim, problem.n_constraints, seed=seed,
-                   known_constraints=tuple(problem.known_constraints), **options)
+                   known_constraints=tuple(problem.known_constraints), n_objectives=problem.n_objectives,
+                   known_objectives=tuple(problem.known_objectives), **options)
 
 
 class SobolSearch(_Baseline):
@@ -45,8 +50,9 @@ class SobolSearch(_Baseline):
     name = "sobol"
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,
-                 known_constraints: tuple[KnownConstraint, ...] = (), scramble: bool = True) -> None:
-        super().__init__(dim, n_constraints, seed, known_constraints)
+                 known_constraints: tuple[KnownConstraint, ...] = (), n_objectives: int = 1,
+                 known_objectives: tuple[KnownObjective, ...] = (), scramble: bool = True) -> None:
+        super().__init__(dim, n_constraints, seed, known_constraints, n_objectives, known_objectives)
         self.scramble = bool(scramble)
 
     def _ask(self, n: int) -> Tensor:

@@ -77,7 +77,8 @@ def _convert(tp: Any, value: Any) -> tuple[bool, Any]:
 
 
 #: constructor parameters that are not options (the problem and the seed give them)
-NOT_OPTIONS = ("self", "dim", "n_constraints", "seed", "known_constraints", "raw_bounds", "config", "options")
+NOT_OPTIONS = ("self", "dim", "n_constraints", "seed", "known_constraints", "raw_bounds", "config", "options",
+               "n_objectives", "known_objectives")
 
 
 def option_types(source: Any) -> dict[str, Any]:

@@ -46,7 +46,7 @@ REQUIRES: dict[str, str] = {"optuna-tpe": "optuna", "optuna-gp": "optuna", "ax":
 
 
 #: the methods that optimise several objectives (their classes set ``multi_objective = True``)
-MULTI_OBJECTIVE: tuple[str, ...] = ()
+MULTI_OBJECTIVE: tuple[str, ...] = ("sobol", "random")
 
 #: the peer methods (adapters over other libraries), in registry order
 PEERS: tuple[str, ...] = ("optuna-tpe", "optuna-gp", "ax", "cma", "cobyqa", "cobyla", "de", "egobox")

@@ -31,6 +31,7 @@ from wingbo.physics.geometry import Planform
 from wingbo._util.devices import dtype_of, resolve_device
 from wingbo.errors import ConfigError, DesignError
 from wingbo.problems.base import KnownConstraint, KnownObjective, Outcome, Problem
+from wingbo.problems.fronts import reference_front
 from wingbo.problems.hover_spec import OBJECTIVES, HoverSpec
 from wingbo.space import TABLE1_SPACE, ParameterSpace
 
@@ -110,7 +111,9 @@ class HoverProblem(Problem):
 
     Attributes: ``spec``, ``space`` (the box), ``mass_g``, ``re_max``, ``penalty_lift``,
     ``penalty_re``, ``constants``, ``evaluator`` (a ``UBETEvaluator``), ``device``, ``dtype``
-    (results always come back as float64 on the CPU).
+    (results always come back as float64 on the CPU); with several objectives,
+    ``hypervolume_reference`` and ``max_hypervolume`` of the stored exact front of the spec
+    (``wingbo.problems.fronts``; None where none is stored).
     """
 
     name = "hover"
@@ -146,6 +149,10 @@ class HoverProblem(Problem):
         # objective_names: the record columns of spec.objectives (P* first when it is one of them)
         self.objective_names = tuple(OBJECTIVES[o] for o in spec.objectives) if len(spec.objectives) > 1 \
             else ("objective",)
+        # the stored exact front of these objectives, where the spec is the one it was computed for
+        front = reference_front(spec)
+        self.hypervolume_reference = None if front is None else front.reference_point
+        self.max_hypervolume = None if front is None else front.hypervolume
 
     # ------------------------------------------------------------------ physics -> problem
     @property

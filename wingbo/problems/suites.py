@@ -59,7 +59,7 @@ from wingbo._util.data import DATA_DIR
 from wingbo.errors import ConfigError
 from wingbo.problems.base import Outcome, Problem
 
-__all__ = ["BoTorchProblem", "ConstrainedAckley", "SuiteProblem", "SUITE", "ReferenceOptimum",
+__all__ = ["BoTorchProblem", "ConstrainedAckley", "SuiteProblem", "SUITE", "HOVER_MO", "ReferenceOptimum",
            "reference_optimum", "reference_path"]
 
 
@@ -251,6 +251,16 @@ SUITE: dict[str, SuiteProblem] = {p.name: p for p in (
                  "botorch.test_functions.SpeedReducer (Lemonge et al. 2010)"),
     SuiteProblem("ackley-10d", 10, 2, "SCBO's constrained Ackley: sum x <= 0, ||x||_2 <= 5, box [-5, 10]^10",
                  _ackley, "optimum_ackley-10d.json", "Eriksson & Poloczek 2021 (SCBO), Section 4.1"),
+)}
+
+
+#: the multi-objective hover problems: their reference is the stored exact front
+#: (``wingbo.problems.fronts``), which gives ``max_hypervolume``, not a reference optimum
+HOVER_MO: dict[str, SuiteProblem] = {p.name: p for p in (
+    SuiteProblem("hover-mo", 8, 2, "hover problem, Table 1 box, 30 g, Re <= 13000; minimise P* and the tip "
+                 "radius R = r0 + L", _hover(objectives=("power", "tip_radius")),
+                 "front_hover_power_tip_radius.json", "this project (docs/multi_objective.md)",
+                 {"objectives": ("power", "tip_radius")}),
 )}
 
 

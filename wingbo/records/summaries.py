@@ -1,7 +1,10 @@
 """Summaries of recorded runs: the best feasible row, the best-so-far curve, one line per run.
 
 The one home of "best feasible objective": the runner's summary, ``wingbo runs``, the
-comparison's tables and figures and the convergence notebook all use these.
+comparison's tables and figures and the convergence notebook all use these. For a
+multi-objective run (the records' ``objective_<name>`` columns) the summary's measure is the
+hypervolume of the feasible front (``front_hypervolume``), with the log10 hypervolume regret
+where the problem's ``max_hypervolume`` is known.
 """
 
 from __future__ import annotations
@@ -12,10 +15,12 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import torch
 
 from wingbo.records.reader import read_metadata, read_run, read_schema
 
-__all__ = ["feasible_mask", "best_feasible_row", "best_so_far", "summarize_run"]
+__all__ = ["feasible_mask", "best_feasible_row", "best_so_far", "objective_matrix", "front_hypervolume",
+           "summarize_run"]
 
 
 def feasible_mask(df: pd.DataFrame, objective: str = "objective") -> np.ndarray:
@@ -41,6 +46,29 @@ def best_so_far(df: pd.DataFrame, objective: str = "objective") -> np.ndarray:
     return np.minimum.accumulate(np.where(feasible_mask(df, objective), obj, np.inf))
 
 
+def objective_matrix(df: pd.DataFrame, objective_names: tuple[str, ...] | list[str]) -> np.ndarray:
+    """``n x k``: the records' ``objective_<name>`` columns of a multi-objective run (NaN where failed)."""
+    return np.stack([df[f"objective_{n}"].to_numpy(dtype=float) for n in objective_names], -1) if len(df) \
+        else np.empty((0, len(objective_names)))
+
+
+def front_hypervolume(df: pd.DataFrame, objective_names: tuple[str, ...] | list[str],
+                      reference: tuple[float, ...] | list[float] | None,
+                      max_hypervolume: float | None = None) -> tuple[float, float]:
+    """(hypervolume, log10 hypervolume regret) of the feasible rows of a multi-objective run's
+    records w.r.t. ``reference`` (``k`` values; ``wingbo.optim.pareto.hypervolume``); NaN for the
+    hypervolume without a reference and for the regret without ``max_hypervolume``."""
+    if reference is None:
+        return math.nan, math.nan
+    from wingbo.optim.pareto import hypervolume, log_hypervolume_regret
+
+    Y = objective_matrix(df, objective_names)
+    ok = df["feasible"].to_numpy(dtype=bool) & np.isfinite(Y).all(-1) if len(df) else np.zeros(0, dtype=bool)
+    hv = hypervolume(torch.tensor(Y, dtype=torch.float64), reference, torch.tensor(ok)) if len(df) else 0.0
+    regret = math.nan if max_hypervolume is None else log_hypervolume_regret(hv, float(max_hypervolume))
+    return hv, regret
+
+
 def missing_evaluations(df) -> list[tuple[int, int]]:
     """Gaps in a run's ``eval_index`` (a run records ``0 .. n-1``): ``[(first, last), ...]`` of
     the missing ranges below the largest recorded index (empty for a healthy run)."""
@@ -62,7 +90,10 @@ def missing_evaluations(df) -> list[tuple[int, int]]:
 def summarize_run(run_dir: str | os.PathLike) -> dict[str, Any]:
     """One line of ``wingbo runs``: method, seed, evaluations, feasible fraction, the best
     feasible objective and its design, the mean time per iteration (ask + evaluations), and
-    ``missing``: the gaps in its eval_index (``missing_evaluations``)."""
+    ``missing``: the gaps in its eval_index (``missing_evaluations``); for a multi-objective
+    run ``objectives`` (names), ``hypervolume`` and ``log_hypervolume_regret``
+    (``front_hypervolume``, with the reference point and maximum stored in ``run.json``), NaN
+    for a one-objective run."""
     meta = read_metadata(run_dir)
     df = read_run(run_dir)
     schema = read_schema(run_dir)
@@ -76,7 +107,12 @@ def summarize_run(run_dir: str | os.PathLike) -> dict[str, Any]:
         "best_objective": math.nan, "best_eval_index": None, "design": {},
         "seconds_per_iteration": math.nan, "stop_reason": meta.get("stop_reason"),
         "missing": missing_evaluations(df),
+        "objectives": list(schema.objective_names) if schema is not None else [],
+        "hypervolume": math.nan, "log_hypervolume_regret": math.nan,
     }
+    if out["objectives"]:
+        out["hypervolume"], out["log_hypervolume_regret"] = front_hypervolume(
+            df, out["objectives"], meta.get("hypervolume_reference"), meta.get("max_hypervolume"))
     if n:
         best = best_feasible_row(df)
         if best is not None:
