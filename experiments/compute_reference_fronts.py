@@ -3,6 +3,8 @@
     python experiments/compute_reference_fronts.py                          # (P*, R), (P*, f), (P*, wing mass)
     python experiments/compute_reference_fronts.py --objectives power,tip_radius
     python experiments/compute_reference_fronts.py --quick --out /tmp/f.json # a smoke run, seconds
+    python experiments/compute_reference_fronts.py --objectives power,tip_radius --figure docs/figures/front_hover_power_tip_radius.png
+                                                                            # the stored front's figure only
 
 Method (``wingbo.optim.front.epsilon_constraint_front``): the paper's hover problem (30 g,
 Table 1 box, Re <= 13000, the default resolution) with two objectives; P* is minimised
@@ -110,6 +112,24 @@ def compute(objectives: tuple[str, ...], args: argparse.Namespace) -> dict:
     return doc
 
 
+def write_figure(objectives: tuple[str, ...], path: Path) -> Path:
+    """The stored front of ``objectives`` as a figure: its designs coloured by their frequency."""
+    from wingbo.plots import plot_pareto, save_figure
+    from wingbo.problems.fronts import reference_front
+
+    front = reference_front(HoverSpec(objectives=objectives))
+    if front is None:
+        raise SystemExit(f"no stored front for {','.join(objectives)}: compute it first")
+    labels = {"p_star_w_per_g": "P* [W/g]", "tip_radius_mm": "tip radius R [mm]", "wing_mass_g": "wing mass [g]",
+              "f_hz": "frequency f [Hz]"}
+    F = front.front.numpy()
+    colour = np.array([d["f_hz"] for d in front.doc["designs"]])
+    fig = plot_pareto(F, np.ones(len(F), dtype=bool), [labels.get(n, n) for n in front.objective_names],
+                      colour=colour, reference_front=F)
+    (out,) = save_figure(fig, path, formats=(path.suffix.lstrip(".") or "png",), dpi=150)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--objectives", action="append", default=None,
@@ -123,7 +143,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--quick", action="store_true", help="tiny settings for a smoke run (writes only with --out)")
     ap.add_argument("--out", type=Path, default=None, help="output file (one pair) or folder (default wingbo/data)")
+    ap.add_argument("--figure", type=Path, default=None,
+                    help="write the stored front of the one --objectives pair to this figure, and compute nothing")
     args = ap.parse_args(argv)
+    if args.figure is not None:
+        if not args.objectives or len(args.objectives) != 1:
+            ap.error("--figure takes exactly one --objectives pair")
+        print(f"wrote {write_figure(tuple(args.objectives[0].split(',')), args.figure)}")
+        return 0
     torch.set_num_threads(args.threads)
     if args.quick:
         args.levels, args.n_sobol, args.checks, args.check_starts = 4, 128, 1, 1

@@ -651,7 +651,9 @@ def plot_pareto(objectives, feasible, labels: Sequence[str], colour=None, colour
     with _style():
         fig = _figure(COLUMN_WIDTH_IN, 2.8)
         ax = fig.subplots()
-        ax.scatter(Y[bad, x], Y[bad, y], marker="x", s=10, lw=0.6, color="0.6", label=f"infeasible ({int(bad.sum())})")
+        if bad.any():
+            ax.scatter(Y[bad, x], Y[bad, y], marker="x", s=10, lw=0.6, color="0.6",
+                       label=f"infeasible ({int(bad.sum())})")
         if good.any():
             c = None if colour is None else np.asarray(colour, dtype=float).reshape(-1)[good]
             sc = ax.scatter(Y[good, x], Y[good, y], c=c, cmap="viridis" if c is not None else None, s=10,

@@ -95,3 +95,28 @@ def test_the_front_table_is_short_and_spread_along_the_front(tmp_path, monkeypat
     body = text.splitlines()[-FRONT_ROWS:]
     evals = [int(line.split()[0]) for line in body]
     assert evals[0] == 0 and evals[-1] == 29 and evals == sorted(evals) and 30 not in evals
+
+
+def test_plot_pareto_draws_the_designs_the_front_and_the_reference(tmp_path):
+    import numpy as np
+
+    from wingbo.plots import plot_pareto, save_figure
+
+    Y = np.array([[3.0, 1.0], [2.0, 2.0], [1.0, 3.0], [2.5, 2.5], [0.1, 0.1], [np.nan, np.nan]])
+    feasible = np.array([True, True, True, True, False, False])
+    ref = np.array([[2.8, 0.9], [1.8, 1.9], [0.9, 2.9]])
+    fig = plot_pareto(Y, feasible, ["P*", "R"], colour=np.arange(6.0), reference_front=ref)
+    ax = fig.axes[0]
+    labels = ax.get_legend_handles_labels()[1]
+    assert labels == ["infeasible (1)", "feasible (4)", "front (3)", "reference front"]
+    (front,) = [ln for ln in ax.get_lines() if ln.get_label() == "front (3)"]
+    assert front.get_xdata().tolist() == [1.0, 2.0, 3.0]  # R on the horizontal axis, ascending
+    assert front.get_ydata().tolist() == [3.0, 2.0, 1.0]
+    assert len(fig.axes) == 2  # the colour bar
+    # the axes span the feasible designs and the reference front (not the infeasible outlier)
+    assert ax.get_xlim()[0] > 0.1 and ax.get_ylim()[0] > 0.1
+    assert save_figure(fig, tmp_path / "p", formats=("png",))[0].is_file()
+    with pytest.raises(ValueError, match="objectives must be n x k with k >= 2"):
+        plot_pareto(Y[:, :1], feasible, ["P*"])
+    with pytest.raises(ValueError, match="need as many feasible flags"):
+        plot_pareto(Y, feasible[:2], ["P*", "R"])
