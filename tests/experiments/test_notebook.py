@@ -63,6 +63,12 @@ def test_notebook_executes_on_a_small_comparison(tmp_path, kernel_env):
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
     images = [o for o in outputs if o.output_type == "display_data" and "image/png" in o.data]
-    assert len(images) == 3  # convergence, per-seed traces, samples
+    assert len(images) == 4  # convergence, per-seed traces, samples, the exact front
     text = json.dumps([o.get("data", {}).get("text/html", "") for o in outputs])
+    streams = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
+    from wingbo.problems.fronts import reference_front
+    from wingbo.problems.hover_spec import HoverSpec
+
+    stored = reference_front(HoverSpec(objectives=("power", "tip_radius")))
+    assert f"hypervolume {stored.hypervolume:.6g} at reference point" in streams
     assert "sobol-plain" in text and "P* [W/g]" in text  # the overview and the best-designs table
