@@ -62,7 +62,7 @@ def test_epsilon_view_refuses_bad_indices():
 
 def test_sweep_traces_the_known_front_and_its_hypervolume():
     # min f2 s.t. f1 <= level: f2 = (1 - level)^2, a parabola in the level
-    front = epsilon_constraint_front(toy(), minimise=1, constrain=0, n_levels=11, n_sobol=64, n_starts=1)
+    front = epsilon_constraint_front(toy(), minimise=1, constrain=0, n_levels=9, n_sobol=64, n_starts=1)
     F = front.front()  # (f2, f1)
     assert np.allclose(F[:, 0], (1 - F[:, 1]) ** 2, atol=1e-6)
     assert F[0, 1] == pytest.approx(0.0, abs=1e-6) and F[-1, 1] == pytest.approx(1.0, abs=1e-6)
@@ -70,10 +70,10 @@ def test_sweep_traces_the_known_front_and_its_hypervolume():
     assert front.reference_point == pytest.approx([1.1, 1.1], abs=1e-6)
     exact = 1.21 - 1.0 / 3.0  # the box less the area under the parabola
     assert front.hypervolume_points < front.hypervolume_trapezoid < exact < front.hypervolume_upper
-    assert front.hypervolume_trapezoid == pytest.approx(exact, rel=2e-3)
+    assert front.hypervolume_trapezoid == pytest.approx(exact, rel=5e-3)
     # Richardson's extrapolation over the evenly spaced levels is Simpson's rule: exact for a parabola
     assert front.hypervolume == pytest.approx(exact, rel=1e-6)
-    checks = check_levels(toy(), front, [3, 7], seed=5, n_sobol=32, n_starts=2)
+    checks = check_levels(toy(), front, [3, 6], seed=5, n_sobol=32, n_starts=2)
     assert all(abs(c["relative_difference"]) < 1e-6 for c in checks)
 
 
@@ -86,13 +86,20 @@ def test_front_hypervolumes_of_a_staircase_and_the_reference_rule():
     assert math.isnan(hv["trapezoid_half"])
 
 
-def test_richardson_hypervolume_is_exact_for_a_parabolic_front():
-    # f1 = (1 - f2)^2 on 5 evenly spaced levels: Simpson's rule integrates a parabola exactly
-    b = np.linspace(0.0, 1.0, 5)
+def test_richardson_hypervolume_is_exact_for_a_parabolic_front_and_kept_off_a_kinked_one():
+    # f1 = (1 - f2)^2 on 9 evenly spaced levels: Simpson's rule integrates a parabola exactly
+    b = np.linspace(0.0, 1.0, 9)
     F = np.stack([(1 - b) ** 2, b], -1)
     hv = front_hypervolumes(F, [1.0, 1.0])
     assert hv["hypervolume"] == pytest.approx(1.0 - 1.0 / 3.0, rel=1e-12)
-    assert hv["trapezoid"] < hv["hypervolume"] < hv["upper"] and hv["points"] < hv["trapezoid"]
+    assert hv["points"] < hv["trapezoid"] < hv["hypervolume"] < hv["upper"]
+    # with fewer points, or a kink between the levels (the trapezoid rule then does not converge
+    # at second order), the estimate is the trapezoid rule's
+    five = front_hypervolumes(F[::2], [1.0, 1.0])
+    assert five["hypervolume"] == five["trapezoid"]
+    kinked = np.stack([np.maximum(1 - 2 * b, 0.3 * (1 - b)), b], -1)
+    hv = front_hypervolumes(kinked, [1.0, 1.0])
+    assert hv["hypervolume"] == hv["trapezoid"]
 
 
 def test_best_subset_hypervolume_is_the_best_choice_of_grid_points():
@@ -121,8 +128,9 @@ def test_hover_takes_its_hypervolume_reference_from_the_stored_front():
     assert HoverProblem(spec, device="cpu", compile=True).max_hypervolume == doc["hypervolume"]
 
 
-def test_stored_hover_front_is_monotone_and_its_designs_give_its_values():
-    spec = HoverSpec(objectives=("power", "tip_radius"))
+@pytest.mark.parametrize("second", ["tip_radius", "wing_mass", "frequency"])
+def test_stored_hover_front_is_monotone_and_its_designs_give_its_values(second):
+    spec = HoverSpec(objectives=("power", second))
     front = reference_front(spec)
     F = front.front.numpy()
     assert np.all(np.diff(F[:, 1]) > 0) and np.all(np.diff(F[:, 0]) <= 0)
@@ -130,9 +138,13 @@ def test_stored_hover_front_is_monotone_and_its_designs_give_its_values():
     assert o.feasible.all()
     assert torch.allclose(o.objectives, front.front[::10], rtol=1e-12, atol=0)
     assert front.doc["max_check_relative_difference"] < 1e-6
-    assert "experiments/compute_reference_fronts.py" in front.command
+    assert front.command.startswith("python experiments/compute_reference_fronts.py --objectives ")
+    assert HoverProblem(spec).max_hypervolume == front.hypervolume
+    # the P* end of every front is the one-objective optimum
+    assert F[-1, 0] == pytest.approx(0.0232580700, rel=1e-7)
     doc = front.doc
-    assert doc["hypervolume_points"] < doc["hypervolume_trapezoid"] < doc["hypervolume"] < doc["hypervolume_upper"]
+    assert doc["hypervolume_points"] < doc["hypervolume_trapezoid"] <= doc["hypervolume"] < doc["hypervolume_upper"]
+    assert front_hypervolumes(F, front.reference_point)["hypervolume"] == doc["hypervolume"]
     best = [doc["best_hypervolume_of_k_points"][k] for k in ("10", "20", "30", "50", "100")]
     assert all(a < b for a, b in zip(best, best[1:])) and best[-1] < doc["hypervolume"]
     # the reference point: the front's nadir moved out by 10 % of its range

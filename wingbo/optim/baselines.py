@@ -1,9 +1,10 @@
 """Baselines: scrambled Sobol search and uniform random search.
 
-Neither looks at the outcomes, so both take any number of objectives (``multi_objective``):
-the runner contract is tested on multi-objective problems without a model. Both are exact
-under resume because their whole state is the ask counter (Sobol: the position in the seeded scrambled sequence) or the optimiser's
-own ``torch.Generator`` (random), which the base class's ``state_dict`` captures.
+Neither looks at the outcomes, so both take any number of objectives (``multi_objective``)
+and ask the same points whatever the problem returns. Both are exact under resume because
+their whole state is the ask counter (Sobol: the position in the seeded scrambled sequence)
+or the optimiser's own ``torch.Generator`` (random), which the base class's ``state_dict``
+captures.
 """
 
 from __future__ import annotations

@@ -148,8 +148,11 @@ def front_hypervolumes(front: np.ndarray, reference: Sequence[float]) -> dict[st
     * ``trapezoid``: the trapezoid estimate of the area the continuous front dominates, and
       ``trapezoid_half`` the same from every other point (NaN unless ``p`` is odd and >= 5);
     * ``hypervolume``: the best estimate: Richardson's ``trapezoid + (trapezoid - trapezoid_half)
-      / 3`` (Simpson's rule) where the points are evenly spaced in the second objective and
-      ``p`` is odd and >= 5, else ``trapezoid``.
+      / 3`` (Simpson's rule) where the points are evenly spaced in the second objective and the
+      trapezoid rule is seen to converge at second order (``p = 4 j + 1 >= 9``: the differences
+      from every fourth point to every other point and from every other point to all of them
+      have a ratio within [3, 5]; a front with a kink, where the active constraints change, does
+      not), else ``trapezoid``.
     """
     from wingbo.optim.pareto import hypervolume
 
@@ -169,8 +172,12 @@ def front_hypervolumes(front: np.ndarray, reference: Sequence[float]) -> dict[st
     half, estimate = math.nan, trapezoid
     if len(F) >= 5 and len(F) % 2 == 1:
         half = trapezoid_of(a[::2], b[::2])
-        if np.allclose(widths, widths.mean(), rtol=1e-4, atol=0):
-            estimate = trapezoid + (trapezoid - half) / 3.0
+        even = np.allclose(widths, widths.mean(), rtol=1e-4, atol=0)
+        if even and len(F) >= 9 and len(F) % 4 == 1:
+            quarter = trapezoid_of(a[::4], b[::4])
+            ratio = (half - quarter) / (trapezoid - half) if trapezoid != half else math.inf
+            if 3.0 <= ratio <= 5.0:
+                estimate = trapezoid + (trapezoid - half) / 3.0
     return {"hypervolume": estimate, "points": points, "upper": upper, "trapezoid": trapezoid,
             "trapezoid_half": half}
 
