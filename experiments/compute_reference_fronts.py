@@ -18,8 +18,9 @@ differences.
 The JSON (``HoverProblem.hypervolume_reference`` / ``max_hypervolume`` read it): the
 objectives (record columns), the HoverSpec identity, ``reference_point`` (BoTorch's
 ``infer_reference_point``: the front's nadir + 10 % of its range), ``hypervolume`` (the
-continuous front's: the trapezoid rule between the evenly spaced levels, Richardson-extrapolated;
-``hypervolume_trapezoid`` without the extrapolation) with ``hypervolume_points`` (of exactly
+continuous front's: the trapezoid rule between the evenly spaced levels, Richardson-extrapolated
+where it converges at second order (``front_hypervolumes``); ``hypervolume_trapezoid`` without
+the extrapolation) with ``hypervolume_points`` (of exactly
 the stored points, a lower bound), ``hypervolume_upper`` (an upper bound) and
 ``best_hypervolume_of_k_points`` (the most that k designs can reach: ``best_subset_hypervolume``), ``front``
 (``p x 2`` objective values), ``designs_u`` (unit cube), ``designs`` (display units), the

@@ -19,9 +19,9 @@ The result (``EpsilonFront``) holds the front points, the designs, a hypervolume
 point (``reference_point``: BoTorch's ``infer_reference_point``, the front's nadir moved out
 by 10 % of its range in each objective) and hypervolumes w.r.t. it (``front_hypervolumes``):
 of the front points (``hypervolume_points``, what a set of exactly these designs reaches), and
-of the continuous front between them, the trapezoid estimate (``hypervolume_trapezoid``), its
-Richardson extrapolation (``hypervolume``, the best estimate: the levels are evenly spaced) and
-an upper bound (``hypervolume_upper``, each level's objective held down to the next level's).
+of the continuous front between them, the trapezoid estimate (``hypervolume_trapezoid``), the
+best estimate (``hypervolume``: its Richardson extrapolation over the evenly spaced levels where
+it converges at second order, else the trapezoid estimate itself) and an upper bound (``hypervolume_upper``, each level's objective held down to the next level's).
 ``best_subset_hypervolume`` says how much of it ``k`` designs can reach at most.
 ``check_levels`` re-solves levels from other starts to measure how exact the front is.
 """
