@@ -56,6 +56,18 @@ def test_a_multi_objective_run_reports_its_hypervolume_and_regret(tmp_path, meth
     assert not bad and table["hypervolume"].tolist() == [summary.hypervolume]
 
 
+def test_the_progress_bar_shows_the_hypervolume_and_its_regret(tmp_path, capsys):
+    problem = toy()
+    summary = run(problem, make_optimizer("sobol", problem, seed=1), 24, tmp_path / "r", progress=True)
+    err = capsys.readouterr().err
+    regret = log_hypervolume_regret(summary.hypervolume, problem.max_hypervolume)
+    assert f"HV {summary.hypervolume:.5g}, log10 regret {regret:.3g}" in err
+    # resumed with a larger budget, the bar starts from the recorded front
+    more = run(problem, make_optimizer("sobol", problem, seed=1), 26, tmp_path / "r", progress=True)
+    assert more.hypervolume >= summary.hypervolume
+    assert f"HV {more.hypervolume:.5g}" in capsys.readouterr().err
+
+
 def test_without_a_known_maximum_the_regret_is_nan_and_one_objective_runs_have_no_hypervolume(tmp_path):
     problem = toy(max_hv=None)
     summary = run(problem, make_optimizer("sobol", problem), 8, tmp_path / "mo", progress=False)

@@ -65,9 +65,11 @@ from wingbo._util.provenance import package_versions, utc_now_iso
 from wingbo.errors import EvaluationError, RecordsError, RunConfigError, storage_full
 from wingbo.evaluators import Evaluator, as_evaluator
 from wingbo.optim.base import Optimizer
+from wingbo.optim.pareto import hypervolume, log_hypervolume_regret
 from wingbo.problems.base import Problem
 from wingbo.records import (CHECKPOINT_FILE, RUN_FILE, RecordSchema, RunRecorder, best_feasible_row, best_so_far,
-                            front_hypervolume, is_run_dir, outcome_from_frame, read_metadata, read_run, repair_hint)
+                            front_hypervolume, is_run_dir, objective_matrix, outcome_from_frame, read_metadata,
+                            read_run, repair_hint)
 from wingbo.records.checkpoint import CHECKPOINT_VERSION, ToldDigest, check_checkpoint, load_checkpoint, save_checkpoint
 from wingbo.records.lock import run_dir_lock
 from wingbo.termination import Budget, RunState, Termination, describe_all
@@ -231,7 +233,8 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
         stop: termination criteria besides the budget (``wingbo.termination``).
         evaluator: an ``Evaluator`` or a callable ``(problem, u, with_gradients) -> Outcome``;
             default ``LocalEvaluator()`` (one point per call).
-        progress: show a tqdm bar (evaluations and best feasible objective) on stderr.
+        progress: show a tqdm bar (evaluations and best feasible objective; the hypervolume and its
+            log10 regret for several objectives) on stderr.
         fsync: flush every write to disk (False only for tests).
         callback: called with the DataFrame of each newly recorded chunk of rows.
         options: ``RunOptions`` (method name, stored config, run id, resume, replay, compaction).
@@ -322,6 +325,10 @@ class _Loop:
         self.pending_frames: list[pd.DataFrame] = []
         self.n_new = 0
         self.best = math.inf
+        # a multi-objective run's progress: its feasible objective rows and their hypervolume
+        self.mo_names = tuple(recorder.schema.objective_names)
+        self.mo_rows: list[list[float]] = []
+        self.hv = math.nan
         self.bar = None
         self.pause = PausePoint(run_dir.name)  # the documented test hook (wingbo._util.pause)
 
@@ -441,6 +448,8 @@ class _Loop:
             feas = df[df["feasible"].to_numpy(dtype=bool)] if len(df) else df
             if len(feas):
                 self.best = float(np.nanmin(feas["objective"].to_numpy(dtype=float)))
+            if self.mo_names and len(feas):
+                self._add_front_rows(objective_matrix(feas, self.mo_names))
             self._open_bar(len(df))
             while True:
                 if self.pending is None:  # a pending batch is finished first, as an uninterrupted run would
@@ -504,8 +513,25 @@ class _Loop:
                         file=sys.stderr, dynamic_ncols=True, leave=True)
         self._set_postfix()
 
+    def _add_front_rows(self, Y: np.ndarray) -> None:
+        """Take feasible objective rows ``n x k`` into the progress bar's hypervolume."""
+        rows = [r for r in np.asarray(Y, dtype=float).tolist() if all(math.isfinite(v) for v in r)]
+        if not rows:
+            return
+        self.mo_rows += rows
+        if self.problem.hypervolume_reference is not None:
+            self.hv = hypervolume(torch.tensor(self.mo_rows, dtype=torch.float64), self.problem.hypervolume_reference)
+
     def _set_postfix(self) -> None:
-        if self.bar is not None:
+        if self.bar is None:
+            return
+        if self.mo_names and math.isfinite(self.hv):
+            top = self.problem.max_hypervolume
+            gap = "" if top is None else f", log10 regret {log_hypervolume_regret(self.hv, top):.3g}"
+            self.bar.set_postfix_str(f"HV {self.hv:.5g}{gap}")
+        elif self.mo_names and self.mo_rows:
+            self.bar.set_postfix_str(f"{len(self.mo_rows)} feasible")
+        else:
             self.bar.set_postfix_str(f"best feasible {self.best:.5g}" if math.isfinite(self.best)
                                      else "no feasible point yet")
 
@@ -546,6 +572,11 @@ class _Loop:
             for ok, obj in zip(table.column("feasible").to_pylist(), table.column("objective").to_pylist()):
                 if ok and obj is not None and math.isfinite(obj):
                     self.best = min(self.best, obj)
+            if self.mo_names:
+                ok = np.asarray(table.column("feasible").to_pylist(), dtype=bool)
+                Y = np.array([[math.nan if v is None else v for v in table.column(f"objective_{n}").to_pylist()]
+                              for n in self.mo_names], dtype=float).T
+                self._add_front_rows(Y[ok])
             if self.bar is not None:
                 self.bar.update(k)
                 self._set_postfix()
