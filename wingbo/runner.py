@@ -65,9 +65,11 @@ from wingbo._util.provenance import package_versions, utc_now_iso
 from wingbo.errors import EvaluationError, RecordsError, RunConfigError, storage_full
 from wingbo.evaluators import Evaluator, as_evaluator
 from wingbo.optim.base import Optimizer
+from wingbo.optim.pareto import hypervolume, log_hypervolume_regret
 from wingbo.problems.base import Problem
 from wingbo.records import (CHECKPOINT_FILE, RUN_FILE, RecordSchema, RunRecorder, best_feasible_row, best_so_far,
-                            is_run_dir, outcome_from_frame, read_metadata, read_run, repair_hint)
+                            front_hypervolume, is_run_dir, objective_matrix, outcome_from_frame, read_metadata,
+                            read_run, repair_hint)
 from wingbo.records.checkpoint import CHECKPOINT_VERSION, ToldDigest, check_checkpoint, load_checkpoint, save_checkpoint
 from wingbo.records.lock import run_dir_lock
 from wingbo.termination import Budget, RunState, Termination, describe_all
@@ -88,7 +90,11 @@ class RunSummary:
     status: ``completed`` or ``interrupted``; stop_reason: why a completed run stopped (the
     budget or another criterion); n_evaluations: rows in the run now; n_new: points evaluated
     by this call; best_*: the best feasible row (None/NaN if none): best_u is the ``d``
-    unit-cube point, best_design its display-unit columns.
+    unit-cube point, best_design its display-unit columns (of the first objective, for a
+    multi-objective problem); hypervolume: of the feasible front w.r.t. the problem's
+    ``hypervolume_reference`` and log_hypervolume_regret: log10 of its gap to the problem's
+    ``max_hypervolume`` (``records.front_hypervolume``; NaN for one objective, or where the
+    problem does not know the reference or the maximum).
     """
 
     run_dir: Path
@@ -108,18 +114,34 @@ class RunSummary:
     best_u: tuple[float, ...] | None = None
     best_design: dict[str, float] = field(default_factory=dict)
     stop_reason: str | None = None
+    hypervolume: float = math.nan
+    log_hypervolume_regret: float = math.nan
 
     @property
     def completed(self) -> bool:
         return self.status == "completed"
 
 
-def _summary_from_rows(df: pd.DataFrame, schema: RecordSchema, **kw: Any) -> RunSummary:
+def _hypervolume_metadata(problem: Problem) -> dict[str, Any]:
+    """What ``run.json`` stores of a multi-objective problem's hypervolume measure (``{}`` for one
+    objective): the reference point and, where known, the maximum."""
+    if problem.n_objectives < 2:
+        return {}
+    ref, top = problem.hypervolume_reference, problem.max_hypervolume
+    return {"hypervolume_reference": None if ref is None else [float(v) for v in ref],
+            "max_hypervolume": None if top is None else float(top)}
+
+
+def _summary_from_rows(df: pd.DataFrame, schema: RecordSchema, problem: Problem | None = None,
+                       **kw: Any) -> RunSummary:
     n = len(df)
     best: dict[str, Any] = {}
+    if schema.objective_names and problem is not None:
+        best["hypervolume"], best["log_hypervolume_regret"] = front_hypervolume(
+            df, schema.objective_names, problem.hypervolume_reference, problem.max_hypervolume)
     row = best_feasible_row(df) if n else None
     if row is not None:
-        best = {"best_eval_index": int(row["eval_index"]), "best_objective": float(row["objective"]),
+        best |= {"best_eval_index": int(row["eval_index"]), "best_objective": float(row["objective"]),
                 "best_u": tuple(float(row[f"u{j}"]) for j in range(schema.dim)),
                 "best_design": {c: float(row[c]) for c in schema.design_names}}
     return RunSummary(n_evaluations=n, n_feasible=int(df["feasible"].sum()) if n else 0,
@@ -211,7 +233,8 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
         stop: termination criteria besides the budget (``wingbo.termination``).
         evaluator: an ``Evaluator`` or a callable ``(problem, u, with_gradients) -> Outcome``;
             default ``LocalEvaluator()`` (one point per call).
-        progress: show a tqdm bar (evaluations and best feasible objective) on stderr.
+        progress: show a tqdm bar (evaluations and best feasible objective; the hypervolume and its
+            log10 regret for several objectives) on stderr.
         fsync: flush every write to disk (False only for tests).
         callback: called with the DataFrame of each newly recorded chunk of rows.
         options: ``RunOptions`` (method name, stored config, run id, resume, replay, compaction).
@@ -263,14 +286,14 @@ def run(problem: Problem, optimizer: Optimizer, budget: int, run_dir: str | os.P
             meta = {"format": "wingbo-run", "format_version": 1, "run_id": run_id, **expected, "budget": budget,
                     "evaluator": evaluator.describe(), "versions": package_versions(), "created": utc_now_iso(),
                     "updated": utc_now_iso(), "status": "running", "n_evaluations": 0,
-                    "command": sys.argv if sys.argv and sys.argv[0] else None}
+                    "command": sys.argv if sys.argv and sys.argv[0] else None, **_hypervolume_metadata(problem)}
             # run.json first: from now on the folder is a run (a kill before the first part is harmless)
             write_json_atomic(run_dir / RUN_FILE, meta, fsync=fsync)
         schema = RecordSchema.for_problem(problem, gradients=with_gradients)
         recorder = RunRecorder(run_dir, schema, run_id=run_id, method=method, seed=optimizer.seed, fsync=fsync)
         if existing:
             meta = recorder.update_metadata(budget=max(budget, int(meta.get("budget", 0))), status="running",
-                                            error=None, stop_reason=None)
+                                            error=None, stop_reason=None, **_hypervolume_metadata(problem))
         return _Loop(problem, optimizer, budget, batch_size, stop, evaluator, recorder, run_dir, method, progress,
                      opts, fsync, callback, with_gradients, existing, t_start).go()
 
@@ -302,6 +325,10 @@ class _Loop:
         self.pending_frames: list[pd.DataFrame] = []
         self.n_new = 0
         self.best = math.inf
+        # a multi-objective run's progress: its feasible objective rows and their hypervolume
+        self.mo_names = tuple(recorder.schema.objective_names)
+        self.mo_rows: list[list[float]] = []
+        self.hv = math.nan
         self.bar = None
         self.pause = PausePoint(run_dir.name)  # the documented test hook (wingbo._util.pause)
 
@@ -421,6 +448,8 @@ class _Loop:
             feas = df[df["feasible"].to_numpy(dtype=bool)] if len(df) else df
             if len(feas):
                 self.best = float(np.nanmin(feas["objective"].to_numpy(dtype=float)))
+            if self.mo_names and len(feas):
+                self._add_front_rows(objective_matrix(feas, self.mo_names))
             self._open_bar(len(df))
             while True:
                 if self.pending is None:  # a pending batch is finished first, as an uninterrupted run would
@@ -455,7 +484,7 @@ class _Loop:
         if status == "interrupted":
             print(f"wingbo: interrupted; stopped cleanly after {len(df)} of {self.budget} evaluations "
                   f"(records in {self.run_dir}); to resume: {self.resume_hint}", file=sys.stderr)
-        return _summary_from_rows(df, self.rec.schema, run_dir=self.run_dir, run_id=self.rec.run_id,
+        return _summary_from_rows(df, self.rec.schema, self.problem, run_dir=self.run_dir, run_id=self.rec.run_id,
                                   method=self.method, seed=self.opt.seed, budget=self.budget, status=status,
                                   n_new=self.n_new, resumed=self.resumed,
                                   elapsed_seconds=time.perf_counter() - self.t_start, stop_reason=reason)
@@ -484,8 +513,25 @@ class _Loop:
                         file=sys.stderr, dynamic_ncols=True, leave=True)
         self._set_postfix()
 
+    def _add_front_rows(self, Y: np.ndarray) -> None:
+        """Take feasible objective rows ``n x k`` into the progress bar's hypervolume."""
+        rows = [r for r in np.asarray(Y, dtype=float).tolist() if all(math.isfinite(v) for v in r)]
+        if not rows:
+            return
+        self.mo_rows += rows
+        if self.problem.hypervolume_reference is not None:
+            self.hv = hypervolume(torch.tensor(self.mo_rows, dtype=torch.float64), self.problem.hypervolume_reference)
+
     def _set_postfix(self) -> None:
-        if self.bar is not None:
+        if self.bar is None:
+            return
+        if self.mo_names and math.isfinite(self.hv):
+            top = self.problem.max_hypervolume
+            gap = "" if top is None else f", log10 regret {log_hypervolume_regret(self.hv, top):.3g}"
+            self.bar.set_postfix_str(f"HV {self.hv:.5g}{gap}")
+        elif self.mo_names and self.mo_rows:
+            self.bar.set_postfix_str(f"{len(self.mo_rows)} feasible")
+        else:
             self.bar.set_postfix_str(f"best feasible {self.best:.5g}" if math.isfinite(self.best)
                                      else "no feasible point yet")
 
@@ -526,6 +572,11 @@ class _Loop:
             for ok, obj in zip(table.column("feasible").to_pylist(), table.column("objective").to_pylist()):
                 if ok and obj is not None and math.isfinite(obj):
                     self.best = min(self.best, obj)
+            if self.mo_names:
+                ok = np.asarray(table.column("feasible").to_pylist(), dtype=bool)
+                Y = np.array([[math.nan if v is None else v for v in table.column(f"objective_{n}").to_pylist()]
+                              for n in self.mo_names], dtype=float).T
+                self._add_front_rows(Y[ok])
             if self.bar is not None:
                 self.bar.update(k)
                 self._set_postfix()
