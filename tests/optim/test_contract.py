@@ -86,6 +86,8 @@ CHEAP: dict[str, dict[str, dict[str, Any]]] = {
     **{m: {"function": {"n_init": 3, "maxfev": 6}} for m in ("cobyqa", "cobyla")},
     "de": {"function": {"popsize": 1}},
     "egobox": {"function": {"n_doe": 4}},
+    "optuna-nsga2": {"function": {"population_size": 4}},
+    "pymoo-nsga2": {"function": {"pop_size": 4}},
 }
 #: points told before the checks: the initial design and one model-based batch
 WARM: dict[str, dict[str, int]] = {"bo": {"function": 6, "hover": 6}, "bo-grad": {"function": 6, "hover": 6},

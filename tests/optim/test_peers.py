@@ -25,7 +25,8 @@ from tests.helpers import InterruptAfter
 #: cheap options per peer (its model-based phase within the tiny budgets)
 CHEAP = {"optuna-tpe": {"n_startup_trials": 4}, "optuna-gp": {"n_startup_trials": 4},
          "ax": {"initialization_budget": 4}, "cma": {"popsize": 4}, "cobyqa": {"n_init": 3, "maxfev": 8},
-         "cobyla": {"n_init": 3, "maxfev": 8}, "de": {"popsize": 1}, "egobox": {"n_doe": 4}}
+         "cobyla": {"n_init": 3, "maxfev": 8}, "de": {"popsize": 1}, "egobox": {"n_doe": 4},
+         "optuna-nsga2": {"population_size": 4}, "pymoo-nsga2": {"pop_size": 4}}
 SLOW = {"optuna-gp", "ax"}  # a GP fit per ask (and Ax's import): the full tier
 #: the GP peers' runs are short (one or two model-based asks after 4 initial points; Ax's take seconds each,
 #: more under load), Ax's one point at a time on a 2-D problem with one constraint (one outcome model less)

@@ -32,6 +32,8 @@ METHODS: dict[str, str] = {
     # peers (the optional extra ``peers``): thin adapters over other libraries' ask/tell APIs
     "optuna-tpe": "wingbo.optim.peers.optuna_samplers:OptunaTPE",
     "optuna-gp": "wingbo.optim.peers.optuna_samplers:OptunaGP",
+    "optuna-nsga2": "wingbo.optim.peers.optuna_samplers:OptunaNSGAII",
+    "pymoo-nsga2": "wingbo.optim.peers.pymoo_nsga2:PymooNSGA2",
     "ax": "wingbo.optim.peers.ax_client:AxOptimizer",
     "cma": "wingbo.optim.peers.cma_es:CMAOptimizer",
     "cobyqa": "wingbo.optim.peers.scipy_methods:COBYQAOptimizer",
@@ -42,14 +44,15 @@ METHODS: dict[str, str] = {
 
 #: the third-party module each peer needs (``missing_dependency`` checks it without importing it)
 REQUIRES: dict[str, str] = {"optuna-tpe": "optuna", "optuna-gp": "optuna", "ax": "ax", "cma": "cma",
-                            "egobox": "egobox"}
+                            "egobox": "egobox", "optuna-nsga2": "optuna", "pymoo-nsga2": "pymoo"}
 
 
 #: the methods that optimise several objectives (their classes set ``multi_objective = True``)
-MULTI_OBJECTIVE: tuple[str, ...] = ()
+MULTI_OBJECTIVE: tuple[str, ...] = ("optuna-tpe", "optuna-gp", "optuna-nsga2", "pymoo-nsga2")
 
 #: the peer methods (adapters over other libraries), in registry order
-PEERS: tuple[str, ...] = ("optuna-tpe", "optuna-gp", "ax", "cma", "cobyqa", "cobyla", "de", "egobox")
+PEERS: tuple[str, ...] = ("optuna-tpe", "optuna-gp", "ax", "cma", "cobyqa", "cobyla", "de", "egobox", "optuna-nsga2",
+                          "pymoo-nsga2")
 
 
 def missing_dependency(method: str) -> str | None:

@@ -2,7 +2,9 @@
 
 The names are the suite's (``wingbo.problems.suites.SUITE``): ``hover``, ``hover-10g``,
 ``hover-60g``, ``pressure-vessel``, ``welded-beam``, ``tension-compression-string``,
-``speed-reducer``, ``ackley-10d``, ``levy-10d``, ``michalewicz-5d``, ``styblinski-tang-8d``.
+``speed-reducer``, ``ackley-10d``, ``levy-10d``, ``michalewicz-5d``, ``styblinski-tang-8d``; and the
+multi-objective suite's (``wingbo.problems.mo_suites.MO_SUITE``): ``constrained-branin-currin``,
+``disc-brake``, ``welded-beam-mo``, ``osy``, ``vehicle-safety``.
 ``wingbo benchmark --problems hover,welded-beam`` takes the same names.
 
     >>> from wingbo.problems.registry import make_problem, reference_optimum
@@ -16,22 +18,37 @@ from typing import Any, Sequence
 
 from wingbo.errors import ConfigError
 from wingbo.problems.base import Problem
-from wingbo.problems.suites import SUITE, ReferenceOptimum, SuiteProblem, reference_optimum
+from wingbo.problems.mo_suites import MO_SUITE
+from wingbo.problems.suites import SUITE, ReferenceOptimum, SuiteProblem
+from wingbo.problems.suites import reference_optimum as _reference_optimum
 
 __all__ = ["problem_names", "make_problem", "suite_problem", "parse_problem_list", "reference_optimum",
            "ReferenceOptimum"]
 
 
+def _entries() -> dict[str, SuiteProblem]:
+    return {**SUITE, **MO_SUITE}
+
+
 def problem_names() -> tuple[str, ...]:
-    """Every registered problem name, in the suite's order."""
-    return tuple(SUITE)
+    """Every registered problem name, in the suite's order (the multi-objective suite last)."""
+    return tuple(_entries())
 
 
 def suite_problem(name: str) -> SuiteProblem:
     """The suite entry of ``name`` (``ConfigError`` naming the known problems otherwise)."""
-    if name not in SUITE:
-        raise ConfigError(f"unknown problem {name!r}; choose from {', '.join(SUITE)}")
-    return SUITE[name]
+    entries = _entries()
+    if name not in entries:
+        raise ConfigError(f"unknown problem {name!r}; choose from {', '.join(entries)}")
+    return entries[name]
+
+
+def reference_optimum(name: str) -> ReferenceOptimum | None:
+    """The single-objective reference optimum of ``name`` (None for a multi-objective problem, whose
+    reference is its ``max_hypervolume``, or where the file is missing)."""
+    if name in MO_SUITE:
+        return None
+    return _reference_optimum(name)
 
 
 def make_problem(name: str, **hover_fields: Any) -> Problem:
@@ -57,7 +74,7 @@ def parse_problem_list(text: str | Sequence[str]) -> tuple[str, ...]:
     names = [s.strip() for s in (text.split(",") if isinstance(text, str) else text)]
     names = [s for s in names if s]
     if not names:
-        raise ConfigError("no problem named; choose from " + ", ".join(SUITE))
+        raise ConfigError("no problem named; choose from " + ", ".join(_entries()))
     for n in names:
         suite_problem(n)
     dup = sorted({n for n in names if names.count(n) > 1})

@@ -15,6 +15,12 @@ start point's gap; the methods here share no start point (each has its own initi
 so the gap is replaced by the reference scale ``s``: the same regret as the tables. Their
 x-axis is in simplex gradients (n / (d + 1)); ours is evaluations (``data_profile.csv`` has both).
 
+Several objectives. On a multi-objective problem with a known maximum hypervolume HV*
+(``wingbo.jobs.benchmark.hypervolume``) the normalised regret is the hypervolume regret
+``(HV* - HV(n)) / HV*`` of the feasible points of the first n evaluations, so the tables, the
+data profiles and the leaderboard treat both kinds alike; the per-run table adds the final
+hypervolume and the log hypervolume regret ``log10(HV* - HV)``, the problem table their medians.
+
 Everything is computed from the parquet records, so ``--report-only`` redraws a report.
 """
 
@@ -33,11 +39,13 @@ from wingbo._util.atomic_files import atomic_write_text
 from wingbo._util.jsonio import jsonable
 from wingbo._util.provenance import package_versions, utc_now_iso
 from wingbo.jobs.benchmark.config import BenchmarkConfig, run_key
+from wingbo.jobs.benchmark.hypervolume import HypervolumeReference, hypervolume_curve, hypervolume_reference
 from wingbo.jobs.grid.config import run_dir_for
+from wingbo.optim.pareto import log_hypervolume_regret
 from wingbo.problems.published import published_curves
 from wingbo.records import best_so_far, is_run_dir, read_metadata, read_run
 
-__all__ = ["regret_curve", "evals_to", "regret_at", "quantile_inf", "references", "run_frames",
+__all__ = ["regret_curve", "run_regret_curve", "evals_to", "regret_at", "quantile_inf", "references", "run_frames",
            "summarize_benchmark_runs", "summarize_problems", "data_profile", "leaderboard", "report_markdown",
            "write_benchmark_outputs", "tol_name"]
 
@@ -76,10 +84,22 @@ def tol_name(tol: float) -> str:
 
 # ============================================================================ records -> tables
 def references(config: BenchmarkConfig) -> dict[str, Any]:
-    """``{problem: ReferenceOptimum or None}``."""
+    """``{problem: ReferenceOptimum, HypervolumeReference (several objectives) or None}``."""
     from wingbo.problems.registry import reference_optimum
 
-    return {p: reference_optimum(p) for p in config.problems}
+    refs: dict[str, Any] = {}
+    for p in config.problems:
+        problem = config.build_problem(p)
+        refs[p] = hypervolume_reference(p, problem) if problem.n_objectives > 1 else reference_optimum(p)
+    return refs
+
+
+def run_regret_curve(df: pd.DataFrame, ref: Any) -> np.ndarray:
+    """A run's normalised regret after each evaluation: the best feasible objective's against a
+    ``ReferenceOptimum``, the hypervolume regret against a ``HypervolumeReference``."""
+    if isinstance(ref, HypervolumeReference):
+        return np.asarray(ref.normalised_regret(hypervolume_curve(df, ref)), dtype=float)
+    return regret_curve(best_so_far(df), ref.value, ref.scale)
 
 
 def run_frames(config: BenchmarkConfig, out_dir: str | os.PathLike) -> dict[tuple[str, str, int], pd.DataFrame]:
@@ -120,8 +140,12 @@ def summarize_benchmark_runs(config: BenchmarkConfig, out_dir: str | os.PathLike
         row.update(status=status, evaluations=n,
                    feasible_fraction=float(df["feasible"].mean()), failed=int(df["failed"].sum()),
                    best_objective=float(best[-1]) if math.isfinite(best[-1]) else math.nan)
+        if isinstance(ref, HypervolumeReference):
+            hv = hypervolume_curve(df, ref)
+            row.update(best_objective=math.nan, hypervolume=float(hv[-1]),
+                       log_hv_regret=log_hypervolume_regret(float(hv[-1]), ref.value))
         if ref is not None:
-            curve = regret_curve(best, ref.value, ref.scale)
+            curve = run_regret_curve(df, ref)
             row["regret"] = float(curve[-1])
             for c in config.table_checkpoints:
                 row[f"regret_at_{c}"] = regret_at(curve, c)
@@ -164,6 +188,10 @@ def summarize_problems(config: BenchmarkConfig, per_run: pd.DataFrame) -> pd.Dat
                     e = np.where(np.isnan(e), np.inf, e)
                     row[f"evals_to_{tol_name(tol)}_median"] = float(np.median(e)) if e.size else math.nan
                     row[f"reached_{tol_name(tol)}"] = int(np.isfinite(e).sum())
+            if "log_hv_regret" in present:
+                # nearest rank, as the regret's: the same seed's hypervolume and log regret
+                row["hypervolume_median"] = -quantile_inf(-_col(present, "hypervolume"), 0.5)
+                row["log_hv_regret_median"] = quantile_inf(_col(present, "log_hv_regret"), 0.5)
             ff = _col(present, "feasible_fraction")
             row["feasible_fraction"] = float(np.nanmean(ff)) if np.isfinite(ff).any() else math.nan
             for c in ("seconds_per_iteration", "compute_seconds"):
@@ -294,12 +322,18 @@ def problem_markdown(config: BenchmarkConfig, problem: str, per_problem: pd.Data
     lines = [f"### {problem}", ""]
     if ref is None:
         lines += ["No reference optimum for this problem: regret columns omitted.", ""]
+    elif isinstance(ref, HypervolumeReference):
+        lines += [f"HV* = {ref.value:.10g} at the reference point ({', '.join(f'{v:g}' for v in ref.reference_point)})"
+                  f" of ({', '.join(ref.objective_names)}), minimised (`{ref.command}`); regret = (HV* − HV) / HV*", ""]
     else:
         lines += [f"f* = {ref.value:.10g} (scale {ref.scale:.6g}; `{ref.command}`)", ""]
     head = ["method", "runs"]
     if ref is not None:
         head += [f"regret @{c}" for c in config.table_checkpoints]
         head += [f"evals to {t * 100:g} %" for t in config.tolerances]
+    mo = isinstance(ref, HypervolumeReference)
+    if mo:
+        head += ["HV / HV*", "log10 HV regret"]
     head += ["feasible", "s/iter", "compute s/run"]
     rows = []
     n = len(config.seeds)
@@ -311,10 +345,14 @@ def problem_markdown(config: BenchmarkConfig, problem: str, per_problem: pd.Data
             cells += [_fmt_evals(r[f"evals_to_{tol_name(t)}_median"], int(r[f"reached_{tol_name(t)}"]),
                                  int(r["runs"])) if f"evals_to_{tol_name(t)}_median" in r else "–"
                       for t in config.tolerances]
+        if mo:
+            hv, lr = r.get("hypervolume_median", math.nan), r.get("log_hv_regret_median", math.nan)
+            cells += [f"{100 * hv / ref.value:.4g} %" if math.isfinite(hv) else "–",
+                      f"{lr:.3f}" if math.isfinite(lr) else ("−∞" if lr == -math.inf else "–")]
         cells += [f"{100 * r['feasible_fraction']:.1f} %" if math.isfinite(r["feasible_fraction"]) else "–",
                   _fmt_s(r["seconds_per_iteration_median"]), _fmt_s(r["compute_seconds_median"])]
         rows.append(cells)
-    published = _published_rows(config, problem, ref, len(head)) if ref is not None else []
+    published = _published_rows(config, problem, ref, len(head)) if ref is not None and not mo else []
     lines += _table(head, rows + [r for r, _ in published]) + [""]
     for (row, curve) in published:
         lines += [f"{row[0]}: {curve.method}. Source: {curve.source}. Settings: {curve.settings}. Caveats: "
@@ -363,6 +401,11 @@ def report_markdown(config: BenchmarkConfig, per_problem: pd.DataFrame, board: p
               "seed did not get there), seeds that did in brackets; *compute s/run* median over seeds of asks + "
               "evaluations [s]. Figures: `<problem>/convergence.png` (median and IQR of the regret vs "
               "evaluations, log scale), `data_profile.png`.", ""]
+    if any(isinstance(r, HypervolumeReference) for r in refs.values()):
+        lines += ["Several objectives: the regret is the hypervolume regret (HV* − HV) / HV* of the feasible points "
+                  "so far (HV: the volume they dominate inside the reference point's box); *HV / HV\** and *log10 HV "
+                  "regret* (log10(HV* − HV)) are medians over seeds at the end of the budget; a negative regret is "
+                  "a front beyond the stored one (a stored front's hypervolume is a lower bound).", ""]
     if invocation:
         lines += [f"Last invocation: {invocation.get('started')} – {invocation.get('finished')}, backend "
                   f"{invocation.get('backend')}, workers {invocation.get('workers')}, "
@@ -372,6 +415,16 @@ def report_markdown(config: BenchmarkConfig, per_problem: pd.DataFrame, board: p
 
 
 # ============================================================================ writing
+def _reference_doc(ref: Any) -> dict[str, Any] | None:
+    if ref is None:
+        return None
+    doc = {"value": ref.value, "scale": ref.scale, "command": ref.command}
+    if isinstance(ref, HypervolumeReference):
+        doc.update(kind="max_hypervolume", objectives=list(ref.objective_names),
+                   reference_point=list(ref.reference_point))
+    return doc
+
+
 def _records(df: pd.DataFrame) -> list[dict[str, Any]]:
     return [jsonable({k: (None if v is pd.NA else v) for k, v in r.items()}) for r in df.to_dict("records")]
 
@@ -406,9 +459,7 @@ def write_benchmark_outputs(config: BenchmarkConfig, out_dir: str | os.PathLike,
     text("data_profile.csv", profile.to_csv(index=False))
     text("leaderboard.csv", board.to_csv(index=False))
     doc: dict[str, Any] = {"format": "wingbo-benchmark", "format_version": 1, "config": config.to_dict(),
-                           "references": {p: None if r is None else {"value": r.value, "scale": r.scale,
-                                                                      "command": r.command}
-                                          for p, r in refs.items()},
+                           "references": {p: _reference_doc(r) for p, r in refs.items()},
                            "leaderboard": _records(board), "problems": _records(per_problem), "runs": _records(per_run),
                            "invocation": jsonable(dict(invocation or {})), "updated": utc_now_iso(),
                            "versions": package_versions()}
@@ -430,7 +481,7 @@ def write_benchmark_outputs(config: BenchmarkConfig, out_dir: str | os.PathLike,
                 df = frames.get((problem, spec.label, seed))
                 if df is None or ref is None:
                     continue
-                c = regret_curve(best_so_far(df), ref.value, ref.scale)
+                c = run_regret_curve(df, ref)
                 cols.append(np.concatenate([c, np.full(config.budget - len(c), np.nan)]))
             if cols:
                 curves[spec.label] = np.stack(cols, axis=1)
@@ -438,7 +489,8 @@ def write_benchmark_outputs(config: BenchmarkConfig, out_dir: str | os.PathLike,
             (out / problem).mkdir(parents=True, exist_ok=True)
             published = {f"{c.label}, published": regret_curve(c.curve()[: config.budget], ref.value, ref.scale)
                          for c in published_curves(problem)}  # to the suite's budget, like the runs
-            fig = plot_regret(curves, title=f"{problem}: normalised regret, {len(config.seeds)} seeds",
+            kind = "hypervolume regret" if isinstance(ref, HypervolumeReference) else "regret"
+            fig = plot_regret(curves, title=f"{problem}: normalised {kind}, {len(config.seeds)} seeds",
                               published=published)
             for p in save_figure(fig, out / problem / "convergence"):
                 files[f"{problem}/{Path(p).name}"] = Path(p)

@@ -49,9 +49,11 @@ def require(module: str, method: str, package: str | None = None) -> Any:
 
 
 def rows_outcome(outcome: Outcome, rows: Tensor | list[int]) -> Outcome:
-    """The outcomes of some rows (values only: what the libraries are told)."""
+    """The outcomes of some rows (values only: what the libraries are told; every objective of a
+    multi-objective problem)."""
     idx = torch.as_tensor(rows, dtype=torch.long)
-    return Outcome(outcome.objective[idx], outcome.slacks[idx], outcome.failed[idx])
+    return Outcome(outcome.objective[idx], outcome.slacks[idx], outcome.failed[idx],
+                   objectives=None if outcome.objectives is None else outcome.objectives[idx])
 
 
 class LibraryPeer(Optimizer):
@@ -61,11 +63,13 @@ class LibraryPeer(Optimizer):
     (``n x d`` unit-cube points from ``self.lib``; sets ``self.last_ask_info``) and
     ``_lib_tell(u, outcome)`` (tell the library the outcomes of asked points), and may
     implement ``_observe(u, outcome)`` (tell points the library did not propose; default:
-    refuse).
+    refuse). An adapter whose library optimises several objectives sets ``multi_objective = True``
+    and passes ``n_objectives``; the replay then tells every objective.
     """
 
-    def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0, known_constraints=()) -> None:
-        super().__init__(dim, n_constraints, seed, known_constraints)
+    def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0, known_constraints=(),
+                 n_objectives: int = 1) -> None:
+        super().__init__(dim, n_constraints, seed, known_constraints, n_objectives=n_objectives)
         self.lib: Any = None
         self._asked = torch.empty(0, dim, dtype=torch.float64)  # every asked point, in order
         self._events: list[int] = []  # +k: an ask of k points, -k: a tell of k points
@@ -124,7 +128,8 @@ class LibraryPeer(Optimizer):
                     k = -e
                     rows = list(range(t, t + k))
                     u = self.data.u[rows]
-                    out = Outcome(self.data.objective[rows], self.data.slacks[rows], self.data.failed[rows])
+                    out = Outcome(self.data.objective[rows], self.data.slacks[rows], self.data.failed[rows],
+                                  objectives=self.data.objectives[rows] if self.n_objectives > 1 else None)
                     self._lib_tell(u, out)
                     t += k
         finally:
