@@ -12,12 +12,14 @@ unit cube as bounds) minimises the first objective subject to ``f2 <= eps`` and 
 started from the NSGA-II front point nearest below ``eps``. The union's feasible non-dominated
 points are the front; its hypervolume w.r.t. BoTorch's reference point
 (``wingbo.optim.pareto.hypervolume``, exact) is stored in ``wingbo/data/front_<name>.json``
-(``reference_point``, ``hypervolume``, ``front``, ``designs_u``, ``botorch_max_hv``, ``nsga2_hypervolume``,
-``settings``, ``command``). A discrete front's hypervolume is a lower bound of the true maximum;
-with a few hundred points in 2-D the gap is of the order of 1e-3 of the dominated box.
+(``reference_point``, ``hypervolume``, ``botorch_max_hv``, ``nsga2_hypervolume``, ``settings``,
+``command``), with at most ``--store`` of its points (``front``, ``designs_u``: spread evenly along
+the first objective, both ends kept; ``front_points`` counts them all) and their own hypervolume
+``stored_hypervolume`` (a little below ``hypervolume``). A discrete front's hypervolume is a lower
+bound of the true maximum.
 
-Where BoTorch states ``_max_hv`` (``constrained-branin-currin``, ``vehicle-safety``) the problem keeps
-BoTorch's value, and the file records both: that is the check of this procedure.
+Where BoTorch states ``_max_hv`` (``constrained-branin-currin``, ``vehicle-safety``) the file records
+both values and the problem's ``max_hypervolume`` is the larger (``wingbo.problems.mo_suites``).
 """
 
 from __future__ import annotations
@@ -122,6 +124,11 @@ def eps_refine(problem, u_front: np.ndarray, y_front: np.ndarray, levels: int) -
     return (np.array(us).reshape(-1, problem.dim), np.array(ys).reshape(-1, problem.n_objectives))
 
 
+def spread(n: int, k: int) -> np.ndarray:
+    """``min(n, k)`` indices into ``0 .. n-1``, evenly spaced, both ends kept."""
+    return np.unique(np.round(np.linspace(0, n - 1, min(n, k))).astype(int)) if n else np.zeros(0, dtype=int)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problems", default=",".join(MO_SUITE))
@@ -129,6 +136,7 @@ def main(argv=None) -> int:
     ap.add_argument("--generations", type=int, default=400)
     ap.add_argument("--levels", type=int, default=500)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--store", type=int, default=400, help="front points stored in the file (at most)")
     ap.add_argument("--out", default=str(front_path("x").parent))
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -150,19 +158,23 @@ def main(argv=None) -> int:
         inside = (y_all < np.asarray(ref)).all(-1)
         keep = mask & inside
         order = np.argsort(y_all[keep, 0])
+        order = order[spread(len(order), args.store)]
         hv = hypervolume(Y, ref)
         botorch_hv = getattr(problem.function, "_max_hv", None)
         doc = {"problem": name, "botorch_class": type(problem.function).__name__,
                "objectives": list(problem.objective_names), "reference_point": list(ref), "hypervolume": hv,
                "nsga2_hypervolume": hv_nsga, "botorch_max_hv": botorch_hv,
+               "front_points": int(keep.sum()),
+               "stored_hypervolume": hypervolume(torch.as_tensor(y_all[keep][order]), ref),
                "front": y_all[keep][order].tolist(), "designs_u": u_all[keep][order].tolist(),
                "settings": {"pop": args.pop, "generations": args.generations, "levels": args.levels,
-                            "seed": args.seed},
+                            "seed": args.seed, "store": args.store},
                "command": f"python experiments/find_mo_fronts.py --problems {name} --pop {args.pop} "
-                          f"--generations {args.generations} --levels {args.levels} --seed {args.seed}",
+                          f"--generations {args.generations} --levels {args.levels} --seed {args.seed} "
+                          f"--store {args.store}",
                "cpu_seconds": round(time.process_time() - t0, 1)}
         path = Path(args.out) / front_path(name).name
-        path.write_text(json.dumps(doc, indent=1) + "\n")
+        path.write_text(json.dumps(doc) + "\n")
         print(f"{name}: hypervolume {hv:.10g} (NSGA-II alone {hv_nsga:.10g}; BoTorch's _max_hv {botorch_hv}); "
               f"{int(keep.sum())} front points; {doc['cpu_seconds']} CPU s -> {path}", flush=True)
     return 0

@@ -2,9 +2,12 @@
 
 Every problem is a ``Problem`` with ``k >= 2`` objectives, all minimised (unit cube in; objectives
 and slacks out, slack >= 0 feasible), with autograd gradients on request. ``hypervolume_reference``
-is BoTorch's reference point and ``max_hypervolume`` BoTorch's ``_max_hv`` where it states one,
-else the hypervolume of a front this project computed (``wingbo/data/front_<name>.json``, written by
-``experiments/find_mo_fronts.py``).
+is BoTorch's reference point. ``max_hypervolume`` is the largest known hypervolume w.r.t. it: the
+larger of BoTorch's ``_max_hv`` (where it states one) and the hypervolume of the feasible front
+this project computed (``wingbo/data/front_<name>.json``, written by
+``experiments/find_mo_fronts.py``). A feasible front's hypervolume is a lower bound of the
+maximum; on ``constrained-branin-currin`` the computed front's (609.12) exceeds BoTorch's
+``_max_hv`` (608.40), so the benchmark measures against 609.12.
 
 ===============================  ===  ===========  ==========  =====================================
 name                             dim  objectives   constraints  BoTorch class (bounds: its own)
@@ -131,14 +134,16 @@ class BoTorchMOProblem(BoTorchProblem):
 class StoredFront:
     """A front this project computed for a suite problem (``wingbo/data/front_<name>.json``).
 
-    reference_point: ``k`` values (BoTorch's); hypervolume: the front's, w.r.t. it; front:
-    ``p x k`` objective values (minimised); designs_u: ``p x d`` unit-cube designs;
-    botorch_max_hv: BoTorch's ``_max_hv`` (None where it states none); command: what
-    recomputes the file."""
+    reference_point: ``k`` values (BoTorch's); hypervolume: the whole computed front's, w.r.t.
+    it; front: ``p x k`` objective values (minimised) of up to a few hundred of its points, spread
+    along the first objective; designs_u: their ``p x d`` unit-cube designs; stored_hypervolume:
+    the hypervolume of those ``p`` points (a little below ``hypervolume``); botorch_max_hv:
+    BoTorch's ``_max_hv`` (None where it states none); command: what recomputes the file."""
 
     name: str
     reference_point: tuple[float, ...]
     hypervolume: float
+    stored_hypervolume: float
     front: tuple[tuple[float, ...], ...]
     designs_u: tuple[tuple[float, ...], ...]
     botorch_max_hv: float | None
@@ -157,19 +162,24 @@ def stored_front(name: str) -> StoredFront | None:
         return None
     doc = json.loads(path.read_text())
     return StoredFront(name, tuple(doc["reference_point"]), float(doc["hypervolume"]),
-                       tuple(tuple(r) for r in doc["front"]), tuple(tuple(r) for r in doc["designs_u"]),
+                       float(doc["stored_hypervolume"]), tuple(tuple(r) for r in doc["front"]), tuple(tuple(r) for r in doc["designs_u"]),
                        doc.get("botorch_max_hv"), doc["command"])
 
 
 def _max_hv(name: str, function: Any) -> tuple[float | None, str]:
-    """BoTorch's ``_max_hv`` where it states one, else the stored front's hypervolume (None where
-    the file is missing), with where it comes from."""
+    """The largest known hypervolume: BoTorch's ``_max_hv`` or the stored front's, whichever is
+    larger (a feasible front's hypervolume is a lower bound of the maximum, so a stored front above
+    BoTorch's value shows that value to be short of it); None where neither exists. With where
+    it comes from."""
+    known = []
     if getattr(function, "_max_hv", None) is not None:
-        return float(function._max_hv), f"BoTorch's {type(function).__name__}._max_hv"
+        known.append((float(function._max_hv), f"BoTorch's {type(function).__name__}._max_hv"))
     front = stored_front(name)
-    if front is None:
+    if front is not None:
+        known.append((front.hypervolume, front.command))
+    if not known:
         return None, f"no stored front ({front_path(name).name})"
-    return front.hypervolume, front.command
+    return max(known)
 
 
 # ---------------------------------------------------------------------------------------- the suite
