@@ -86,6 +86,7 @@ nav:
       - Reproduce the paper: reproduce.md
       - Compare optimisers: compare.md
       - Benchmark: benchmark.md
+      - Multi-objective benchmark: mo_benchmark.md
       - Datasets: datasets.md
       - Surrogates: surrogates.md
       - Convergence notebook: notebook.md

@@ -75,12 +75,16 @@ def _config(args: argparse.Namespace):
 
 def _list() -> int:
     from wingbo.optim.registry import METHODS, missing_dependency
+    from wingbo.problems.mo_suites import MO_SUITE
     from wingbo.problems.registry import problem_names, reference_optimum, suite_problem
 
     print("problems (--problems):")
     for name in problem_names():
         e, ref = suite_problem(name), reference_optimum(name)
         opt = f"f* = {ref.value:.8g}" if ref is not None else "no reference optimum"
+        if name in MO_SUITE:  # several objectives: the reference is the largest known hypervolume
+            hv = e.build().max_hypervolume
+            opt = f"HV* = {hv:.8g}" if hv is not None else "no max hypervolume"
         print(f"  {name:28s} d={e.dim:<3d} m={e.n_constraints:<3d} {opt:24s} {e.description}")
     print("methods (--methods):")
     for m in METHODS:
