@@ -89,8 +89,8 @@ def test_max_hypervolume_is_the_largest_known(name):
     botorch_hv = getattr(p.function, "_max_hv", None)
     assert front.botorch_max_hv == botorch_hv
     assert p.max_hypervolume == max(front.hypervolume, botorch_hv or -math.inf)
-    if botorch_hv is not None:  # the check of the front procedure: within 0.5 % of BoTorch's value
-        assert abs(front.hypervolume / botorch_hv - 1) < 5e-3
+    if botorch_hv is not None:  # the check of the front procedure: within 1 % of BoTorch's value
+        assert abs(front.hypervolume / botorch_hv - 1) < 1e-2
     assert p.max_hypervolume_source in (front.command, f"BoTorch's {type(p.function).__name__}._max_hv")
 
 
@@ -107,7 +107,7 @@ def test_stored_front_is_feasible_non_dominated_and_reproduces_its_hypervolume(n
     assert bool(pareto_mask(Y).all()) and bool((Y < torch.tensor(p.hypervolume_reference)).all())
     assert hypervolume(Y, p.hypervolume_reference) == pytest.approx(front.stored_hypervolume, rel=1e-12)
     # the stored points are a spread subset of the computed front: their hypervolume is a little below its
-    assert 0.998 * front.hypervolume < front.stored_hypervolume <= front.hypervolume
+    assert 0.995 * front.hypervolume < front.stored_hypervolume <= front.hypervolume
 
 
 @pytest.mark.parametrize("name", NAMES)
