@@ -162,7 +162,8 @@ def stored_front(name: str) -> StoredFront | None:
         return None
     doc = json.loads(path.read_text())
     return StoredFront(name, tuple(doc["reference_point"]), float(doc["hypervolume"]),
-                       float(doc["stored_hypervolume"]), tuple(tuple(r) for r in doc["front"]), tuple(tuple(r) for r in doc["designs_u"]),
+                       float(doc["stored_hypervolume"]), tuple(tuple(r) for r in doc["front"]),
+                       tuple(tuple(r) for r in doc["designs_u"]),
                        doc.get("botorch_max_hv"), doc["command"])
 
 

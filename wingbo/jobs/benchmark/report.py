@@ -323,8 +323,9 @@ def problem_markdown(config: BenchmarkConfig, problem: str, per_problem: pd.Data
     if ref is None:
         lines += ["No reference optimum for this problem: regret columns omitted.", ""]
     elif isinstance(ref, HypervolumeReference):
-        lines += [f"HV* = {ref.value:.10g} at the reference point ({', '.join(f'{v:g}' for v in ref.reference_point)})"
-                  f" of ({', '.join(ref.objective_names)}), minimised (`{ref.command}`); regret = (HV* − HV) / HV*", ""]
+        point = ", ".join(f"{v:g}" for v in ref.reference_point)
+        lines += [f"HV* = {ref.value:.10g} at the reference point ({point}) of ({', '.join(ref.objective_names)}), "
+                  f"minimised (`{ref.command}`); regret = (HV* − HV) / HV*", ""]
     else:
         lines += [f"f* = {ref.value:.10g} (scale {ref.scale:.6g}; `{ref.command}`)", ""]
     head = ["method", "runs"]
