@@ -348,7 +348,7 @@ def problem_markdown(config: BenchmarkConfig, problem: str, per_problem: pd.Data
                       for t in config.tolerances]
         if mo:
             hv, lr = r.get("hypervolume_median", math.nan), r.get("log_hv_regret_median", math.nan)
-            cells += [f"{100 * hv / ref.value:.4g} %" if math.isfinite(hv) else "–",
+            cells += [f"{100 * hv / ref.value:.2f} %" if math.isfinite(hv) else "–",
                       f"{lr:.3f}" if math.isfinite(lr) else ("−∞" if lr == -math.inf else "–")]
         cells += [f"{100 * r['feasible_fraction']:.1f} %" if math.isfinite(r["feasible_fraction"]) else "–",
                   _fmt_s(r["seconds_per_iteration_median"]), _fmt_s(r["compute_seconds_median"])]
