@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from wingbo.errors import ConfigError
+from wingbo.problems.mo_suites import MO_SUITE
 from wingbo.problems.registry import make_problem, parse_problem_list, problem_names, reference_optimum, suite_problem
 from wingbo.problems.suites import SUITE, BoTorchProblem, ConstrainedAckley, reference_path
 from wingbo.sampling import sobol
@@ -22,10 +23,10 @@ NON_HOVER = [n for n in SUITE if SUITE[n].hover_spec is None]
 
 
 def test_registry_names_and_errors():
-    assert problem_names() == tuple(SUITE)
+    assert problem_names() == tuple(SUITE) + tuple(MO_SUITE)  # the multi-objective suite: test_mo_suites.py
     assert {"hover", "hover-10g", "hover-60g", "pressure-vessel", "welded-beam", "tension-compression-string",
             "speed-reducer", "ackley-10d", "levy-10d", "michalewicz-5d",
-            "styblinski-tang-8d"} == set(problem_names())
+            "styblinski-tang-8d"} == set(SUITE)
     with pytest.raises(ConfigError, match="unknown problem 'nope'; choose from hover"):
         make_problem("nope")
     with pytest.raises(ConfigError, match="takes no settings"):
