@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from wingbo.errors import ConfigError
+from wingbo.problems.mo_suites import MO_SUITE
 from wingbo.problems.registry import make_problem, parse_problem_list, problem_names, reference_optimum, suite_problem
 from wingbo.problems.suites import HOVER_MO, SUITE, BoTorchProblem, ConstrainedAckley, reference_path
 from wingbo.sampling import sobol
@@ -22,7 +23,7 @@ NON_HOVER = [n for n in SUITE if SUITE[n].hover_spec is None]
 
 
 def test_registry_names_and_errors():
-    assert problem_names() == tuple(SUITE) + tuple(HOVER_MO)
+    assert problem_names() == tuple(SUITE) + tuple(HOVER_MO) + tuple(MO_SUITE)  # the MO suite: test_mo_suites.py
     assert {"hover", "hover-10g", "hover-60g", "pressure-vessel", "welded-beam", "tension-compression-string",
             "speed-reducer", "ackley-10d", "levy-10d", "michalewicz-5d",
             "styblinski-tang-8d"} == set(SUITE) and set(HOVER_MO) == {"hover-mo"}

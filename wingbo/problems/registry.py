@@ -3,7 +3,9 @@
 The names are the suite's (``wingbo.problems.suites.SUITE``): ``hover``, ``hover-10g``,
 ``hover-60g``, ``pressure-vessel``, ``welded-beam``, ``tension-compression-string``,
 ``speed-reducer``, ``ackley-10d``, ``levy-10d``, ``michalewicz-5d``, ``styblinski-tang-8d``; and the
-multi-objective hover problem ``hover-mo`` (P* and the tip radius, ``wingbo.problems.suites.HOVER_MO``).
+multi-objective hover problem ``hover-mo`` (P* and the tip radius, ``wingbo.problems.suites.HOVER_MO``);
+and the multi-objective suite's (``wingbo.problems.mo_suites.MO_SUITE``): ``constrained-branin-currin``,
+``disc-brake``, ``welded-beam-mo``, ``osy``, ``vehicle-safety``.
 ``wingbo benchmark --problems hover,welded-beam`` takes the same names.
 
     >>> from wingbo.problems.registry import make_problem, reference_optimum
@@ -17,6 +19,7 @@ from typing import Any, Sequence
 
 from wingbo.errors import ConfigError
 from wingbo.problems.base import Problem
+from wingbo.problems.mo_suites import MO_SUITE
 from wingbo.problems.suites import HOVER_MO, SUITE, ReferenceOptimum, SuiteProblem
 from wingbo.problems.suites import reference_optimum as _reference_optimum
 
@@ -25,11 +28,12 @@ __all__ = ["problem_names", "make_problem", "suite_problem", "parse_problem_list
 
 
 def _entries() -> dict[str, SuiteProblem]:
-    return {**SUITE, **HOVER_MO}
+    return {**SUITE, **HOVER_MO, **MO_SUITE}
 
 
 def problem_names() -> tuple[str, ...]:
-    """Every registered problem name, in the suite's order (the multi-objective ones last)."""
+    """Every registered problem name, in the suite's order (the multi-objective ones last: hover-mo, then the
+    multi-objective suite)."""
     return tuple(_entries())
 
 
@@ -44,7 +48,7 @@ def suite_problem(name: str) -> SuiteProblem:
 def reference_optimum(name: str) -> ReferenceOptimum | None:
     """The single-objective reference optimum of ``name`` (None for a multi-objective problem, whose
     reference is its ``max_hypervolume``, or where the file is missing)."""
-    if name in HOVER_MO:
+    if name in HOVER_MO or name in MO_SUITE:
         return None
     return _reference_optimum(name)
 
