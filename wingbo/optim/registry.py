@@ -29,6 +29,8 @@ METHODS: dict[str, str] = {
     "sobol": "wingbo.optim.baselines:SobolSearch",
     "random": "wingbo.optim.baselines:RandomSearch",
     "reference": "wingbo.optim.reference:ReferenceOptimizer",
+    "mobo": "wingbo.optim.mobo.optimizer:MultiObjectiveBO",
+    "mobo-grad": "wingbo.optim.mobo.optimizer:GradientMultiObjectiveBO",
     # peers (the optional extra ``peers``): thin adapters over other libraries' ask/tell APIs
     "optuna-tpe": "wingbo.optim.peers.optuna_samplers:OptunaTPE",
     "optuna-gp": "wingbo.optim.peers.optuna_samplers:OptunaGP",
@@ -46,7 +48,7 @@ REQUIRES: dict[str, str] = {"optuna-tpe": "optuna", "optuna-gp": "optuna", "ax":
 
 
 #: the methods that optimise several objectives (their classes set ``multi_objective = True``)
-MULTI_OBJECTIVE: tuple[str, ...] = ()
+MULTI_OBJECTIVE: tuple[str, ...] = ("mobo", "mobo-grad")
 
 #: the peer methods (adapters over other libraries), in registry order
 PEERS: tuple[str, ...] = ("optuna-tpe", "optuna-gp", "ax", "cma", "cobyqa", "cobyla", "de", "egobox")
