@@ -1,7 +1,8 @@
 """The optimiser contract (``wingbo.optim.base``), checked for every registered method.
 
 ``OptimizerContract`` runs over one case per method of ``wingbo.optim.registry.METHODS`` on a
-small function problem and on the hover problem at a coarse resolution, plus BO variants
+small function problem and on the hover problem at a coarse resolution (the multi-objective
+methods, ``MULTI_OBJECTIVE``, on two-objective versions of both: ``MO_PROBLEMS``), plus BO variants
 (trust region off, qLogNEI): ``ask(n)`` gives ``n x d`` float64 points in ``[0, 1]``; ``tell``
 takes failed rows (NaN values); a ``state_dict`` round trip gives bit-identical next asks;
 the same seed gives the same asks, another seed others; ``config()`` is JSON; a run
@@ -23,8 +24,8 @@ import pandas as pd
 import pytest
 import torch
 
-from wingbo.optim.registry import METHODS, PEERS, make_optimizer, missing_dependency
-from wingbo.problems.base import FunctionProblem, KnownConstraint, Outcome, Problem
+from wingbo.optim.registry import METHODS, MULTI_OBJECTIVE, PEERS, make_optimizer, missing_dependency
+from wingbo.problems.base import FunctionProblem, KnownConstraint, KnownObjective, Outcome, Problem
 from wingbo.records import read_run
 from wingbo.runner import run
 
@@ -59,13 +60,43 @@ class Quad(FunctionProblem):
         return Outcome(out.objective, out.slacks, out.failed, out.messages, objective_grad=og, slack_grad=sg)
 
 
+def _quad_mo(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``_quad``'s objective and ``x0 + x2 / 2`` (both minimised), ``_quad``'s constraints."""
+    f, s = _quad(x)
+    return torch.stack([f, x[:, 0] + 0.5 * x[:, 2]], -1), s
+
+
+class QuadMO(FunctionProblem):
+    """``_quad_mo`` (autograd gradients), its second objective and second constraint known in closed form."""
+
+    def __init__(self) -> None:
+        super().__init__(_quad_mo, lower=[0, 0, 0], upper=[1, 1, 1], constraint_names=["sum", "x2"],
+                         name="quad3-mo", objective_names=("f", "g"), hypervolume_reference=(3.0, 2.0))
+
+    @property
+    def known_constraints(self) -> tuple[KnownConstraint, ...]:
+        return (KnownConstraint(1, lambda u: u[..., 2] - 0.2),)
+
+    @property
+    def known_objectives(self) -> tuple[KnownObjective, ...]:
+        return (KnownObjective(1, lambda u: u[..., 0] + 0.5 * u[..., 2]),)
+
+
 def _hover() -> Problem:
     from wingbo.problems.hover import HoverProblem
 
     return HoverProblem(n_span=4, n_time=8)
 
 
+def _hover_mo() -> Problem:
+    from wingbo.problems.hover import HoverProblem
+
+    return HoverProblem(n_span=4, n_time=8, objectives=("power", "tip_radius"))
+
+
 PROBLEMS: dict[str, Callable[[], Problem]] = {"function": Quad, "hover": _hover}
+#: the problems of the multi-objective methods (``MULTI_OBJECTIVE``), under the same case names
+MO_PROBLEMS: dict[str, Callable[[], Problem]] = {"function": QuadMO, "hover": _hover_mo}
 
 
 # ---------------------------------------------------------------------------------------- cases
@@ -77,6 +108,9 @@ CHEAP: dict[str, dict[str, dict[str, Any]]] = {
     "cand": {"function": {"n_init": 6, "n_candidates_per_dim": 50},
              "hover": {"n_init": 16, "n_candidates_per_dim": 20}},
     "reference": {"function": {"n_init": 8, "n_starts": 2}, "hover": {"n_init": 8, "n_starts": 2}},
+    **{m: {p: {"num_restarts": 2, "raw_samples": 32, "mc_samples": 16, "acq_maxiter": 5, "warm_fit_maxiter": 10,
+               "n_init": 4}
+           for p in ("function", "hover")} for m in ("mobo", "mobo-grad")},
     # peers: their model-based phase after 4 points; Optuna's GP sampler and Ax fit a GP per ask (seconds
     # each), so their contract runs in the initialisation phase and tests/optim/test_peers.py runs their models
     "optuna-tpe": {"function": {"n_startup_trials": 4}},
@@ -91,14 +125,15 @@ CHEAP: dict[str, dict[str, dict[str, Any]]] = {
 WARM: dict[str, dict[str, int]] = {"bo": {"function": 6, "hover": 6}, "bo-grad": {"function": 6, "hover": 6},
                                    "cand": {"function": 8, "hover": 18},
                                    "reference": {"function": 10, "hover": 10},
+                                   **{m: {"function": 6, "hover": 6} for m in ("mobo", "mobo-grad")},
                                    **{m: {"function": 5} for m in PEERS}}
 
 #: methods whose every case is in the full tier: the peers (the quick tier runs each once through
-#: tests/optim/test_peers.py)
-SLOW_METHODS = set(PEERS)
+#: tests/optim/test_peers.py) and mobo (seconds per qLogNEHVI ask; mobo-grad's quick cases run the same code)
+SLOW_METHODS = set(PEERS) | {"mobo"}
 
 #: budgets of the runner's resume check (at least ``WARM``)
-RUNNER_BUDGET: dict[str, int] = {"bo": 6, "bo-grad": 6}
+RUNNER_BUDGET: dict[str, int] = {"bo": 6, "bo-grad": 6, "mobo": 6, "mobo-grad": 6}
 
 
 def _has_hypers(state: dict[str, Any]) -> bool:
@@ -126,10 +161,14 @@ class Case:
     def make(self, problem: Problem, seed: int):
         return make_optimizer(self.method, problem, seed=seed, **self.options)
 
+    def new_problem(self) -> Problem:
+        return (MO_PROBLEMS if self.method in MULTI_OBJECTIVE else PROBLEMS)[self.problem]()
+
 
 def _case(method: str, problem: str, **extra: Any) -> Case:
     return Case(method, problem, {**CHEAP.get(method, {}).get(problem, {}), **extra},
-                WARM.get(method, {}).get(problem, 4), state_check=_has_hypers if method == "bo" else None)
+                WARM.get(method, {}).get(problem, 4),
+                state_check=_has_hypers if method in ("bo", "mobo", "mobo-grad") else None)
 
 
 #: every registered method on every problem (the peers on the function problem only: they see nothing but
@@ -184,7 +223,8 @@ def _failed(outcome: Outcome, rows: list[int]) -> Outcome:
     failed[idx] = True
     msgs = tuple("forced failure" if i in rows else outcome.message(i) for i in range(outcome.n))
     return Outcome(nan(outcome.objective), nan(outcome.slacks), failed, msgs, nan(outcome.penalized),
-                   objective_grad=nan(outcome.objective_grad), slack_grad=nan(outcome.slack_grad))
+                   objective_grad=nan(outcome.objective_grad), slack_grad=nan(outcome.slack_grad),
+                   objectives=nan(outcome.objectives), objectives_grad=nan(outcome.objectives_grad))
 
 
 def _without_timings(info: Any) -> Any:
@@ -230,7 +270,7 @@ class TestOptimizerContract:
     """The contract of ``wingbo.optim.base.Optimizer``, for one case (method, problem, options)."""
 
     def test_ask_shape_and_range(self, case):
-        problem = PROBLEMS[case.problem]()
+        problem = case.new_problem()
         opt = case.make(problem, seed=0)
         with pytest.raises(ValueError):
             opt.ask(0)
@@ -245,7 +285,7 @@ class TestOptimizerContract:
         assert opt.n_asked == opt.n_told == len(opt.data)
 
     def test_tell_accepts_failed_rows(self, case):
-        problem = PROBLEMS[case.problem]()
+        problem = case.new_problem()
         opt = case.make(problem, seed=0)
         u = opt.ask(case.q)
         opt.tell(u, _failed(_evaluate(opt, problem, u), list(range(case.q))))  # a whole batch failed
@@ -258,7 +298,7 @@ class TestOptimizerContract:
         assert u.shape == (1, problem.dim) and bool(torch.isfinite(u).all()) and bool(((u >= 0) & (u <= 1)).all())
 
     def test_state_round_trip_gives_identical_next_asks(self, case):
-        problem = PROBLEMS[case.problem]()
+        problem = case.new_problem()
         a = case.make(problem, seed=2)
         _advance(a, problem, case.warm, case.q)
         state = a.state_dict()
@@ -276,7 +316,7 @@ class TestOptimizerContract:
         _assert_same(a.state_dict(), b.state_dict())
 
     def test_same_seed_same_asks_other_seed_other_asks(self, case):
-        problem = PROBLEMS[case.problem]()
+        problem = case.new_problem()
         a, b, c = case.make(problem, seed=5), case.make(problem, seed=5), case.make(problem, seed=6)
         asks_a = _advance(a, problem, case.warm, case.q)
         asks_b = _advance(b, problem, case.warm, case.q)
@@ -284,7 +324,7 @@ class TestOptimizerContract:
         assert not torch.equal(asks_a[0], c.ask(case.q))
 
     def test_config_is_json(self, case):
-        problem = PROBLEMS[case.problem]()
+        problem = case.new_problem()
         opt = case.make(problem, seed=4)
         for cfg in (opt.config(), (_advance(opt, problem, case.q, case.q), opt.config())[1]):
             text = json.dumps(cfg, allow_nan=False)
@@ -298,10 +338,10 @@ class TestOptimizerContract:
 def test_runner_resumes_exactly(case, tmp_path):
     """Through the runner: the same seed records the same samples, and so does a run
     interrupted in the middle of its last batch and resumed from its checkpoint."""
-    problem = PROBLEMS[case.problem]()
+    problem = case.new_problem()
     budget, q = max(RUNNER_BUDGET.get(case.method, 8), case.warm), case.q
     cols = ["eval_index", "iteration", "batch_position", "u0", "u1", "u2", "objective", "slack_sum", "slack_x2",
-            "failed"]
+            "failed"] + ([f"objective_{n}" for n in problem.objective_names] if problem.n_objectives > 1 else [])
 
     def go(name, evaluator=None):
         return run(problem, case.make(problem, 0), budget, tmp_path / name, batch_size=q, progress=False,

@@ -90,7 +90,7 @@ def make_acquisition(model, layout: Layout, has_known: bool, cfg: MOBOConfig, sc
     return qLogNoisyExpectedHypervolumeImprovement(
         model, ref_point=ref_point, X_baseline=X_baseline, sampler=sampler, objective=mo_objective(layout),
         constraints=cons or None, eta=eta if cons else cfg.eta, X_pending=X_pending, prune_baseline=True,
-        cache_root=False)
+        cache_root=True)
 
 
 def optimize(acq, dim: int, q: int, cfg: MOBOConfig) -> tuple[Tensor, Tensor]:
@@ -101,5 +101,5 @@ def optimize(acq, dim: int, q: int, cfg: MOBOConfig) -> tuple[Tensor, Tensor]:
     with warnings.catch_warnings(record=True):  # BoTorch re-enables its warnings: record and drop them
         warnings.simplefilter("ignore")
         X, value = optimize_acqf(acq, bounds, q=q, num_restarts=cfg.num_restarts, raw_samples=cfg.raw_samples,
-                                 sequential=True)
+                                 sequential=True, options={"maxiter": cfg.acq_maxiter})
     return X.detach().reshape(q, dim), value.detach().reshape(-1)

@@ -27,6 +27,8 @@ class MOBOConfig:
     """Starts that L-BFGS-B improves per point (``optimize_acqf``)."""
     raw_samples: int = 256
     """Raw points scored to choose the starts."""
+    acq_maxiter: int = 200
+    """L-BFGS-B iterations per start (BoTorch's default); each costs a posterior of the baseline and the candidates."""
     eta: float = 1e-3
     """Sigmoid temperature of the modelled constraints' feasibility indicator, in units of each slack's std."""
     known_eta: float = 1e-5
@@ -43,7 +45,7 @@ class MOBOConfig:
     def __post_init__(self) -> None:
         if self.n_init is not None and self.n_init < 1:
             raise ValueError(f"n_init must be >= 1 (or None), got {self.n_init}")
-        for n in ("mc_samples", "num_restarts", "raw_samples", "warm_fit_maxiter"):
+        for n in ("mc_samples", "num_restarts", "raw_samples", "acq_maxiter", "warm_fit_maxiter"):
             if getattr(self, n) < 1:
                 raise ValueError(f"{n} must be >= 1, got {getattr(self, n)}")
         for n in ("eta", "known_eta", "fixed_noise"):
