@@ -70,10 +70,11 @@ class PolishConfig:
     """Points per chain at most."""
     maxiter: int = 100
     """SLSQP iterations per chain."""
-    ftol: float = 1e-10
-    """SLSQP's relative tolerance on the (scaled) objective."""
-    margin: float = 1e-9
-    """Chains ask every (scaled) slack >= margin, so that their end points are strictly feasible."""
+    ftol: float = 1e-7
+    """SLSQP's relative tolerance on the (scaled) objective: below 1e-7 of P*, steps add no visible hypervolume."""
+    margin: float = 1e-6
+    """Chains ask every slack >= margin (scaled to unit-cube distance), so that their end points, where
+    SLSQP stops at ``ftol``, are strictly feasible."""
     patience: int | None = 10
     """End a chain after this many points without a better feasible one (None: never)."""
     min_step: float | None = 1e-8

@@ -21,7 +21,7 @@ from typing import Any, Mapping, Sequence
 import torch
 from torch import Tensor
 
-from wingbo.errors import RunConfigError
+from wingbo.errors import ConfigError, RunConfigError
 from wingbo.optim.base import Optimizer
 from wingbo.optim.bo.model import hyperparameters, with_jitter_retries
 from wingbo.optim.mobo.acquisition import make_acquisition, optimize, reference_point
@@ -54,7 +54,6 @@ class MultiObjectiveBO(Optimizer):
 
     name = "mobo"
     multi_objective = True
-    options_source = MOBOConfig
 
     def __init__(self, dim: int, n_constraints: int = 0, seed: int = 0,
                  known_constraints: tuple[KnownConstraint, ...] = (), n_objectives: int = 2,
@@ -103,6 +102,9 @@ class MultiObjectiveBO(Optimizer):
     @classmethod
     def from_problem(cls, problem: Problem, seed: int = 0, **options: Any) -> "MultiObjectiveBO":
         """An optimiser for ``problem``: its objectives, constraints, known ones and hypervolume reference."""
+        if problem.n_objectives < 2:
+            raise ConfigError(f"method {cls.name!r} optimises several objectives; problem {problem.name!r} has one: "
+                              f"choose a single-objective method (e.g. bo)")
         cfg, rest = cls._split_options(dict(options))
         return cls(problem.dim, problem.n_constraints, seed=seed, known_constraints=tuple(problem.known_constraints),
                    n_objectives=problem.n_objectives, known_objectives=tuple(problem.known_objectives), config=cfg,
