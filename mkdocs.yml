@@ -77,6 +77,7 @@ nav:
       - Problems and design spaces: problems.md
       - Optimisers: optimizers.md
       - How bo works: bo.md
+      - Several objectives (mobo): mobo.md
       - Runs and records: records_and_runner.md
       # - Reliability (resume, repair, faults): reliability.md   (add when the page lands)
       - The command line: cli.md
