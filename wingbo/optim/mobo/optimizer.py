@@ -26,7 +26,7 @@ from wingbo.optim.base import Optimizer
 from wingbo.optim.bo.model import hyperparameters, with_jitter_retries
 from wingbo.optim.mobo.acquisition import make_acquisition, optimize, reference_point
 from wingbo.optim.mobo.config import FORMAT_VERSION, MOBOConfig, PolishConfig
-from wingbo.optim.mobo.model import build_model, layout_for, training_targets, usable_rows
+from wingbo.optim.mobo.model import build_model, layout_for, usable_rows
 from wingbo.optim.pareto import pareto_mask
 from wingbo.optim.slsqp import point_key
 from wingbo.problems.base import KnownConstraint, KnownObjective, Outcome, Problem
@@ -83,7 +83,6 @@ class MultiObjectiveBO(Optimizer):
         self._pending: dict[bytes, list[float]] = {}   # asked, not told: point_key -> point
         self._hypers: dict[str, Tensor] | None = None
         self._n_fallback = 0
-        self._n_model_asks = 0
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -170,7 +169,6 @@ class MultiObjectiveBO(Optimizer):
 
     def _acquisition_points(self, k: int, already: list[Tensor]) -> tuple[list[Tensor], list[dict[str, Any]]]:
         seed = int(torch.randint(0, 2 ** 31 - 1, (1,), generator=self.generator))
-        self._n_model_asks += 1
         pending = list(self._pending.values()) + [p.tolist() for p in already]
         X_pending = torch.tensor(pending, dtype=torch.float64).reshape(-1, self.dim) if pending else None
         feasible = self.data.feasible & usable_rows(self.data)
@@ -227,14 +225,14 @@ class MultiObjectiveBO(Optimizer):
     def _extra_state(self) -> dict[str, Any]:
         return {"format_version": FORMAT_VERSION, "design_seed": self._design_seed,
                 "pending": [(k, v) for k, v in self._pending.items()], "hypers": self._hypers,
-                "n_fallback": self._n_fallback, "n_model_asks": self._n_model_asks}
+                "n_fallback": self._n_fallback}
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         state = _migrate(state, self.name, "state")
         self._design_seed = int(state["design_seed"])
         self._pending = {k: list(v) for k, v in state["pending"]}
         self._hypers = state["hypers"]
-        self._n_fallback, self._n_model_asks = int(state["n_fallback"]), int(state["n_model_asks"])
+        self._n_fallback = int(state["n_fallback"])
 
 
 def _migrate(stored: Mapping[str, Any], name: str, what: str) -> dict[str, Any]:
