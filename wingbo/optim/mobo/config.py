@@ -21,14 +21,15 @@ class MOBOConfig:
 
     n_init: int | None = None
     """Points of the scrambled Sobol initial design (None: 2 (d + 1))."""
-    mc_samples: int = 128
-    """QMC samples of the acquisition (BoTorch's default for qLogNEHVI)."""
-    num_restarts: int = 8
-    """Starts that L-BFGS-B improves per point (``optimize_acqf``)."""
+    mc_samples: int = 64
+    """QMC samples of the acquisition."""
+    num_restarts: int = 2
+    """Starts that L-BFGS-B improves per point (``optimize_acqf``), chosen from the raw points."""
     raw_samples: int = 256
     """Raw points scored to choose the starts."""
-    acq_maxiter: int = 200
-    """L-BFGS-B iterations per start (BoTorch's default); each costs a posterior of the baseline and the candidates."""
+    acq_maxiter: int = 30
+    """L-BFGS-B iterations per start; each costs the joint posterior of the baseline and the candidates
+    (with 100 told points about 0.1 s of CPU per start, so BoTorch's 200 would take tens of seconds an ask)."""
     eta: float = 1e-3
     """Sigmoid temperature of the modelled constraints' feasibility indicator, in units of each slack's std."""
     known_eta: float = 1e-5
