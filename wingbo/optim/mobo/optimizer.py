@@ -135,17 +135,27 @@ class MultiObjectiveBO(Optimizer):
     def _ask(self, n: int) -> Tensor:
         from threadpoolctl import threadpool_limits
 
-        with threadpool_limits(limits=1, user_api="blas"):  # tiny linear algebra: one BLAS thread (as bo)
-            points, infos = [], []
-            left = self.n_init - min(self.n_asked, self.n_init)
-            if left > 0:
-                k = min(n, left)
-                points += list(self.initial_design()[self.n_asked:self.n_asked + k])
-                infos += [{"phase": "init"}] * k
-            while len(points) < n:
-                p, i = self._model_points(n - len(points), points)
-                points += p
-                infos += i
+        # tiny linear algebra: one BLAS thread (as bo) and one torch thread, restored after the ask
+        # (with 100 told points an ask took 5-7 s of CPU on two torch threads, 1.1 s on one)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            with threadpool_limits(limits=1, user_api="blas"):
+                return self._ask_points(n)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _ask_points(self, n: int) -> Tensor:
+        points, infos = [], []
+        left = self.n_init - min(self.n_asked, self.n_init)
+        if left > 0:
+            k = min(n, left)
+            points += list(self.initial_design()[self.n_asked:self.n_asked + k])
+            infos += [{"phase": "init"}] * k
+        while len(points) < n:
+            p, i = self._model_points(n - len(points), points)
+            points += p
+            infos += i
         u = torch.stack(points).reshape(n, self.dim).clamp(0.0, 1.0)
         for row in u:
             self._pending[point_key(row.numpy())] = row.tolist()
