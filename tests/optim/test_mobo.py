@@ -113,6 +113,28 @@ def test_phases_feasibility_then_hypervolume_improvement():
     assert math.isfinite(opt.last_ask_info["acq_value"])
 
 
+def test_epsilon_levels_hold_with_equality_at_a_bound():
+    """A start at the smallest f2 the box allows (f2 = x0 >= 0 at x0 = 0): the level f2 <= 0 is
+    met with equality, so the chain lowers f1 = (x1 - 0.3)^2 at x0 = 0 instead of chasing an
+    infeasible level."""
+
+    def fn(x):
+        return torch.stack([(x[:, 1] - 0.3) ** 2 + 0.1 * (1 - x[:, 0]), x[:, 0]], -1), (x[:, 1] + 1).unsqueeze(-1)
+
+    problem = FunctionProblem(fn, lower=[0, 0], upper=[1, 1], constraint_names=["c"], objective_names=("f1", "f2"))
+    x0 = np.array([0.0, 0.9])
+    memo, x = ObjectivesMemo(2, 2, 1), x0
+    for _ in range(30):
+        u = torch.tensor(x[None], dtype=torch.float64)
+        memo.add(u, problem.evaluate(u, with_gradients=True))
+        step = SLSQPChain(tuple(x0), maxiter=100, ftol=1e-12, margin=1e-6, max_evals=30,
+                          scale_slacks=True).replay(EpsilonView(memo, 0, [0.0], x0, 1e-6))
+        if step.done:
+            break
+        x = step.x
+    assert step.done and step.best_x[0] == 0.0 and abs(step.best_x[1] - 0.3) < 1e-5
+
+
 def test_exclusive_hypervolumes():
     Y = torch.tensor([[1.0, 3.0], [2.0, 1.5], [3.0, 1.0]], dtype=torch.float64)
     # whole front 6.5; without each point in turn: 5.5, 5.0, 6.0
@@ -147,7 +169,7 @@ def test_epsilon_chain_reaches_the_exact_front_point():
 
 def test_mobo_grad_polishes_front_points_onto_the_exact_front():
     """The first chain ends at the exact front point of its level: the told feasible point of least
-    f1 with f2 <= eps is (t, t), 2 (1 - t)^2 = eps; half the model-phase points are the polish's."""
+    f1 with f2 <= eps (to 1e-8) is (t, t), 2 (1 - t)^2 = eps; half the model-phase points are the polish's."""
     problem = _circle_problem()
     opt = make_optimizer("mobo-grad", problem, seed=0, **FAST)
     _drive(opt, problem, 18)
@@ -156,7 +178,7 @@ def test_mobo_grad_polishes_front_points_onto_the_exact_front():
     assert opt.polish.n_points == (opt.n_told - opt.n_init + 1) // 2
     u, Y, feas = opt.data.u, opt.data.objectives, opt.data.feasible
     eps = chains[0].eps[0]
-    within = feas & (Y[:, 1] <= eps)
+    within = feas & (Y[:, 1] <= eps + 1e-8)  # the level holds with equality, to SLSQP's tolerance
     best = int(torch.nonzero(within).squeeze(-1)[torch.argmin(Y[within, 0])])
     t = 1 - math.sqrt(eps / 2)
     torch.testing.assert_close(u[best], torch.tensor([t, t], dtype=torch.float64), rtol=0, atol=1e-4)

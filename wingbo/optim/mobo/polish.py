@@ -75,19 +75,30 @@ class ObjectivesMemo:
 class EpsilonView:
     """The memo as ``SLSQPChain`` reads it (``get(x)``: objective, its gradient, slacks, their
     gradients, bad) for the epsilon-constraint problem min ``f_i`` s.t. ``f_j <= eps_j``
-    (``j != i``) and the slacks >= 0."""
+    (``j != i``) and the slacks >= 0.
 
-    def __init__(self, memo: ObjectivesMemo, objective: int, eps: Sequence[float]) -> None:
+    The chain asks every slack >= ``margin`` in units of its gradient's norm at its start
+    (``SLSQPChain(scale_slacks=True)``); the levels ``eps_j`` hold with equality instead (their
+    slacks are offset by that margin), so that a start at a bound of ``f_j`` (the smallest tip
+    radius the box allows) keeps a feasible epsilon-constraint problem."""
+
+    def __init__(self, memo: ObjectivesMemo, objective: int, eps: Sequence[float], x0: np.ndarray | None = None,
+                 margin: float = 0.0) -> None:
         self.memo, self.i = memo, objective
         self.others = [j for j in range(memo.k) if j != objective]
         self.eps = np.asarray(eps, dtype=np.float64)
+        self.offset = np.zeros(len(self.others))
+        start = None if x0 is None else memo.rows.get(point_key(np.asarray(x0, dtype=np.float64)))
+        if start is not None and margin > 0:
+            norms = np.linalg.norm(start[1][self.others], axis=1)
+            self.offset = margin * np.where(np.isfinite(norms) & (norms > 0), norms, 1.0)
 
     def get(self, x: np.ndarray):
         rec = self.memo.rows.get(point_key(x))
         if rec is None:
             return None
         obj, og, sl, sg, bad = rec
-        return (float(obj[self.i]), og[self.i], np.concatenate([sl, self.eps - obj[self.others]]),
+        return (float(obj[self.i]), og[self.i], np.concatenate([sl, self.eps - obj[self.others] + self.offset]),
                 np.concatenate([sg, -og[self.others]], 0), bad)
 
 
@@ -176,8 +187,8 @@ class Polish:
                 return [], []
             index = self.chains.index(active)
             step = SLSQPChain(active.x0, c.maxiter, c.ftol, c.margin, c.max_evals, False, c.patience, c.min_step,
-                              scale_slacks=True).replay(EpsilonView(self.memo, active.objective, active.eps),
-                                                        is_pending)
+                              scale_slacks=True).replay(
+                EpsilonView(self.memo, active.objective, active.eps, np.asarray(active.x0), c.margin), is_pending)
             if step.done:
                 active.done, active.reason = True, step.reason
                 continue
