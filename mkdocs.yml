@@ -78,8 +78,8 @@ nav:
       - Optimisers: optimizers.md
       - How bo works: bo.md
       - Multi-objective design: multi_objective.md
+      - Several objectives (mobo): mobo.md
       - Runs and records: records_and_runner.md
-      # - Reliability (resume, repair, faults): reliability.md   (add when the page lands)
       - The command line: cli.md
       - Scaling out (Ray, CUDA): scaling.md
       - Development: development.md
