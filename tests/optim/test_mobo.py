@@ -15,7 +15,7 @@ from wingbo.errors import ConfigError, OptionError
 from wingbo.optim.mobo.model import build_model, layout_for
 from wingbo.optim.mobo.polish import EpsilonView, ObjectivesMemo, exclusive_hypervolumes
 from wingbo.optim.pareto import hypervolume
-from wingbo.optim.registry import MULTI_OBJECTIVE, make_optimizer
+from wingbo.optim.registry import MULTI_OBJECTIVE, make_optimizer, missing_dependency, optimizer_class
 from wingbo.optim.slsqp import SLSQPChain
 from wingbo.problems.base import FunctionProblem, KnownConstraint, KnownObjective
 
@@ -49,8 +49,9 @@ def _drive(opt, problem, n: int, q: int = 1) -> None:
 
 
 def test_registry_lists_both_methods_and_refuses_one_objective():
-    assert MULTI_OBJECTIVE == ("mobo", "mobo-grad")
-    for method in MULTI_OBJECTIVE:
+    assert MULTI_OBJECTIVE[:2] == ("mobo", "mobo-grad")
+    assert all(optimizer_class(m).multi_objective for m in MULTI_OBJECTIVE if missing_dependency(m) is None)
+    for method in ("mobo", "mobo-grad"):
         with pytest.raises(ConfigError, match=rf"^method '{method}' optimises several objectives; problem 'quad3' has "
                                               r"one: choose a single-objective method \(e.g. bo\)$"):
             make_optimizer(method, Quad())
