@@ -132,6 +132,7 @@ SLOW_BLOCKS = {
     ("notebook.md", "nbclient.NotebookClient"): "a comparison and a notebook kernel",
     ("surrogates.md", "HoverSurrogate("): "a dataset and two model fits",
     ("problems.md", "OptunaObjective()"): "60 Optuna trials of the model",
+    ("mobo.md", 'make_optimizer("mobo-grad", problem, seed=0)'): "a mobo-grad run of 30 evaluations",
 }
 #: page -> the packages its blocks import that an extra provides (skipped with the reason without it)
 EXTRAS = {"notebook.md": ("nbclient", "nbformat"), "compare.md": ("ray",)}
