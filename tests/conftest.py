@@ -68,8 +68,20 @@ def pause_hook(tmp_path) -> PauseHook:
     return PauseHook(tmp_path / "pause")
 
 
+#: the files that take longest in the full tier, longest first. They are collected first, so that
+#: ``--dist loadfile`` (which hands files to the workers in collection order) starts them at once
+#: instead of leaving one worker with a long file at the end while the other idles.
+LONG_FILES = ("tests/optim/test_contract.py", "tests/test_readme_examples.py", "tests/jobs/test_compare_ray.py",
+              "tests/jobs/test_compare.py", "tests/jobs/test_studies.py", "tests/jobs/test_dataset_ray.py",
+              "tests/jobs/test_studies_runs.py", "tests/cli/test_readonly.py", "tests/surrogates/test_contract.py",
+              "tests/optim/test_peers.py", "tests/jobs/test_benchmark.py")
+
+
 def pytest_collection_modifyitems(items) -> None:
-    """Tests that start a Ray cluster belong to the full tier (``-m "not slow"`` skips them)."""
+    """Tests that start a Ray cluster belong to the full tier (``-m "not slow"`` skips them); the
+    ``LONG_FILES`` come first (a stable sort: every other test keeps its place)."""
     for item in items:
         if item.get_closest_marker("ray") is not None:
             item.add_marker(pytest.mark.slow)
+    rank = {name: k for k, name in enumerate(LONG_FILES)}
+    items.sort(key=lambda item: rank.get(item.nodeid.partition("::")[0], len(rank)))
