@@ -69,6 +69,28 @@ def test_options_are_checked():
     assert opt.hypervolume_reference == (3.0, 2.0)  # the problem's
 
 
+def test_raw_points_around_the_front_reach_optimize_acqf(monkeypatch):
+    """``sample_around_front`` hands BoTorch's ``sample_around_best`` (with ``around_front_sigma``)
+    to ``optimize_acqf``; off, only ``maxiter``; a sigma <= 0 is refused."""
+    import botorch.optim
+
+    from wingbo.optim.mobo.acquisition import optimize
+    from wingbo.optim.mobo.config import MOBOConfig
+
+    seen = []
+
+    def fake(acq, bounds, q, num_restarts, raw_samples, sequential, options):
+        seen.append(options)
+        return torch.full((q, bounds.shape[1]), 0.5, dtype=torch.float64), torch.zeros(q, dtype=torch.float64)
+
+    monkeypatch.setattr(botorch.optim, "optimize_acqf", fake)
+    optimize(None, 3, 1, MOBOConfig(sample_around_front=True, around_front_sigma=0.05, acq_maxiter=7))
+    optimize(None, 3, 1, MOBOConfig(sample_around_front=False, acq_maxiter=7))
+    assert seen == [{"maxiter": 7, "sample_around_best": True, "sample_around_best_sigma": 0.05}, {"maxiter": 7}]
+    with pytest.raises(ValueError, match=r"^around_front_sigma must be > 0, got 0.0$"):
+        MOBOConfig(around_front_sigma=0.0)
+
+
 def test_known_objective_and_constraint_are_exact_outputs_of_the_model():
     problem = QuadMO()
     opt = make_optimizer("mobo", problem, seed=0, **{**FAST, "n_init": 6})

@@ -98,8 +98,11 @@ def optimize(acq, dim: int, q: int, cfg: MOBOConfig) -> tuple[Tensor, Tensor]:
     from botorch.optim import optimize_acqf
 
     bounds = torch.stack([torch.zeros(dim, dtype=torch.float64), torch.ones(dim, dtype=torch.float64)])
+    options: dict = {"maxiter": cfg.acq_maxiter}
+    if cfg.sample_around_front:
+        options.update(sample_around_best=True, sample_around_best_sigma=cfg.around_front_sigma)
     with warnings.catch_warnings(record=True):  # BoTorch re-enables its warnings: record and drop them
         warnings.simplefilter("ignore")
         X, value = optimize_acqf(acq, bounds, q=q, num_restarts=cfg.num_restarts, raw_samples=cfg.raw_samples,
-                                 sequential=True, options={"maxiter": cfg.acq_maxiter})
+                                 sequential=True, options=options)
     return X.detach().reshape(q, dim), value.detach().reshape(-1)

@@ -30,6 +30,11 @@ class MOBOConfig:
     acq_maxiter: int = 30
     """L-BFGS-B iterations per start; each costs the joint posterior of the baseline and the candidates
     (with 100 told points about 0.1 s of CPU per start, so BoTorch's 200 would take tens of seconds an ask)."""
+    sample_around_front: bool = True
+    """Add ``raw_samples`` raw points drawn around the front (BoTorch's ``sample_around_best``: truncated-normal
+    perturbations of the baseline points whose posterior mean is feasible and non-dominated)."""
+    around_front_sigma: float = 1e-2
+    """Std of those perturbations, in unit-cube distance."""
     eta: float = 1e-3
     """Sigmoid temperature of the modelled constraints' feasibility indicator, in units of each slack's std."""
     known_eta: float = 1e-5
@@ -49,7 +54,7 @@ class MOBOConfig:
         for n in ("mc_samples", "num_restarts", "raw_samples", "acq_maxiter", "warm_fit_maxiter"):
             if getattr(self, n) < 1:
                 raise ValueError(f"{n} must be >= 1, got {getattr(self, n)}")
-        for n in ("eta", "known_eta", "fixed_noise"):
+        for n in ("eta", "known_eta", "fixed_noise", "around_front_sigma"):
             if not getattr(self, n) > 0:
                 raise ValueError(f"{n} must be > 0, got {getattr(self, n)}")
         if self.objective_tail is not None and not self.objective_tail >= 0:
