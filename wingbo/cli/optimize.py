@@ -376,7 +376,7 @@ def format_front(problem, run_dir: Path, summary) -> str:
         picks = front.iloc[np.unique(np.round(np.linspace(0, len(front) - 1, FRONT_ROWS)).astype(int))]
         lines.append(f"Pareto front ({len(picks)} of its {len(front)} points)")
     else:
-        lines.append(f"Pareto front ({len(front)} points)")
+        lines.append(f"Pareto front ({len(front)} point{'' if len(front) == 1 else 's'})")
     cols = [f"objective_{n}" for n in problem.objective_names]
     extra = [c for c in ("f_hz",) if c in front.columns and c not in problem.objective_names]
     heads = ["eval"] + [_SHORT_LABELS.get(n, n) for n in (*problem.objective_names, *extra)]
