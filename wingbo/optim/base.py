@@ -24,10 +24,21 @@ import torch
 from torch import Tensor
 
 from wingbo._util.seeds import as_seed
+from wingbo.errors import RunConfigError
 from wingbo.problems.base import KnownConstraint, KnownObjective, Outcome
 
-__all__ = ["Optimizer", "ObservedData"]
+__all__ = ["Optimizer", "ObservedData", "check_format_version"]
 
+
+
+def check_format_version(stored: Mapping[str, Any], method: str, version: int, what: str = "run") -> dict[str, Any]:
+    """A copy of ``stored`` (an optimiser's state or a run's settings) when its ``format_version``
+    (1 where absent) is ``version``; otherwise ``RunConfigError`` in one line naming both versions."""
+    found = stored.get("format_version", 1)
+    if found != version:
+        raise RunConfigError(f"this {what} was written by {method}'s format version {found}; this wingbo reads "
+                             f"version {version} only: start a new run")
+    return dict(stored)
 
 class ObservedData:
     """All points told so far and their outcomes (float64, CPU).

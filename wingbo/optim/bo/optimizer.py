@@ -11,8 +11,7 @@ import torch
 from threadpoolctl import threadpool_limits
 from torch import Tensor
 
-from wingbo.errors import RunConfigError
-from wingbo.optim.base import Optimizer
+from wingbo.optim.base import Optimizer, check_format_version
 from wingbo.optim.bo.config import FORMAT_VERSION, GROUP_TYPES, BOConfig
 from wingbo.optim.bo.discrete import StepGrid
 from wingbo.optim.bo.elimination import KnownElimination
@@ -32,11 +31,7 @@ __all__ = ["BayesianOptimizer", "migrate_state"]
 def migrate_state(stored: Mapping[str, Any], what: str = "run") -> dict[str, Any]:
     """``stored`` (a state or a run's settings) in this version's format: another version is refused
     (``RunConfigError``, one line)."""
-    version = stored.get("format_version", 1)
-    if version != FORMAT_VERSION:
-        raise RunConfigError(f"this {what} was written by bo's format version {version}; this wingbo reads "
-                             f"version {FORMAT_VERSION} only: start a new run")
-    return dict(stored)
+    return check_format_version(stored, "bo", FORMAT_VERSION, what)
 
 
 class BayesianOptimizer(Optimizer):

@@ -21,8 +21,8 @@ from typing import Any, Mapping, Sequence
 import torch
 from torch import Tensor
 
-from wingbo.errors import ConfigError, RunConfigError
-from wingbo.optim.base import Optimizer
+from wingbo.errors import ConfigError
+from wingbo.optim.base import Optimizer, check_format_version
 from wingbo.optim.bo.model import hyperparameters, with_jitter_retries
 from wingbo.optim.mobo.acquisition import make_acquisition, optimize, reference_point
 from wingbo.optim.mobo.config import FORMAT_VERSION, MOBOConfig, PolishConfig
@@ -111,7 +111,7 @@ class MultiObjectiveBO(Optimizer):
 
     @classmethod
     def migrate_settings(cls, stored: Mapping[str, Any]) -> dict[str, Any]:
-        return _migrate(stored, cls.name, "run")
+        return check_format_version(stored, cls.name, FORMAT_VERSION, "run")
 
     def config(self) -> dict[str, Any]:
         return {**super().config(), "format_version": FORMAT_VERSION, **self.cfg.options(),
@@ -238,20 +238,11 @@ class MultiObjectiveBO(Optimizer):
                 "n_fallback": self._n_fallback}
 
     def _load_extra_state(self, state: dict[str, Any]) -> None:
-        state = _migrate(state, self.name, "state")
+        state = check_format_version(state, self.name, FORMAT_VERSION, "state")
         self._design_seed = int(state["design_seed"])
         self._pending = {k: list(v) for k, v in state["pending"]}
         self._hypers = state["hypers"]
         self._n_fallback = int(state["n_fallback"])
-
-
-def _migrate(stored: Mapping[str, Any], name: str, what: str) -> dict[str, Any]:
-    """``stored`` (a state or a run's settings) in this version's format; another is refused."""
-    version = stored.get("format_version", 1)
-    if version != FORMAT_VERSION:
-        raise RunConfigError(f"this {what} was written by {name}'s format version {version}; this wingbo reads "
-                             f"version {FORMAT_VERSION} only: start a new run")
-    return dict(stored)
 
 
 class GradientMultiObjectiveBO(MultiObjectiveBO):
