@@ -301,14 +301,20 @@ def _optimize(args: argparse.Namespace) -> int:
     return 0
 
 
-def format_result(problem, run_dir: Path, summary) -> str:
-    """The best design found next to the paper's Table 2 design (both under ``problem``)."""
-    df = read_run(run_dir)
+def _run_header(run_dir: Path, summary) -> list[str]:
+    """The first lines of a run's ending: its counts and records, and why it stopped."""
     lines = [f"run {summary.run_id}: {summary.n_evaluations} of {summary.budget} evaluations "
              f"({summary.status}), {summary.n_feasible} feasible, {summary.n_failed} failed; "
              f"records in {run_dir}"]
     if summary.stop_reason:
         lines.append(f"stopped: {summary.stop_reason}")
+    return lines
+
+
+def format_result(problem, run_dir: Path, summary) -> str:
+    """The best design found next to the paper's Table 2 design (both under ``problem``)."""
+    df = read_run(run_dir)
+    lines = _run_header(run_dir, summary)
     lines.append("")
     if summary.best_eval_index is None:
         lines.append("no feasible design found")
@@ -354,11 +360,7 @@ def format_front(problem, run_dir: Path, summary) -> str:
     front's, where known) and a short table of the front (at most ``FRONT_ROWS`` rows, evenly
     spread along it): evaluation, every objective and the frequency."""
     df = read_run(run_dir)
-    lines = [f"run {summary.run_id}: {summary.n_evaluations} of {summary.budget} evaluations "
-             f"({summary.status}), {summary.n_feasible} feasible, {summary.n_failed} failed; "
-             f"records in {run_dir}"]
-    if summary.stop_reason:
-        lines.append(f"stopped: {summary.stop_reason}")
+    lines = _run_header(run_dir, summary)
     ref, top = problem.hypervolume_reference, problem.max_hypervolume
     if ref is not None:
         hv = f"hypervolume {summary.hypervolume:.6g} at reference point ({', '.join(f'{v:.6g}' for v in ref)})"
