@@ -13,13 +13,13 @@ import pytest
 import torch
 
 from wingbo.errors import ConfigError
-from wingbo.optim.registry import MULTI_OBJECTIVE, make_optimizer, missing_dependency, optimizer_class
+from wingbo.optim.registry import MULTI_OBJECTIVE, make_optimizer, optimizer_class
 from wingbo.problems.base import Outcome
 from wingbo.problems.registry import make_problem
 from wingbo.records import read_run
 from wingbo.runner import run
 
-from tests.helpers import InterruptAfter
+from tests.helpers import InterruptAfter, method_params
 
 MO_PEERS = ("optuna-tpe", "optuna-gp", "optuna-nsga2", "pymoo-nsga2")
 #: cheap options: each peer's model (or its second generation) within the tiny budgets
@@ -29,14 +29,7 @@ VOLATILE = ("run_id", "eval_seconds", "ask_seconds", "timestamp", "ask_info")
 
 
 def params(methods=MO_PEERS, slow=("optuna-gp",)):
-    out = []
-    for m in methods:
-        marks = [pytest.mark.slow] if m in slow else []
-        why = missing_dependency(m)
-        if why:
-            marks.append(pytest.mark.skip(reason=why))
-        out.append(pytest.param(m, id=m, marks=marks))
-    return out
+    return method_params(methods, slow)
 
 
 @pytest.fixture(scope="module")

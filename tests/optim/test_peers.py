@@ -20,7 +20,7 @@ from wingbo.problems.registry import make_problem
 from wingbo.records import read_run, read_schema
 from wingbo.runner import run
 
-from tests.helpers import InterruptAfter
+from tests.helpers import InterruptAfter, method_params
 
 #: cheap options per peer (its model-based phase within the tiny budgets)
 CHEAP = {"optuna-tpe": {"n_startup_trials": 4}, "optuna-gp": {"n_startup_trials": 4},
@@ -46,14 +46,7 @@ def _disc():
 
 
 def params(methods=PEERS):
-    out = []
-    for m in methods:
-        marks = [pytest.mark.slow] if m in SLOW else []
-        why = missing_dependency(m)
-        if why:
-            marks.append(pytest.mark.skip(reason=why))
-        out.append(pytest.param(m, id=m, marks=marks))
-    return out
+    return method_params(methods, SLOW)
 
 
 @pytest.fixture(scope="module")
