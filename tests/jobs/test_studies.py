@@ -14,7 +14,7 @@ import torch
 from wingbo.errors import ConfigError
 from wingbo.jobs.studies import (MassSweepConfig, RobustnessConfig, SensitivityConfig, TwistConfig, fit_power_law,
                                  run_study, study_report, wilson_interval)
-from wingbo.jobs.studies.config import default_masses, mass_label
+from wingbo.jobs.studies.config import default_masses, load_study_config, mass_label
 from wingbo.jobs.studies.robustness import monte_carlo
 from wingbo.jobs.studies.sensitivity import elasticities, sobol_indices
 from wingbo.problems.hover_spec import HoverSpec
@@ -173,6 +173,19 @@ def test_configs_round_trip_and_refuse_bad_values():
         RobustnessConfig.from_dict({"tolerance": {}})
     with pytest.raises(ConfigError, match="a 'twist' config, not a 'mass-sweep' one"):
         MassSweepConfig.from_dict(TwistConfig().to_dict())
+
+
+def test_a_study_config_file_that_is_missing_empty_or_not_toml_is_refused_in_one_line(tmp_path):
+    with pytest.raises(ConfigError, match=r"^.*nope\.toml: no such config file$"):
+        load_study_config(MassSweepConfig, tmp_path / "nope.toml")
+    (tmp_path / "empty.toml").write_text("")
+    with pytest.raises(ConfigError, match=r"empty\.toml: the config file holds no settings \(empty\)"):
+        load_study_config(MassSweepConfig, tmp_path / "empty.toml")
+    (tmp_path / "bad.toml").write_bytes(b"\xff\xfe\x00")
+    with pytest.raises(ConfigError, match=r"bad\.toml: not a text \(TOML\) file$"):
+        load_study_config(MassSweepConfig, tmp_path / "bad.toml")
+    (tmp_path / "ok.toml").write_text("masses_g = [5, 2]\n")
+    assert load_study_config(MassSweepConfig, tmp_path / "ok.toml").masses_g == (2.0, 5.0)
 
 
 def test_cli_errors_are_one_line(capsys):

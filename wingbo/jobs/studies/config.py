@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import fields
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from wingbo._util.toml import read_config_file
 from wingbo.errors import ConfigError
 from wingbo.jobs.grid.config import config_error
 from wingbo.problems.hover_spec import HoverSpec
@@ -98,16 +98,6 @@ def config_from_doc(cls: type, doc: Mapping[str, Any], source: str) -> Any:
 
 
 def load_study_config(cls: type, path: str | os.PathLike) -> Any:
-    """A study config from a TOML file."""
-    p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: no such config file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{p}: is a folder, not a config file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a text (TOML) file") from None
-    return config_from_doc(cls, doc, str(p))
+    """A study config from a TOML file (``read_config_file``: one line for a missing, unreadable,
+    non-TOML or empty file)."""
+    return config_from_doc(cls, read_config_file(path), str(Path(path)))
