@@ -13,6 +13,7 @@ import torch
 
 from wingbo.errors import ConfigError, OptionError
 from wingbo.optim.mobo.model import build_model, layout_for
+from wingbo.optim.mobo.levels import candidate_levels
 from wingbo.optim.mobo.polish import EpsilonView, ObjectivesMemo, exclusive_hypervolumes
 from wingbo.optim.pareto import hypervolume
 from wingbo.optim.registry import MULTI_OBJECTIVE, make_optimizer, missing_dependency, optimizer_class
@@ -217,3 +218,116 @@ def test_mobo_improves_on_its_initial_design():
     hv_init = hypervolume(Y[:4], (2.2, 2.2), feas[:4])
     hv = hypervolume(Y, (2.2, 2.2), feas)
     assert hv > hv_init and hv > 0.9 * CIRCLE_HV
+
+
+# ---------------------------------------------------------------------------------------- the front walk
+def test_candidate_levels_fill_gaps_and_extend_the_ends():
+    """Two exact points of a front in (f0, f1), reference (10, 10): the gap between them at the
+    midpoint, interpolated; past each end a step as long as the gap, extrapolated along it."""
+    Y = torch.tensor([[2.0, 6.0], [4.0, 2.0]], dtype=torch.float64)
+    cands = candidate_levels(Y, torch.tensor([True, True]), objective=0, reference=(10.0, 10.0))
+    by = {(c.origin, c.sign): c for c in cands}
+    assert set(by) == {(0, -1), (0, 1), (1, -1), (1, 1)}
+    # into the gap from either end: level 4 (midway in f1), f0 predicted 3 (interpolated)
+    for key in ((0, -1), (1, 1)):
+        assert by[key].level == 4.0 and by[key].predicted == (3.0, 4.0) and by[key].partner == 1 - key[0]
+        assert by[key].gain == pytest.approx(hypervolume(torch.cat([Y, torch.tensor([[3.0, 4.0]])]), (10, 10))
+                                             - hypervolume(Y, (10, 10)))
+    # past f1 = 6 (sign +1): step 4, capped at halfway to the reference (8); slope -1/2 gives f0 = 1
+    assert by[(0, 1)].level == 8.0 and by[(0, 1)].predicted == (1.0, 8.0)
+    # past f1 = 2 (sign -1): step 4 to f1 = -2, f0 = 4 + 2 = 6
+    assert by[(1, -1)].level == -2.0 and by[(1, -1)].predicted == (6.0, -2.0)
+    assert [c.gain for c in cands] == sorted((c.gain for c in cands), reverse=True)
+
+
+def test_candidate_levels_halve_after_failures_and_stop_after_the_last():
+    Y = torch.tensor([[2.0, 6.0], [4.0, 2.0]], dtype=torch.float64)
+    exact = torch.tensor([True, False])
+
+    def levels(n_failed: int) -> dict[int, float]:
+        return {c.sign: c.level for c in candidate_levels(Y, exact, 0, (10.0, 10.0),
+                                                          lambda r, j, s: n_failed if s == -1 else 0, 2)}
+
+    assert levels(0)[-1] == 4.0 and levels(1)[-1] == 5.0   # a quarter of the way instead of half
+    assert -1 not in levels(2) and levels(2)[1] == 8.0      # max_failures reached: that side is not tried
+    # a lone point: a quarter of the way to the reference downwards (predicted f0 unchanged), nothing upwards
+    lone = candidate_levels(Y[:1], torch.tensor([True]), 0, (10.0, 10.0))
+    assert [(c.sign, c.level, c.predicted) for c in lone] == [(-1, 5.0, (2.0, 5.0))]
+
+
+def test_slsqp_first_step_sets_the_first_step_length_and_improve_rtol_ends_a_flat_chain():
+    """Rosenbrock's function from x0 = (0.1, 0.1): the first step is the scaled steepest descent,
+    of length first_step."""
+    from wingbo.optim.slsqp import point_key
+
+    rows = {}
+
+    def told(x: np.ndarray) -> None:
+        a, b = 0.9 - x[0], x[1] - x[0] ** 2
+        rows[point_key(x)] = (float(a * a + 100 * b * b), np.array([-2 * a - 400 * b * x[0], 200 * b]),
+                              np.zeros(0), np.zeros((0, 2)), False)
+
+    class Memo:
+        def get(self, x):
+            return rows.get(point_key(np.asarray(x, dtype=np.float64)))
+
+    x0 = np.array([0.1, 0.1])
+    told(x0)
+    first = SLSQPChain(tuple(x0), first_step=0.02).replay(Memo())
+    assert np.linalg.norm(first.x - x0) == pytest.approx(0.02, rel=1e-6)
+    # with improve_rtol = 1 no gain counts, so patience 2 ends the chain after two more points
+    for _ in range(5):
+        step = SLSQPChain(tuple(x0), patience=2, improve_rtol=1.0).replay(Memo())
+        if step.done:
+            break
+        told(step.x)
+    assert step.done and step.reason == "stalled" and step.n_points == 3
+
+
+def test_mobo_grad_walks_the_front_and_its_exact_points_lie_on_it():
+    """The opt-in front walk on the circle problem: steps from exact points follow the first chain,
+    and every finished chain's best is feasible and on the exact front (x0 = x1) where SLSQP converged."""
+    problem = _circle_problem()
+    opt = make_optimizer("mobo-grad", problem, seed=0, **FAST, **{"polish.walk": True})
+    _drive(opt, problem, 40)
+    chains = opt.polish.chains
+    steps = [ch for ch in chains if ch.step is not None]
+    assert chains[0].step is None and len(steps) >= 2
+    ends = [(np.asarray(ch.best), ch.reason) for ch in chains if ch.done and ch.best is not None]
+    assert len(ends) >= 2
+    for b, reason in ends:  # feasible, and on the front x0 = x1 where SLSQP converged (near it where stalled)
+        assert b.sum() >= 0.4 - 1e-9 and abs(b[0] - b[1]) < (1e-4 if reason.startswith("slsqp status 0") else 1e-2)
+    assert hypervolume(opt.data.objectives, (2.2, 2.2), opt.data.feasible) > 0.97 * CIRCLE_HV
+
+
+def test_front_walk_state_round_trip_gives_identical_next_asks():
+    """Mid-walk (a step chain with its guesses open), a saved and loaded state asks the same points."""
+    from tests.optim.test_contract import _assert_same, _saved
+
+    problem = _circle_problem()
+    options = {**FAST, "polish.walk": True}
+    a = make_optimizer("mobo-grad", problem, seed=0, **options)
+    _drive(a, problem, 30)
+    assert any(ch.step is not None for ch in a.polish.chains)
+    b = make_optimizer("mobo-grad", problem, seed=1, **options)
+    b.load_state_dict(_saved(a.state_dict()))
+    for _ in range(6):
+        ua, ub = a.ask(1), b.ask(1)
+        assert torch.equal(ua, ub)
+        out = problem.evaluate(ua, with_gradients=True)
+        a.tell(ua, out)
+        b.tell(ub, out)
+    _assert_same(a.state_dict(), b.state_dict())
+
+
+def test_newton_correction_reaches_the_margin_on_the_linearisation_and_holds_the_levels():
+    """The least-norm step: the violated slack reaches repair_margin x its gradient's norm, the
+    satisfied level's slack keeps its value (its row of the step is 0); too far a violation: none."""
+    opt = make_optimizer("mobo-grad", _circle_problem(), seed=0, **FAST, **{"polish.walk": True})
+    x = np.array([0.1, 0.2])
+    sl = np.array([-0.05, 0.3])                       # the problem's slack, then the level's
+    sg = np.array([[1.0, 1.0], [-0.5, 1.0]])
+    fix = opt.polish._correction(tuple(x), (0.0, np.zeros(2), sl, sg, False))
+    step = fix - x
+    np.testing.assert_allclose(sg @ step, [0.05 + 1e-4 * math.sqrt(2), 0.0], atol=1e-12)
+    assert opt.polish._correction(tuple(x), (0.0, np.zeros(2), np.array([-0.2, 0.3]), sg, False)) is None
