@@ -196,7 +196,8 @@ class SLSQPChain:
     the largest one (PressureVessel's volume slack is about 1e6).
     ``first_step``: scale the objective so that its gradient at ``x0`` has this norm (free
     coordinates), so that SLSQP's first step, a steepest-descent step on an identity Hessian,
-    moves that far along the objective (``ftol`` keeps its meaning); None: ``f / |f(x0)|``.
+    moves that far along the objective (``ftol`` keeps its meaning); None: ``f / |f(x0)|``
+    (``log_objective`` ignores it).
     """
 
     x0: tuple[float, ...]
@@ -266,7 +267,7 @@ class SLSQPChain:
             if not scale:
                 scale.append(max(abs(obj), 1e-300))
                 g = float(np.linalg.norm(og[free])) / scale[0]
-                if self.first_step is not None and math.isfinite(g) and g > 0:
+                if self.first_step is not None and not self.log_objective and math.isfinite(g) and g > 0:
                     scale[0] *= g / self.first_step
                 norms = np.linalg.norm(sg[:, free], axis=1) if self.scale_slacks else np.ones(sl.shape[0])
                 slack_unit.append(np.where(np.isfinite(norms) & (norms > 0), norms, 1.0))
@@ -289,8 +290,9 @@ class SLSQPChain:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
+                options = {"maxiter": self.maxiter, "ftol": self._ftol(memo, x0, free)}
                 res = minimize(fun, x0[free], jac=True, method="SLSQP", bounds=[(0.0, 1.0)] * free.shape[0],
-                               constraints=[cons], options={"maxiter": self.maxiter, "ftol": self._ftol(memo, x0, free)})
+                               constraints=[cons], options=options)
         except NeedEvaluation as need:
             return step(need.x, False, "")
         except ChainStop as stop:
@@ -301,7 +303,7 @@ class SLSQPChain:
         """scipy's ``ftol`` on the scaled objective: ``ftol`` of ``f(x0)``'s size (``first_step``
         scales the objective by ``first_step / |grad(f / |f(x0)|)|``, and the tolerance with it)."""
         rec = memo.get(x0)
-        if self.first_step is None or rec is None:
+        if self.first_step is None or self.log_objective or rec is None:
             return self.ftol
         g = float(np.linalg.norm(rec[1][free])) / max(abs(rec[0]), 1e-300)
         return self.ftol * self.first_step / g if math.isfinite(g) and g > 0 else self.ftol

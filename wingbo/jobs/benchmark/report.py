@@ -404,7 +404,7 @@ def report_markdown(config: BenchmarkConfig, per_problem: pd.DataFrame, board: p
               "evaluations, log scale), `data_profile.png`.", ""]
     if any(isinstance(r, HypervolumeReference) for r in refs.values()):
         lines += ["Several objectives: the regret is the hypervolume regret (HV* − HV) / HV* of the feasible points "
-                  "so far (HV: the volume they dominate inside the reference point's box); *HV / HV\** and *log10 HV "
+                  "so far (HV: the volume they dominate inside the reference point's box); *HV / HV\\** and *log10 HV "
                   "regret* (log10(HV* − HV)) are medians over seeds at the end of the budget; a negative regret is "
                   "a front beyond the stored one (a stored front's hypervolume is a lower bound).", ""]
     if invocation:
