@@ -173,7 +173,6 @@ class ChainStep:
     n_points: int = 0          # distinct points the chain has visited so far
     best: float = math.nan     # best feasible objective among them
     best_x: np.ndarray | None = None  # where (``d``; None while none is feasible)
-    last_x: np.ndarray | None = None  # the last point visited (``d``)
 
 
 @dataclass(frozen=True)
@@ -183,8 +182,7 @@ class SLSQPChain:
     Objective ``f(x) / |f(x0)|`` (or ``log f`` with ``log_objective`` when ``f > 0``),
     constraints ``slack_j(x) - margin >= 0``, bounds ``[0, 1]^d``; ``maxiter`` and ``ftol``
     as scipy's; ``max_evals`` distinct points at most; ``patience``: stop when the last
-    this-many new points did not improve the chain's best feasible objective by more than
-    ``improve_rtol`` of its size (0: by anything); ``min_step``:
+    this-many new points did not improve the chain's best feasible objective; ``min_step``:
     stop when SLSQP asks for a new point within this distance (max-norm, unit cube) of one
     the chain has visited (None: never). Such steps come from a line search that has stalled,
     e.g. on an infeasible linearisation: measured on PressureVessel, 30 evaluations at steps
@@ -194,10 +192,6 @@ class SLSQPChain:
     coordinates), so that SLSQP sees every constraint in unit-cube distance and ``margin`` is
     a distance; slacks of very different sizes otherwise leave SLSQP's steps a hair outside
     the largest one (PressureVessel's volume slack is about 1e6).
-    ``first_step``: scale the objective so that its gradient at ``x0`` has this norm (free
-    coordinates), so that SLSQP's first step, a steepest-descent step on an identity Hessian,
-    moves that far along the objective (``ftol`` keeps its meaning); None: ``f / |f(x0)|``
-    (``log_objective`` ignores it).
     """
 
     x0: tuple[float, ...]
@@ -210,8 +204,6 @@ class SLSQPChain:
     min_step: float | None = None
     fixed: tuple[int, ...] = ()
     scale_slacks: bool = False
-    improve_rtol: float = 0.0
-    first_step: float | None = None
 
     def replay(self, memo: GradientMemo, pending: Callable[[np.ndarray], bool] = lambda x: False) -> ChainStep:
         """Run SLSQP on the memo until it needs an untold point (returned) or stops.
@@ -257,8 +249,7 @@ class SLSQPChain:
                 ok = (not bad) and bool((sl >= 0).all())
                 seen[k] = (obj, ok)
                 if ok and obj < stall[0]:
-                    gained = math.isinf(stall[0]) or obj < stall[0] - self.improve_rtol * abs(stall[0])
-                    stall[0], stall[1] = obj, 0 if gained else stall[1] + 1
+                    stall[0], stall[1] = obj, 0
                     best_x[0] = x
                 else:
                     stall[1] += 1
@@ -266,9 +257,6 @@ class SLSQPChain:
                 raise ChainStop("failed point" if bad else "no gradient")
             if not scale:
                 scale.append(max(abs(obj), 1e-300))
-                g = float(np.linalg.norm(og[free])) / scale[0]
-                if self.first_step is not None and not self.log_objective and math.isfinite(g) and g > 0:
-                    scale[0] *= g / self.first_step
                 norms = np.linalg.norm(sg[:, free], axis=1) if self.scale_slacks else np.ones(sl.shape[0])
                 slack_unit.append(np.where(np.isfinite(norms) & (norms > 0), norms, 1.0))
             return obj, og, sl, sg
@@ -284,29 +272,18 @@ class SLSQPChain:
 
         def step(x: np.ndarray | None, done: bool, reason: str) -> ChainStep:
             feas = [v for v, ok in seen.values() if ok]
-            return ChainStep(x, done, reason, len(seen), min(feas) if feas else math.nan, best_x[0],
-                             seen_points[-1] if seen_points else None)
+            return ChainStep(x, done, reason, len(seen), min(feas) if feas else math.nan, best_x[0])
 
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                options = {"maxiter": self.maxiter, "ftol": self._ftol(memo, x0, free)}
                 res = minimize(fun, x0[free], jac=True, method="SLSQP", bounds=[(0.0, 1.0)] * free.shape[0],
-                               constraints=[cons], options=options)
+                               constraints=[cons], options={"maxiter": self.maxiter, "ftol": self.ftol})
         except NeedEvaluation as need:
             return step(need.x, False, "")
         except ChainStop as stop:
             return step(None, stop.reason != "pending", stop.reason)
         return step(None, True, f"slsqp status {res.status}: {res.message}")
-
-    def _ftol(self, memo: GradientMemo, x0: np.ndarray, free: np.ndarray) -> float:
-        """scipy's ``ftol`` on the scaled objective: ``ftol`` of ``f(x0)``'s size (``first_step``
-        scales the objective by ``first_step / |grad(f / |f(x0)|)|``, and the tolerance with it)."""
-        rec = memo.get(x0)
-        if self.first_step is None or self.log_objective or rec is None:
-            return self.ftol
-        g = float(np.linalg.norm(rec[1][free])) / max(abs(rec[0]), 1e-300)
-        return self.ftol * self.first_step / g if math.isfinite(g) and g > 0 else self.ftol
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

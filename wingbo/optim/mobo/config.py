@@ -85,26 +85,6 @@ class PolishConfig:
     """End a chain after this many points without a better feasible one (None: never)."""
     min_step: float | None = 1e-8
     """End a chain when SLSQP asks for a point this close (max-norm) to a visited one (a stalled line search)."""
-    improve_rtol: float = 0.0
-    """A chain's better feasible point resets ``patience`` only where it gains more than this share of the objective
-    (0: any gain; 1e-4 ends chains sooner, where the last digits of an SLSQP convergence add no visible hypervolume)."""
-    walk: bool = False
-    """The front walk (opt-in; docs/mobo.md has its figures): once a chain has ended on the front, start the next from
-    an exact front point at the level of largest predicted hypervolume gain (``levels.candidate_levels``), from the
-    secant prediction of its design and its Newton correction, and correct a chain's last point where SLSQP stops a
-    hair outside the constraints; False: every chain at its start's own levels."""
-    walk_first_step: float | None = 0.02
-    """Unit-cube length of a step chain's first steepest-descent step (``SLSQPChain.first_step``): it starts near the
-    front, where SLSQP's first step on an identity Hessian would jump across the box; None: no scaling."""
-    walk_patience: int = 4
-    """``patience`` of a step chain: it starts near the front, so a few points without gain end it."""
-    repair_max: float = 0.05
-    """Largest violation (unit-cube distance) that a Newton correction is tried from: farther, the linearisation misleads."""
-    repair_margin: float = 1e-4
-    """Unit-cube distance inside its violated constraints that a step's Newton correction aims for (a linearisation
-    aimed at the boundary lands outside it as often as inside)."""
-    walk_max_failures: int = 3
-    """Steps from one exact point in one direction that may fail (no new feasible point) before it is not tried again."""
 
     def __post_init__(self) -> None:
         if self.every < 1:
@@ -117,16 +97,5 @@ class PolishConfig:
             raise ValueError(f"need polish.ftol > 0 and polish.margin >= 0, got {self.ftol}, {self.margin}")
         if self.patience is not None and self.patience < 1:
             raise ValueError(f"polish.patience must be >= 1 (or None), got {self.patience}")
-        if not self.improve_rtol >= 0:
-            raise ValueError(f"polish.improve_rtol must be >= 0, got {self.improve_rtol}")
-        if self.walk_patience < 1 or not self.repair_max > 0:
-            raise ValueError(f"need polish.walk_patience >= 1 and polish.repair_max > 0, got {self.walk_patience}, "
-                             f"{self.repair_max}")
-        if self.walk_first_step is not None and not self.walk_first_step > 0:
-            raise ValueError(f"polish.walk_first_step must be > 0 (or None), got {self.walk_first_step}")
-        if not self.repair_margin >= 0:
-            raise ValueError(f"polish.repair_margin must be >= 0, got {self.repair_margin}")
-        if self.walk_max_failures < 1:
-            raise ValueError(f"polish.walk_max_failures must be >= 1, got {self.walk_max_failures}")
         if self.min_step is not None and not self.min_step > 0:
             raise ValueError(f"polish.min_step must be > 0 (or None), got {self.min_step}")

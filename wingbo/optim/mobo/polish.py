@@ -11,16 +11,14 @@ extra slacks, with every slack scaled by its gradient's norm at ``x0`` (``scale_
 
 One model-phase point in ``every`` goes to the polish while a chain can go on; a new chain starts
 from the front point with the largest exclusive hypervolume (the share of the front's
-hypervolume that only it dominates) among those no chain started from or visited; with
-``walk`` (opt-in, docs/mobo.md), a chain that steps one level from an exact front point
-(``levels.candidate_levels``) from the secant prediction of its design. Determinism
+hypervolume that only it dominates) among those no chain started from or visited. Determinism
 and resume: the chains are replayed from their start on the told data (``SLSQPChain``), so the
 state is the chains' starts, the visited points and the told gradients.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
@@ -28,7 +26,6 @@ import torch
 from torch import Tensor
 
 from wingbo.optim.mobo.config import PolishConfig
-from wingbo.optim.mobo.levels import candidate_levels
 from wingbo.optim.pareto import hypervolume
 from wingbo.optim.slsqp import SLSQPChain, point_key
 from wingbo.problems.base import Outcome
@@ -108,33 +105,16 @@ class EpsilonView:
 @dataclass
 class EpsilonChain:
     """One chain: its start ``x0`` (``d``, a told front point), the objective it minimises, the
-    levels ``eps`` of the others, whether it ended and why, and its best feasible point ``best``
-    (``d``; None while or where it has none). ``step``: None for a chain at ``x0``'s own levels,
-    else ``(held objective, direction)`` of a chain that moves one level from an exact point
-    ``x0`` (``levels.candidate_levels``); such a chain first tells its ``guesses`` (the predicted
-    design, then, where that misses the chain's constraints, its Newton correction) and runs
-    SLSQP from the best of them, ``start``. ``end_fix``: the Newton correction of the chain's
-    last point, told after SLSQP stops there outside the constraints with a better objective
-    than its best feasible point (it stalls a hair outside the lift boundary)."""
+    levels ``eps`` of the others (their values at ``x0``), whether it ended and why."""
 
     x0: tuple[float, ...]
     objective: int
     eps: tuple[float, ...]
     done: bool = False
     reason: str = ""
-    best: tuple[float, ...] | None = None
-    step: tuple[int, int] | None = None
-    guesses: list[tuple[float, ...]] = field(default_factory=list)
-    start: tuple[float, ...] | None = None
-    end_fix: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:  # a checkpoint may give lists
         self.x0, self.eps = tuple(self.x0), tuple(self.eps)
-        self.best = None if self.best is None else tuple(self.best)
-        self.step = None if self.step is None else (int(self.step[0]), int(self.step[1]))
-        self.guesses = [tuple(g) for g in self.guesses]
-        self.start = None if self.start is None else tuple(self.start)
-        self.end_fix = None if self.end_fix is None else tuple(self.end_fix)
 
 
 def exclusive_hypervolumes(Y: Tensor, reference: Sequence[float]) -> Tensor:
@@ -174,126 +154,24 @@ class Polish:
         return self.n_points * self.cfg.every <= model_points
 
     def _new_chain(self) -> EpsilonChain | None:
-        """The next chain, or None: a step to the level of largest predicted hypervolume gain from
-        an exact front point (``levels.candidate_levels``), else a chain at its own levels from the
-        untried front point with the largest exclusive hypervolume."""
+        """A chain from the untried front point with the largest exclusive hypervolume, or None."""
         opt = self.opt
-        rows = torch.nonzero(opt.front_mask()).squeeze(-1)
-        if not len(rows):
+        mask = opt.front_mask()
+        rows = torch.nonzero(mask).squeeze(-1)
+        starts = {point_key(np.asarray(ch.x0)) for ch in self.chains}
+        untried = [int(r) for r in rows if point_key(opt.data.u[r].numpy()) not in starts | self.visited]
+        if not untried:
             return None
         Y = opt.data.objectives[rows]
         ref = opt.reference_for(Y)
-        keys = [point_key(opt.data.u[r].numpy()) for r in rows]
-        chain = self._step_chain(rows, Y, ref, keys) if self.cfg.walk else None
-        if chain is None:
-            starts = {point_key(np.asarray(ch.x0)) for ch in self.chains}
-            untried = [c for c in range(len(rows)) if keys[c] not in starts | self.visited]
-            if not untried:
-                return None
-            share = exclusive_hypervolumes(Y, ref)
-            best = max(untried, key=lambda c: (float(share[c]), -c))
-            eps = tuple(float(Y[best, j]) for j in range(opt.n_objectives) if j != self.objective)
-            chain = EpsilonChain(tuple(opt.data.u[rows[best]].tolist()), self.objective, eps)
+        share = exclusive_hypervolumes(Y, ref)
+        pos = {int(r): c for c, r in enumerate(rows)}
+        best = max(untried, key=lambda r: (float(share[pos[r]]), -r))
+        y = opt.data.objectives[best]
+        eps = tuple(float(y[j]) for j in range(opt.n_objectives) if j != self.objective)
+        chain = EpsilonChain(tuple(opt.data.u[best].tolist()), self.objective, eps)
         self.chains.append(chain)
         return chain
-
-    def _step_chain(self, rows: Tensor, Y: Tensor, ref: Sequence[float], keys: list[bytes]) -> EpsilonChain | None:
-        """A chain one level away from an exact front point (a finished chain's best), or None."""
-        ends = {point_key(np.asarray(ch.best)) for ch in self.chains if ch.done and ch.best is not None}
-        exact = torch.tensor([k in ends for k in keys], dtype=torch.bool)
-        if not exact.any():
-            return None
-        # a step failed where it found no feasible point new to the chains (its start is one)
-        failed: dict[tuple[bytes, int, int], int] = {}
-        found: set[bytes] = set()
-        for ch in self.chains:
-            best = None if ch.best is None else point_key(np.asarray(ch.best))
-            if ch.step is not None and ch.done and (best is None or best in found | {point_key(np.asarray(ch.x0))}):
-                key = (point_key(np.asarray(ch.x0)), *ch.step)
-                failed[key] = failed.get(key, 0) + 1
-            if ch.done and best is not None:
-                found.add(best)
-        cands = candidate_levels(Y, exact, self.objective, ref, lambda r, j, s: failed.get((keys[r], j, s), 0),
-                                 self.cfg.walk_max_failures)
-        if not cands:
-            return None
-        c = cands[0]
-        others = [j for j in range(self.opt.n_objectives) if j != self.objective]
-        eps = tuple(c.level if j == c.held else float(Y[c.origin, j]) for j in others)
-        u = self.opt.data.u
-        chain = EpsilonChain(tuple(u[rows[c.origin]].tolist()), self.objective, eps, step=(c.held, c.sign))
-        if c.partner is not None:  # the secant predictor: the designs move as the level does
-            e, q = u[rows[c.origin]], u[rows[c.partner]]
-            t = (c.level - float(Y[c.origin, c.held])) / float(Y[c.partner, c.held] - Y[c.origin, c.held])
-            chain.guesses.append(tuple((e + t * (q - e)).clamp(0.0, 1.0).tolist()))
-        return chain
-
-    def _view(self, chain: EpsilonChain, x0: Sequence[float]) -> EpsilonView:
-        return EpsilonView(self.memo, chain.objective, chain.eps, np.asarray(x0), self.cfg.margin)
-
-    def _next_guess(self, chain: EpsilonChain) -> np.ndarray | None:
-        """The guess the chain waits on (untold), or None once its ``start`` is set: the best told
-        guess (feasible for the chain and least objective, else least violation), after at most one
-        Newton correction of an infeasible prediction."""
-        if chain.start is not None:
-            return None
-        told = [(g, self._view(chain, chain.x0).get(np.asarray(g))) for g in chain.guesses]
-        for g, rec in told:
-            if rec is None:
-                return np.asarray(g)
-        usable = [(g, rec) for g, rec in told if not rec[4] and np.isfinite(rec[3]).all() and np.isfinite(rec[1]).all()]
-        if len(chain.guesses) == 1 and usable and (usable[0][1][2] < 0).any():
-            fix = self._correction(*usable[0])
-            if fix is not None:
-                chain.guesses.append(tuple(fix.tolist()))
-                return fix
-        def rank(item):
-            obj, _, sl, _, _ = item[1]
-            return (float(np.clip(-sl, 0, None).max()) if (sl < 0).any() else 0.0, obj)
-        chain.start = min(usable, key=rank)[0] if usable else chain.x0
-        return None
-
-    def _end_fix(self, chain: EpsilonChain, start: Sequence[float], step) -> np.ndarray | None:
-        """The untold end correction of a stopped chain (``EpsilonChain.end_fix``), or None once it
-        is told (then ``chain.best`` is it where it is feasible and better) or not wanted."""
-        view = self._view(chain, start)
-        if chain.end_fix is not None:
-            rec = view.get(np.asarray(chain.end_fix))
-            if rec is None:
-                return np.asarray(chain.end_fix)
-            best = None if chain.best is None else view.get(np.asarray(chain.best))
-            if not rec[4] and (rec[2] >= 0).all() and (best is None or rec[0] < best[0]):
-                chain.best = chain.end_fix
-            return None
-        if step.last_x is None:
-            return None
-        rec = view.get(step.last_x)
-        best = None if chain.best is None else view.get(np.asarray(chain.best))
-        if (rec is None or rec[4] or not (rec[2] < 0).any() or not np.isfinite(rec[3]).all()
-                or (best is not None and not rec[0] < best[0])):
-            return None
-        fix = self._correction(tuple(step.last_x.tolist()), rec)
-        if fix is None or point_key(fix) in self.visited:
-            return None
-        chain.end_fix = tuple(fix.tolist())
-        return fix
-
-    def _correction(self, g: tuple[float, ...], rec) -> np.ndarray | None:
-        """The least-norm step that brings the violated slacks of the chain's view to
-        ``repair_margin`` (unit-cube distance) on their linearisation and keeps the satisfied
-        levels' slacks as they are; None if it does not move."""
-        _, _, sl, sg, _ = rec
-        norms = np.linalg.norm(sg, axis=1)
-        bad = sl < 0
-        if not (-sl[bad] <= self.cfg.repair_max * norms[bad]).all():
-            return None
-        k = self.opt.n_constraints
-        rows = bad | (np.arange(sl.shape[0]) >= k)  # the violated slacks and every level's slack
-        A = sg[rows]
-        target = np.where(bad[rows], -sl[rows] + self.cfg.repair_margin * norms[rows], 0.0)
-        step = np.linalg.lstsq(A, target, rcond=None)[0]
-        x = np.clip(np.asarray(g) + step, 0.0, 1.0)
-        return x if np.abs(x - np.asarray(g)).max() > 0 else None
 
     def propose(self, already: list[Tensor]) -> tuple[list[Tensor], list[dict[str, Any]]]:
         """At most one polish point (this ask's ``already`` points count as pending), or nothing
@@ -308,35 +186,18 @@ class Polish:
             if active is None:
                 return [], []
             index = self.chains.index(active)
-            guess = self._next_guess(active)
-            if guess is not None:
-                if is_pending(guess):
-                    return [], []
-                return self._point(guess, {"phase": "polish", "chain": index, "guess": len(active.guesses)})
-            start = active.start if active.start is not None else active.x0
-            walking = active.step is not None
-            step = SLSQPChain(start, c.maxiter, c.ftol, c.margin, c.max_evals, False,
-                              c.walk_patience if walking else c.patience, c.min_step, scale_slacks=True,
-                              improve_rtol=c.improve_rtol, first_step=c.walk_first_step if walking else None).replay(
-                self._view(active, start), is_pending)
-            active.best = None if step.best_x is None else tuple(float(v) for v in step.best_x)
+            step = SLSQPChain(active.x0, c.maxiter, c.ftol, c.margin, c.max_evals, False, c.patience, c.min_step,
+                              scale_slacks=True).replay(
+                EpsilonView(self.memo, active.objective, active.eps, np.asarray(active.x0), c.margin), is_pending)
             if step.done:
-                fix = self._end_fix(active, start, step) if c.walk else None
-                if fix is not None:
-                    if is_pending(fix):
-                        return [], []
-                    return self._point(fix, {"phase": "polish", "chain": index, "end_fix": True})
                 active.done, active.reason = True, step.reason
                 continue
             if step.x is None:  # waits on a pending point
                 return [], []
-            return self._point(step.x, {"phase": "polish", "chain": index, "chain_points": step.n_points,
-                                        "chain_best": step.best})
-
-    def _point(self, x: np.ndarray, info: dict[str, Any]) -> tuple[list[Tensor], list[dict[str, Any]]]:
-        self.visited.add(point_key(x))
-        self.n_points += 1
-        return [torch.as_tensor(x, dtype=torch.float64)], [info]
+            self.visited.add(point_key(step.x))
+            self.n_points += 1
+            return [torch.as_tensor(step.x, dtype=torch.float64)], [
+                {"phase": "polish", "chain": index, "chain_points": step.n_points, "chain_best": step.best}]
 
     def state_dict(self) -> dict[str, Any]:
         return {"chains": [asdict(ch) for ch in self.chains], "visited": sorted(self.visited),
