@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Iterable
 
 import pytest
+import torch
 
 from wingbo.evaluators import LocalEvaluator
 from wingbo.optim.registry import missing_dependency
@@ -36,3 +37,17 @@ class InterruptAfter(LocalEvaluator):
             if self.calls == self.k:
                 raise KeyboardInterrupt
             yield comp
+
+
+def assert_replays_after_load(a, b, problem, pending) -> None:
+    """``b`` has just loaded ``a``'s state, taken with ``pending`` asked and not told: tell both that
+    point, then their next asks (2 points, then 1) must be equal, each told to both."""
+    out = problem.evaluate(pending)
+    a.tell(pending, out)
+    b.tell(pending, out)
+    for n in (2, 1):
+        ua, ub = a.ask(n), b.ask(n)
+        assert torch.equal(ua, ub)
+        o = problem.evaluate(ua)
+        a.tell(ua, o)
+        b.tell(ub, o)

@@ -19,7 +19,7 @@ from wingbo.problems.registry import make_problem
 from wingbo.records import read_run
 from wingbo.runner import run
 
-from tests.helpers import InterruptAfter, method_params
+from tests.helpers import InterruptAfter, assert_replays_after_load, method_params
 
 MO_PEERS = ("optuna-tpe", "optuna-gp", "optuna-nsga2", "pymoo-nsga2")
 #: cheap options: each peer's model (or its second generation) within the tiny budgets
@@ -99,15 +99,7 @@ def test_state_round_trip_replays_the_library(method, problem):
     pending = a.ask(1)  # asked, not told: part of the state
     b = make_optimizer(method, problem, seed=0, **CHEAP[method])
     b.load_state_dict(a.state_dict())
-    out = problem.evaluate(pending)
-    a.tell(pending, out)
-    b.tell(pending, out)
-    for n in (2, 1):
-        ua, ub = a.ask(n), b.ask(n)
-        assert torch.equal(ua, ub)
-        o = problem.evaluate(ua)
-        a.tell(ua, o)
-        b.tell(ub, o)
+    assert_replays_after_load(a, b, problem, pending)
 
 
 def test_pymoo_generations_follow_nsga2(problem):

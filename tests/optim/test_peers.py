@@ -11,7 +11,6 @@ import json
 
 import pandas as pd
 import pytest
-import torch
 
 from wingbo.errors import MethodUnavailableError, OptionError
 from wingbo.optim import registry
@@ -20,7 +19,7 @@ from wingbo.problems.registry import make_problem
 from wingbo.records import read_run, read_schema
 from wingbo.runner import run
 
-from tests.helpers import InterruptAfter, method_params
+from tests.helpers import InterruptAfter, assert_replays_after_load, method_params
 
 #: cheap options per peer (its model-based phase within the tiny budgets)
 CHEAP = {"optuna-tpe": {"n_startup_trials": 4}, "optuna-gp": {"n_startup_trials": 4},
@@ -109,15 +108,7 @@ def test_state_round_trip_replays_the_library(method, problem):
     pending = a.ask(1)  # asked, not told: part of the state
     b = make_optimizer(method, problem, seed=0, **cheap)
     b.load_state_dict(a.state_dict())
-    out = problem.evaluate(pending)
-    a.tell(pending, out)
-    b.tell(pending, out)
-    for n in (2, 1):
-        ua, ub = a.ask(n), b.ask(n)
-        assert torch.equal(ua, ub)
-        o = problem.evaluate(ua)
-        a.tell(ua, o)
-        b.tell(ub, o)
+    assert_replays_after_load(a, b, problem, pending)
 
 
 @pytest.mark.parametrize("method", params(["cma", "de", "cobyqa"]))
